@@ -1,0 +1,152 @@
+"""Joint angles from one reference vector seen in two frames (seed eq. 10-11 and 49-51).
+
+A joint with ``R_parent_segment(q)`` maps a vector ``u`` known in the parent frame (``u_P``) to
+its coordinates in the segment frame: ``u_S = R_parent_segment(q)^T u_P``.  For gravity,
+``u`` is "up"; along a chain (seed section V) it is the carried joint acceleration plus gravity.
+
+* 1 DOF about axis ``a``: ``q`` is the angle about ``a`` from ``u_S`` to ``u_P`` (projected on the
+  plane normal to ``a``).  Singular where ``u_P`` is parallel to ``a``.
+* 2 DOF ``R_a1(q1) R_a2(q2)`` (a1 and a2 perpendicular coordinate axes): the intermediate vector
+  ``w = R_a1(q1)^T u_P = R_a2(q2) u_S`` has ``w.a1 = u_P.a1``, ``w.a2 = u_S.a2`` and
+  ``w.a3 = +-sqrt(1 - ...)`` (a3 = a1 x a2): two solutions.  For ``zx`` with ``u_P = y`` this is the
+  corrected seed eq. 10-11, ``beta = atan2(-f_z, f_y)``, ``alpha = atan2(f_x, f_y cos(beta) - f_z sin(beta))``
+  (the ``+`` branch).  ``q2`` is singular where ``u_S`` is parallel to ``a2`` (``cos(alpha) = 0`` for zx).
+* 3 DOF: one reference vector fixes only two; one DOF is held at zero (reported at load).
+
+Branches: the solution inside the joint's limits; if both are, the one closer to the previous
+frame (flag ``AMBIGUOUS``).  Each angle is wrapped by multiples of 2 pi into its limits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.body import Joint
+from ..kinematics.rotations import AXIS_INDEX
+
+__all__ = ["FLAG_SINGULAR", "FLAG_AMBIGUOUS", "FLAG_OUT_OF_LIMITS", "FLAG_UNIT_EXCLUDED", "FLAG_NO_DATA",
+           "FLAG_MOTION", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "held_dof"]
+
+FLAG_SINGULAR = 1       # near a singular pose: an angle is poorly determined
+FLAG_AMBIGUOUS = 2      # two solutions within the limits; chosen by continuity
+FLAG_OUT_OF_LIMITS = 4  # no solution within the limits; the nearest was taken
+FLAG_UNIT_EXCLUDED = 8  # at least one unit on the segment was left out for this sample
+FLAG_NO_DATA = 16       # no usable unit: the previous angles are held
+FLAG_MOTION = 32        # |reading| far from 1 g: motion acceleration violates the gravity-only assumption
+FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_OF_LIMITS: "out_of_limits",
+              FLAG_UNIT_EXCLUDED: "unit_excluded", FLAG_NO_DATA: "no_data", FLAG_MOTION: "motion"}
+
+_E = np.eye(3)
+
+
+def _angle_about(axis_vec, v_from, v_to):
+    """Signed angle about ``axis_vec`` (3,) turning the projection of v_from (N,3) onto v_to (N,3)."""
+    a = axis_vec
+    f = v_from - np.outer(v_from @ a, a)
+    t = v_to - np.outer(v_to @ a, a)
+    s = np.cross(f, t) @ a
+    c = np.einsum("ni,ni->n", f, t)
+    return np.arctan2(s, c), np.linalg.norm(f, axis=1) * np.linalg.norm(t, axis=1)
+
+
+def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
+    """Index of the DOF a 3-DOF joint holds at zero (first if its axis is vertical, else last)."""
+    if joint.ndof < 3:
+        return None
+    a1 = _E[AXIS_INDEX[joint.axes[0]]]
+    return 0 if abs(a1 @ up_parent) > 0.99 else 2
+
+
+def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
+    """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits."""
+    q = np.asarray(q, float)
+    cands = q[..., None] + 2 * np.pi * np.array([-1.0, 0.0, 1.0])        # (N, D, 3)
+    lo, hi = limits[:, 0][None, :, None], limits[:, 1][None, :, None]
+    outside = np.maximum(lo - cands, 0) + np.maximum(cands - hi, 0)       # 0 inside
+    score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
+    if prev is not None:
+        score = outside * 1e3 + np.abs(cands - prev[..., None])
+    return np.take_along_axis(cands, np.argmin(score, axis=-1)[..., None], axis=-1)[..., 0]
+
+
+def _dist_to_limits(q, limits):
+    return (np.maximum(limits[:, 0] - q, 0) + np.maximum(q - limits[:, 1], 0)).sum(axis=-1)
+
+
+def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_q: np.ndarray | None,
+                *, singular_deg: float = 10.0, hold: int | None = None):
+    """Solve one joint's angles from a reference vector in both frames.
+
+    Parameters
+    ----------
+    u_parent, u_segment : (N, 3) the reference vector in the parent and segment frames (any length;
+        only the direction is used).
+    prev_q : (ndof,) angles of the previous frame (radians) for continuity, or None.
+    hold : for 3-DOF joints, the DOF held at zero (see :func:`held_dof`).
+
+    Returns
+    -------
+    q : (N, ndof) radians; flags : (N,) int bit field (``FLAG_*``); branch : (N, 2, ndof) both candidates.
+    """
+    n = len(u_parent)
+    uP = u_parent / np.maximum(np.linalg.norm(u_parent, axis=1, keepdims=True), 1e-300)
+    uS = u_segment / np.maximum(np.linalg.norm(u_segment, axis=1, keepdims=True), 1e-300)
+    lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (joint.ndof, 1))
+    sing_sin = np.sin(np.radians(singular_deg))
+    flags = np.zeros(n, dtype=np.int64)
+    axes = joint.axes
+    if joint.ndof == 3:
+        h = 0 if hold is None else hold
+        sub = axes[1:] if h == 0 else axes[:2]
+    else:
+        h, sub = None, axes
+    if len(sub) == 1:
+        a = _E[AXIS_INDEX[sub[0]]]
+        q1, mag = _angle_about(a, uS, uP)
+        flags |= np.where(mag < sing_sin ** 2, FLAG_SINGULAR, 0)
+        cands = q1[:, None, None] * np.ones((1, 2, 1))
+    else:
+        a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
+        a3 = np.cross(a1, a2)
+        c1 = uP @ a1
+        c2 = uS @ a2
+        c3 = np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None))
+        cands = np.empty((n, 2, 2))
+        for b, sign in enumerate((1.0, -1.0)):
+            w = np.outer(c1, a1) + np.outer(c2, a2) + np.outer(sign * c3, a3)
+            cands[:, b, 0], _ = _angle_about(a1, w, uP)
+            cands[:, b, 1], _ = _angle_about(a2, uS, w)
+        # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2
+        sin1 = np.sqrt(np.clip(1 - c1 ** 2, 0, None))
+        sin2 = np.sqrt(np.clip(1 - c2 ** 2, 0, None))
+        flags |= np.where((sin1 < sing_sin) | (sin2 < sing_sin), FLAG_SINGULAR, 0)
+    if h is not None:  # put the held DOF back at zero
+        full = np.zeros((n, 2, 3))
+        idx = [1, 2] if h == 0 else [0, 1]
+        full[:, :, idx] = cands
+        cands = full
+    # wrap each candidate into the limits
+    sub_lim = lim
+    for b in range(2):
+        cands[:, b] = wrap_into_limits(cands[:, b], sub_lim)
+    d = np.stack([_dist_to_limits(cands[:, b], lim) for b in range(2)], axis=1)   # (N, 2)
+    in_lim = d <= 1e-12
+    same = np.max(np.abs(cands[:, 0] - cands[:, 1]), axis=1) < 1e-9
+    choice = np.where(in_lim[:, 0], 0, np.where(in_lim[:, 1], 1, np.argmin(d, axis=1)))
+    flags |= np.where(~in_lim.any(axis=1), FLAG_OUT_OF_LIMITS, 0)
+    ambiguous = in_lim.all(axis=1) & ~same
+    flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
+    q = np.take_along_axis(cands, choice[:, None, None] * np.ones((1, 1, joint.ndof), dtype=int), axis=1)[:, 0]
+    if ambiguous.any():
+        # continuity with the previous frame: sequential over the ambiguous samples only
+        for i in np.nonzero(ambiguous)[0]:
+            p = q[i - 1] if i > 0 else (None if prev_q is None else np.asarray(prev_q, float))
+            if p is None:
+                continue  # very first frame: keep the '+' branch
+            dd = np.abs(_wrap_pi(cands[i] - p)).sum(axis=1)
+            q[i] = cands[i, int(np.argmin(dd))]
+    return q, flags, cands
+
+
+def _wrap_pi(x):
+    return (x + np.pi) % (2 * np.pi) - np.pi

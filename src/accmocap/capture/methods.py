@@ -1,0 +1,51 @@
+"""Registry of capture methods.  Each method has ``init_state()`` and
+``step(state, time_s, f_g, valid) -> (MethodOutput, state)``; see ``accmocap.angles.gravity``."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from ..errors import AccmocapError
+from ..model.body import BodyModel
+
+__all__ = ["METHODS", "register_method", "make_method", "default_method"]
+
+METHODS: dict[str, tuple] = {}  # name -> (factory, description, applies, rank)
+
+
+class MethodError(AccmocapError, ValueError):
+    pass
+
+
+def register_method(name: str, factory: Callable, description: str, applies=None, rank: int = 0) -> None:
+    """Add a method.  ``applies(model) -> bool`` says whether it can run on a model; among those that
+    apply, ``auto`` picks the highest ``rank``."""
+    METHODS[name] = (factory, description, applies or (lambda m: True), rank)
+
+
+def default_method(model: BodyModel) -> str:
+    """The best registered method the model's units allow."""
+    ok = [(rank, name) for name, (_, _, applies, rank) in METHODS.items() if applies(model)]
+    if not ok:
+        raise MethodError(f"no capture method applies to model '{model.name}'")
+    return max(ok)[1]
+
+
+def make_method(name: str, model: BodyModel, **options):
+    if name == "auto":
+        name = default_method(model)
+    if name not in METHODS:
+        raise MethodError(f"unknown method '{name}'; choose one of: auto, {', '.join(METHODS)}")
+    factory, _, applies, _ = METHODS[name]
+    if not applies(model):
+        raise MethodError(f"method '{name}' cannot run on model '{model.name}' (its units do not allow it)")
+    return factory(model, **options)
+
+
+def _register_builtin():
+    from ..angles.gravity import GravityMethod
+    register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
+                    applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
+
+
+_register_builtin()

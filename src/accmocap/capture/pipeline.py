@@ -1,0 +1,151 @@
+"""The capture pipeline: recording -> joint angles, one code path for batch and streaming.
+
+A :class:`CapturePipeline` holds no per-run data.  ``init_state()`` gives the state before the
+first frame; ``step(state, chunk)`` processes a chunk of N frames (vectorised over N) and returns
+its angles and the next state.  Batch is one big chunk (:func:`capture`); streaming is many small
+ones.  Splitting a run anywhere, with the state carried over, gives the same output.
+
+Before the method runs, each sample of each unit gets a status (``STATUS_*``): missing (NaN),
+saturated (an axis at the unit's range) or flagged bad by the source.  Units with a non-zero
+status are left out of that sample, and the output says so per sample (``<unit>_status``).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import AccmocapError
+from ..io.tables import AnglesTable, Recording
+from ..model.body import BodyModel
+from .methods import make_method
+
+__all__ = ["CapturePipeline", "CaptureResult", "capture", "STATUS_OK", "STATUS_SATURATED",
+           "STATUS_MISSING", "STATUS_FLAGGED"]
+
+STATUS_OK = 0
+STATUS_SATURATED = 1   # an axis at (or beyond) the unit's range
+STATUS_MISSING = 2     # a value is missing (NaN)
+STATUS_FLAGGED = 4     # the source flagged the sample bad
+
+
+@dataclass
+class CaptureResult:
+    """angles: the output table; summary: counts (frames in/out, exclusions, flags)."""
+
+    angles: AnglesTable
+    summary: dict = field(default_factory=dict)
+
+
+class CapturePipeline:
+    """Calibration -> unit status -> method, for one model.
+
+    Parameters
+    ----------
+    model : the body model (units as nominally mounted).
+    method : a method name (``accmocap.capture.METHODS``) or a method object.
+    calibration : optional object with ``apply_intrinsics(f_g (N,K,3), unit_names) -> f_g`` and
+        ``apply_mounting(model) -> model`` (see ``accmocap.calibrate``); applied before the method.
+    range_g : per-unit measurement range in g (float or dict name -> float) for saturation; a
+        reading within 0.1 % of it counts as saturated.  ``None``: no saturation check.
+    method_options : passed to the method's constructor.
+    """
+
+    def __init__(self, model: BodyModel, method="auto", calibration=None, range_g=None, **method_options):
+        self.calibration = calibration
+        self.nominal_model = model
+        self.model = calibration.apply_mounting(model) if calibration is not None else model
+        self.method = make_method(method, self.model, **method_options) if isinstance(method, str) else method
+        k = len(model.units)
+        if range_g is None and calibration is not None and hasattr(calibration, "range_g"):
+            range_g = calibration.range_g(model.unit_names)
+        if range_g is None:
+            self.range_g = np.full(k, np.inf)
+        elif isinstance(range_g, dict):
+            self.range_g = np.array([float(range_g.get(n, np.inf)) for n in model.unit_names])
+        else:
+            self.range_g = np.full(k, float(range_g))
+
+    # ------------------------------------------------------------------ one code path
+    def init_state(self) -> dict:
+        return {"method": self.method.init_state(), "frames": 0, "last_time": -np.inf}
+
+    def unit_status(self, f_g: np.ndarray, bad: np.ndarray | None = None) -> np.ndarray:
+        """(N, K) status bits for raw readings (N, K, 3) and an optional (N, K) bad mask."""
+        status = np.where(np.isnan(f_g).any(axis=2), STATUS_MISSING, 0)
+        sat = (np.abs(f_g) >= self.range_g[None, :, None] * 0.999).any(axis=2)
+        status |= np.where(sat, STATUS_SATURATED, 0)
+        if bad is not None:
+            status |= np.where(bad, STATUS_FLAGGED, 0)
+        return status.astype(np.int64)
+
+    def step(self, state: dict, chunk: Recording, bad: np.ndarray | None = None):
+        """Process one chunk; return ``(AnglesTable, next_state)``.  ``state`` is not modified."""
+        t = chunk.time_s
+        if len(t) and t[0] <= state["last_time"]:
+            raise AccmocapError(f"chunk starts at t={t[0]} s, not after the previous chunk's last time "
+                                f"{state['last_time']} s")
+        f = chunk.f_g
+        status = self.unit_status(f, bad)
+        if self.calibration is not None:
+            f = self.calibration.apply_intrinsics(f, chunk.unit_names)
+        valid = status == 0
+        out, mstate = self.method.step(copy.deepcopy(state["method"]), t, f, valid)
+        model = self.model
+        extra = {f"{j.name}_flags": out.joint_flags[:, i] for i, j in enumerate(model.joints)}
+        extra.update({f"{u}_status": status[:, k] for k, u in enumerate(model.unit_names)})
+        table = AnglesTable(t.copy(), out.q_rad, model.dof_names, out.sd_rad, extra)
+        new_state = {"method": mstate, "frames": state["frames"] + len(t),
+                     "last_time": float(t[-1]) if len(t) else state["last_time"]}
+        return table, new_state
+
+    def run(self, recording: Recording, chunk_size: int | None = None, progress=None) -> CaptureResult:
+        """Batch: the whole recording (optionally in chunks, same result)."""
+        recording.check_against(self.nominal_model)
+        state = self.init_state()
+        n = len(recording)
+        size = n if not chunk_size else int(chunk_size)
+        tables = []
+        for start in range(0, n, max(size, 1)):
+            tab, state = self.step(state, recording.slice(start, start + size))
+            tables.append(tab)
+            if progress is not None:
+                progress(len(tab))
+        angles = concat_tables(tables)
+        return CaptureResult(angles, summarise(angles, self.model, frames_in=n))
+
+
+def concat_tables(tables: list[AnglesTable]) -> AnglesTable:
+    if len(tables) == 1:
+        return tables[0]
+    first = tables[0]
+    sd = None if first.sd_rad is None else np.concatenate([t.sd_rad for t in tables])
+    return AnglesTable(np.concatenate([t.time_s for t in tables]), np.concatenate([t.q_rad for t in tables]),
+                       first.dof_names, sd, {k: np.concatenate([t.extra[k] for t in tables]) for k in first.extra})
+
+
+def summarise(angles: AnglesTable, model: BodyModel, frames_in: int) -> dict:
+    """Counts of frames, unit exclusions by reason, and joint flags by kind."""
+    from ..angles.solve import FLAG_NAMES
+    units = {}
+    for u in model.unit_names:
+        s = angles.extra.get(f"{u}_status")
+        if s is None:
+            continue
+        units[u] = {"saturated": int(((s & STATUS_SATURATED) > 0).sum()),
+                    "missing": int(((s & STATUS_MISSING) > 0).sum()),
+                    "flagged": int(((s & STATUS_FLAGGED) > 0).sum())}
+    joints = {}
+    for j in model.joints:
+        fl = angles.extra.get(f"{j.name}_flags")
+        if fl is None:
+            continue
+        joints[j.name] = {name: int(((fl & bit) > 0).sum()) for bit, name in FLAG_NAMES.items()}
+    return {"frames_in": int(frames_in), "frames_out": len(angles), "units_excluded": units, "joint_flags": joints}
+
+
+def capture(model: BodyModel, recording: Recording, method="auto", calibration=None, **options) -> CaptureResult:
+    """Joint angles for a whole recording (batch).  See :class:`CapturePipeline`."""
+    return CapturePipeline(model, method=method, calibration=calibration, **options).run(recording)

@@ -1,0 +1,15 @@
+"""A progress bar for long batch work (tqdm, on stderr, only on a terminal)."""
+
+from __future__ import annotations
+
+import sys
+
+from tqdm import tqdm
+
+
+def run_with_progress(pipeline, recording, chunk_frames: int = 20000):
+    """``pipeline.run`` in chunks (same result) with a progress bar when stderr is a terminal."""
+    n = len(recording)
+    with tqdm(total=n, unit="frame", desc="capture", disable=not sys.stderr.isatty() or n < 50000,
+              file=sys.stderr, leave=False) as bar:
+        return pipeline.run(recording, chunk_size=chunk_frames, progress=bar.update)

@@ -1,0 +1,88 @@
+"""Core commands: simulate, capture, demo."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from .. import (ErrorModel, CapturePipeline, load_model, make_motion, read_angles_csv, read_recording_csv,
+               simulate as run_simulation, write_angles_csv)
+from ..report.metrics import angle_errors, format_summary
+from . import cli
+from ._progress import run_with_progress
+
+
+def _model(spec):
+    return load_model(spec)
+
+
+@cli.command()
+@click.argument("model")
+@click.option("--motion", default="swing", show_default=True,
+              help="built-in motion (static, static:A,B.., swing, pendulum, table1, arm-swing) or an angles CSV")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="output folder")
+@click.option("--duration", type=float, default=None, help="seconds (default: the motion's own length)")
+@click.option("--rate", type=float, default=100.0, show_default=True, help="sampling rate, Hz")
+@click.option("--seed", type=int, default=0, show_default=True, help="random seed for every error source")
+@click.option("--ideal", is_flag=True, help="turn every error source off")
+@click.option("--noise-mg", type=float, default=None, help="white noise per axis, mg (default 5)")
+@click.option("--bias-mg", type=float, default=None, help="bias up to +-this, mg (default 20)")
+@click.option("--scale-pct", type=float, default=None, help="scale error up to +-this, %% (default 2)")
+@click.option("--misalign-deg", type=float, default=None, help="axis misalignment angles up to +-this, deg (default 1)")
+@click.option("--attach-deg", type=float, default=None, help="mounting rotation R_attach up to +-this per axis, deg (default 0)")
+@click.option("--position-error-mm", type=float, default=None, help="error of the assumed unit positions, mm (default 0)")
+@click.option("--range-g", type=float, default=None, help="measurement range, +-g; 0 = none (default 5)")
+@click.option("--adc-bits", type=int, default=None, help="ADC bits over the range; 0 = none (default 12)")
+@click.option("--time-offset-ms", type=float, default=None, help="time offset between units up to +-this, ms (default 0)")
+def simulate(model, motion, out_dir, duration, rate, seed, ideal, **sizes):
+    """Simulate what the units of MODEL record during a motion; writes recording.csv, truth.csv, errors.json."""
+    m = _model(model)
+    mot = make_motion(motion, m)
+    em = ErrorModel.from_options(ideal, **sizes)
+    sim = run_simulation(m, mot, duration_s=duration, rate_hz=rate, errors=em, seed=seed)
+    paths = sim.write(out_dir)
+    click.echo(f"simulated {len(sim.recording)} frames of '{m.name}' doing '{motion}' at {rate:g} Hz "
+               f"({'ideal units' if ideal else 'with sensor errors, seed ' + str(seed)})")
+    for k, p in paths.items():
+        click.echo(f"  {k:10s} {p}")
+
+
+@cli.command()
+@click.argument("model")
+@click.argument("recording", type=click.Path())
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="output folder")
+@click.option("--method", default="auto", show_default=True, help="capture method (auto picks the best the units allow)")
+@click.option("--calibration", "calibrations", multiple=True, type=click.Path(),
+              help="calibration file(s); repeat to combine (intrinsics from a bench, mounting from the body)")
+@click.option("--truth", type=click.Path(), default=None, help="true angles CSV: also report RMSE per DOF")
+def capture(model, recording, out_dir, method, calibrations, truth):
+    """Estimate joint angles of MODEL from RECORDING; writes OUT/angles.csv and OUT/summary.json."""
+    m = _model(model)
+    rec = read_recording_csv(recording, m)
+    cal = None
+    if calibrations:
+        from ..calibrate import load_calibrations
+        cal = load_calibrations(calibrations, m)
+    pipeline = CapturePipeline(m, method=method, calibration=cal)
+    result = run_with_progress(pipeline, rec)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_angles_csv(out / "angles.csv", result.angles)
+    summary = dict(result.summary)
+    summary["method"] = pipeline.method.name
+    if truth:
+        summary["errors_deg"] = angle_errors(result.angles, read_angles_csv(truth, m))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    click.echo(format_summary(summary, m))
+    click.echo(f"wrote {out / 'angles.csv'}")
+
+
+@cli.command()
+@click.option("--out", "out_dir", default="accmocap-demo", show_default=True, type=click.Path(file_okay=False))
+@click.option("--seed", type=int, default=0, show_default=True)
+def demo(out_dir, seed):
+    """Simulate the arm swing of the seed's Fig. 12 with realistic errors, capture it, write a report."""
+    from ..report.demo import run_demo
+    run_demo(Path(out_dir), seed=seed, echo=click.echo)

@@ -1,0 +1,252 @@
+"""Recordings and angle tables in memory, and their CSV files (``docs/formats.md``).
+
+In memory: time in seconds, specific force in g, angles in radians.  In files: time in seconds,
+specific force in g, angles in degrees.  Every reading error names the file, the line (the header
+is line 1) and the column, and says how to fix it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputFileError, RecordingFormatError
+from ..model.body import BodyModel
+
+__all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv",
+           "read_angles_csv", "write_angles_csv", "read_numeric_csv"]
+
+
+@dataclass
+class Recording:
+    """Readings of K units over N samples.
+
+    time_s : (N,) seconds, strictly increasing.
+    f_g : (N, K, 3) specific force in g, each unit in its own frame; NaN marks a missing value
+        (only files written by a live source may contain it; CSV files must not).
+    unit_names : K names, in model order.
+    """
+
+    time_s: np.ndarray
+    f_g: np.ndarray
+    unit_names: list[str]
+
+    def __post_init__(self):
+        self.time_s = np.asarray(self.time_s, float)
+        self.f_g = np.asarray(self.f_g, float)
+        if self.f_g.ndim != 3 or self.f_g.shape[0] != len(self.time_s) or self.f_g.shape[2] != 3 \
+                or self.f_g.shape[1] != len(self.unit_names):
+            raise RecordingFormatError(
+                f"recording arrays disagree: time {self.time_s.shape}, f_g {self.f_g.shape}, "
+                f"{len(self.unit_names)} unit names; expected f_g of shape (N, K, 3)")
+
+    def __len__(self):
+        return len(self.time_s)
+
+    @property
+    def rate_hz(self) -> float:
+        return float(1.0 / np.median(np.diff(self.time_s))) if len(self.time_s) > 1 else float("nan")
+
+    def slice(self, start: int, stop: int) -> "Recording":
+        return Recording(self.time_s[start:stop], self.f_g[start:stop], list(self.unit_names))
+
+    def check_against(self, model: BodyModel, source: str = "recording") -> None:
+        """Raise if the units do not match the model's (names and order)."""
+        if list(self.unit_names) != model.unit_names:
+            raise RecordingFormatError(
+                f"{source}: units {', '.join(self.unit_names)} do not match model '{model.name}' "
+                f"units {', '.join(model.unit_names)}")
+
+
+@dataclass
+class AnglesTable:
+    """Joint angles over time.
+
+    time_s : (N,); q_rad : (N, D) radians, columns ``dof_names`` (``<joint>_<k>``);
+    sd_rad : optional (N, D) standard deviations, radians;
+    extra : other columns (flags and diagnostics), name -> (N,) array, written as they are.
+    """
+
+    time_s: np.ndarray
+    q_rad: np.ndarray
+    dof_names: list[str]
+    sd_rad: np.ndarray | None = None
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __len__(self):
+        return len(self.time_s)
+
+    def column_names(self) -> list[str]:
+        cols = ["time"] + list(self.dof_names)
+        if self.sd_rad is not None:
+            cols += [f"{n}_sd" for n in self.dof_names]
+        return cols + list(self.extra)
+
+
+# ---------------------------------------------------------------------------- numeric CSV core
+def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, what: str = "file",
+                     allow_nan: bool = False, allow_extra: bool = False):
+    """Read a header + numeric CSV; return ``(header, data (N, C))``.
+
+    ``expected`` (optional): the exact column names in order (or, with ``allow_extra``, a prefix
+    of the header).  Errors name the line and column of the first bad cell.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(f"{what} '{p}' does not exist")
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"cannot read {what} '{p}': {exc}") from None
+    first_line, _, body = text.partition("\n")
+    if not first_line.strip():
+        raise RecordingFormatError(f"{what} is empty; expected a header row and data rows", path=str(p))
+    header = [c.strip() for c in next(csv.reader([first_line]))]
+    if expected is not None:
+        _check_header(header, expected, str(p), what, allow_extra)
+    if not body.strip():
+        raise RecordingFormatError(f"{what} has a header but no data rows", path=str(p))
+    ncol = len(header)
+    data = _fast_parse(body, ncol, allow_nan)
+    if data is None:  # something is wrong: find the first bad cell, slowly, to say where
+        data = _slow_parse(body, header, str(p), allow_nan)
+    if header[0] == "time":
+        t = data[:, 0]
+        bad = np.nonzero(np.diff(t) <= 0)[0]
+        if len(bad):
+            k = int(bad[0])
+            raise RecordingFormatError(
+                f"time {t[k + 1]!r} does not increase (previous row has {t[k]!r}); time must increase "
+                "strictly; sort the rows or remove the repeated sample", path=str(p), row=k + 3, column="time")
+    return header, data
+
+
+def _fast_parse(body: str, ncol: int, allow_nan: bool):
+    import warnings
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            data = np.loadtxt(_io.StringIO(body), delimiter=",", ndmin=2, dtype=float)
+    except (ValueError, UserWarning):
+        return None
+    if data.shape[1] != ncol or (not allow_nan and not np.isfinite(data).all()):
+        return None
+    return data
+
+
+def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
+    rows = list(csv.reader(_io.StringIO(body)))
+    while rows and not any(c.strip() for c in rows[-1]):
+        rows.pop()
+    ncol = len(header)
+    data = np.empty((len(rows), ncol))
+    for i, row in enumerate(rows):
+        line = i + 2
+        if len(row) != ncol:
+            raise RecordingFormatError(
+                f"has {len(row)} values, the header has {ncol}; every row needs one value per column",
+                path=p, row=line)
+        for c, cell in enumerate(row):
+            s = cell.strip()
+            if s == "":
+                raise RecordingFormatError("is empty; every cell needs a number", path=p, row=line,
+                                           column=header[c])
+            try:
+                v = float(s)
+            except ValueError:
+                raise RecordingFormatError(f"'{s}' is not a number", path=p, row=line,
+                                           column=header[c]) from None
+            if not np.isfinite(v) and not allow_nan:
+                raise RecordingFormatError(f"is '{s}'; values must be finite numbers (remove or fill the "
+                                           "sample)", path=p, row=line, column=header[c])
+            data[i, c] = v
+    return data
+
+
+def _check_header(header, expected, path, what, allow_extra):
+    n = len(expected)
+    if (len(header) != n and not allow_extra) or len(header) < n:
+        missing = [c for c in expected if c not in header]
+        extra = [c for c in header if c not in expected]
+        detail = []
+        if missing:
+            detail.append(f"missing {', '.join(missing)}")
+        if extra and not allow_extra:
+            detail.append(f"unexpected {', '.join(extra)}")
+        raise RecordingFormatError(
+            f"{what} has {len(header)} columns, expected {n} ({', '.join(expected)})"
+            + (f": {'; '.join(detail)}" if detail else ""), path=path, row=1)
+    for k, (got, exp) in enumerate(zip(header, expected)):
+        if got != exp:
+            raise RecordingFormatError(
+                f"column {k + 1} is '{got}'; expected '{exp}' (the model's columns are "
+                f"{', '.join(expected)})", path=path, row=1, column=got)
+
+
+# ---------------------------------------------------------------------------- recordings
+def read_recording_csv(path: str | Path, model: BodyModel) -> Recording:
+    """Read a recording CSV whose units must match ``model`` (see ``docs/formats.md``)."""
+    expected = model.recording_columns
+    header, data = read_numeric_csv(path, expected, what="recording")
+    k = len(model.units)
+    return Recording(data[:, 0], data[:, 1:].reshape(-1, k, 3), model.unit_names)
+
+
+def write_recording_csv(path: str | Path, rec: Recording) -> None:
+    cols = ["time"] + [f"{u}_{a}" for u in rec.unit_names for a in "xyz"]
+    data = np.column_stack([rec.time_s, rec.f_g.reshape(len(rec.time_s), -1)])
+    _write(path, cols, data, fmts=["%.6f"] + ["%.9g"] * (data.shape[1] - 1))
+
+
+# ---------------------------------------------------------------------------- angles
+def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names: list[str] | None = None
+                    ) -> AnglesTable:
+    """Read an angles CSV (time, then ``<joint>_<k>`` in degrees; extra columns kept in ``extra``)."""
+    names = model.dof_names if model is not None else dof_names
+    expected = None if names is None else ["time"] + list(names)
+    header, data = read_numeric_csv(path, expected, what="angles file", allow_nan=True, allow_extra=True)
+    if header[0] != "time":
+        raise RecordingFormatError(f"first column is '{header[0]}'; expected 'time'", path=str(path), row=1)
+    if names is None:
+        names = [h for h in header[1:] if not h.endswith("_sd") and not h.endswith("_flags")
+                 and "_" in h]
+    idx = [header.index(n) for n in names]
+    q = np.radians(data[:, idx])
+    if np.isnan(q).any():
+        r, c = np.argwhere(np.isnan(q))[0]
+        raise RecordingFormatError("is NaN; joint angles must be numbers", path=str(path), row=int(r) + 2,
+                                   column=names[c])
+    sd = None
+    if all(f"{n}_sd" in header for n in names) and names:
+        sd = np.radians(data[:, [header.index(f"{n}_sd") for n in names]])
+    used = set(idx) | {0} | ({header.index(f"{n}_sd") for n in names} if sd is not None else set())
+    extra = {h: data[:, i] for i, h in enumerate(header) if i not in used}
+    return AnglesTable(data[:, 0], q, list(names), sd, extra)
+
+
+def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
+    cols = table.column_names()
+    parts = [table.time_s[:, None], np.degrees(table.q_rad)]
+    fmts = ["%.6f"] + ["%.6f"] * table.q_rad.shape[1]
+    if table.sd_rad is not None:
+        parts.append(np.degrees(table.sd_rad))
+        fmts += ["%.6g"] * table.sd_rad.shape[1]
+    for name, v in table.extra.items():
+        v = np.asarray(v)
+        parts.append(v[:, None].astype(float))
+        fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
+    _write(path, cols, np.hstack(parts) if parts else np.empty((0, 0)), fmts)
+
+
+def _write(path, cols, data, fmts):
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".part")
+    with open(tmp, "w", newline="") as fh:
+        fh.write(",".join(cols) + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt=fmts)
+    tmp.replace(p)

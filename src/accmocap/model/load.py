@@ -1,0 +1,74 @@
+"""Load body models from TOML files or built-in presets."""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+from ..errors import InputFileError, ModelError
+from .body import BodyModel
+
+__all__ = ["load_model", "model_from_toml", "PRESETS", "preset_path"]
+
+PRESETS = ("pendulum", "link2dof", "arm")
+
+_TOP_KEYS = {"name", "gravity", "joints", "units", "description"}
+_JOINT_KEYS = {"name", "parent", "segment", "origin", "axes", "limits"}
+_UNIT_KEYS = {"name", "segment", "position", "rotation"}
+
+
+def preset_path(name: str):
+    return resources.files("accmocap") / "presets" / f"{name}.toml"
+
+
+def model_from_toml(text: str, source: str = "<string>") -> BodyModel:
+    """Parse a TOML body model (fields documented in ``docs/formats.md``)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelError(f"{source}: malformed TOML: {exc}. Check quotes, brackets and '=' on that line.") from None
+    _check_keys(data, _TOP_KEYS, source, "top level")
+    for i, j in enumerate(data.get("joints", [])):
+        if not isinstance(j, dict):
+            raise ModelError(f"{source}: joints[{i}] must be a table ([[joints]])")
+        _check_keys(j, _JOINT_KEYS, source, f"joints[{i}]")
+    for i, u in enumerate(data.get("units", [])):
+        if not isinstance(u, dict):
+            raise ModelError(f"{source}: units[{i}] must be a table ([[units]])")
+        _check_keys(u, _UNIT_KEYS, source, f"units[{i}]")
+    return BodyModel.build(
+        name=str(data.get("name", Path(source).stem)),
+        joints=list(data.get("joints", [])),
+        units=list(data.get("units", [])),
+        gravity=data.get("gravity", (0.0, -1.0, 0.0)),
+        source=source,
+    )
+
+
+def load_model(spec: str | Path | BodyModel) -> BodyModel:
+    """A model from a preset name (``pendulum``, ``link2dof``, ``arm``), a TOML path, or a model."""
+    if isinstance(spec, BodyModel):
+        return spec
+    s = str(spec)
+    if s in PRESETS:
+        return model_from_toml(preset_path(s).read_text(), source=f"preset:{s}")
+    p = Path(s)
+    if p.suffix.lower() != ".toml" and not p.exists():
+        raise ModelError(
+            f"unknown model '{s}': not a preset ({', '.join(PRESETS)}) and no such TOML file")
+    if not p.exists():
+        raise InputFileError(f"model file '{s}' does not exist")
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise InputFileError(f"cannot read model file '{s}': {exc.strerror}") from None
+    return model_from_toml(text, source=str(p))
+
+
+def _check_keys(table: dict, allowed: set[str], source: str, where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ModelError(
+            f"{source}, {where}: unknown field(s) {', '.join(repr(k) for k in unknown)}; "
+            f"allowed: {', '.join(sorted(allowed))}")

@@ -1,0 +1,52 @@
+"""Accuracy metrics against true angles, and the text summary printed by the CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..io.tables import AnglesTable
+from ..model.body import BodyModel
+
+__all__ = ["angle_errors", "format_summary", "resample_truth"]
+
+
+def resample_truth(estimate: AnglesTable, truth: AnglesTable) -> np.ndarray:
+    """True angles (N, D) radians at the estimate's times (linear interpolation)."""
+    idx = [truth.dof_names.index(n) for n in estimate.dof_names]
+    return np.column_stack([np.interp(estimate.time_s, truth.time_s, truth.q_rad[:, i]) for i in idx])
+
+
+def angle_errors(estimate: AnglesTable, truth: AnglesTable) -> dict:
+    """Per DOF: RMSE, maximum absolute error and mean error, degrees (NaN estimates skipped and counted)."""
+    true = resample_truth(estimate, truth)
+    err = np.degrees(estimate.q_rad - true)
+    out = {}
+    for k, name in enumerate(estimate.dof_names):
+        e = err[:, k]
+        ok = np.isfinite(e)
+        if not ok.any():
+            out[name] = {"rmse": None, "max": None, "mean": None, "samples": 0, "skipped": int((~ok).sum())}
+            continue
+        out[name] = {"rmse": float(np.sqrt(np.mean(e[ok] ** 2))), "max": float(np.max(np.abs(e[ok]))),
+                     "mean": float(np.mean(e[ok])), "samples": int(ok.sum()), "skipped": int((~ok).sum())}
+    return out
+
+
+def format_summary(summary: dict, model: BodyModel) -> str:
+    lines = [f"method {summary.get('method', '?')}: {summary['frames_in']} frames in, "
+             f"{summary['frames_out']} out"]
+    for u, c in summary.get("units_excluded", {}).items():
+        if any(c.values()):
+            lines.append(f"  unit {u}: left out in " + ", ".join(f"{v} samples ({k})" for k, v in c.items() if v))
+    for j, c in summary.get("joint_flags", {}).items():
+        if any(c.values()):
+            lines.append(f"  joint {j}: flagged " + ", ".join(f"{k} {v}" for k, v in c.items() if v))
+    errs = summary.get("errors_deg")
+    if errs:
+        lines.append(f"  {'DOF':14s} {'RMSE deg':>9s} {'max deg':>9s}")
+        for name, e in errs.items():
+            if e["rmse"] is None:
+                lines.append(f"  {name:14s} {'n/a':>9s} {'n/a':>9s}")
+            else:
+                lines.append(f"  {name:14s} {e['rmse']:9.3f} {e['max']:9.3f}")
+    return "\n".join(lines)

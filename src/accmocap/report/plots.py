@@ -1,0 +1,91 @@
+"""Plots (matplotlib, Agg): angle traces against truth, and 3-D stick figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..io.tables import AnglesTable  # noqa: E402
+from ..kinematics.forward import forward_kinematics  # noqa: E402
+from ..model.body import WORLD, BodyModel  # noqa: E402
+
+__all__ = ["plot_angles", "plot_stick_figures", "segment_points"]
+
+
+def plot_angles(path: Path, estimates: dict[str, AnglesTable], truth: AnglesTable | None = None,
+                title: str = "") -> Path:
+    """One panel per DOF: each estimate (with its +-1.96 sd band when given) and the truth, degrees."""
+    first = next(iter(estimates.values()))
+    names = first.dof_names
+    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.3 * len(names)), sharex=True, squeeze=False)
+    for k, name in enumerate(names):
+        ax = axes[k, 0]
+        if truth is not None and name in truth.dof_names:
+            ax.plot(truth.time_s, np.degrees(truth.q_rad[:, truth.dof_names.index(name)]), "k-", lw=2.2,
+                    alpha=0.5, label="truth")
+        for label, est in estimates.items():
+            y = np.degrees(est.q_rad[:, k])
+            (line,) = ax.plot(est.time_s, y, lw=1.0, label=label)
+            if est.sd_rad is not None:
+                sd = np.degrees(est.sd_rad[:, k])
+                ax.fill_between(est.time_s, y - 1.96 * sd, y + 1.96 * sd, color=line.get_color(), alpha=0.2, lw=0)
+        ax.set_ylabel(f"{name} [deg]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=4)
+    axes[-1, 0].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def segment_points(model: BodyModel, q_rad: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Line segments (start, end), world frame, metres, for a stick figure at each frame of q (N, D).
+
+    Each segment is drawn from its joint to its child joints, or to its farthest unit when it has none.
+    """
+    segs = forward_kinematics(model, np.nan_to_num(q_rad))
+    lines = []
+    for j in model.joints:
+        s = segs[j.segment]
+        ends = [c.origin_m for c in model.children(j)]
+        if not ends:
+            pts = [u.position_m for u in model.units_on(j.segment)]
+            ends = [max(pts, key=np.linalg.norm)] if pts else [np.array([0.0, -0.1, 0.0])]
+        for e in ends:
+            lines.append((s.p_world_m, s.p_world_m + s.R_world_segment @ e))
+    return lines
+
+
+def plot_stick_figures(path: Path, model: BodyModel, time_s: np.ndarray, q_est: np.ndarray,
+                       q_true: np.ndarray | None, instants_s: list[float]) -> Path:
+    """3-D stick figure (x forward, y up, z right) of estimate and truth at a few instants."""
+    fig = plt.figure(figsize=(3.2 * len(instants_s), 3.6))
+    for i, t0 in enumerate(instants_s):
+        n = int(np.argmin(np.abs(time_s - t0)))
+        ax = fig.add_subplot(1, len(instants_s), i + 1, projection="3d")
+        for q, style, lab in ((q_true, "k-", "truth"), (q_est, "C1-", "estimate")):
+            if q is None:
+                continue
+            for k, (a, b) in enumerate(segment_points(model, q[n:n + 1])):
+                # draw with world y up: matplotlib's z axis shows world y
+                ax.plot([a[0, 0], b[0, 0]], [a[0, 2], b[0, 2]], [a[0, 1], b[0, 1]], style, lw=3 if lab == "truth" else 2,
+                        alpha=0.45 if lab == "truth" else 1.0, label=lab if k == 0 else None)
+        r = 0.6
+        ax.set_xlim(-r, r), ax.set_ylim(-r, r), ax.set_zlim(-r, r)
+        ax.set_xlabel("x fwd"), ax.set_ylabel("z right"), ax.set_zlabel("y up")
+        ax.set_title(f"t = {time_s[n]:.2f} s", fontsize=9)
+        ax.view_init(elev=12, azim=-60)
+        if i == 0:
+            ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

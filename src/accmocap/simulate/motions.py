@@ -1,0 +1,227 @@
+"""Joint motions: functions of time giving angles, rates and accelerations (radians).
+
+Every motion can be evaluated at any time, so the simulator can sample each unit at its own
+instants (time offsets between units) and at any rate.  Derivatives are analytic for the
+built-in motions and come from a smooth spline fit for tables, never from raw differences.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from ..errors import MotionError
+from ..model.body import BodyModel
+
+__all__ = ["Motion", "StaticMotion", "SinusoidMotion", "PiecewiseStaticMotion", "TableMotion",
+           "BUILTIN_MOTIONS", "make_motion"]
+
+
+class Motion:
+    """Base class.  ``evaluate(t)`` returns ``(q, qd, qdd)``, each (N, ndof), SI (rad, rad/s, rad/s^2).
+
+    ``root(t)`` returns ``(p_world_m, a_world_mps2)`` of a moving root, each (N, 3), or ``None``.
+    ``default_duration_s`` is the natural length of the motion.
+    """
+
+    ndof: int
+    default_duration_s: float = 10.0
+
+    def evaluate(self, t_s: np.ndarray):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def root(self, t_s: np.ndarray):
+        return None
+
+
+@dataclass
+class StaticMotion(Motion):
+    """Hold one pose (radians) for ever."""
+
+    pose_rad: np.ndarray
+    default_duration_s: float = 10.0
+
+    @property
+    def ndof(self) -> int:
+        return len(self.pose_rad)
+
+    def evaluate(self, t_s):
+        n = len(np.atleast_1d(t_s))
+        q = np.tile(np.asarray(self.pose_rad, float), (n, 1))
+        z = np.zeros_like(q)
+        return q, z, z.copy()
+
+
+@dataclass
+class SinusoidMotion(Motion):
+    """``q_i(t) = mean_i + amp_i sin(2 pi f_i t + phase_i)`` for each DOF (radians, Hz)."""
+
+    mean_rad: np.ndarray
+    amp_rad: np.ndarray
+    freq_hz: np.ndarray
+    phase_rad: np.ndarray
+    default_duration_s: float = 10.0
+
+    @property
+    def ndof(self) -> int:
+        return len(self.mean_rad)
+
+    def evaluate(self, t_s):
+        t = np.atleast_1d(np.asarray(t_s, float))[:, None]
+        w = 2 * np.pi * np.asarray(self.freq_hz, float)
+        ph = w * t + self.phase_rad
+        q = self.mean_rad + self.amp_rad * np.sin(ph)
+        qd = self.amp_rad * w * np.cos(ph)
+        qdd = -self.amp_rad * w ** 2 * np.sin(ph)
+        return q, qd, qdd
+
+
+@dataclass
+class PiecewiseStaticMotion(Motion):
+    """A sequence of static poses (radians), each held for ``hold_s`` seconds (instant jumps).
+
+    Only meant for static experiments: accelerations are zero everywhere, so readings are exact
+    rest readings in every pose.
+    """
+
+    poses_rad: np.ndarray
+    hold_s: float
+
+    @property
+    def ndof(self) -> int:
+        return self.poses_rad.shape[1]
+
+    @property
+    def default_duration_s(self) -> float:
+        return self.hold_s * len(self.poses_rad)
+
+    def pose_index(self, t_s):
+        t = np.atleast_1d(np.asarray(t_s, float))
+        return np.clip((t // self.hold_s).astype(int), 0, len(self.poses_rad) - 1)
+
+    def evaluate(self, t_s):
+        q = self.poses_rad[self.pose_index(t_s)].astype(float)
+        z = np.zeros_like(q)
+        return q, z, z.copy()
+
+
+@dataclass
+class TableMotion(Motion):
+    """A joint-angle table (e.g. an angles CSV, BVH or .mot), fitted by a cubic spline.
+
+    Angles are unwrapped before fitting, so a table that crosses +-180 deg stays smooth.
+    Outside the table's time span the first/last pose is held.
+    """
+
+    time_s: np.ndarray
+    q_rad: np.ndarray
+    _spline: CubicSpline = field(init=False, repr=False)
+
+    def __post_init__(self):
+        t = np.asarray(self.time_s, float)
+        q = np.unwrap(np.asarray(self.q_rad, float), axis=0)
+        if len(t) < 4:
+            raise MotionError(f"a motion table needs at least 4 rows to fit a spline, got {len(t)}")
+        if np.any(np.diff(t) <= 0):
+            raise MotionError("motion table time must increase strictly")
+        self._spline = CubicSpline(t, q, axis=0)
+        self.time_s, self.q_rad = t, q
+
+    @property
+    def ndof(self) -> int:
+        return self.q_rad.shape[1]
+
+    @property
+    def default_duration_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0])
+
+    def evaluate(self, t_s):
+        t = np.atleast_1d(np.asarray(t_s, float)) + self.time_s[0]
+        inside = (t >= self.time_s[0]) & (t <= self.time_s[-1])
+        tc = np.clip(t, self.time_s[0], self.time_s[-1])
+        q = self._spline(tc)
+        qd = self._spline(tc, 1) * inside[:, None]
+        qdd = self._spline(tc, 2) * inside[:, None]
+        return q, qd, qdd
+
+
+def _deg(x):
+    return np.radians(np.asarray(x, float))
+
+
+def _swing(model: BodyModel) -> Motion:
+    """Every DOF swings +-30 deg about 0 (moved inside its limits where needed), at 0.3-0.6 Hz."""
+    lim = model.limits_rad()
+    half = (lim[:, 1] - lim[:, 0]) / 2
+    amp = np.minimum(_deg(30.0), 0.8 * half)
+    mean = np.clip(0.0, lim[:, 0] + amp, lim[:, 1] - amp)   # centred on 0 where the limits allow
+    freq = 0.3 + 0.3 * np.arange(model.ndof) / max(model.ndof - 1, 1)
+    return SinusoidMotion(mean, amp, freq, np.linspace(0, np.pi / 2, model.ndof))
+
+
+def _require(model: BodyModel, name: str, ndof: int | None = None, dofs: list[str] | None = None):
+    if ndof is not None and model.ndof != ndof:
+        raise MotionError(f"motion '{name}' is for a model with {ndof} DOF; model '{model.name}' has "
+                          f"{model.ndof} ({', '.join(model.dof_names)}). Try the matching preset or motion 'swing'.")
+    if dofs is not None and model.dof_names != dofs:
+        raise MotionError(f"motion '{name}' needs DOFs {', '.join(dofs)}; model '{model.name}' has "
+                          f"{', '.join(model.dof_names)}. Use the 'arm' preset or motion 'swing'.")
+
+
+def _pendulum(model):
+    _require(model, "pendulum", ndof=1)
+    # seed Fig. 8: a pendulum swinging about +-45 deg at 0.7 Hz
+    return SinusoidMotion(_deg([0.0]), _deg([45.0]), np.array([0.7]), np.array([0.0]))
+
+
+def _table1(model):
+    _require(model, "table1", ndof=2)
+    # seed Table 1: static poses [0,0], [20,0], [50,0] deg, 10 s each by default
+    return PiecewiseStaticMotion(_deg([[0, 0], [20, 0], [50, 0]]), hold_s=10.0)
+
+
+def _arm_swing(model):
+    _require(model, "arm-swing", dofs=["shoulder_1", "shoulder_2", "elbow_1"])
+    # seed Fig. 12: the arm swung up and down, forearm about 0..180 deg relative to the upper arm.
+    # shoulder flexion 0..80 deg and elbow 5..175 deg at 0.5 Hz, a little abduction at 0.25 Hz.
+    # Written as mean + amp*sin(...): -cos(x) = sin(x - pi/2).
+    return SinusoidMotion(mean_rad=_deg([40.0, 10.0, 90.0]), amp_rad=_deg([40.0, 10.0, 85.0]),
+                          freq_hz=np.array([0.5, 0.25, 0.5]),
+                          phase_rad=np.array([-np.pi / 2, 0.0, -np.pi / 2 - 0.3]), default_duration_s=10.0)
+
+
+BUILTIN_MOTIONS = {
+    "static": "hold the zero pose; 'static:A,B,..' holds a pose given in degrees, one value per DOF",
+    "swing": "every DOF swings +-30 deg (within its limits) at 0.3-0.6 Hz",
+    "pendulum": "seed Fig. 8: 1-DOF pendulum, 45 deg amplitude at 0.7 Hz (pendulum preset)",
+    "table1": "seed Table 1: static poses [0,0], [20,0], [50,0] deg (link2dof preset)",
+    "arm-swing": "seed Fig. 12: shoulder 0-80 deg, elbow 5-175 deg at 0.5 Hz (arm preset)",
+}
+
+
+def make_motion(spec: str, model: BodyModel) -> Motion:
+    """A motion from a built-in name (see :data:`BUILTIN_MOTIONS`) or an angles CSV path."""
+    name, _, arg = str(spec).partition(":")
+    if name == "static":
+        if arg:
+            try:
+                pose = [float(x) for x in arg.split(",")]
+            except ValueError:
+                raise MotionError(f"motion '{spec}': pose must be comma-separated degrees, e.g. static:20,0") from None
+            if len(pose) != model.ndof:
+                raise MotionError(f"motion '{spec}' gives {len(pose)} angles; model '{model.name}' has "
+                                  f"{model.ndof} DOF ({', '.join(model.dof_names)})")
+            return StaticMotion(_deg(pose))
+        return StaticMotion(np.zeros(model.ndof))
+    builders = {"swing": _swing, "pendulum": _pendulum, "table1": _table1, "arm-swing": _arm_swing}
+    if name in builders:
+        return builders[name](model)
+    from pathlib import Path
+    p = Path(spec)
+    if p.suffix.lower() == ".csv" or p.exists():
+        from ..io.tables import read_angles_csv
+        table = read_angles_csv(p, model=model)
+        return TableMotion(table.time_s, table.q_rad)
+    raise MotionError(f"unknown motion '{spec}': use one of {', '.join(BUILTIN_MOTIONS)} or an angles CSV path")

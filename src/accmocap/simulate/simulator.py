@@ -1,0 +1,99 @@
+"""The simulator: what real units would record for a model doing a motion."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..io.tables import AnglesTable, Recording, write_angles_csv, write_recording_csv
+from ..kinematics.forward import sensor_model
+from ..model.body import BodyModel
+from .errors import IDEAL, ErrorModel, UnitErrors
+from .motions import Motion
+
+__all__ = ["Simulation", "simulate", "true_model"]
+
+
+@dataclass
+class Simulation:
+    """recording: what the units read; truth: the true joint angles at the recording's times;
+    errors: the true per-unit errors used; ideal_f_g: (N,K,3) readings without any error."""
+
+    recording: Recording
+    truth: AnglesTable
+    errors: list[UnitErrors]
+    ideal_f_g: np.ndarray
+    seed: int | None
+
+    def write(self, out_dir: str | Path) -> dict[str, Path]:
+        d = Path(out_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        paths = {"recording": d / "recording.csv", "truth": d / "truth.csv", "errors": d / "errors.json"}
+        write_recording_csv(paths["recording"], self.recording)
+        write_angles_csv(paths["truth"], self.truth)
+        paths["errors"].write_text(json.dumps({
+            "format": "accmocap-sim-errors", "version": 1, "seed": self.seed,
+            "units": {n: e.to_dict() for n, e in zip(self.recording.unit_names, self.errors)},
+        }, indent=2))
+        return paths
+
+
+def true_model(model: BodyModel, errors: list[UnitErrors]) -> BodyModel:
+    """The model as the units really sit: positions plus position error, rotations times R_attach."""
+    units = []
+    for u, e in zip(model.units, errors):
+        units.append({"name": u.name, "segment": u.segment, "position": (u.position_m + e.position_error_m).tolist(),
+                      "rotation": (u.R_segment_unit @ e.R_attach).tolist()})
+    return model.replace_units(units)
+
+
+def simulate(model: BodyModel, motion: Motion, duration_s: float | None = None, rate_hz: float = 100.0,
+             errors: ErrorModel | list[UnitErrors] = IDEAL, seed: int | None = 0) -> Simulation:
+    """Simulate the readings of every unit of ``model`` during ``motion``.
+
+    Parameters
+    ----------
+    duration_s : length in seconds (default: the motion's natural length).
+    rate_hz : sampling rate, Hz.
+    errors : an :class:`ErrorModel` (drawn per unit from ``seed``) or explicit per-unit errors.
+    """
+    if motion.ndof != model.ndof:
+        raise ValueError(f"motion has {motion.ndof} DOF, model '{model.name}' has {model.ndof}")
+    rng = np.random.default_rng(seed)
+    unit_errors = errors.draw(len(model.units), rng) if isinstance(errors, ErrorModel) else list(errors)
+    T = motion.default_duration_s if duration_s is None else float(duration_s)
+    n = max(int(round(T * rate_hz)), 1)
+    t = np.arange(n) / rate_hz
+    q, qd, qdd = motion.evaluate(t)
+    truth = AnglesTable(t, q, model.dof_names)
+    ideal = sensor_model(model, q, qd, qdd, *(_root(motion, t))).f_unit_g
+    real = true_model(model, unit_errors)
+    offsets = {e.time_offset_s for e in unit_errors}
+    if offsets == {0.0}:
+        f_true = sensor_model(real, q, qd, qdd, *(_root(motion, t))).f_unit_g
+    else:
+        f_true = np.empty((n, len(model.units), 3))
+        for k, e in enumerate(unit_errors):
+            tk = t + e.time_offset_s
+            f_true[:, k] = sensor_model(real, *motion.evaluate(tk), *(_root(motion, tk))).f_unit_g[:, k]
+    f = np.empty_like(f_true)
+    for k, e in enumerate(unit_errors):
+        fk = f_true[:, k] @ e.K.T + e.bias_g
+        fk = fk + rng.standard_normal(fk.shape) * e.noise_sd_g
+        if e.lsb_g > 0:
+            fk = np.round(fk / e.lsb_g) * e.lsb_g
+        if np.isfinite(e.range_g):
+            fk = np.clip(fk, -e.range_g, e.range_g)
+        f[:, k] = fk
+    return Simulation(Recording(t, f, model.unit_names), truth, unit_errors, ideal, seed)
+
+
+def _root(motion: Motion, t):
+    r = motion.root(t)
+    if r is None:
+        return (None, None)
+    p, a = r
+    return (a, p)

@@ -116,10 +116,12 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
             w = np.outer(c1, a1) + np.outer(c2, a2) + np.outer(sign * c3, a3)
             cands[:, b, 0], _ = _angle_about(a1, w, uP)
             cands[:, b, 1], _ = _angle_about(a2, uS, w)
-        # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2
+        # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2, and both where the two
+        # branches meet (w in the a1-a2 plane, c3 -> 0: d c3 / d c = -c / c3 grows without bound).  For a
+        # root joint with u_P = up, c1 = 0 and c3 = sin2, so for zx all three say cos(alpha) -> 0.
         sin1 = np.sqrt(np.clip(1 - c1 ** 2, 0, None))
         sin2 = np.sqrt(np.clip(1 - c2 ** 2, 0, None))
-        flags |= np.where((sin1 < sing_sin) | (sin2 < sing_sin), FLAG_SINGULAR, 0)
+        flags |= np.where((sin1 < sing_sin) | (sin2 < sing_sin) | (c3 < sing_sin), FLAG_SINGULAR, 0)
     if h is not None:  # put the held DOF back at zero
         full = np.zeros((n, 2, 3))
         idx = [1, 2] if h == 0 else [0, 1]

@@ -130,10 +130,12 @@ def _fast_parse(body: str, ncol: int, allow_nan: bool):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            data = np.loadtxt(_io.StringIO(body), delimiter=",", ndmin=2, dtype=float)
+            data = np.loadtxt(_io.StringIO(body), delimiter=",", ndmin=2, dtype=float, comments=None)
     except (ValueError, UserWarning):
         return None
-    if data.shape[1] != ncol or (not allow_nan and not np.isfinite(data).all()):
+    # loadtxt skips blank lines; then the line numbers of later errors would be wrong: parse slowly
+    if data.shape[1] != ncol or (not allow_nan and not np.isfinite(data).all()) \
+            or len(data) != len(body.rstrip("\n").split("\n")):
         return None
     return data
 
@@ -203,9 +205,13 @@ def write_recording_csv(path: str | Path, rec: Recording) -> None:
 
 
 # ---------------------------------------------------------------------------- angles
-def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names: list[str] | None = None
-                    ) -> AnglesTable:
-    """Read an angles CSV (time, then ``<joint>_<k>`` in degrees; extra columns kept in ``extra``)."""
+def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names: list[str] | None = None,
+                    *, allow_nan: bool = False) -> AnglesTable:
+    """Read an angles CSV (time, then ``<joint>_<k>`` in degrees; extra columns kept in ``extra``).
+
+    ``allow_nan``: accept NaN angles (capture writes NaN for a DOF it cannot observe); by default a
+    NaN angle is an error naming its line and column (a motion or a truth table needs numbers).
+    """
     names = model.dof_names if model is not None else dof_names
     expected = None if names is None else ["time"] + list(names)
     header, data = read_numeric_csv(path, expected, what="angles file", allow_nan=True, allow_extra=True)
@@ -216,7 +222,7 @@ def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names:
                  and "_" in h]
     idx = [header.index(n) for n in names]
     q = np.radians(data[:, idx])
-    if np.isnan(q).any():
+    if not allow_nan and np.isnan(q).any():
         r, c = np.argwhere(np.isnan(q))[0]
         raise RecordingFormatError("is NaN; joint angles must be numbers", path=str(path), row=int(r) + 2,
                                    column=names[c])

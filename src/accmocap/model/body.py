@@ -17,8 +17,6 @@ Frames and units
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
-
 import numpy as np
 
 from ..errors import ModelError
@@ -117,11 +115,12 @@ class BodyModel:
     joints: tuple[Joint, ...]
     units: tuple[Unit, ...]
     source: str = field(default="<memory>")
+    description: str = field(default="")
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def build(cls, name: str, joints: list[dict], units: list[dict],
-              gravity=(0.0, -1.0, 0.0), source: str = "<memory>") -> "BodyModel":
+              gravity=(0.0, -1.0, 0.0), source: str = "<memory>", description: str = "") -> "BodyModel":
         """Validate plain dictionaries (the TOML fields) and build the model.
 
         ``joints``: dicts with ``name, parent, segment, origin, axes`` and optional ``limits``
@@ -239,27 +238,31 @@ class BodyModel:
             built_units.append(Unit(name=uname, segment=str(u["segment"]), position_m=_frozen(u["position"]),
                                     R_segment_unit=_frozen(R), index=i))
         return cls(name=name, gravity_world=_frozen(g), joints=tuple(built_joints), units=tuple(built_units),
-                   source=source)
+                   source=source, description=str(description))
 
     # ------------------------------------------------------------------ queries
     @property
     def ndof(self) -> int:
         return sum(j.ndof for j in self.joints)
 
-    @cached_property
+    # The name lists are new lists on every call, so a caller that changes one cannot change the model.
+    @property
     def dof_names(self) -> list[str]:
+        """``<joint>_<k>`` for every DOF, in the order of the flat angle vector."""
         return [n for j in self.joints for n in j.dof_names]
 
-    @cached_property
+    @property
     def unit_names(self) -> list[str]:
         return [u.name for u in self.units]
 
-    @cached_property
+    @property
     def recording_columns(self) -> list[str]:
+        """The recording CSV header for this model: ``time`` then ``<unit>_x,_y,_z`` per unit."""
         return ["time"] + [c for u in self.units for c in u.columns]
 
-    @cached_property
+    @property
     def segments(self) -> list[str]:
+        """Segment names, parents before children."""
         return [j.segment for j in self.joints]
 
     def joint(self, name: str) -> Joint:
@@ -304,14 +307,16 @@ class BodyModel:
 
     def to_dict(self) -> dict:
         """The model as TOML-ready plain data (degrees for limits)."""
-        return {
-            "name": self.name,
+        d = {"name": self.name}
+        if self.description:
+            d["description"] = self.description
+        return d | {
             "gravity": list(map(float, self.gravity_world)),
             "joints": [
                 {k: v for k, v in {
                     "name": j.name, "parent": j.parent, "segment": j.segment,
                     "origin": list(map(float, j.origin_m)), "axes": j.axes,
-                    "limits": None if j.limits_rad is None else np.degrees(j.limits_rad).tolist(),
+                    "limits": None if j.limits_rad is None else np.round(np.degrees(j.limits_rad), 9).tolist(),
                 }.items() if v is not None}
                 for j in self.joints],
             "units": [
@@ -323,7 +328,28 @@ class BodyModel:
     def replace_units(self, units: list[dict]) -> "BodyModel":
         """A new model with the same joints and other units (dicts as in :meth:`build`)."""
         d = self.to_dict()
-        return BodyModel.build(self.name, d["joints"], units, d["gravity"], self.source)
+        return BodyModel.build(self.name, d["joints"], units, d["gravity"], self.source, self.description)
+
+    def to_toml(self) -> str:
+        """The model as TOML text that :func:`accmocap.model_from_toml` reads back to an equal model."""
+        d = self.to_dict()
+        lines = [f"name = {_toml_value(d['name'])}"]
+        if "description" in d:
+            lines.append(f"description = {_toml_value(d['description'])}")
+        lines.append(f"gravity = {_toml_value(d['gravity'])}")
+        for table in ("joints", "units"):
+            for item in d[table]:
+                lines += ["", f"[[{table}]]"] + [f"{k} = {_toml_value(v)}" for k, v in item.items()]
+        return "\n".join(lines) + "\n"
+
+
+def _toml_value(v) -> str:
+    """A TOML literal for the plain data of :meth:`BodyModel.to_dict` (str, float, nested lists)."""
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v))
 
 
 def _is_vec3(v) -> bool:

@@ -43,6 +43,7 @@ def model_from_toml(text: str, source: str = "<string>") -> BodyModel:
         units=list(data.get("units", [])),
         gravity=data.get("gravity", (0.0, -1.0, 0.0)),
         source=source,
+        description=str(data.get("description", "")),
     )
 
 

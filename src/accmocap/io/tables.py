@@ -120,7 +120,7 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
         if len(bad):
             k = int(bad[0])
             raise RecordingFormatError(
-                f"time {t[k + 1]!r} does not increase (previous row has {t[k]!r}); time must increase "
+                f"time {float(t[k + 1])!r} does not increase (previous row has {float(t[k])!r}); time must increase "
                 "strictly; sort the rows or remove the repeated sample", path=str(p), row=k + 3, column="time")
     return header, data
 

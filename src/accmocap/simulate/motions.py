@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, make_smoothing_spline
 
 from ..errors import MotionError
 from ..model.body import BodyModel
@@ -109,25 +109,44 @@ class PiecewiseStaticMotion(Motion):
 
 @dataclass
 class TableMotion(Motion):
-    """A joint-angle table (e.g. an angles CSV, BVH or .mot), fitted by a cubic spline.
+    """A joint-angle table (e.g. an angles CSV, BVH or .mot), fitted by a smoothing cubic spline.
 
+    Each DOF is fitted by :func:`scipy.interpolate.make_smoothing_spline` (``smoothing="cv"``), its
+    penalty chosen by two-fold cross-validation on interleaved rows (fit the even rows for each
+    penalty on a log grid, score on the odd rows; the full table then gets half the best penalty, as
+    it has twice the rows per second).  So the noise of a real capture does not turn into huge
+    accelerations: an interpolating spline differentiates twice what is in effect raw data (0.1 deg
+    of noise at 200 Hz gives errors of ~10^3 rad/s^2 in ``qdd``; the smoothing spline ~1), while an
+    exact table (noise-free but for the file's 6 decimals of a degree) gets the smallest penalty and
+    is in effect interpolated.  ``smoothing="interpolate"`` is a plain cubic interpolating spline.
     Angles are unwrapped before fitting, so a table that crosses +-180 deg stays smooth.
     Outside the table's time span the first/last pose is held.
     """
 
     time_s: np.ndarray
     q_rad: np.ndarray
-    _spline: CubicSpline = field(init=False, repr=False)
+    smoothing: str = "cv"
+    _splines: list = field(init=False, repr=False)
 
     def __post_init__(self):
         t = np.asarray(self.time_s, float)
         q = np.unwrap(np.asarray(self.q_rad, float), axis=0)
-        if len(t) < 4:
-            raise MotionError(f"a motion table needs at least 4 rows to fit a spline, got {len(t)}")
+        if len(t) < 5:
+            raise MotionError(f"a motion table needs at least 5 rows to fit a spline, got {len(t)}")
         if np.any(np.diff(t) <= 0):
             raise MotionError("motion table time must increase strictly")
-        self._spline = CubicSpline(t, q, axis=0)
+        if self.smoothing == "cv":
+            if len(t) < 10:
+                raise MotionError(f"a motion table needs at least 10 rows for a smoothing spline, got {len(t)}")
+            self._splines = [_smoothing_spline_cv(t, q[:, k]) for k in range(q.shape[1])]
+        elif self.smoothing == "interpolate":
+            self._splines = [CubicSpline(t, q[:, k]) for k in range(q.shape[1])]
+        else:
+            raise MotionError(f"smoothing must be 'cv' or 'interpolate', got {self.smoothing!r}")
         self.time_s, self.q_rad = t, q
+
+    def _spline(self, t, nu=0):
+        return np.column_stack([s(t, nu) for s in self._splines])
 
     @property
     def ndof(self) -> int:
@@ -145,6 +164,16 @@ class TableMotion(Motion):
         qd = self._spline(tc, 1) * inside[:, None]
         qdd = self._spline(tc, 2) * inside[:, None]
         return q, qd, qdd
+
+
+_CV_PENALTIES = 10.0 ** np.arange(-14.0, 2.01, 0.5)
+
+
+def _smoothing_spline_cv(t: np.ndarray, y: np.ndarray):
+    """Smoothing spline of y(t) with the penalty chosen by two-fold cross-validation (even/odd rows)."""
+    ev, od = slice(0, None, 2), slice(1, None, 2)
+    err = [np.mean((make_smoothing_spline(t[ev], y[ev], lam=lam)(t[od]) - y[od]) ** 2) for lam in _CV_PENALTIES]
+    return make_smoothing_spline(t, y, lam=_CV_PENALTIES[int(np.argmin(err))] / 2)
 
 
 def _deg(x):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import MotionError
 from ..io.tables import AnglesTable, Recording, write_angles_csv, write_recording_csv
 from ..kinematics.forward import sensor_model
 from ..model.body import BodyModel
@@ -61,7 +62,7 @@ def simulate(model: BodyModel, motion: Motion, duration_s: float | None = None, 
     errors : an :class:`ErrorModel` (drawn per unit from ``seed``) or explicit per-unit errors.
     """
     if motion.ndof != model.ndof:
-        raise ValueError(f"motion has {motion.ndof} DOF, model '{model.name}' has {model.ndof}")
+        raise MotionError(f"motion has {motion.ndof} DOF, model '{model.name}' has {model.ndof}")
     rng = np.random.default_rng(seed)
     unit_errors = errors.draw(len(model.units), rng) if isinstance(errors, ErrorModel) else list(errors)
     T = motion.default_duration_s if duration_s is None else float(duration_s)

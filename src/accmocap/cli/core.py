@@ -23,8 +23,10 @@ def _model(spec):
 @click.option("--motion", default="swing", show_default=True,
               help="built-in motion (static, static:A,B.., swing, pendulum, table1, arm-swing) or an angles CSV")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="output folder")
-@click.option("--duration", type=float, default=None, help="seconds (default: the motion's own length)")
-@click.option("--rate", type=float, default=100.0, show_default=True, help="sampling rate, Hz")
+@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="seconds (default: the motion's own length)")
+@click.option("--rate", type=click.FloatRange(min=0, min_open=True), default=100.0, show_default=True,
+              help="sampling rate, Hz")
 @click.option("--seed", type=int, default=0, show_default=True, help="random seed for every error source")
 @click.option("--ideal", is_flag=True, help="turn every error source off")
 @click.option("--noise-mg", type=float, default=None, help="white noise per axis, mg (default 5)")
@@ -57,7 +59,9 @@ def simulate(model, motion, out_dir, duration, rate, seed, ideal, **sizes):
 @click.option("--calibration", "calibrations", multiple=True, type=click.Path(),
               help="calibration file(s); repeat to combine (intrinsics from a bench, mounting from the body)")
 @click.option("--truth", type=click.Path(), default=None, help="true angles CSV: also report RMSE per DOF")
-def capture(model, recording, out_dir, method, calibrations, truth):
+@click.option("--range-g", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="the units' range, +-g: readings at the range count as saturated and are left out")
+def capture(model, recording, out_dir, method, calibrations, truth, range_g):
     """Estimate joint angles of MODEL from RECORDING; writes OUT/angles.csv and OUT/summary.json."""
     m = _model(model)
     rec = read_recording_csv(recording, m)
@@ -65,7 +69,7 @@ def capture(model, recording, out_dir, method, calibrations, truth):
     if calibrations:
         from ..calibrate import load_calibrations
         cal = load_calibrations(calibrations, m)
-    pipeline = CapturePipeline(m, method=method, calibration=cal)
+    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g)
     result = run_with_progress(pipeline, rec)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

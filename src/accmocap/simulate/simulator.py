@@ -63,6 +63,10 @@ def simulate(model: BodyModel, motion: Motion, duration_s: float | None = None, 
     """
     if motion.ndof != model.ndof:
         raise MotionError(f"motion has {motion.ndof} DOF, model '{model.name}' has {model.ndof}")
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise MotionError(f"rate_hz must be a positive number of samples per second, got {rate_hz!r}")
+    if duration_s is not None and not (np.isfinite(duration_s) and duration_s > 0):
+        raise MotionError(f"duration_s must be a positive number of seconds, got {duration_s!r}")
     rng = np.random.default_rng(seed)
     unit_errors = errors.draw(len(model.units), rng) if isinstance(errors, ErrorModel) else list(errors)
     T = motion.default_duration_s if duration_s is None else float(duration_s)

@@ -39,8 +39,13 @@ def smooth_motion(rng, ndof):
     return ev
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_newton_euler_matches_finite_differences(seed):
+def fd_errors(seed):
+    """Worst differences between the Newton-Euler sensor model and finite differences of forward
+    kinematics on random model ``seed``: {"f_g": g, "omega_radps": rad/s, "alpha_radps2": rad/s^2}.
+
+    Print them with
+    ``PYTHONPATH=src python -c "import sys; sys.path.insert(0, 'tests'); import test_kinematics as t; t.report()"``
+    """
     rng = np.random.default_rng(seed)
     model = random_model(rng, n_joints=int(rng.integers(2, 6)))
     ev = smooth_motion(rng, model.ndof)
@@ -58,7 +63,6 @@ def test_newton_euler_matches_finite_differences(seed):
     a_fd = (4 * second_diff(h / 2) - second_diff(h)) / 3          # Richardson: O(h^4)
     f_fd = np.einsum("nkji,nkj->nki", R0, a_fd / G0_MPS2 - model.gravity_world)
     err_g = np.abs(sk.f_unit_g - f_fd).max()
-    assert err_g < 1e-6, f"specific force differs from finite differences by {err_g:.2e} g"
 
     # angular velocity and acceleration from the unit rotation's derivatives (unit frame):
     # [w]x = R^T dR/dt and R^T d2R/dt2 = [alpha]x + [w]x^2
@@ -71,10 +75,30 @@ def test_newton_euler_matches_finite_differences(seed):
     dR, ddR = (4 * d2 - d1) / 3, (4 * dd2 - dd1) / 3
     W = np.einsum("nkji,nkjl->nkil", R0, dR)
     w_fd = np.stack([W[..., 2, 1], W[..., 0, 2], W[..., 1, 0]], axis=-1)
-    assert np.abs(sk.omega_unit_radps - w_fd).max() < 1e-6
     A = np.einsum("nkji,nkjl->nkil", R0, ddR) - np.einsum("nkij,nkjl->nkil", W, W)
     al_fd = np.stack([A[..., 2, 1], A[..., 0, 2], A[..., 1, 0]], axis=-1)
-    assert np.abs(sk.alpha_unit_radps2 - al_fd).max() < 1e-5
+    return {"f_g": float(err_g), "omega_radps": float(np.abs(sk.omega_unit_radps - w_fd).max()),
+            "alpha_radps2": float(np.abs(sk.alpha_unit_radps2 - al_fd).max()),
+            "joints": len(model.joints), "dof": model.ndof, "units": len(model.units)}
+
+
+def report(seeds=range(6)):
+    worst = {}
+    for s in seeds:
+        e = fd_errors(s)
+        print(f"model {s}: {e['joints']} joints, {e['dof']} DOF, {e['units']} units: |f_NE - f_FD| = "
+              f"{e['f_g']:.2e} g, omega {e['omega_radps']:.2e} rad/s, alpha {e['alpha_radps2']:.2e} rad/s^2")
+        for k in ("f_g", "omega_radps", "alpha_radps2"):
+            worst[k] = max(worst.get(k, 0.0), e[k])
+    print(f"worst: {worst['f_g']:.2e} g, {worst['omega_radps']:.2e} rad/s, {worst['alpha_radps2']:.2e} rad/s^2")
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_newton_euler_matches_finite_differences(seed):
+    e = fd_errors(seed)
+    assert e["f_g"] < 1e-6, f"specific force differs from finite differences by {e['f_g']:.2e} g"
+    assert e["omega_radps"] < 1e-6
+    assert e["alpha_radps2"] < 1e-5
 
 
 def test_rest_reading_is_plus_one_g_up():
@@ -98,3 +122,34 @@ def test_pendulum_centripetal_and_tangential():
     # at q=0 the unit hangs at (0,-0.5,0): centripetal accel +y * w^2 r, tangential +x * a r
     expect = np.array([3.0 * 0.5, 4.0 * 0.5, 0.0]) / G0_MPS2 + np.array([0, 1, 0])
     np.testing.assert_allclose(f, expect, atol=1e-15)
+
+
+def test_moving_root_matches_finite_differences():
+    """A translating root (root_p, root_a) adds its acceleration to every unit: checked by finite
+    differences of world positions that include the root's translation."""
+    rng = np.random.default_rng(11)
+    model = random_model(rng, n_joints=3)
+    ev = smooth_motion(rng, model.ndof)
+    t = np.linspace(0.0, 1.0, 11)
+    h = 1e-3
+
+    def root_p(t):
+        t = np.atleast_1d(t)[:, None]
+        return np.hstack([0.3 * np.sin(2 * t), 0.1 * t ** 2, -0.2 * np.cos(3 * t)])
+
+    def root_a(t):
+        t = np.atleast_1d(t)[:, None]
+        return np.hstack([-1.2 * np.sin(2 * t), 0.2 + 0 * t, 1.8 * np.cos(3 * t)])
+
+    q, qd, qdd = ev(t)
+    sk = sensor_model(model, q, qd, qdd, root_a_world_mps2=root_a(t), root_p_world_m=root_p(t))
+    R0, p0 = unit_world_poses(model, q, root_p(t))
+    pm = unit_world_poses(model, ev(t - h)[0], root_p(t - h))[1]
+    pp = unit_world_poses(model, ev(t + h)[0], root_p(t + h))[1]
+    a_fd = (pp - 2 * p0 + pm) / h ** 2
+    f_fd = np.einsum("nkji,nkj->nki", R0, a_fd / G0_MPS2 - model.gravity_world)
+    assert np.abs(sk.f_unit_g - f_fd).max() < 1e-4          # O(h^2) second difference
+    # and the root's acceleration enters as a_root / g0, the same for every unit in world terms
+    sk0 = sensor_model(model, q, qd, qdd)
+    d_world = np.einsum("nkij,nkj->nki", sk.R_world_unit, sk.f_unit_g - sk0.f_unit_g)
+    np.testing.assert_allclose(d_world, np.broadcast_to(root_a(t)[:, None, :] / G0_MPS2, d_world.shape), atol=1e-14)

@@ -42,3 +42,15 @@ def test_demo_metrics_match_its_files(demo_dir):
     # the seed's Fig. 12 point: the forearm, swung 0-180 deg, is far off when motion is ignored
     g = report["rmse_deg"]["gravity"]
     assert g["elbow_1"]["rmse"] > 5 * g["shoulder_2"]["rmse"]
+
+
+def test_angle_errors_are_wrapped():
+    """An estimate of 179 deg against a truth of -179 deg (unwrapped: 181) is 2 deg off, not 358."""
+    from accmocap import AnglesTable
+    from accmocap.report.metrics import angle_errors
+    t = np.arange(4.0)
+    truth = AnglesTable(t, np.radians([[170.0], [181.0], [190.0], [200.0]]), ["hinge_1"])
+    est = AnglesTable(t, np.radians([[171.0], [179.0], [-171.0], [-160.0]]), ["hinge_1"])
+    e = angle_errors(est, truth)["hinge_1"]
+    np.testing.assert_allclose(e["max"], 2.0, atol=1e-9)
+    np.testing.assert_allclose(e["rmse"], np.sqrt((1 + 4 + 1 + 0) / 4), atol=1e-9)

@@ -141,6 +141,19 @@ def test_bad_model_fields(edit, match):
         model_from_toml(bad(edit), source="bad.toml")
 
 
+@pytest.mark.parametrize("text, match", [
+    ('joints = 3', r"'joints' must be an array of tables"),
+    ('gravity = "down"\n[[joints]]\nname="j"\nparent="world"\nsegment="s"\norigin=[0,0,0]\naxes="z"',
+     r"'gravity' must be 3 numbers, got 'down'"),
+    ('[[joints]]\nname="j"\nparent="world"\nsegment="s"\norigin=[0,0,0]\naxes="z"\n'
+     '[[units]]\nname="u"\nsegment="s"\nposition=[0,0,0]\nrotation="none"', r"'u'.*'rotation' must be a proper"),
+    ('name = "e"', r"the model has no \[\[joints\]\]"),
+])
+def test_wrong_types_are_model_errors(text, match):
+    with pytest.raises(ModelError, match=match):
+        model_from_toml(text)
+
+
 def test_cycle_is_reported():
     text = GOOD.replace('parent = "world"', 'parent = "forearm"')
     with pytest.raises(ModelError, match=r"joints 'shoulder', 'elbow' form a cycle"):

@@ -128,7 +128,10 @@ class BodyModel:
         Joints may be listed in any order; they are stored parents first.
         """
         where = f"model '{name}' ({source})"
-        g = np.asarray(gravity, dtype=float)
+        try:
+            g = np.asarray(gravity, dtype=float)
+        except (TypeError, ValueError):
+            g = np.full(1, np.nan)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ModelError(f"{where}: 'gravity' must be 3 numbers, got {gravity!r}")
         if abs(np.linalg.norm(g) - 1.0) > 1e-6:
@@ -230,7 +233,10 @@ class BodyModel:
                     f"(segments: {', '.join(sorted(by_segment))})")
             if not _is_vec3(u["position"]):
                 raise ModelError(f"{uw} ('{uname}'): 'position' must be 3 numbers in metres, got {u['position']!r}")
-            R = np.asarray(u.get("rotation", np.eye(3)), dtype=float)
+            try:
+                R = np.asarray(u.get("rotation", np.eye(3)), dtype=float)
+            except (TypeError, ValueError):
+                R = np.full(1, np.nan)
             if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
                 raise ModelError(
                     f"{uw} ('{uname}'): 'rotation' must be a proper rotation matrix R_segment_unit "

@@ -29,6 +29,9 @@ def model_from_toml(text: str, source: str = "<string>") -> BodyModel:
     except tomllib.TOMLDecodeError as exc:
         raise ModelError(f"{source}: malformed TOML: {exc}. Check quotes, brackets and '=' on that line.") from None
     _check_keys(data, _TOP_KEYS, source, "top level")
+    for key, header in (("joints", "[[joints]]"), ("units", "[[units]]")):
+        if not isinstance(data.get(key, []), list):
+            raise ModelError(f"{source}: '{key}' must be an array of tables, written {header} before each entry")
     for i, j in enumerate(data.get("joints", [])):
         if not isinstance(j, dict):
             raise ModelError(f"{source}: joints[{i}] must be a table ([[joints]])")

@@ -11,15 +11,17 @@ __all__ = ["angle_errors", "format_summary", "resample_truth"]
 
 
 def resample_truth(estimate: AnglesTable, truth: AnglesTable) -> np.ndarray:
-    """True angles (N, D) radians at the estimate's times (linear interpolation)."""
+    """True angles (N, D) radians at the estimate's times (linear interpolation of the unwrapped truth)."""
     idx = [truth.dof_names.index(n) for n in estimate.dof_names]
-    return np.column_stack([np.interp(estimate.time_s, truth.time_s, truth.q_rad[:, i]) for i in idx])
+    q = np.unwrap(truth.q_rad[:, idx], axis=0)
+    return np.column_stack([np.interp(estimate.time_s, truth.time_s, q[:, k]) for k in range(len(idx))])
 
 
 def angle_errors(estimate: AnglesTable, truth: AnglesTable) -> dict:
     """Per DOF: RMSE, maximum absolute error and mean error, degrees (NaN estimates skipped and counted)."""
     true = resample_truth(estimate, truth)
-    err = np.degrees(estimate.q_rad - true)
+    # wrapped into (-180, 180] deg: an angle and the same angle + 360 deg are the same pose
+    err = np.degrees((estimate.q_rad - true + np.pi) % (2 * np.pi) - np.pi)
     out = {}
     for k, name in enumerate(estimate.dof_names):
         e = err[:, k]

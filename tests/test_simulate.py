@@ -179,6 +179,20 @@ def test_seeded_reproducibility():
     np.testing.assert_array_equal(a.errors[2].bias_g, b.errors[2].bias_g)
 
 
+def test_switching_one_source_leaves_the_others_unchanged():
+    a = static_sim(only(bias_mg=20.0, noise_mg=5.0), n=50, seed=9)
+    b = static_sim(replace(REALISTIC, attach_deg=3.0, position_error_mm=5.0, time_offset_ms=0.0, range_g=0,
+                           adc_bits=0, scale_pct=0.0, misalign_deg=0.0), n=50, seed=9)
+    for ea, eb in zip(a.errors, b.errors):
+        np.testing.assert_array_equal(ea.bias_g, eb.bias_g)
+    np.testing.assert_array_equal(a.errors[0].scale, np.ones(3))
+    # the noise sequence too: b differs from a only by its mounting rotation
+    d_a = a.recording.f_g - a.ideal_f_g - np.array([e.bias_g for e in a.errors])
+    d_b = b.recording.f_g - np.einsum("nki,kij->nkj", b.ideal_f_g, np.array([e.R_attach for e in b.errors])) \
+        - np.array([e.bias_g for e in b.errors])
+    np.testing.assert_allclose(d_a, d_b, atol=1e-15)
+
+
 def test_write_records_the_true_errors(tmp_path):
     sim = static_sim(REALISTIC, n=20, seed=5)
     paths = sim.write(tmp_path)

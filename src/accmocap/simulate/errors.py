@@ -92,9 +92,11 @@ class ErrorModel:
         return replace(base, **{k: v for k, v in sizes.items() if v is not None})
 
     def draw(self, n_units: int, rng: np.random.Generator) -> list[UnitErrors]:
+        # Every source is drawn whether it is on or not (size 0 gives zeros), so switching one source
+        # on or off leaves the values of the others, for the same seed, unchanged.
         out = []
         for _ in range(n_units):
-            u = lambda size, n: rng.uniform(-size, size, n) if size > 0 else np.zeros(n)  # noqa: E731
+            u = lambda size, n: float(size) * rng.uniform(-1.0, 1.0, n) + 0.0  # noqa: E731
             rng_g = float(self.range_g) if self.range_g and self.range_g > 0 else float("inf")
             lsb = (2 * rng_g / 2 ** self.adc_bits) if (self.adc_bits and np.isfinite(rng_g)) else 0.0
             out.append(UnitErrors(

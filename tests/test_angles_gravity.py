@@ -272,3 +272,24 @@ def test_arm_chain_static_poses():
     rec = at_rest(tilted, qs)
     est = capture(arm, rec, method="gravity").angles.q_rad
     np.testing.assert_allclose(np.degrees(est[0]), [25.0, 0.0, 55.0], atol=1e-7)
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 100])
+def test_chunked_run_equals_batch(chunk):
+    """The gravity method's state (previous angles: branch continuity, held samples) carries across
+    chunks: a run split anywhere equals the unsplit run, on a motion that needs continuity."""
+    from accmocap import CapturePipeline
+    rng = np.random.default_rng(7)
+    m = one_joint_model("zx", rng)
+    t = np.linspace(0, 4, 201)
+    q = np.column_stack([np.radians(75) * (1 - np.cos(np.pi * t / 2)), np.radians(25) * np.sin(4.4 * t)])
+    rec = at_rest(m, q)
+    rec.f_g[50:60, :] = np.nan                                        # no data: previous angles held
+    pipe = CapturePipeline(m, method="gravity")
+    whole = pipe.run(rec).angles
+    parts = pipe.run(rec, chunk_size=chunk).angles
+    np.testing.assert_array_equal(parts.q_rad, whole.q_rad)
+    np.testing.assert_array_equal(parts.extra["j_flags"], whole.extra["j_flags"])
+    from accmocap.angles import FLAG_NO_DATA
+    assert (whole.extra["j_flags"][50:60] & FLAG_NO_DATA).all()
+    np.testing.assert_array_equal(whole.q_rad[50:60], np.broadcast_to(whole.q_rad[49], (10, 2)))

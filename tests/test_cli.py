@@ -76,6 +76,7 @@ def test_simulate_from_an_angles_csv(tmp_path, capsys):
     (["simulate", "arm", "--motion", "wobble", "--out", "{tmp}/o"], "unknown motion 'wobble'"),
     (["simulate", "{tmp}/bad.toml", "--out", "{tmp}/o"], "malformed TOML"),
     (["simulate", "{tmp}/nogravity.toml", "--out", "{tmp}/o"], "'gravity' must be a unit vector"),
+    (["simulate", "arm", "--out", "{tmp}/o", "--range-g", "0"], "needs a measurement range.*--adc-bits 0"),
     (["capture", "arm", "{tmp}/missing.csv", "--out", "{tmp}/o"], "recording '.*missing.csv' does not exist"),
     (["capture", "arm", "{tmp}/pend.csv", "--out", "{tmp}/o"], "recording has 7 columns, expected 13 .*missing ua_near_x.*unexpected A_x"),
     (["capture", "pendulum", "{tmp}/nan.csv", "--out", "{tmp}/o"], "row 3, column 'B_y': is 'nan'"),

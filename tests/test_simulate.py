@@ -235,6 +235,17 @@ def test_bad_motions(spec, match):
         make_motion(spec, ARM)
 
 
+@pytest.mark.parametrize("sizes, match", [
+    (dict(adc_bits=12), r"ADC quantisation \(12 bits\) needs a measurement range"),
+    (dict(noise_mg=-1.0), r"noise_mg must be a finite number >= 0"),
+    (dict(range_g=float("nan")), r"range_g must be"),
+])
+def test_bad_error_sizes(sizes, match):
+    from accmocap.simulate import SimulationError
+    with pytest.raises(SimulationError, match=match):
+        ErrorModel.from_options(True, **sizes)
+
+
 def test_motion_with_wrong_dof_count_is_a_motion_error():
     with pytest.raises(MotionError, match=r"motion has 1 DOF, model 'arm' has 3"):
         simulate(ARM, StaticMotion(np.zeros(1)), duration_s=1.0)

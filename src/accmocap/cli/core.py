@@ -36,7 +36,7 @@ def _model(spec):
 @click.option("--attach-deg", type=float, default=None, help="mounting rotation R_attach up to +-this per axis, deg (default 0)")
 @click.option("--position-error-mm", type=float, default=None, help="error of the assumed unit positions, mm (default 0)")
 @click.option("--range-g", type=float, default=None, help="measurement range, +-g; 0 = none (default 5)")
-@click.option("--adc-bits", type=int, default=None, help="ADC bits over the range; 0 = none (default 12)")
+@click.option("--adc-bits", type=int, default=None, help="ADC bits over the range (needs a range); 0 = none (default 12)")
 @click.option("--time-offset-ms", type=float, default=None, help="time offset between units up to +-this, ms (default 0)")
 def simulate(model, motion, out_dir, duration, rate, seed, ideal, **sizes):
     """Simulate what the units of MODEL record during a motion; writes recording.csv, truth.csv, errors.json."""

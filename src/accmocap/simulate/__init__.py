@@ -1,10 +1,10 @@
 """Simulator: motions, sensor error models, and simulated recordings with truth."""
 
-from .errors import IDEAL, REALISTIC, ErrorModel, UnitErrors, psi_from_angles
+from .errors import IDEAL, REALISTIC, ErrorModel, SimulationError, UnitErrors, psi_from_angles
 from .motions import (BUILTIN_MOTIONS, Motion, PiecewiseStaticMotion, SinusoidMotion, StaticMotion,
                       TableMotion, make_motion)
 from .simulator import Simulation, simulate, true_model
 
-__all__ = ["IDEAL", "REALISTIC", "ErrorModel", "UnitErrors", "psi_from_angles", "BUILTIN_MOTIONS", "Motion",
+__all__ = ["IDEAL", "REALISTIC", "ErrorModel", "SimulationError", "UnitErrors", "psi_from_angles", "BUILTIN_MOTIONS", "Motion",
            "PiecewiseStaticMotion", "SinusoidMotion", "StaticMotion", "TableMotion", "make_motion",
            "Simulation", "simulate", "true_model"]

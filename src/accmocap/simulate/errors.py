@@ -18,9 +18,14 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from ..errors import AccmocapError
 from ..kinematics.rotations import axis_rotation, rotation_from_rpy_deg
 
-__all__ = ["UnitErrors", "ErrorModel", "psi_from_angles", "IDEAL", "REALISTIC"]
+__all__ = ["UnitErrors", "ErrorModel", "SimulationError", "psi_from_angles", "IDEAL", "REALISTIC"]
+
+
+class SimulationError(AccmocapError, ValueError):
+    """Sizes of the simulated error sources are invalid (names the option and the fix)."""
 
 
 def psi_from_angles(angles_rad) -> np.ndarray:
@@ -84,6 +89,17 @@ class ErrorModel:
     range_g: float = 5.0
     adc_bits: int = 12
     time_offset_ms: float = 0.0
+
+    def __post_init__(self):
+        for name in ("noise_mg", "bias_mg", "scale_pct", "misalign_deg", "attach_deg", "position_error_mm",
+                     "range_g", "adc_bits", "time_offset_ms"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise SimulationError(f"error size {name} must be a finite number >= 0 (0 switches it off), got {v!r}")
+        if self.adc_bits and not self.range_g:
+            raise SimulationError(
+                f"ADC quantisation ({self.adc_bits} bits) needs a measurement range: give range_g (--range-g) "
+                "or switch quantisation off with adc_bits = 0 (--adc-bits 0)")
 
     @classmethod
     def from_options(cls, ideal: bool = False, **sizes) -> "ErrorModel":

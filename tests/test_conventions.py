@@ -75,3 +75,16 @@ def test_arm_signs_as_documented(pose, direction):
     _, p = unit_world_poses(arm, np.radians([pose]))
     ua = p[0, arm.unit_names.index("ua_far")]
     np.testing.assert_allclose(ua / np.linalg.norm(ua), direction, atol=1e-12)
+
+
+def test_documented_singular_poses_are_flagged():
+    from accmocap import Recording, capture
+    from accmocap.angles import FLAG_SINGULAR
+    arm = load_model("arm")
+    poses = np.radians([[90.0, 0, 45], [0, -90, 45], [0, 89, 120], [30, 20, 60]])
+    z = np.zeros_like(poses)
+    rec = Recording(np.arange(4.0), sensor_model(arm, poses, z, z).f_unit_g, arm.unit_names)
+    a = capture(arm, rec, method="gravity").angles.extra
+    sh, el = (a["shoulder_flags"] & FLAG_SINGULAR) > 0, (a["elbow_flags"] & FLAG_SINGULAR) > 0
+    np.testing.assert_array_equal(sh, [True, False, False, False])      # shoulder_1 -> 90
+    np.testing.assert_array_equal(el, [False, True, True, False])       # upper arm horizontal sideways

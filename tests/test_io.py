@@ -119,3 +119,14 @@ def test_recording_arrays_must_agree():
     rec = Recording(np.arange(3.0), np.zeros((3, 2, 3)), ["B", "A"])
     with pytest.raises(RecordingFormatError, match=r"units B, A do not match model 'pendulum' units A, B"):
         rec.check_against(PEND)
+
+
+def test_crlf_and_byte_order_mark_are_read(tmp_path):
+    text = "\ufeff" + HEADER + "\r\n" + good_rows(3).replace("\n", "\r\n") + "\r\n"
+    p = tmp_path / "win.csv"
+    p.write_bytes(text.encode("utf-8"))
+    rec = read_recording_csv(p, PEND)
+    assert len(rec) == 3 and rec.f_g[2, 1, 1] == pytest.approx(0.98)
+    p.write_bytes((HEADER + "\r\n0,1,2,3,4,5,6\r\n0.1,1,x,3,4,5,6\r\n").encode())
+    with pytest.raises(RecordingFormatError, match=r"row 3, column 'A_y': 'x' is not a number"):
+        read_recording_csv(p, PEND)

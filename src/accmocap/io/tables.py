@@ -99,7 +99,7 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
     if not p.exists():
         raise InputFileError(f"{what} '{p}' does not exist")
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8-sig")   # a spreadsheet's byte-order mark is not part of "time"
     except (OSError, UnicodeDecodeError) as exc:
         raise InputFileError(f"cannot read {what} '{p}': {exc}") from None
     first_line, _, body = text.partition("\n")

@@ -1,0 +1,192 @@
+"""The calibration file (versioned JSON, ``docs/formats.md``) and the object the pipeline uses.
+
+:func:`load_calibrations` reads one or more files (e.g. intrinsics from a bench session, mounting
+from a body session) and merges them, later files overriding the fields they define, into one
+:class:`CalibrationSet` with the interface :class:`accmocap.capture.CapturePipeline` expects.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CalibrationError, InputFileError
+from ..model.body import BodyModel
+from .result import CalibrationResult
+from .unit import UnitCalibration, check_matrix
+
+__all__ = ["FORMAT", "VERSION", "CalibrationSet", "write_calibration", "read_calibration", "load_calibrations",
+           "calibration_to_dict"]
+
+FORMAT = "accmocap-calibration"
+VERSION = 1
+_UNIT_KEYS = {"K", "bias_g", "R_attach", "noise_cov_g2", "range_g", "method", "date_utc", "residuals",
+              "std_errors", "warnings"}
+
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def calibration_to_dict(units: dict[str, UnitCalibration], *, method: str, model: str | None = None,
+                        source: dict | None = None, report: dict | None = None) -> dict:
+    """The file's content as plain JSON data."""
+    out = {"format": FORMAT, "version": VERSION, "method": method, "model": model, "source": source or {},
+           "units": {}}
+    for name, c in units.items():
+        out["units"][name] = _jsonable({
+            "K": c.K, "bias_g": c.bias_g, "R_attach": c.R_attach, "noise_cov_g2": c.noise_cov_g2,
+            "range_g": c.range_g, "method": c.method, "date_utc": c.date_utc, "residuals": c.residuals,
+            "std_errors": c.std_errors, "warnings": list(c.warnings)})
+    if report:
+        out["report"] = _jsonable(report)
+    return out
+
+
+def write_calibration(path: str | Path, result: CalibrationResult | dict[str, UnitCalibration], *,
+                      model: str | None = None, source: dict | None = None) -> Path:
+    """Write a calibration file (atomically)."""
+    if isinstance(result, CalibrationResult):
+        data = calibration_to_dict(result.units, method=result.method, model=model, source=source,
+                                   report=result.report)
+    else:
+        data = calibration_to_dict(result, method="combined", model=model, source=source)
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".part")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=False))
+    tmp.replace(p)
+    return p
+
+
+def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
+    """Read and validate one calibration file; errors name the file and the field."""
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(f"calibration file '{p}' does not exist")
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"cannot read calibration file '{p}': {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise CalibrationError(f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CalibrationError(f"{p}: field 'format' must be '{FORMAT}', got {data.get('format') if isinstance(data, dict) else type(data).__name__!r}; "
+                               "is this an accmocap calibration file (written by `accmocap calibrate`)?")
+    if data.get("version") != VERSION:
+        raise CalibrationError(f"{p}: field 'version' is {data.get('version')!r}; this accmocap reads version "
+                               f"{VERSION}. Re-run `accmocap calibrate` or upgrade accmocap")
+    units = data.get("units")
+    if not isinstance(units, dict) or not units:
+        raise CalibrationError(f"{p}: field 'units' must be an object with one entry per unit name")
+    out = {}
+    for name, u in units.items():
+        where = f"{p}, units.{name}"
+        if not isinstance(u, dict):
+            raise CalibrationError(f"{where}: must be an object with fields K, bias_g, R_attach, ...")
+        unknown = sorted(set(u) - _UNIT_KEYS)
+        if unknown:
+            raise CalibrationError(f"{where}: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_UNIT_KEYS))}")
+
+        def mat(key, shape, **kw):
+            v = u.get(key)
+            return None if v is None else check_matrix(v, shape, where, key, **kw)
+
+        rng = u.get("range_g")
+        if rng is not None and (not isinstance(rng, (int, float)) or rng <= 0):
+            raise CalibrationError(f"{where}: field 'range_g' must be a positive number of g or null, got {rng!r}")
+        cov = mat("noise_cov_g2", (3, 3))
+        if cov is not None and (not np.allclose(cov, cov.T, atol=1e-12) or np.linalg.eigvalsh(cov).min() < -1e-15):
+            raise CalibrationError(f"{where}: field 'noise_cov_g2' must be a symmetric positive semi-definite 3x3 "
+                                   "matrix in g^2")
+        out[name] = UnitCalibration(
+            name=name, K=mat("K", (3, 3), invertible=True), bias_g=mat("bias_g", (3,)),
+            R_attach=mat("R_attach", (3, 3), rotation=True), noise_cov_g2=cov,
+            range_g=None if rng is None else float(rng), method=str(u.get("method", "")),
+            date_utc=str(u.get("date_utc", "")), residuals=dict(u.get("residuals") or {}),
+            std_errors=dict(u.get("std_errors") or {}), warnings=tuple(u.get("warnings") or ()))
+    return out
+
+
+class CalibrationSet:
+    """The calibration the capture pipeline applies (one object, merged from several files).
+
+    ``apply_intrinsics(f_g (N,K,3), unit_names) -> f_g``: ``ideal = K^-1 (reading - b)`` per unit;
+    ``apply_mounting(model) -> model``: unit rotations become ``R_segment_unit @ R_attach``;
+    ``range_g(unit_names) -> dict | None``; ``noise_cov_g2(unit_names) -> dict | None``.
+    Units without an entry are left as they are.
+    """
+
+    def __init__(self, units: dict[str, UnitCalibration], sources: list[str] | None = None):
+        self.units = dict(units)
+        self.sources = list(sources or [])
+
+    def __repr__(self):
+        return f"CalibrationSet(units={sorted(self.units)}, sources={self.sources})"
+
+    def apply_intrinsics(self, f_g: np.ndarray, unit_names) -> np.ndarray:
+        f = np.array(f_g, dtype=float, copy=True)
+        for k, name in enumerate(unit_names):
+            c = self.units.get(name)
+            if c is not None and c.has_intrinsics:
+                f[:, k] = c.apply(f[:, k])
+        return f
+
+    def apply_mounting(self, model: BodyModel) -> BodyModel:
+        if not any(c.R_attach is not None for c in self.units.values()):
+            return model
+        units = []
+        for u in model.units:
+            c = self.units.get(u.name)
+            R = u.R_segment_unit if c is None or c.R_attach is None else u.R_segment_unit @ c.R_attach
+            units.append({"name": u.name, "segment": u.segment, "position": u.position_m.tolist(),
+                          "rotation": _orthonormal(R).tolist()})
+        return model.replace_units(units)
+
+    def range_g(self, unit_names) -> dict | None:
+        d = {n: self.units[n].range_g for n in unit_names if n in self.units and self.units[n].range_g is not None}
+        return d or None
+
+    def noise_cov_g2(self, unit_names) -> dict | None:
+        d = {n: np.asarray(self.units[n].noise_cov_g2, float) for n in unit_names
+             if n in self.units and self.units[n].noise_cov_g2 is not None}
+        return d or None
+
+
+def _orthonormal(R):
+    u, _, vt = np.linalg.svd(R)
+    return u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+
+
+def load_calibrations(paths, model: BodyModel | None = None) -> CalibrationSet:
+    """Read calibration files (a path or several; later files override the fields they define) and
+    check their units against ``model``.  Raises CalibrationError naming the file and field."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    paths = list(paths)
+    if not paths:
+        raise CalibrationError("no calibration file given")
+    merged: dict[str, UnitCalibration] = {}
+    for p in paths:
+        units = read_calibration(p)
+        if model is not None:
+            for name in units:
+                if name not in model.unit_names:
+                    raise CalibrationError(f"{p}: units.{name}: unit '{name}' is not in model '{model.name}' "
+                                           f"(units: {', '.join(model.unit_names)}); calibrate with the same model "
+                                           "or rename the entry")
+        for name, c in units.items():
+            merged[name] = merged[name].merged(c) if name in merged else c
+    return CalibrationSet(merged, [str(p) for p in paths])

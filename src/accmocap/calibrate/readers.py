@@ -1,0 +1,102 @@
+"""Reading other people's calibration recordings: any CSV, columns chosen by name, any units.
+
+Real sessions come as m/s^2 or raw ADC counts, with their own column names (e.g. imucal's
+``acc_x, acc_y, acc_z``) and often no time column (a stated rate instead).  Everything is
+converted to g at this boundary: ``m/s2`` divides by g0 = 9.80665 m/s^2; ``counts`` divides by the
+stated counts per g (a first guess: the calibration then fits the true scale).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputFileError, RecordingFormatError
+from ..io.tables import Recording
+from ..kinematics.forward import G0_MPS2
+
+__all__ = ["read_sensor_csv", "UNITS"]
+
+UNITS = ("g", "m/s2", "counts")
+
+
+def read_sensor_csv(path: str | Path, *, columns: list[str] | None = None, time_column: str | None = None,
+                    rate_hz: float | None = None, units: str = "g", counts_per_g: float | None = None,
+                    unit_names: list[str] | None = None) -> Recording:
+    """A :class:`Recording` (readings in g) from a CSV file with a header row.
+
+    Parameters
+    ----------
+    columns : 3 x K column names (x, y, z of each unit in turn).  Default: every ``<name>_x, <name>_y,
+        <name>_z`` triple in the header.
+    time_column : column with time in seconds (default ``time`` if present); else ``rate_hz`` is required.
+    units : ``g``, ``m/s2`` or ``counts`` (then ``counts_per_g`` is required).
+    unit_names : names of the K units (default: the column prefixes, e.g. ``acc`` for ``acc_x``).
+    """
+    import pyarrow.csv as pacsv
+
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(f"recording '{p}' does not exist")
+    if units not in UNITS:
+        raise RecordingFormatError(f"unknown units '{units}'; use one of {', '.join(UNITS)}", path=str(p))
+    if units == "counts" and not counts_per_g:
+        raise RecordingFormatError("readings in counts need their scale: give --counts-per-g (counts for 1 g, "
+                                   "e.g. 2048 for a 16-bit +-16 g sensor)", path=str(p))
+    try:
+        table = pacsv.read_csv(p)
+    except Exception as exc:  # pyarrow raises its own ArrowInvalid with the line
+        raise RecordingFormatError(f"cannot parse as CSV: {exc}", path=str(p)) from None
+    header = table.column_names
+    if columns is None:
+        columns = []
+        for h in header:
+            if h.endswith("_x") and f"{h[:-2]}_y" in header and f"{h[:-2]}_z" in header:
+                columns += [h, f"{h[:-2]}_y", f"{h[:-2]}_z"]
+        if not columns:
+            raise RecordingFormatError("no '<name>_x, <name>_y, <name>_z' columns found; name the reading columns "
+                                       f"with --columns (header: {', '.join(header)})", path=str(p), row=1)
+    if len(columns) % 3:
+        raise RecordingFormatError(f"--columns gives {len(columns)} names; give x, y, z for each unit "
+                                   "(a multiple of 3)", path=str(p))
+    for c in columns:
+        if c not in header:
+            raise RecordingFormatError(f"no such column; the header has {', '.join(header)}", path=str(p),
+                                       row=1, column=c)
+
+    def numeric(c):
+        try:
+            a = np.asarray(table.column(c).to_numpy(zero_copy_only=False), dtype=float)
+        except (TypeError, ValueError):
+            raise RecordingFormatError("is not numeric", path=str(p), column=c) from None
+        bad = np.flatnonzero(~np.isfinite(a))
+        if len(bad):
+            raise RecordingFormatError("is empty or not a finite number; fill or remove the sample", path=str(p),
+                                       row=int(bad[0]) + 2, column=c)
+        return a
+
+    f = np.column_stack([numeric(c) for c in columns]).reshape(table.num_rows, -1, 3)
+    if time_column is None and "time" in header:
+        time_column = "time"
+    if time_column is not None:
+        if time_column not in header:
+            raise RecordingFormatError(f"no such time column; the header has {', '.join(header)}", path=str(p),
+                                       row=1, column=time_column)
+        t = numeric(time_column)
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if len(bad):
+            raise RecordingFormatError(f"time {t[bad[0] + 1]!r} does not increase; time must increase strictly",
+                                       path=str(p), row=int(bad[0]) + 3, column=time_column)
+    elif rate_hz:
+        t = np.arange(table.num_rows) / float(rate_hz)
+    else:
+        raise RecordingFormatError("has no 'time' column: give --time-column NAME (seconds) or --rate HZ",
+                                   path=str(p))
+    if units == "m/s2":
+        f = f / G0_MPS2
+    elif units == "counts":
+        f = f / float(counts_per_g)
+    if unit_names is None:
+        unit_names = [columns[3 * k].rsplit("_", 1)[0] for k in range(f.shape[1])]
+    return Recording(t, f, list(unit_names))

@@ -67,15 +67,30 @@ def _to_kb(x, params):
     return _pack_inv(np.linalg.inv(A), b, params)
 
 
-def _fit(r, w, params):
-    """Least squares on ``|A (r_p - b)| - 1`` (polynomial in the parameters: well behaved)."""
+def _resid_fn(r, w, params):
     def resid(x):
         A, b = _unpack_inv(x, params)
         return (np.linalg.norm((r - b) @ A.T, axis=1) - 1.0) * w
+    return resid
 
-    s = float(np.median(np.linalg.norm(r, axis=1)))
-    x0 = _pack_inv(np.eye(3) / s, np.zeros(3), params)
-    return least_squares(resid, x0, method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
+
+def _fit(r, w, params, x0=None):
+    """Least squares on ``|A (r_p - b)| - 1`` (polynomial in the parameters: well behaved)."""
+    if x0 is None:
+        s = float(np.median(np.linalg.norm(r, axis=1)))
+        x0 = _pack_inv(np.eye(3) / s, np.zeros(3), params)
+    return least_squares(_resid_fn(r, w, params), x0, method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                         max_nfev=2000)
+
+
+def _jacobian(fun, x, eps=1e-7):
+    f0 = fun(x)
+    J = np.empty((len(f0), len(x)))
+    for j in range(len(x)):
+        dx = np.zeros(len(x))
+        dx[j] = eps
+        J[:, j] = (fun(x + dx) - f0) / eps
+    return J
 
 
 def _kb_cov(x, cov_x, params):
@@ -158,7 +173,7 @@ def calibrate_multi_position(recording: Recording, *, params: str = "auto", wind
         sd = np.array([s.sd_g[0] for s in st])
         sigma = float(np.sqrt(np.mean(sd ** 2)))            # per-axis reading noise, g
         w = np.sqrt(n) / max(sigma, 1e-6)                    # 1 / sd of |mean reading|
-        chosen = params
+        chosen, sol = params, None
         if params in ("auto", "full"):
             if n_dir < MIN_ORIENTATIONS["full"]:
                 msg = (f"unit {name}: {n_dir} distinct orientations are too few for the full model (bias, scales "
@@ -169,20 +184,25 @@ def calibrate_multi_position(recording: Recording, *, params: str = "auto", wind
                 note(msg + "; fitted bias and scales only (non-orthogonality not estimated)")
                 chosen = "bias-scale"
             else:
-                sol = _fit(r, w, "full")
-                weak, s_full = _null_params(sol.jac, "full")
+                # observability is judged at the (robust) bias-and-scale solution, which also starts the full fit
+                bs = _fit(r, w, "bias-scale")
+                A0, b0 = _unpack_inv(bs.x, "bias-scale")
+                x_full0 = _pack_inv(A0, b0, "full")
+                weak, s_full = _null_params(_jacobian(_resid_fn(r, w, "full"), x_full0), "full")
                 if weak:
                     msg = (f"unit {name}: the {n_dir} orientations are too alike to determine "
                            f"{', '.join(weak)} (relative singular values down to {s_full[-1] / s_full[0]:.1e}); "
                            "add orientations between the axis-up/axis-down poses")
                     if params == "full":
                         note(msg)
+                        sol = _fit(r, w, "full", x_full0)
+                        chosen = "full"
                     else:
                         note(msg + "; fitted bias and scales only")
-                        chosen = "bias-scale"
+                        chosen, sol = "bias-scale", bs
                 else:
-                    chosen = "full"
-        if chosen != "full" or params == "full":
+                    chosen, sol = "full", _fit(r, w, "full", x_full0)
+        if sol is None:
             sol = _fit(r, w, chosen)
         if chosen == "bias-scale":
             weak, s_full = _null_params(sol.jac, "bias-scale")

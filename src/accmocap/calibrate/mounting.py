@@ -77,7 +77,9 @@ def functional_stretches(model: BodyModel, q: np.ndarray, moving: np.ndarray, *,
             continue
         rng = np.degrees(q[a:b].max(axis=0) - q[a:b].min(axis=0))
         big = np.flatnonzero(rng >= min_range_deg)
-        if len(big) == 1 and np.all(np.delete(rng, big[0]) <= still_deg):
+        # a real motion, not a jump between two poses: the angle changes at most samples
+        changing = np.mean(np.abs(np.diff(q[a:b, big[0]])) > 1e-9) if len(big) == 1 else 0.0
+        if len(big) == 1 and changing >= 0.5 and np.all(np.delete(rng, big[0]) <= still_deg):
             out.append((int(a), int(b), int(big[0])))
     return out
 
@@ -128,7 +130,7 @@ def calibrate_mounting(model: BodyModel, recording: Recording, reference: Angles
         moving = np.ones(len(rec), bool)
         for s in stretches:
             moving[s.start:s.stop] = False
-        func = functional_stretches(model, q, moving)
+        func = functional_stretches(model, q, moving, min_samples=max(20, int(round(min_s * rec.rate_hz))))
     date = utc_now()
     prior_w = 1.0 / np.radians(prior_sd_deg) ** 2
     units, warns, rep = {}, [], {}
@@ -180,9 +182,9 @@ def calibrate_mounting(model: BodyModel, recording: Recording, reference: Angles
         unobs = []
         for i in np.flatnonzero(np.degrees(np.sqrt(lam)) > unobservable_sd_deg):
             d_seg = unit.R_segment_unit @ R_attach @ vec[:, i]
-            d_seg = d_seg * np.sign(d_seg[np.argmax(np.abs(d_seg))])
+            d_seg = np.round(d_seg * np.sign(d_seg[np.argmax(np.abs(d_seg))]), 4) + 0.0
             unobs.append({"axis_segment": d_seg.round(4).tolist(), "sd_deg": float(np.degrees(np.sqrt(lam[i])))})
-            msg = (f"unit {unit.name}: the rotation about segment '{unit.segment}' axis {np.round(d_seg, 3).tolist()} "
+            msg = (f"unit {unit.name}: the rotation about segment '{unit.segment}' axis {(np.round(d_seg, 3) + 0.0).tolist()} "
                    f"is unobservable from these poses (sd {np.degrees(np.sqrt(lam[i])):.1f} deg; kept at the nominal "
                    "mounting): the poses tilt the segment alike. Add a pose that tilts it >= 30 deg differently, or a "
                    "motion about one known joint axis (functional calibration)")

@@ -121,6 +121,12 @@ def calibrate_mounting(model: BodyModel, recording: Recording, reference: Angles
         raise CalibrationError("found no static stretch with known joint angles in the mounting recording; hold "
                                "each pose still for at least 1 s")
     u_all = ideal_static_readings(model, q_p)           # (P, K, 3) nominal-frame ideal readings
+    norms = np.linalg.norm(np.array([s.mean_g for s in stretches]), axis=2)       # (P, K)
+    off = np.abs(norms - 1.0).max(axis=0)
+    for k in np.flatnonzero(off > 0.02):
+        warn(f"unit {model.unit_names[k]} reads |f| up to {1 + off[k]:.3f} g (or down to {1 - off[k]:.3f}) at rest "
+             f"{'after the given intrinsics' if calibration is not None else 'without intrinsics'}: bias/scale "
+             "errors bias the mounting estimate; calibrate the intrinsics first (--calibration)", ObservabilityWarning)
     P = len(stretches)
     # functional stretches: one DOF moving alone
     func = []

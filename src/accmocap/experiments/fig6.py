@@ -29,7 +29,8 @@ FIXTURE_POSES_DEG = [[0, b] for b in (0, 90, 180, -90)] + [[a, b] for a in (-60,
 def run_fig6(out_dir: str | Path, *, misalign_deg: float = 3.0, bias_mg: float = 0.0, scale_pct: float = 0.0,
              noise_mg: float = 5.0, params: str = "psi", seed: int = 0, rate_hz: float = 100.0,
              hold_s: float = 10.0, alpha_deg: float = 30.0) -> dict:
-    """Run the experiment; write ``fig6.png`` and ``fig6.json`` in ``out_dir``; return the summary."""
+    """Run the experiment; write ``fig6.png``, ``fig6.json`` and the two simulated sessions
+    (``bench/`` and ``test/``: recording.csv, truth.csv, errors.json) in ``out_dir``; return the summary."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -46,6 +47,8 @@ def run_fig6(out_dir: str | Path, *, misalign_deg: float = 3.0, bias_mg: float =
     cal = CalibrationSet(cal_result.units)
     pose = np.radians([alpha_deg, 0.0])
     test = simulate(model, StaticMotion(pose), duration_s=hold_s, rate_hz=rate_hz, errors=units, seed=seed + 2)
+    bench.write(out / "bench")          # to try `accmocap calibrate link2dof bench/recording.csv --reference ...`
+    test.write(out / "test")
     before = capture(model, test.recording).angles
     after = capture(model, test.recording, calibration=cal).angles
     err = {}

@@ -118,3 +118,18 @@ def test_capture_cli_reports_calibration_errors(tmp_path, capsys):
     assert main(["capture", "link2dof", str(tmp_path / "s" / "recording.csv"), "--calibration", str(p),
                  "--out", str(tmp_path / "o")]) == 2
     assert "field 'version' is 0" in capsys.readouterr().err
+
+
+def test_pipeline_with_calibration_batch_equals_chunked():
+    """The calibration is applied per sample: a chunked (streaming) run equals the batch run."""
+    from accmocap import CapturePipeline, simulate
+    from accmocap.simulate import make_motion
+    m = load_model("link2dof")
+    sim = simulate(m, make_motion("swing", m), duration_s=3, rate_hz=50, seed=2)
+    cal = CalibrationSet({"A": UnitCalibration("A", K=np.diag([1.02, 0.98, 1.0]), bias_g=np.array([0.02, 0, 0]),
+                                               R_attach=rotation_from_rpy_deg([1, 2, 3]))})
+    p = CapturePipeline(m, calibration=cal)
+    whole = p.run(sim.recording).angles
+    parts = p.run(sim.recording, chunk_size=37).angles
+    np.testing.assert_array_equal(whole.q_rad, parts.q_rad)
+    assert np.abs(whole.q_rad - CapturePipeline(m).run(sim.recording).angles.q_rad).max() > 1e-3

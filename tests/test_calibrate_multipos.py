@@ -117,3 +117,21 @@ def test_sensor_csv_errors(shared_data, tmp_path):
     p.write_text("time,u_x,u_y,u_z\n0,0,0,1\n0.1,0,x,1\n")
     with pytest.raises(RecordingFormatError, match="u_y"):
         read_sensor_csv(p)
+
+
+def test_cli_multi_position_on_real_data_and_usage_errors(shared_data, tmp_path, capsys):
+    from accmocap.calibrate import read_calibration
+    from accmocap.cli import main
+    d = shared_data / "imucal_ferraris"
+    out = tmp_path / "ann.json"
+    assert main(["calibrate", str(d / "annotated_session.csv"), "--multi-position", "--columns", "acc_x,acc_y,acc_z",
+                 "--rate", "204.8", "--units", "counts", "--counts-per-g", "2048", "--compare-imucal",
+                 str(d / "annotated_session_reference_cal.json"), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "|g| over static poses: before 1.008" in text and "reference (imucal Ferraris" in text
+    cal = read_calibration(out)["acc"]
+    assert cal.method == "multi-position (bias-scale)" and cal.residuals["orientations"] == 6
+    assert main(["calibrate", str(d / "annotated_session.csv"), "--out", str(out)]) == 2
+    assert "choose one of" in capsys.readouterr().err
+    assert main(["calibrate", "arm", str(d / "annotated_session.csv"), "--mounting", "--out", str(out)]) == 2
+    assert "--mounting needs --reference" in capsys.readouterr().err

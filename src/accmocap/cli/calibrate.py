@@ -7,12 +7,12 @@ import json
 import click
 import numpy as np
 
-from .. import load_model, read_angles_csv, read_recording_csv
+from .. import G0_MPS2, load_model, read_angles_csv, read_recording_csv
 from ..calibrate import (calibrate_mounting, calibrate_multi_position, calibrate_reference_poses, check_recording,
                          from_imucal, g_norm_spread, find_static_stretches, load_calibrations, read_sensor_csv,
                          write_calibration)
 from ..errors import CalibrationError
-from ..kinematics.forward import G0_MPS2
+
 from . import cli
 
 
@@ -61,6 +61,8 @@ def calibrate(args, out_path, reference, multi_position, mounting, params, calib
     if len(modes) != 1:
         raise click.UsageError("choose one of: --reference ANGLES.csv (reference poses), --multi-position, "
                                "or --mounting --reference ANGLES.csv")
+    if mounting and reference is None:
+        raise click.UsageError("--mounting needs --reference ANGLES.csv (the known joint angles of the body poses)")
     st_opts = dict(window_s=static_window_s, min_s=min_static_s, tol_g=static_tol_g)
     if multi_position:
         if len(args) not in (1, 2):

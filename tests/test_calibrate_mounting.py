@@ -38,8 +38,11 @@ def test_one_pose_names_the_unobservable_rotation_and_functional_motion_recovers
     el = np.where((t > 5) & (t < 15), 45 * (1 - np.cos(2 * np.pi * (t - 5) / 10)), 0.0)
     q = np.radians(np.column_stack([np.zeros_like(t), np.zeros_like(t), el]))
     sim = simulate(m, TableMotion(t, q), rate_hz=50, errors=MOUNT, seed=5)
-    with pytest.warns(ObservabilityWarning, match=r"segment 'forearm' axis \[0.0, 1.0, 0.0\] is unobservable"):
+    with pytest.warns(ObservabilityWarning, match="is unobservable") as rec:
         static = calibrate_mounting(m, sim.recording, sim.truth, functional=False)
+    msgs = [str(w.message) for w in rec]
+    assert sum("segment 'forearm' axis [0.0, 1.0, 0.0] is unobservable" in x for x in msgs) == 2
+    assert sum("segment 'upper_arm' axis [0.0, 1.0, 0.0] is unobservable" in x for x in msgs) == 2
     with pytest.warns(ObservabilityWarning, match="segment 'upper_arm'"):
         func = calibrate_mounting(m, sim.recording, sim.truth, functional=True)
     assert [f["dof"] for f in func.report["functional_stretches"]] == ["elbow_1"]

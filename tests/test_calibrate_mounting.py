@@ -1,6 +1,5 @@
 """Mounting calibration (R_attach) from static body poses and from a functional motion."""
 
-from dataclasses import replace
 
 import numpy as np
 import pytest

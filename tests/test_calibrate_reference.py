@@ -1,6 +1,5 @@
 """Reference-pose calibration (seed IV) against the simulator's true K and b."""
 
-import warnings
 
 import numpy as np
 import pytest

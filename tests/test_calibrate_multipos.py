@@ -1,9 +1,7 @@
 """Reference-free (multi-position) calibration: simulation with truth, and the real imucal sessions."""
 
-
 import numpy as np
 import pytest
-
 
 from accmocap.calibrate import (axis_angle_errors_deg, calibrate_multi_position, canonical_lower,
                                 find_static_stretches, from_imucal, g_norm_spread, procrustes_rotation,

@@ -53,3 +53,30 @@ def test_static_angles_after_both_calibrations_within_0p05_deg(tmp_path, capsys)
     assert main(["capture", "link2dof", f"{d}/test/recording.csv", "--calibration", f"{d}/intrinsics.json",
                  "--out", f"{d}/intr"]) == 0
     assert _pose_mean_errors(f"{d}/intr/angles.csv", model, hold).max() > 0.5
+
+
+def test_multi_position_then_mounting_also_reaches_0p05_deg():
+    """The reference-free frame (x along sensing axis x) differs from the nominal frame by a rotation of
+    a few degrees; the mounting calibration absorbs it."""
+    from accmocap.calibrate import CalibrationSet, calibrate_mounting, calibrate_multi_position
+    from accmocap.capture import capture
+    model = load_model("link2dof")
+    units = DONE_WHEN.draw(2, np.random.default_rng(21))
+    _, bench = bench_session(units=units)
+    intr = calibrate_multi_position(bench.recording, params="full")
+    body_units = [replace(u, attach_rpy_deg=np.random.default_rng(22 + i).uniform(-3, 3, 3)) for i, u in
+                  enumerate(units)]
+    body = simulate(model, PiecewiseStaticMotion(np.radians([[0, 0], [60, 0]]), 10.0), rate_hz=50,
+                    errors=body_units, seed=23)
+    mount = calibrate_mounting(model, body.recording, body.truth, CalibrationSet(intr.units))
+    both = CalibrationSet({n: intr.units[n].merged(mount.units[n]) for n in model.unit_names})
+    test = simulate(model, PiecewiseStaticMotion(np.radians(TEST_POSES_DEG), 10.0), rate_hz=50, errors=body_units,
+                    seed=24)
+    idx = (test.recording.time_s // 10.0).astype(int)
+
+    def worst(cal):
+        q = np.degrees(capture(model, test.recording, calibration=cal).angles.q_rad)
+        return max(np.abs(q[idx == i][25:-25].mean(axis=0) - p).max() for i, p in enumerate(TEST_POSES_DEG))
+
+    assert worst(CalibrationSet(intr.units)) > 0.3        # intrinsics alone: the frame rotation remains
+    assert worst(both) < 0.05

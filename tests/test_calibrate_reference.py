@@ -24,6 +24,10 @@ def test_twelve_poses_recover_axes_within_0p05_deg_and_bias_within_1mg(seed):
         assert np.abs(np.linalg.norm(c.K, axis=1) - true.scale).max() < 5e-4
         sd_b = np.array(c.std_errors["bias_mg"]) / 1e3
         assert np.all(np.abs(c.bias_g - true.bias_g) < 4 * sd_b + 1e-5)
+        # the measured noise covariance matches the simulated 5 mg (plus 12-bit quantisation, lsb^2 / 12)
+        sd = np.sqrt(np.diag(c.noise_cov_g2))
+        expected = np.sqrt(true.noise_sd_g ** 2 + true.lsb_g ** 2 / 12)
+        assert np.all(np.abs(sd / expected - 1) < 0.1)
         # residuals are at the noise level of a 10 s mean (5 mg / sqrt(500) = 0.22 mg)
         assert c.residuals["rms_mg"] < 0.6
 

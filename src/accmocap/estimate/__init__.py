@@ -1,0 +1,11 @@
+"""Model-based estimation: all units at once through the Newton-Euler sensor model.
+
+* :class:`ModelBasedMethod` (capture method ``model``): a cubature Kalman filter over joint angles,
+  rates and accelerations (and optionally the root's acceleration).
+* :class:`SpecificForceModel`: a lean per-model form of the sensor model for many points at once.
+"""
+
+from .fastmodel import SpecificForceModel
+from .model_method import EstimatorError, ModelBasedMethod
+
+__all__ = ["ModelBasedMethod", "EstimatorError", "SpecificForceModel"]

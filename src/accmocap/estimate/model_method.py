@@ -1,0 +1,314 @@
+"""The model-based estimator: a cubature (unscented) Kalman filter over the whole chain.
+
+Every unit is used at once through the Newton-Euler sensor model (seed eq. 38-46), so it needs
+none of the seed's assumptions for gravity/motion separation (section V): units need not lie on a
+line through the joint, one unit per segment is enough, and the root may accelerate.
+
+State (``n = 3 D [+ 3]``), blocked: ``x = [q (D), qd (D), qdd (D), a_root_world (3, optional)]``
+in rad, rad/s, rad/s^2 and m/s^2.
+
+Process model (linear, so the prediction is exact):
+
+* each DOF: constant acceleration driven by white jerk of power spectral density ``jerk_psd``
+  (rad^2/s^5): ``F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]]``,
+  ``Q = psd [[dt^5/20, dt^4/8, dt^3/6], [dt^4/8, dt^3/3, dt^2/2], [dt^3/6, dt^2/2, dt]]``;
+* root acceleration (``moving_root=True``): a random walk with PSD ``root_accel_psd`` ((m/s^2)^2/s).
+
+Measurement model: the specific force of every valid unit, ``h(x) = f_unit_g(q, qd, qdd, a_root)``
+(:class:`accmocap.estimate.fastmodel.SpecificForceModel`), with noise covariance
+``noise_cov_g2`` per unit (g^2; default ``(5 mg)^2 I``).  Units with ``valid=False`` are left
+out of that frame's update; a frame without any valid unit is a prediction only.
+
+The update is the cubature rule (the unscented transform with alpha = 1, beta = 0, kappa = 0):
+``2n`` points ``x +- sqrt(n) L e_i`` (``L L^T = P``), weights ``1/(2n)``, all evaluated in ONE
+vectorised call of the sensor model per frame.  All weights are positive, so the covariance
+stays positive definite.
+
+Observability: DOFs gravity cannot observe (:func:`accmocap.angles.unobservable_dofs`, e.g. a
+rotation about the vertical at the root) stay in the state; their rates are seen through the
+centripetal and tangential accelerations they cause, but their angle is not: its variance grows
+(capped at ``unobservable_sd_cap_deg`` to stay finite) and the angle is reported as NaN with that
+standard deviation and ``FLAG_SINGULAR``.
+
+Output per frame: the filtered angles (not smoothed: the method is causal and streams), ``sd_rad``
+from the filter covariance, and joint flags (``FLAG_UNIT_EXCLUDED`` where a unit on the joint's
+segment was invalid, ``FLAG_NO_DATA`` for a prediction-only frame, ``FLAG_SINGULAR`` where a
+DOF's sd exceeds ``singular_sd_deg``, ``FLAG_OUT_OF_LIMITS`` outside the joint limits).
+
+The state is a plain dict of numpy arrays (``x``, ``P``, ``t``); a run split into chunks with the
+state carried over equals the unsplit run (to rounding: the same operations in the same order).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from ..angles.gravity import GravityMethod, MethodOutput
+from ..angles.observability import unobservable_dofs
+from ..angles.solve import (FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
+from ..errors import AccmocapError, ObservabilityWarning, warn
+from ..model.body import BodyModel
+from .fastmodel import SpecificForceModel
+
+__all__ = ["ModelBasedMethod", "EstimatorError"]
+
+
+class EstimatorError(AccmocapError, ValueError):
+    """An option of the model-based estimator is invalid."""
+
+
+class ModelBasedMethod:
+    """Joint angles, rates and accelerations of the whole chain from all units at once.
+
+    Parameters
+    ----------
+    model : the body model (units as mounted, after calibration).
+    noise_cov_g2 : ``{unit name: (3, 3)}`` measurement noise covariance in g^2 (unit frame);
+        units not named get the default ``(5 mg)^2 I``.  ``None``: the default for all.
+    jerk_psd : white-jerk power spectral density per DOF, rad^2/s^5 (float or (D,)).
+    moving_root : estimate the root's linear acceleration (world frame) as a random walk.
+    root_accel_psd : its PSD, (m/s^2)^2/s.
+    init_sd_deg, init_rate_sd_degps, init_accel_sd_degps2 : prior sd of the first frame's angles
+        (around the gravity method's solution), rates and accelerations (around zero).
+    init_root_sd_mps2 : prior sd of the root acceleration (around zero).
+    singular_sd_deg : a DOF whose sd exceeds this is flagged ``FLAG_SINGULAR``.
+    unobservable_sd_cap_deg : cap on the sd of angles gravity cannot observe.
+    """
+
+    name = "model"
+
+    def __init__(self, model: BodyModel, *, noise_cov_g2: dict | None = None, jerk_psd=2.0e3,
+                 moving_root: bool = False, root_accel_psd: float = 50.0, init_sd_deg: float = 20.0,
+                 init_rate_sd_degps: float = 60.0, init_accel_sd_degps2: float = 600.0,
+                 init_root_sd_mps2: float = 1.0, singular_sd_deg: float = 5.0,
+                 unobservable_sd_cap_deg: float = 180.0, warn_unobservable: bool = True):
+        if not model.units:
+            raise EstimatorError(f"model '{model.name}' has no units; the model-based estimator needs at least one")
+        self.model = model
+        d = model.ndof
+        self.ndof = d
+        self.moving_root = bool(moving_root)
+        self.n = 3 * d + (3 if self.moving_root else 0)
+        jerk = np.broadcast_to(np.asarray(jerk_psd, float), (d,)).copy()
+        if np.any(~np.isfinite(jerk)) or np.any(jerk <= 0):
+            raise EstimatorError(f"jerk_psd must be positive (rad^2/s^5), got {jerk_psd!r}")
+        self.jerk_psd = jerk
+        if not root_accel_psd > 0:
+            raise EstimatorError(f"root_accel_psd must be positive ((m/s^2)^2/s), got {root_accel_psd!r}")
+        self.root_accel_psd = float(root_accel_psd)
+        self.R_unit = self._noise(noise_cov_g2)
+        self.h = SpecificForceModel(model)
+        self.unobservable = unobservable_dofs(model)
+        if warn_unobservable and self.unobservable:
+            warn("accelerometers cannot observe the angle of " + "; ".join(
+                f"{k} ({v})" for k, v in self.unobservable.items()) + ": the model-based estimator reports it "
+                "as NaN with a growing sd (its rate is still estimated)", ObservabilityWarning)
+        self._unobs = np.array([model.dof_names.index(k) for k in self.unobservable], dtype=int)
+        self._cap_var = np.radians(unobservable_sd_cap_deg) ** 2
+        self._sing_sd = np.radians(singular_sd_deg)
+        self._limits = model.limits_rad()
+        self._init_sd = np.array([np.radians(init_sd_deg), np.radians(init_rate_sd_degps),
+                                  np.radians(init_accel_sd_degps2), init_root_sd_mps2], float)
+        self._joint_dofs = [np.arange(j.dof_offset, j.dof_offset + j.ndof) for j in model.joints]
+        seg_units = {s: [u.index for u in model.units_on(s)] for s in model.segments}
+        self._joint_units = [seg_units[j.segment] for j in model.joints]
+        self._FQ_cache: dict = {}
+        self._rows_cache: dict = {}
+
+    # ------------------------------------------------------------------ set-up
+    def _noise(self, noise_cov_g2) -> np.ndarray:
+        names = self.model.unit_names
+        R = np.tile(np.eye(3) * 0.005 ** 2, (len(names), 1, 1))
+        if noise_cov_g2 is None:
+            return R
+        if not isinstance(noise_cov_g2, dict):
+            raise EstimatorError("noise_cov_g2 must be a dict {unit name: (3, 3) covariance in g^2} or None, "
+                                 f"got {type(noise_cov_g2).__name__}")
+        for name, cov in noise_cov_g2.items():
+            if name not in names:
+                raise EstimatorError(f"noise_cov_g2 names unit '{name}', which model '{self.model.name}' does not "
+                                     f"have (units: {', '.join(names)})")
+            c = np.asarray(cov, float)
+            if c.shape != (3, 3) or not np.all(np.isfinite(c)) or not np.allclose(c, c.T, atol=1e-15):
+                raise EstimatorError(f"noise_cov_g2['{name}'] must be a symmetric (3, 3) matrix in g^2, "
+                                     f"got shape {c.shape}")
+            if np.linalg.eigvalsh(c).min() <= 0:
+                raise EstimatorError(f"noise_cov_g2['{name}'] must be positive definite (g^2); e.g. "
+                                     "(0.005**2) * numpy.eye(3) for 5 mg white noise")
+            R[names.index(name)] = c
+        return R
+
+    def _FQ(self, dt: float):
+        key = round(dt, 12)
+        hit = self._FQ_cache.get(key)
+        if hit is not None:
+            return hit
+        d, n = self.ndof, self.n
+        F = np.eye(n)
+        I = np.eye(d)
+        F[:d, d:2 * d] = dt * I
+        F[:d, 2 * d:3 * d] = 0.5 * dt * dt * I
+        F[d:2 * d, 2 * d:3 * d] = dt * I
+        Q = np.zeros((n, n))
+        blk = np.array([[dt ** 5 / 20, dt ** 4 / 8, dt ** 3 / 6], [dt ** 4 / 8, dt ** 3 / 3, dt ** 2 / 2],
+                        [dt ** 3 / 6, dt ** 2 / 2, dt]])
+        for a in range(3):
+            for b in range(3):
+                Q[a * d:(a + 1) * d, b * d:(b + 1) * d] = np.diag(self.jerk_psd * blk[a, b])
+        if self.moving_root:
+            Q[3 * d:, 3 * d:] = np.eye(3) * self.root_accel_psd * dt
+        if len(self._FQ_cache) > 64:
+            self._FQ_cache.clear()
+        self._FQ_cache[key] = (F, Q)
+        return F, Q
+
+    def _rows(self, valid_row: np.ndarray):
+        """Measurement selector and noise for one frame's valid units (cached by pattern)."""
+        key = valid_row.tobytes()
+        hit = self._rows_cache.get(key)
+        if hit is None:
+            idx = np.nonzero(valid_row)[0]
+            R = np.zeros((3 * len(idx), 3 * len(idx)))
+            for i, k in enumerate(idx):
+                R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = self.R_unit[k]
+            hit = (idx, R)
+            self._rows_cache[key] = hit
+        return hit
+
+    def _initial(self, f0: np.ndarray, valid0: np.ndarray):
+        """Prior mean and covariance at the first frame, from the gravity method's solution."""
+        d = self.ndof
+        x = np.zeros(self.n)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                g = GravityMethod(self.model, warn_unobservable=False)
+                out, _ = g.step(g.init_state(), np.zeros(1), f0[None], valid0[None])
+            q0 = np.nan_to_num(out.q_rad[0])
+            sd_q = self._init_sd[0]
+        except (ValueError, AccmocapError):
+            # a segment without units: the gravity method cannot start; begin at zero, uncertain
+            q0 = np.zeros(d)
+            sd_q = max(self._init_sd[0], np.radians(90.0))
+        x[:d] = q0
+        var = np.concatenate([np.full(d, sd_q ** 2), np.full(d, self._init_sd[1] ** 2),
+                              np.full(d, self._init_sd[2] ** 2)])
+        if self.moving_root:
+            var = np.concatenate([var, np.full(3, self._init_sd[3] ** 2)])
+        P = np.diag(var)
+        if len(self._unobs):
+            P[self._unobs, self._unobs] = self._cap_var
+        return x, P
+
+    def _iterated_update(self, x0, P0, f, vrow, iterations: int = 8):
+        """First-frame update, iterated (posterior linearisation): the prior is broad and the
+        model nonlinear, so the cubature points are re-centred on the current estimate each time,
+        with the prior covariance, and the prior mean kept as the anchor."""
+        d, n = self.ndof, self.n
+        idx, R = self._rows(vrow)
+        z = f[idx].reshape(-1)
+        root = self.moving_root
+        L = np.linalg.cholesky(P0) * np.sqrt(n)
+        P0_inv = np.linalg.inv(P0)
+        x = x0.copy()
+        for _ in range(iterations):
+            X = np.concatenate([x + L.T, x - L.T])
+            Z = self.h(X[:, :d], X[:, d:2 * d], X[:, 2 * d:3 * d], X[:, 3 * d:] if root else None)
+            Z = Z[:, idx].reshape(2 * n, -1)
+            z_mean = Z.mean(axis=0)
+            H = ((Z - z_mean).T @ (X - x) / (2 * n)) @ P0_inv        # statistical linearisation
+            S = H @ P0 @ H.T + R
+            K = np.linalg.solve(S, H @ P0).T
+            x_new = x0 + K @ (z - z_mean - H @ (x0 - x))
+            done = np.max(np.abs(x_new - x)) < 1e-10
+            x = x_new
+            if done:
+                break
+        P = P0 - K @ S @ K.T
+        # one frame cannot tell the sign of a rate (centripetal terms are quadratic in it): the
+        # rates keep their prior, uncorrelated with the rest, and the next frames decide them
+        r = slice(d, 2 * d)
+        x[r] = x0[r]
+        P[r, :] = 0.0
+        P[:, r] = 0.0
+        P[r, r] = P0[r, r]
+        return x, 0.5 * (P + P.T)
+
+    # ------------------------------------------------------------------ the method interface
+    def init_state(self) -> dict:
+        return {"x": None, "P": None, "t": None}
+
+    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+        n_frames = len(time_s)
+        d, n = self.ndof, self.n
+        q_out = np.empty((n_frames, d))
+        sd_out = np.empty((n_frames, d))
+        flags = np.zeros((n_frames, len(self.model.joints)), dtype=np.int64)
+        x, P, t_prev = state["x"], state["P"], state["t"]
+        x = None if x is None else np.array(x, float)
+        P = None if P is None else np.array(P, float)
+        h = self.h
+        root = self.moving_root
+        unobs = self._unobs
+        sqrt_n = np.sqrt(n)
+        w = 1.0 / (2 * n)
+        for i in range(n_frames):
+            t = float(time_s[i])
+            vrow = np.asarray(valid[i], bool)
+            first = x is None
+            if first:
+                x, P = self._initial(f_g[i], vrow)
+            else:
+                F, Q = self._FQ(t - t_prev)
+                x = F @ x
+                P = F @ P @ F.T + Q
+                if len(unobs):
+                    v = P[unobs, unobs]
+                    big = v > self._cap_var
+                    if big.any():
+                        s = np.ones(n)
+                        s[unobs[big]] = np.sqrt(self._cap_var / v[big])
+                        P = P * s[:, None] * s[None, :]
+            t_prev = t
+            if first and vrow.any():
+                x, P = self._iterated_update(x, P, f_g[i], vrow)
+            elif vrow.any():
+                idx, R = self._rows(vrow)
+                L = np.linalg.cholesky(P) * sqrt_n
+                X = np.concatenate([x + L.T, x - L.T])                    # (2n, n) cubature points
+                Z = h(X[:, :d], X[:, d:2 * d], X[:, 2 * d:3 * d], X[:, 3 * d:] if root else None)
+                Z = Z[:, idx].reshape(2 * n, -1)
+                z_mean = Z.mean(axis=0)
+                dZ = Z - z_mean
+                dX = X - x
+                Pzz = w * (dZ.T @ dZ) + R
+                Pxz = w * (dX.T @ dZ)
+                z = f_g[i, idx].reshape(-1)
+                c = np.linalg.cholesky(Pzz)
+                # K = Pxz Pzz^-1 via two triangular solves on c
+                Kt = np.linalg.solve(c.T, np.linalg.solve(c, Pxz.T))
+                x = x + Kt.T @ (z - z_mean)
+                P = P - Kt.T @ Pzz @ Kt
+                P = 0.5 * (P + P.T)
+            else:
+                flags[i] |= FLAG_NO_DATA
+            q_out[i] = x[:d]
+            sd_out[i] = np.sqrt(np.maximum(np.diag(P)[:d], 0.0))
+        # flags (vectorised over frames)
+        lim = self._limits
+        out_lim = (q_out < lim[:, 0] - 1e-9) | (q_out > lim[:, 1] + 1e-9)
+        big_sd = sd_out > self._sing_sd
+        valid = np.asarray(valid, bool)
+        for ji, (dofs, units) in enumerate(zip(self._joint_dofs, self._joint_units)):
+            flags[:, ji] |= np.where(big_sd[:, dofs].any(axis=1), FLAG_SINGULAR, 0)
+            obs = [k for k in dofs if k not in set(unobs.tolist())]
+            if obs:
+                flags[:, ji] |= np.where(out_lim[:, obs].any(axis=1), FLAG_OUT_OF_LIMITS, 0)
+            if units:
+                flags[:, ji] |= np.where(~valid[:, units].all(axis=1), FLAG_UNIT_EXCLUDED, 0)
+        if len(unobs):
+            q_out[:, unobs] = np.nan
+        new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(), "t": t_prev}
+        return MethodOutput(q_out, sd_out, flags), new_state

@@ -1,0 +1,189 @@
+"""The model-based estimator (capture method ``model``) and its lean sensor model."""
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from accmocap.angles import FLAG_SINGULAR, FLAG_UNIT_EXCLUDED
+from accmocap.capture import METHODS, CapturePipeline, default_method
+from accmocap.estimate import EstimatorError, ModelBasedMethod, SpecificForceModel
+from accmocap.kinematics import sensor_model
+from accmocap.model import BodyModel, load_model
+from accmocap.report.metrics import angle_errors
+from accmocap.simulate import IDEAL, SinusoidMotion, make_motion, simulate
+
+NOISE_ONLY = replace(IDEAL, noise_mg=5.0)
+
+
+def _rmse(result, sim, start=0):
+    err = np.degrees(result.angles.q_rad[start:] - sim.truth.q_rad[start:])
+    return np.sqrt(np.mean(err ** 2, axis=0))
+
+
+class RootSwayMotion(SinusoidMotion):
+    """A sinusoid motion whose root accelerates (0.1-0.3 g per axis)."""
+
+    def root(self, t):
+        t = np.atleast_1d(t)[:, None]
+        A = np.array([2.0, 3.0, 1.0])
+        w = 2 * np.pi * np.array([1.3, 1.9, 0.7])
+        return -A / w ** 2 * np.sin(w * t), A * np.sin(w * t)
+
+
+def _chain3():
+    """A 3-joint chain with a 3-DOF joint, units off the segment axes and rotated."""
+    joints = [{"name": "j1", "parent": "world", "segment": "a", "origin": [0, 0, 0], "axes": "zx"},
+              {"name": "j2", "parent": "a", "segment": "b", "origin": [0.02, -0.3, 0.01], "axes": "zyx"},
+              {"name": "j3", "parent": "b", "segment": "c", "origin": [0.0, -0.25, 0.03], "axes": "y"}]
+    R = Rotation.from_rotvec([[0.3, -0.2, 0.5], [1.0, 0.1, -0.4], [0.0, 2.0, 0.3], [-0.7, 0.2, 0.1]]).as_matrix()
+    units = [{"name": "u1", "segment": "a", "position": [0.03, -0.1, 0.02], "rotation": R[0].tolist()},
+             {"name": "u2", "segment": "b", "position": [-0.02, -0.12, 0.04], "rotation": R[1].tolist()},
+             {"name": "u3", "segment": "b", "position": [0.05, -0.2, -0.01], "rotation": R[2].tolist()},
+             {"name": "u4", "segment": "c", "position": [0.01, -0.08, 0.0], "rotation": R[3].tolist()}]
+    return BodyModel.build("chain3", joints, units)
+
+
+@pytest.mark.parametrize("name", ["arm", "pendulum", "link2dof", "chain3"])
+def test_specific_force_model_matches_sensor_model(name):
+    model = _chain3() if name == "chain3" else load_model(name)
+    rng = np.random.default_rng(3)
+    n = 17
+    q, qd, qdd = rng.normal(0, 2.0, (3, n, model.ndof))
+    root_a = rng.normal(0, 3.0, (n, 3))
+    fast = SpecificForceModel(model)
+    for ra in (None, root_a):
+        ref = sensor_model(model, q, qd, qdd, ra).f_unit_g
+        np.testing.assert_allclose(fast(q, qd, qdd, ra), ref, rtol=0, atol=1e-12)
+
+
+def test_registered_and_default():
+    assert "model" in METHODS
+    assert default_method(load_model("arm")) == "model"
+    # one unit per segment: the gravity method also applies, the model method still wins
+    assert default_method(load_model("pendulum")) == "model"
+
+
+@pytest.fixture(scope="module")
+def arm_swing():
+    model = load_model("arm")
+    sim = simulate(model, make_motion("arm-swing", model), duration_s=4.0, rate_hz=100.0, errors=NOISE_ONLY, seed=1)
+    return model, sim
+
+
+def test_arm_swing_noise_only_below_half_degree(arm_swing):
+    model, sim = arm_swing
+    res = CapturePipeline(model, method="model").run(sim.recording)
+    errs = angle_errors(res.angles, sim.truth)
+    for dof, e in errs.items():
+        assert e["rmse"] < 0.5, (dof, e)            # measured 0.10-0.19 deg
+    grav = angle_errors(CapturePipeline(model, method="gravity").run(sim.recording).angles, sim.truth)
+    assert max(e["rmse"] for e in grav.values()) > 3.0      # the motion the estimator had to separate
+
+
+def test_sd_is_consistent_with_errors(arm_swing):
+    model, sim = arm_swing
+    res = CapturePipeline(model, method="model").run(sim.recording)
+    err = np.abs(res.angles.q_rad - sim.truth.q_rad)
+    inside = (err < 2 * res.angles.sd_rad).mean(axis=0)
+    assert np.all(inside > 0.85) and np.all(inside <= 1.0), inside   # Gaussian: 95 %; measured 0.96-0.97
+
+
+def test_chunked_equals_batch(arm_swing):
+    model, sim = arm_swing
+    rec = sim.recording.slice(0, 150)
+    pipe = CapturePipeline(model, method="model")
+    batch = pipe.run(rec).angles
+    for size in (1, 37):
+        chunked = pipe.run(rec, chunk_size=size).angles
+        np.testing.assert_allclose(chunked.q_rad, batch.q_rad, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(chunked.sd_rad, batch.sd_rad, rtol=0, atol=1e-12)
+        for k in batch.extra:
+            np.testing.assert_array_equal(chunked.extra[k], batch.extra[k])
+
+
+def test_invalid_units_are_left_out(arm_swing):
+    model, sim = arm_swing
+    meth = ModelBasedMethod(model)
+    t, f = sim.recording.time_s[:200], sim.recording.f_g[:200].copy()
+    valid = np.ones(f.shape[:2], bool)
+    valid[50:120, 1] = False           # ua_far out for 0.7 s
+    valid[80:90, 3] = False            # fa_far out for 0.1 s
+    out1, _ = meth.step(meth.init_state(), t, f, valid)
+    f2 = f.copy()
+    f2[~valid] = 7.5                   # garbage where invalid: must not matter at all
+    out2, _ = meth.step(meth.init_state(), t, f2, valid)
+    np.testing.assert_array_equal(out1.q_rad, out2.q_rad)
+    ua, fa = 0, 1                      # joint indices: shoulder (upper arm units), elbow (forearm units)
+    assert np.all(out1.joint_flags[50:120, ua] & FLAG_UNIT_EXCLUDED)
+    assert not np.any(out1.joint_flags[:50, ua] & FLAG_UNIT_EXCLUDED)
+    assert np.all(out1.joint_flags[80:90, fa] & FLAG_UNIT_EXCLUDED)
+    err = np.degrees(np.abs(out1.q_rad - sim.truth.q_rad[:200]))
+    assert err[50:120].max() < 2.0      # still tracked with the remaining units
+
+
+def test_moving_root():
+    model = load_model("arm")
+    a = make_motion("arm-swing", model)
+    motion = RootSwayMotion(a.mean_rad, a.amp_rad, a.freq_hz, a.phase_rad)
+    sim = simulate(model, motion, duration_s=4.0, rate_hz=100.0, errors=NOISE_ONLY, seed=2)
+    with_root = _rmse(CapturePipeline(model, method="model", moving_root=True).run(sim.recording), sim)
+    without = _rmse(CapturePipeline(model, method="model").run(sim.recording), sim)
+    assert with_root.max() < 2.5, with_root          # measured 0.52, 1.59, 0.20 deg
+    assert without.max() > 5.0, without              # a fixed-root model cannot explain the readings
+
+
+def test_one_unit_per_segment_off_axis():
+    arm = load_model("arm")
+    one = arm.replace_units([
+        {"name": "ua", "segment": "upper_arm", "position": [0.04, -0.2, 0.03],
+         "rotation": [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]},
+        {"name": "fa", "segment": "forearm", "position": [-0.02, -0.15, 0.04]}])
+    sim = simulate(one, make_motion("arm-swing", one), duration_s=4.0, rate_hz=100.0, errors=NOISE_ONLY, seed=2)
+    res = CapturePipeline(one, method="model").run(sim.recording)
+    rmse = _rmse(res, sim, start=100)                 # after a 1 s start-up from a moving first frame
+    assert rmse.max() < 1.0, rmse
+    grav = _rmse(CapturePipeline(one, method="gravity").run(sim.recording), sim, start=100)
+    assert grav.max() > 10.0
+
+
+def test_unobservable_dof_reported_nan_with_growing_sd():
+    yaw = BodyModel.build("yaw", [{"name": "hip", "parent": "world", "segment": "thigh", "origin": [0, 0, 0],
+                                   "axes": "yz"}],
+                          [{"name": "u", "segment": "thigh", "position": [0.05, -0.3, 0.0]},
+                           {"name": "v", "segment": "thigh", "position": [0.0, -0.1, 0.02]}])
+    sim = simulate(yaw, make_motion("static:20,30", yaw), duration_s=1.0, errors=NOISE_ONLY, seed=0)
+    with pytest.warns(Warning, match="hip_1"):
+        pipe = CapturePipeline(yaw, method="model")
+    res = pipe.run(sim.recording)
+    assert np.all(np.isnan(res.angles.q_rad[:, 0]))
+    assert np.all(np.degrees(res.angles.sd_rad[:, 0]) > 90)
+    assert np.all(res.angles.extra["hip_flags"] & FLAG_SINGULAR)
+    assert abs(np.degrees(res.angles.q_rad[-1, 1]) - 30.0) < 0.5
+
+
+def test_noise_option_scales_sd(arm_swing):
+    model, sim = arm_swing
+    rec = sim.recording.slice(0, 100)
+    base = CapturePipeline(model, method="model").run(rec).angles.sd_rad[-1]
+    big = {u: (0.02 ** 2) * np.eye(3) for u in model.unit_names}
+    noisy = CapturePipeline(model, method="model", noise_cov_g2=big).run(rec).angles.sd_rad[-1]
+    assert np.all(noisy > 1.5 * base)
+
+
+@pytest.mark.parametrize("cov, match", [
+    ({"nope": np.eye(3)}, "does not have"),
+    ({"ua_near": np.eye(2)}, r"\(3, 3\)"),
+    ({"ua_near": -np.eye(3)}, "positive definite"),
+    ([1, 2], "must be a dict"),
+])
+def test_noise_option_errors(cov, match):
+    with pytest.raises(EstimatorError, match=match):
+        ModelBasedMethod(load_model("arm"), noise_cov_g2=cov)
+
+
+def test_bad_jerk_option():
+    with pytest.raises(EstimatorError, match="jerk_psd"):
+        ModelBasedMethod(load_model("arm"), jerk_psd=-1)

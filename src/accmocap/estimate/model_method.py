@@ -83,7 +83,8 @@ class ModelBasedMethod:
                  moving_root: bool = False, root_accel_psd: float = 50.0, init_sd_deg: float = 20.0,
                  init_rate_sd_degps: float = 60.0, init_accel_sd_degps2: float = 600.0,
                  init_root_sd_mps2: float = 1.0, singular_sd_deg: float = 5.0,
-                 unobservable_sd_cap_deg: float = 180.0, warn_unobservable: bool = True):
+                 unobservable_sd_cap_deg: float = 180.0, startup_frames: int = 25,
+                 startup_rate_degps: float = 150.0, warn_unobservable: bool = True):
         if not model.units:
             raise EstimatorError(f"model '{model.name}' has no units; the model-based estimator needs at least one")
         self.model = model
@@ -114,6 +115,8 @@ class ModelBasedMethod:
         self._joint_dofs = [np.arange(j.dof_offset, j.dof_offset + j.ndof) for j in model.joints]
         seg_units = {s: [u.index for u in model.units_on(s)] for s in model.segments}
         self._joint_units = [seg_units[j.segment] for j in model.joints]
+        self._startup_frames = int(startup_frames)
+        self._startup_rate = np.radians(float(startup_rate_degps))
         self._FQ_cache: dict = {}
         self._rows_cache: dict = {}
 
@@ -236,9 +239,36 @@ class ModelBasedMethod:
         P[r, r] = P0[r, r]
         return x, 0.5 * (P + P.T)
 
+    def _hypotheses(self, x0, P0):
+        """Start-up bank: the first frame's prior replicated with different joint rates.
+
+        A single frame tells little about rates (centripetal terms are quadratic in them), and a
+        filter started with the wrong rate can lock onto a wrong but self-consistent trajectory.
+        So the first ``startup_frames`` run a bank of filters whose prior rates are 0 and
+        +-``startup_rate`` per DOF (all combinations up to 81, else one DOF at a time); after the
+        start-up the bank collapses to the hypothesis with the largest likelihood.
+        """
+        d = self.ndof
+        r = self._startup_rate
+        if r <= 0 or self._startup_frames <= 1:
+            return x0[None], P0[None]
+        if 3 ** d <= 81:
+            grid = np.array(np.meshgrid(*([[0.0, -r, r]] * d), indexing="ij")).reshape(d, -1).T
+        else:
+            grid = np.zeros((2 * d + 1, d))
+            for k in range(d):
+                grid[1 + 2 * k, k], grid[2 + 2 * k, k] = -r, r
+        X = np.repeat(x0[None], len(grid), axis=0)
+        X[:, d:2 * d] = grid
+        P = np.repeat(P0[None], len(grid), axis=0)
+        P[:, d:2 * d, d:2 * d] = np.eye(d) * (0.5 * r) ** 2
+        return X, P
+
     # ------------------------------------------------------------------ the method interface
     def init_state(self) -> dict:
-        return {"x": None, "P": None, "t": None}
+        """``x`` (H, n) and ``P`` (H, n, n): H = 1 after the start-up bank has collapsed;
+        ``loglik`` (H,); ``t`` the last frame's time; ``k`` frames seen."""
+        return {"x": None, "P": None, "loglik": None, "t": None, "k": 0}
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
         n_frames = len(time_s)
@@ -246,9 +276,10 @@ class ModelBasedMethod:
         q_out = np.empty((n_frames, d))
         sd_out = np.empty((n_frames, d))
         flags = np.zeros((n_frames, len(self.model.joints)), dtype=np.int64)
-        x, P, t_prev = state["x"], state["P"], state["t"]
+        x, P, ll, t_prev, k = state["x"], state["P"], state["loglik"], state["t"], int(state["k"])
         x = None if x is None else np.array(x, float)
         P = None if P is None else np.array(P, float)
+        ll = None if ll is None else np.array(ll, float)
         h = self.h
         root = self.moving_root
         unobs = self._unobs
@@ -259,56 +290,71 @@ class ModelBasedMethod:
             vrow = np.asarray(valid[i], bool)
             first = x is None
             if first:
-                x, P = self._initial(f_g[i], vrow)
+                x0, P0 = self._initial(f_g[i], vrow)
+                x, P = self._hypotheses(x0, P0)
+                ll = np.zeros(len(x))
             else:
                 F, Q = self._FQ(t - t_prev)
-                x = F @ x
+                x = x @ F.T
                 P = F @ P @ F.T + Q
                 if len(unobs):
-                    v = P[unobs, unobs]
+                    v = P[:, unobs, unobs]
                     big = v > self._cap_var
                     if big.any():
-                        s = np.ones(n)
-                        s[unobs[big]] = np.sqrt(self._cap_var / v[big])
-                        P = P * s[:, None] * s[None, :]
+                        sc = np.ones((len(x), n))
+                        sc[:, unobs] = np.where(big, np.sqrt(self._cap_var / np.maximum(v, 1e-300)), 1.0)
+                        P = P * sc[:, :, None] * sc[:, None, :]
             t_prev = t
+            H = len(x)
             if first and vrow.any():
-                x, P = self._iterated_update(x, P, f_g[i], vrow)
+                for b in range(H):
+                    x[b], P[b] = self._iterated_update(x[b], P[b], f_g[i], vrow)
             elif vrow.any():
                 idx, R = self._rows(vrow)
-                L = np.linalg.cholesky(P) * sqrt_n
-                X = np.concatenate([x + L.T, x - L.T])                    # (2n, n) cubature points
-                Z = h(X[:, :d], X[:, d:2 * d], X[:, 2 * d:3 * d], X[:, 3 * d:] if root else None)
-                Z = Z[:, idx].reshape(2 * n, -1)
-                z_mean = Z.mean(axis=0)
-                dZ = Z - z_mean
-                dX = X - x
-                Pzz = w * (dZ.T @ dZ) + R
-                Pxz = w * (dX.T @ dZ)
-                z = f_g[i, idx].reshape(-1)
+                L = np.linalg.cholesky(P) * sqrt_n                                  # (H, n, n)
+                Lt = np.swapaxes(L, 1, 2)
+                X = np.concatenate([x[:, None, :] + Lt, x[:, None, :] - Lt], axis=1)  # (H, 2n, n)
+                Xf = X.reshape(H * 2 * n, n)
+                Z = h(Xf[:, :d], Xf[:, d:2 * d], Xf[:, 2 * d:3 * d], Xf[:, 3 * d:] if root else None)
+                Z = Z[:, idx].reshape(H, 2 * n, -1)
+                z_mean = Z.mean(axis=1)
+                dZ = Z - z_mean[:, None, :]
+                dX = X - x[:, None, :]
+                Pzz = w * (np.swapaxes(dZ, 1, 2) @ dZ) + R
+                Pxz = w * (np.swapaxes(dX, 1, 2) @ dZ)
+                innov = f_g[i, idx].reshape(-1)[None, :] - z_mean                    # (H, m)
                 c = np.linalg.cholesky(Pzz)
-                # K = Pxz Pzz^-1 via two triangular solves on c
-                Kt = np.linalg.solve(c.T, np.linalg.solve(c, Pxz.T))
-                x = x + Kt.T @ (z - z_mean)
-                P = P - Kt.T @ Pzz @ Kt
-                P = 0.5 * (P + P.T)
+                Kt = np.linalg.solve(Pzz, np.swapaxes(Pxz, 1, 2))                    # (H, m, n) = K^T
+                x = x + np.einsum("hmn,hm->hn", Kt, innov)
+                P = P - np.swapaxes(Kt, 1, 2) @ Pzz @ Kt
+                P = 0.5 * (P + np.swapaxes(P, 1, 2))
+                if H > 1:
+                    y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
+                    ll = ll - 0.5 * np.einsum("hm,hm->h", y, y) - np.log(np.diagonal(c, axis1=1, axis2=2)).sum(axis=1)
             else:
                 flags[i] |= FLAG_NO_DATA
-            q_out[i] = x[:d]
-            sd_out[i] = np.sqrt(np.maximum(np.diag(P)[:d], 0.0))
+            k += 1
+            best = int(np.argmax(ll)) if H > 1 else 0
+            if H > 1 and k >= self._startup_frames:
+                x, P, ll = x[best:best + 1], P[best:best + 1], ll[best:best + 1]
+                best = 0
+            q_out[i] = x[best, :d]
+            sd_out[i] = np.sqrt(np.maximum(np.diagonal(P[best])[:d], 0.0))
         # flags (vectorised over frames)
         lim = self._limits
         out_lim = (q_out < lim[:, 0] - 1e-9) | (q_out > lim[:, 1] + 1e-9)
         big_sd = sd_out > self._sing_sd
         valid = np.asarray(valid, bool)
+        unobs_set = set(unobs.tolist())
         for ji, (dofs, units) in enumerate(zip(self._joint_dofs, self._joint_units)):
             flags[:, ji] |= np.where(big_sd[:, dofs].any(axis=1), FLAG_SINGULAR, 0)
-            obs = [k for k in dofs if k not in set(unobs.tolist())]
+            obs = [j for j in dofs if j not in unobs_set]
             if obs:
                 flags[:, ji] |= np.where(out_lim[:, obs].any(axis=1), FLAG_OUT_OF_LIMITS, 0)
             if units:
                 flags[:, ji] |= np.where(~valid[:, units].all(axis=1), FLAG_UNIT_EXCLUDED, 0)
         if len(unobs):
             q_out[:, unobs] = np.nan
-        new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(), "t": t_prev}
+        new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
+                     "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k}
         return MethodOutput(q_out, sd_out, flags), new_state

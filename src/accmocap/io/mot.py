@@ -60,6 +60,9 @@ class MotTable:
         """One column in SI: radians for rotational coordinates, metres for translations."""
         if name not in self.columns:
             raise MotionFileError(f"no column '{name}' (columns: {', '.join(self.columns)})", path=self.source)
+        if self.columns.count(name) > 1:
+            raise MotionFileError(f"column '{name}' appears {self.columns.count(name)} times; read it from "
+                                  "MotTable.values by position", path=self.source)
         v = self.values[:, self.columns.index(name)].astype(float)
         if self.in_degrees and not is_translation(name):
             v = np.radians(v)
@@ -103,9 +106,7 @@ def parse_mot(text: str, source: str = "<string>", in_degrees: bool | None = Non
     if not names or names[0].lower() != "time":
         raise MotionFileError(f"the first column must be 'time', got '{names[0] if names else ''}'",
                               path=source, line=k + 1)
-    if len(set(names)) != len(names):
-        dup = next(n for n in names if names.count(n) > 1)
-        raise MotionFileError(f"column '{dup}' appears twice", path=source, line=k + 1)
+    # OpenSim repeats names (e.g. ground_force_vx for two force plates): kept; column() reads the first
     ncol = len(names)
     for key in ("nColumns", "datacolumns"):
         if key in header and header[key].isdigit() and int(header[key]) != ncol:

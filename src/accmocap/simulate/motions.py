@@ -220,6 +220,9 @@ def make_motion(spec: str, model: BodyModel) -> Motion:
         return builders[name](model)
     from pathlib import Path
     p = Path(spec)
+    if name in ("cmu", "opensense", "opensim") or p.suffix.lower() in (".bvh", ".mot"):
+        from ..humanmotion import human_motion  # a person's arm motion on the arm preset (docs/human-motion.md)
+        return human_motion(spec, model)
     if p.suffix.lower() == ".csv" or p.exists():
         from ..io.tables import read_angles_csv
         table = read_angles_csv(p, model=model)

@@ -1,0 +1,71 @@
+"""Simulation with soft-tissue wobble: a unit strapped on skin rocks a little on its segment.
+
+Wobble is modelled as a small oscillating rotation of each unit about its own centre,
+``R_wobble(t) = exp([a sin(2 pi f t + phi) e]x)`` (amplitude ``a``, frequency ``f``, phase
+``phi`` and axis ``e`` drawn per unit).  Turning about its own centre does not accelerate the
+unit, so its specific force is the same vector seen in a rocked frame: the reading becomes
+``reading = clip(quantise(K R_wobble(t)^T f_true + b + noise))`` -- the simulator's reading model
+(:mod:`accmocap.simulate.errors`) with the wobble inserted before the sensor's own errors.  (The
+small angular velocity of the rocking itself is ignored: accelerometers do not sense it.)
+
+The simulator's API is unchanged: :func:`simulate_with_wobble` calls
+:func:`accmocap.simulate.simulate` with error-free readout (no noise, no quantisation, no range)
+to get ``K f_true + b``, recovers ``f_true``, applies the wobble, then the noise, quantisation and
+range of the same drawn :class:`UnitErrors`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..io.tables import Recording
+from ..model.body import BodyModel
+from ..simulate import ErrorModel, Simulation, simulate
+from ..simulate.motions import Motion
+
+__all__ = ["Wobble", "simulate_with_wobble"]
+
+
+@dataclass(frozen=True)
+class Wobble:
+    """Soft-tissue wobble sizes: amplitude up to ``amplitude_deg`` (drawn in [0.5, 1] of it per
+    unit), frequency drawn in ``freq_hz`` (Hz)."""
+
+    amplitude_deg: float = 0.5
+    freq_hz: tuple[float, float] = (3.0, 6.0)
+
+    def draw(self, n_units: int, rng: np.random.Generator):
+        axes = rng.normal(size=(n_units, 3))
+        axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+        amp = np.radians(self.amplitude_deg) * rng.uniform(0.5, 1.0, n_units)
+        f = rng.uniform(*self.freq_hz, n_units)
+        phase = rng.uniform(0, 2 * np.pi, n_units)
+        return axes, amp, f, phase
+
+
+def simulate_with_wobble(model: BodyModel, motion: Motion, duration_s: float | None, rate_hz: float,
+                         errors: ErrorModel, wobble: Wobble | None, seed: int = 0) -> Simulation:
+    """Like :func:`accmocap.simulate.simulate`, plus wobble (``None``: none)."""
+    rng = np.random.default_rng(seed)
+    unit_errors = errors.draw(len(model.units), rng)
+    clean = [replace(e, noise_sd_g=np.zeros(3), lsb_g=0.0, range_g=float("inf")) for e in unit_errors]
+    sim = simulate(model, motion, duration_s=duration_s, rate_hz=rate_hz, errors=clean, seed=seed)
+    t = sim.recording.time_s
+    f = np.empty_like(sim.recording.f_g)
+    wob = wobble.draw(len(model.units), rng) if wobble is not None else None
+    for k, e in enumerate(unit_errors):
+        f_true = np.linalg.solve(e.K, (sim.recording.f_g[:, k] - e.bias_g).T).T     # (N, 3) unit frame
+        if wob is not None:
+            axis, amp, fr, ph = (w[k] for w in wob)
+            R = Rotation.from_rotvec((amp * np.sin(2 * np.pi * fr * t + ph))[:, None] * axis).as_matrix()
+            f_true = np.einsum("nji,nj->ni", R, f_true)                                  # R_wobble^T f
+        fk = f_true @ e.K.T + e.bias_g + rng.standard_normal(f_true.shape) * e.noise_sd_g
+        if e.lsb_g > 0:
+            fk = np.round(fk / e.lsb_g) * e.lsb_g
+        if np.isfinite(e.range_g):
+            fk = np.clip(fk, -e.range_g, e.range_g)
+        f[:, k] = fk
+    return Simulation(Recording(t, f, model.unit_names), sim.truth, unit_errors, sim.ideal_f_g, seed)

@@ -84,7 +84,8 @@ class ModelBasedMethod:
                  init_rate_sd_degps: float = 60.0, init_accel_sd_degps2: float = 600.0,
                  init_root_sd_mps2: float = 1.0, singular_sd_deg: float = 5.0,
                  unobservable_sd_cap_deg: float = 180.0, startup_frames: int = 25,
-                 startup_rate_degps: float = 150.0, warn_unobservable: bool = True):
+                 startup_rate_degps: float = 150.0, nis_gate: float = 3.0, nis_memory: float = 0.9,
+                 max_inflate: float = 1.5, warn_unobservable: bool = True):
         if not model.units:
             raise EstimatorError(f"model '{model.name}' has no units; the model-based estimator needs at least one")
         self.model = model
@@ -115,6 +116,9 @@ class ModelBasedMethod:
         self._joint_dofs = [np.arange(j.dof_offset, j.dof_offset + j.ndof) for j in model.joints]
         seg_units = {s: [u.index for u in model.units_on(s)] for s in model.segments}
         self._joint_units = [seg_units[j.segment] for j in model.joints]
+        self._nis_gate = float(nis_gate)
+        self._nis_memory = float(nis_memory)
+        self._max_inflate = float(max_inflate)
         self._startup_frames = int(startup_frames)
         self._startup_rate = np.radians(float(startup_rate_degps))
         self._FQ_cache: dict = {}
@@ -268,7 +272,7 @@ class ModelBasedMethod:
     def init_state(self) -> dict:
         """``x`` (H, n) and ``P`` (H, n, n): H = 1 after the start-up bank has collapsed;
         ``loglik`` (H,); ``t`` the last frame's time; ``k`` frames seen."""
-        return {"x": None, "P": None, "loglik": None, "t": None, "k": 0}
+        return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0}
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
         n_frames = len(time_s)
@@ -277,6 +281,7 @@ class ModelBasedMethod:
         sd_out = np.empty((n_frames, d))
         flags = np.zeros((n_frames, len(self.model.joints)), dtype=np.int64)
         x, P, ll, t_prev, k = state["x"], state["P"], state["loglik"], state["t"], int(state["k"])
+        nis = float(state["nis"])
         x = None if x is None else np.array(x, float)
         P = None if P is None else np.array(P, float)
         ll = None if ll is None else np.array(ll, float)
@@ -297,6 +302,8 @@ class ModelBasedMethod:
                 F, Q = self._FQ(t - t_prev)
                 x = x @ F.T
                 P = F @ P @ F.T + Q
+                if nis > self._nis_gate:
+                    P = P * min(nis / self._nis_gate, self._max_inflate)
                 if len(unobs):
                     v = P[:, unobs, unobs]
                     big = v > self._cap_var
@@ -328,9 +335,12 @@ class ModelBasedMethod:
                 x = x + np.einsum("hmn,hm->hn", Kt, innov)
                 P = P - np.swapaxes(Kt, 1, 2) @ Pzz @ Kt
                 P = 0.5 * (P + np.swapaxes(P, 1, 2))
+                y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
+                eps = np.einsum("hm,hm->h", y, y)
                 if H > 1:
-                    y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
-                    ll = ll - 0.5 * np.einsum("hm,hm->h", y, y) - np.log(np.diagonal(c, axis1=1, axis2=2)).sum(axis=1)
+                    ll = ll - 0.5 * eps - np.log(np.diagonal(c, axis1=1, axis2=2)).sum(axis=1)
+                elif self._nis_gate > 0:
+                    nis = self._nis_memory * nis + (1.0 - self._nis_memory) * float(eps[0]) / len(innov[0])
             else:
                 flags[i] |= FLAG_NO_DATA
             k += 1
@@ -356,5 +366,5 @@ class ModelBasedMethod:
         if len(unobs):
             q_out[:, unobs] = np.nan
         new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
-                     "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k}
+                     "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis}
         return MethodOutput(q_out, sd_out, flags), new_state

@@ -302,7 +302,7 @@ class ModelBasedMethod:
                 F, Q = self._FQ(t - t_prev)
                 x = x @ F.T
                 P = F @ P @ F.T + Q
-                if nis > self._nis_gate:
+                if self._nis_gate > 0 and nis > self._nis_gate:
                     P = P * min(nis / self._nis_gate, self._max_inflate)
                 if len(unobs):
                     v = P[:, unobs, unobs]

@@ -187,3 +187,21 @@ def test_noise_option_errors(cov, match):
 def test_bad_jerk_option():
     with pytest.raises(EstimatorError, match="jerk_psd"):
         ModelBasedMethod(load_model("arm"), jerk_psd=-1)
+
+
+def test_estimate_bias_recovers_unit_biases():
+    model = load_model("arm")
+    sim = simulate(model, make_motion("arm-swing", model), duration_s=5.0,
+                   errors=replace(IDEAL, noise_mg=5.0, bias_mg=30.0), seed=2)
+    rec = sim.recording
+    valid = np.ones(rec.f_g.shape[:2], bool)
+    rmse = {}
+    for eb in (False, True):
+        meth = ModelBasedMethod(model, estimate_bias=eb)
+        out, state = meth.step(meth.init_state(), rec.time_s, rec.f_g, valid)
+        err = np.degrees(out.q_rad[100:] - sim.truth.q_rad[100:])
+        rmse[eb] = np.sqrt(np.mean(err ** 2, axis=0))
+    true_bias = np.array([e.bias_g for e in sim.errors])
+    est_bias = state["x"][0, meth._b0:].reshape(-1, 3)
+    assert np.abs(est_bias - true_bias).max() < 0.006          # measured 0.9 mg of up to 27 mg
+    assert rmse[True].max() < 0.6 and rmse[False].max() > 2.0, rmse   # measured 0.31 vs 2.9 deg

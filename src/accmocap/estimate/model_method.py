@@ -85,14 +85,19 @@ class ModelBasedMethod:
                  init_root_sd_mps2: float = 1.0, singular_sd_deg: float = 5.0,
                  unobservable_sd_cap_deg: float = 180.0, startup_frames: int = 25,
                  startup_rate_degps: float = 150.0, nis_gate: float = 3.0, nis_memory: float = 0.9,
-                 max_inflate: float = 1.5, warn_unobservable: bool = True):
+                 max_inflate: float = 1.5, estimate_bias: bool = False, init_bias_sd_mg: float = 20.0,
+                 bias_psd_g2ps: float = 1e-8, warn_unobservable: bool = True):
         if not model.units:
             raise EstimatorError(f"model '{model.name}' has no units; the model-based estimator needs at least one")
         self.model = model
         d = model.ndof
         self.ndof = d
         self.moving_root = bool(moving_root)
-        self.n = 3 * d + (3 if self.moving_root else 0)
+        self.estimate_bias = bool(estimate_bias)
+        self._b0 = 3 * d + (3 if self.moving_root else 0)          # first bias state
+        self.n = self._b0 + (3 * len(model.units) if self.estimate_bias else 0)
+        self.bias_psd = float(bias_psd_g2ps)
+        self._init_bias_var = (float(init_bias_sd_mg) / 1000.0) ** 2
         jerk = np.broadcast_to(np.asarray(jerk_psd, float), (d,)).copy()
         if np.any(~np.isfinite(jerk)) or np.any(jerk <= 0):
             raise EstimatorError(f"jerk_psd must be positive (rad^2/s^5), got {jerk_psd!r}")
@@ -165,7 +170,10 @@ class ModelBasedMethod:
             for b in range(3):
                 Q[a * d:(a + 1) * d, b * d:(b + 1) * d] = np.diag(self.jerk_psd * blk[a, b])
         if self.moving_root:
-            Q[3 * d:, 3 * d:] = np.eye(3) * self.root_accel_psd * dt
+            Q[3 * d:3 * d + 3, 3 * d:3 * d + 3] = np.eye(3) * self.root_accel_psd * dt
+        if self.estimate_bias:
+            b = self._b0
+            Q[b:, b:] = np.eye(n - b) * self.bias_psd * dt
         if len(self._FQ_cache) > 64:
             self._FQ_cache.clear()
         self._FQ_cache[key] = (F, Q)
@@ -204,10 +212,21 @@ class ModelBasedMethod:
                               np.full(d, self._init_sd[2] ** 2)])
         if self.moving_root:
             var = np.concatenate([var, np.full(3, self._init_sd[3] ** 2)])
+        if self.estimate_bias:
+            var = np.concatenate([var, np.full(self.n - self._b0, self._init_bias_var)])
         P = np.diag(var)
         if len(self._unobs):
             P[self._unobs, self._unobs] = self._cap_var
         return x, P
+
+    def _predict_readings(self, X: np.ndarray) -> np.ndarray:
+        """Readings (N, K, 3) in g for state points X (N, n): sensor model plus estimated bias."""
+        d = self.ndof
+        root = X[:, 3 * d:3 * d + 3] if self.moving_root else None
+        Z = self.h(X[:, :d], X[:, d:2 * d], X[:, 2 * d:3 * d], root)
+        if self.estimate_bias:
+            Z = Z + X[:, self._b0:].reshape(len(X), -1, 3)
+        return Z
 
     def _iterated_update(self, x0, P0, f, vrow, iterations: int = 8):
         """First-frame update, iterated (posterior linearisation): the prior is broad and the
@@ -222,7 +241,7 @@ class ModelBasedMethod:
         x = x0.copy()
         for _ in range(iterations):
             X = np.concatenate([x + L.T, x - L.T])
-            Z = self.h(X[:, :d], X[:, d:2 * d], X[:, 2 * d:3 * d], X[:, 3 * d:] if root else None)
+            Z = self._predict_readings(X)
             Z = Z[:, idx].reshape(2 * n, -1)
             z_mean = Z.mean(axis=0)
             H = ((Z - z_mean).T @ (X - x) / (2 * n)) @ P0_inv        # statistical linearisation
@@ -322,7 +341,7 @@ class ModelBasedMethod:
                 Lt = np.swapaxes(L, 1, 2)
                 X = np.concatenate([x[:, None, :] + Lt, x[:, None, :] - Lt], axis=1)  # (H, 2n, n)
                 Xf = X.reshape(H * 2 * n, n)
-                Z = h(Xf[:, :d], Xf[:, d:2 * d], Xf[:, 2 * d:3 * d], Xf[:, 3 * d:] if root else None)
+                Z = self._predict_readings(Xf)
                 Z = Z[:, idx].reshape(H, 2 * n, -1)
                 z_mean = Z.mean(axis=1)
                 dZ = Z - z_mean[:, None, :]

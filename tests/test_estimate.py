@@ -205,3 +205,18 @@ def test_estimate_bias_recovers_unit_biases():
     est_bias = state["x"][0, meth._b0:].reshape(-1, 3)
     assert np.abs(est_bias - true_bias).max() < 0.006          # measured 0.9 mg of up to 27 mg
     assert rmse[True].max() < 0.6 and rmse[False].max() > 2.0, rmse   # measured 0.31 vs 2.9 deg
+
+
+def test_rts_smoother_improves_offline_and_ends_on_the_filter(arm_swing):
+    model, sim = arm_swing
+    rec = sim.recording
+    valid = np.ones(rec.f_g.shape[:2], bool)
+    meth = ModelBasedMethod(model)
+    filt, _ = meth.step(meth.init_state(), rec.time_s, rec.f_g, valid)
+    smooth = meth.smooth(rec.time_s, rec.f_g, valid)
+    np.testing.assert_array_equal(smooth.q_rad[-1], filt.q_rad[-1])          # RTS: the last frame is the filter's
+    k = meth._startup_frames - 1       # frames of the start-up bank keep their filtered values
+    np.testing.assert_array_equal(smooth.q_rad[:k], filt.q_rad[:k])
+    rf = np.sqrt(np.mean((filt.q_rad - sim.truth.q_rad) ** 2, axis=0))
+    rs = np.sqrt(np.mean((smooth.q_rad - sim.truth.q_rad) ** 2, axis=0))
+    assert np.all(rs < rf) and np.all(smooth.sd_rad[100:-1] < filt.sd_rad[100:-1])

@@ -29,8 +29,8 @@ def test_wobble_rotates_readings_and_nothing_else():
 
 def test_methods_table_seed_motions():
     cases = [Case("arm-swing", "arm", "arm-swing"), Case("pendulum", "pendulum", "pendulum")]
-    rows = run_methods_table(duration_s=3.0, cases=cases, methods=["gravity", "model"])
-    assert len(rows) == 2 * 2 * 2
+    rows = run_methods_table(duration_s=3.0, cases=cases, methods=["gravity", "model", "model-rts"])
+    assert len(rows) == 2 * 2 * 3
     by = {(r["case"], r["condition"], r["method"]): r for r in rows}
     for case in ("arm-swing", "pendulum"):
         for cond in ("noise", "realistic"):
@@ -65,3 +65,11 @@ def test_cli_errors_exit_2(capsys):
     from accmocap.cli import main
     assert main(["convert-motion", "nope.txt", "--out", "x.csv"]) == 2
     assert "unknown human motion 'nope.txt'" in capsys.readouterr().err
+
+
+def test_methods_table_smoother_row_beats_filter():
+    rows = run_methods_table(duration_s=3.0, cases=[Case("arm-swing", "arm", "arm-swing")], conditions=["noise"],
+                             methods=["model", "model-rts"])
+    by = {r["method"]: r for r in rows}
+    assert by["model-rts"]["error"] is None
+    assert by["model-rts"]["worst_rmse_deg"] < by["model"]["worst_rmse_deg"]

@@ -293,7 +293,10 @@ class ModelBasedMethod:
         ``loglik`` (H,); ``t`` the last frame's time; ``k`` frames seen."""
         return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0}
 
-    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record: list | None = None):
+        """One chunk.  ``record``: a list that receives, per frame, ``(prediction, x, P)`` of the
+        output hypothesis (``prediction = (F, x_pred, P_pred)``, or None during the start-up
+        bank), for :meth:`smooth`."""
         n_frames = len(time_s)
         d, n = self.ndof, self.n
         q_out = np.empty((n_frames, d))
@@ -313,6 +316,7 @@ class ModelBasedMethod:
             t = float(time_s[i])
             vrow = np.asarray(valid[i], bool)
             first = x is None
+            pred = None
             if first:
                 x0, P0 = self._initial(f_g[i], vrow)
                 x, P = self._hypotheses(x0, P0)
@@ -330,6 +334,8 @@ class ModelBasedMethod:
                         sc = np.ones((len(x), n))
                         sc[:, unobs] = np.where(big, np.sqrt(self._cap_var / np.maximum(v, 1e-300)), 1.0)
                         P = P * sc[:, :, None] * sc[:, None, :]
+                if record is not None and len(x) == 1:
+                    pred = (F, x[0].copy(), P[0].copy())
             t_prev = t
             H = len(x)
             if first and vrow.any():
@@ -369,7 +375,18 @@ class ModelBasedMethod:
                 best = 0
             q_out[i] = x[best, :d]
             sd_out[i] = np.sqrt(np.maximum(np.diagonal(P[best])[:d], 0.0))
-        # flags (vectorised over frames)
+            if record is not None:
+                record.append((pred, x[best].copy(), P[best].copy()))
+        flags = self._flags(flags, q_out, sd_out, valid)
+        if len(unobs):
+            q_out[:, unobs] = np.nan
+        new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
+                     "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis}
+        return MethodOutput(q_out, sd_out, flags), new_state
+
+    def _flags(self, flags, q_out, sd_out, valid):
+        """Add the per-joint flag bits that follow from the angles, sds and unit validity."""
+        unobs = self._unobs
         lim = self._limits
         out_lim = (q_out < lim[:, 0] - 1e-9) | (q_out > lim[:, 1] + 1e-9)
         big_sd = sd_out > self._sing_sd
@@ -382,8 +399,34 @@ class ModelBasedMethod:
                 flags[:, ji] |= np.where(out_lim[:, obs].any(axis=1), FLAG_OUT_OF_LIMITS, 0)
             if units:
                 flags[:, ji] |= np.where(~valid[:, units].all(axis=1), FLAG_UNIT_EXCLUDED, 0)
-        if len(unobs):
-            q_out[:, unobs] = np.nan
-        new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
-                     "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis}
-        return MethodOutput(q_out, sd_out, flags), new_state
+        return flags
+
+    def smooth(self, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray | None = None) -> MethodOutput:
+        """Offline: the filter forward, then a Rauch-Tung-Striebel pass backward (fixed interval).
+
+        Uses every frame for every estimate, so it is not a streaming method (not registered as
+        one).  Frames of the start-up bank keep their filtered values.  Returns a
+        :class:`MethodOutput` like :meth:`step`.
+        """
+        f_g = np.asarray(f_g, float)
+        valid = np.ones(f_g.shape[:2], bool) if valid is None else np.asarray(valid, bool)
+        rec: list = []
+        out, _ = self.step(self.init_state(), time_s, f_g, valid, record=rec)
+        d = self.ndof
+        xs = np.array([r[1] for r in rec])
+        Ps = np.array([r[2] for r in rec])
+        for i in range(len(rec) - 2, -1, -1):
+            pred = rec[i + 1][0]
+            if pred is None:
+                break
+            F, xp, Pp = pred
+            G = np.linalg.solve(Pp, F @ rec[i][2]).T              # P_f F^T P_pred^-1
+            xs[i] = rec[i][1] + G @ (xs[i + 1] - xp)
+            Ps[i] = rec[i][2] + G @ (Ps[i + 1] - Pp) @ G.T
+        q = xs[:, :d].copy()
+        sd = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, :d], 0.0))
+        flags = out.joint_flags & (FLAG_NO_DATA | FLAG_UNIT_EXCLUDED)
+        flags = self._flags(flags, q, sd, valid)
+        if len(self._unobs):
+            q[:, self._unobs] = np.nan
+        return MethodOutput(q, sd, flags)

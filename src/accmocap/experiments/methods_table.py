@@ -14,7 +14,9 @@ results).  Two sensor conditions:
 The model-based estimator assumes 5 mg measurement noise under ``noise`` and 15 mg under
 ``realistic`` (:data:`METHOD_OPTIONS`; noise plus an allowance for the errors it cannot model).
 Methods are looked up in :data:`accmocap.capture.METHODS` at run time, so every registered method
-that applies to a model is run (``gravity``, ``dual`` where present, ``model``).  A method that
+that applies to a model is run (``gravity``, ``dual`` where present, ``model``), plus
+``model-rts``: the model-based estimator offline (filter and Rauch-Tung-Striebel smoother,
+:meth:`accmocap.estimate.ModelBasedMethod.smooth`).  A method that
 fails on a case is reported in the table with its error, not dropped.
 """
 
@@ -109,7 +111,14 @@ def run_methods_table(duration_s: float | None = 10.0, rate_hz: float = 100.0, s
             em, wob = CONDITIONS[cond]
             sim = simulate_with_wobble(model, motion, dur, rate_hz, em, wob, seed=seed + 1000 * ci)
             names = [m for m in METHODS if methods is None or m in methods]
+            if "model" in METHODS and (methods is None or "model-rts" in methods):
+                names.append("model-rts")
             for name in names:
+                if name == "model-rts":
+                    rows.append(_rts_row(case, model, cond, sim))
+                    if echo:
+                        echo(_line(rows[-1]))
+                    continue
                 factory, _, applies, _ = METHODS[name]
                 row = {"case": case.label, "model": case.model, "condition": cond, "method": name,
                        "frames": len(sim.recording), "fps": None, "rmse_deg": {}, "max_deg": {},
@@ -138,6 +147,31 @@ def run_methods_table(duration_s: float | None = 10.0, rate_hz: float = 100.0, s
                 if echo:
                     echo(_line(row))
     return rows
+
+
+def _rts_row(case, model, cond, sim) -> dict:
+    """The model-based estimator offline: filter plus RTS smoother (not a streaming method)."""
+    from ..estimate import ModelBasedMethod
+    from ..io.tables import AnglesTable
+    row = {"case": case.label, "model": case.model, "condition": cond, "method": "model-rts",
+           "frames": len(sim.recording), "fps": None, "rmse_deg": {}, "max_deg": {}, "worst_rmse_deg": None,
+           "error": None}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            meth = ModelBasedMethod(model, **_options(cond, "model", model))
+            t0 = time.perf_counter()
+            out = meth.smooth(sim.recording.time_s, sim.recording.f_g)
+            row["fps"] = len(sim.recording) / (time.perf_counter() - t0)
+    except Exception as exc:  # reported in the table, never dropped
+        row["error"] = f"{type(exc).__name__}: {exc}"
+        return row
+    errs = angle_errors(AnglesTable(sim.recording.time_s, out.q_rad, model.dof_names, out.sd_rad), sim.truth)
+    row["rmse_deg"] = {d: e["rmse"] for d, e in errs.items()}
+    row["max_deg"] = {d: e["max"] for d, e in errs.items()}
+    finite = [v for v in row["rmse_deg"].values() if v is not None]
+    row["worst_rmse_deg"] = max(finite) if finite else None
+    return row
 
 
 def _fmt(v, nd=2):

@@ -204,9 +204,8 @@ class ModelBasedMethod:
             q0 = np.nan_to_num(out.q_rad[0])
             sd_q = self._init_sd[0]
         except (ValueError, AccmocapError):
-            # a segment without units: the gravity method cannot start; begin at zero, uncertain
-            q0 = np.zeros(d)
-            sd_q = max(self._init_sd[0], np.radians(90.0))
+            # a segment without units: the gravity method cannot start; search a grid of poses
+            q0, sd_q = self._grid_pose(f0, valid0)
         x[:d] = q0
         var = np.concatenate([np.full(d, sd_q ** 2), np.full(d, self._init_sd[1] ** 2),
                               np.full(d, self._init_sd[2] ** 2)])
@@ -218,6 +217,23 @@ class ModelBasedMethod:
         if len(self._unobs):
             P[self._unobs, self._unobs] = self._cap_var
         return x, P
+
+    def _grid_pose(self, f0, valid0, max_poses: int = 4096):
+        """The best static pose on a grid within the joint limits (one sensor-model call), and a
+        prior sd of half the grid spacing, for models the gravity method cannot start on."""
+        d = self.ndof
+        m = max(3, int(np.floor(max_poses ** (1.0 / d))))
+        lim = self._limits
+        lo = np.where(np.isfinite(lim[:, 0]), lim[:, 0], -np.pi)
+        hi = np.where(np.isfinite(lim[:, 1]), lim[:, 1], np.pi)
+        axes = [np.linspace(a, b, m, endpoint=not (np.isinf(lim[k]).any())) for k, (a, b) in enumerate(zip(lo, hi))]
+        Q = np.array(np.meshgrid(*axes, indexing="ij")).reshape(d, -1).T
+        X = np.zeros((len(Q), self.n))
+        X[:, :d] = Q
+        Z = self._predict_readings(X)[:, valid0]
+        cost = ((Z - f0[valid0][None]) ** 2).sum(axis=(1, 2))
+        spacing = max(float(np.max((hi - lo) / m)), 1e-3)
+        return Q[int(np.argmin(cost))], max(self._init_sd[0], 0.5 * spacing)
 
     def _predict_readings(self, X: np.ndarray) -> np.ndarray:
         """Readings (N, K, 3) in g for state points X (N, n): sensor model plus estimated bias."""

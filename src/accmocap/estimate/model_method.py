@@ -3,19 +3,21 @@
 Every unit is used at once through the Newton-Euler sensor model (seed eq. 38-46), so it needs
 none of the seed's assumptions for gravity/motion separation (section V): units need not lie on a
 line through the joint, one unit per segment is enough, and the root may accelerate.
+``docs/model-based.md`` has the details and the measured accuracy.
 
-State (``n = 3 D [+ 3]``), blocked: ``x = [q (D), qd (D), qdd (D), a_root_world (3, optional)]``
-in rad, rad/s, rad/s^2 and m/s^2.
+State (``n = 3 D [+ 3] [+ 3 K]``), blocked: ``x = [q (D), qd (D), qdd (D), a_root_world (3,
+moving_root), b (3 per unit, estimate_bias)]`` in rad, rad/s, rad/s^2, m/s^2 and g.
 
 Process model (linear, so the prediction is exact):
 
 * each DOF: constant acceleration driven by white jerk of power spectral density ``jerk_psd``
   (rad^2/s^5): ``F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]]``,
   ``Q = psd [[dt^5/20, dt^4/8, dt^3/6], [dt^4/8, dt^3/3, dt^2/2], [dt^3/6, dt^2/2, dt]]``;
-* root acceleration (``moving_root=True``): a random walk with PSD ``root_accel_psd`` ((m/s^2)^2/s).
+* root acceleration (``moving_root=True``): a random walk with PSD ``root_accel_psd`` ((m/s^2)^2/s);
+* unit biases (``estimate_bias=True``): random walks with PSD ``bias_psd_g2ps`` (g^2/s).
 
-Measurement model: the specific force of every valid unit, ``h(x) = f_unit_g(q, qd, qdd, a_root)``
-(:class:`accmocap.estimate.fastmodel.SpecificForceModel`), with noise covariance
+Measurement model: the specific force of every valid unit, ``h(x) = f_unit_g(q, qd, qdd, a_root)
+[+ b_k]`` (:class:`accmocap.estimate.fastmodel.SpecificForceModel`), with noise covariance
 ``noise_cov_g2`` per unit (g^2; default ``(5 mg)^2 I``).  Units with ``valid=False`` are left
 out of that frame's update; a frame without any valid unit is a prediction only.
 
@@ -24,19 +26,27 @@ The update is the cubature rule (the unscented transform with alpha = 1, beta = 
 vectorised call of the sensor model per frame.  All weights are positive, so the covariance
 stays positive definite.
 
+Start-up: the first frame is initialised from the gravity method's solution (or a grid search
+where a segment has no unit) with an iterated update; the first ``startup_frames`` run a bank of
+filters over joint-rate hypotheses (one frame cannot tell the sign of a rate), which collapses to
+the most likely one.  Afterwards a running mean of the normalised innovation squared inflates the
+predicted covariance while the innovations are larger than the filter expects (``nis_gate``).
+
 Observability: DOFs gravity cannot observe (:func:`accmocap.angles.unobservable_dofs`, e.g. a
 rotation about the vertical at the root) stay in the state; their rates are seen through the
 centripetal and tangential accelerations they cause, but their angle is not: its variance grows
 (capped at ``unobservable_sd_cap_deg`` to stay finite) and the angle is reported as NaN with that
 standard deviation and ``FLAG_SINGULAR``.
 
-Output per frame: the filtered angles (not smoothed: the method is causal and streams), ``sd_rad``
-from the filter covariance, and joint flags (``FLAG_UNIT_EXCLUDED`` where a unit on the joint's
-segment was invalid, ``FLAG_NO_DATA`` for a prediction-only frame, ``FLAG_SINGULAR`` where a
-DOF's sd exceeds ``singular_sd_deg``, ``FLAG_OUT_OF_LIMITS`` outside the joint limits).
+Output per frame: the filtered angles (causal, streams), ``sd_rad`` from the filter covariance,
+and joint flags (``FLAG_UNIT_EXCLUDED`` where a unit on the joint's segment was invalid,
+``FLAG_NO_DATA`` for a prediction-only frame, ``FLAG_SINGULAR`` where a DOF's sd exceeds
+``singular_sd_deg``, ``FLAG_OUT_OF_LIMITS`` outside the joint limits).  :meth:`ModelBasedMethod.smooth`
+adds an offline Rauch-Tung-Striebel pass.
 
-The state is a plain dict of numpy arrays (``x``, ``P``, ``t``); a run split into chunks with the
-state carried over equals the unsplit run (to rounding: the same operations in the same order).
+The state is a plain dict of numpy arrays (``x``, ``P``, ``loglik``, ``t``, ``k``, ``nis``); a run
+split into chunks with the state carried over equals the unsplit run (the same operations in the
+same order; tested to 1e-12).
 """
 
 from __future__ import annotations
@@ -75,6 +85,9 @@ class ModelBasedMethod:
     init_root_sd_mps2 : prior sd of the root acceleration (around zero).
     singular_sd_deg : a DOF whose sd exceeds this is flagged ``FLAG_SINGULAR``.
     unobservable_sd_cap_deg : cap on the sd of angles gravity cannot observe.
+    startup_frames, startup_rate_degps : length of the start-up bank and its rate hypotheses.
+    nis_gate, nis_memory, max_inflate : innovation-consistency inflation (``nis_gate=0``: off).
+    estimate_bias, init_bias_sd_mg, bias_psd_g2ps : per-unit accelerometer bias states.
     """
 
     name = "model"

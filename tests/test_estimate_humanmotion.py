@@ -131,3 +131,22 @@ def test_model_estimator_on_real_human_arm_motion(shared_data, name):
     res = CapturePipeline(ARM, method="model").run(sim.recording)
     rmse = np.degrees(np.sqrt(np.mean((res.angles.q_rad - sim.truth.q_rad) ** 2, axis=0)))
     assert rmse.max() < 1.5, rmse                 # measured 0.11-0.22 deg on the full takes
+
+
+def test_running_with_pelvis_as_moving_root(shared_data):
+    m = human_motion("opensense:running", data_dir=shared_data, with_root=True)
+    t = np.linspace(1.0, 3.0, 201)
+    h = 1e-4
+    p, a = m.root(t)
+    # the root acceleration is the second derivative of the root position (central differences)
+    fd = (m.root(t + h)[0] - 2 * p + m.root(t - h)[0]) / h ** 2
+    np.testing.assert_allclose(fd, a, atol=1e-3 * np.abs(a).max())
+    assert np.abs(a[:, 1]).max() > 5.0                       # running: the pelvis bounces (m/s^2)
+    sim = simulate(ARM, m, duration_s=3.0, rate_hz=100.0, errors=replace(IDEAL, noise_mg=5.0), seed=1)
+    res = CapturePipeline(ARM, method="model", moving_root=True, root_accel_psd=3000.0).run(sim.recording)
+    err = np.degrees(np.sqrt(np.mean((res.angles.q_rad - sim.truth.q_rad) ** 2, axis=0)))
+    assert err[1:].max() < 2.0, err                           # abduction and elbow still tracked
+    # flexion is confounded with the root's sagittal acceleration: reported, not hidden
+    assert ((res.angles.extra["shoulder_flags"] & 1) > 0).mean() > 0.9
+    with pytest.raises(MotionError, match="with_root is available for OpenSim .mot"):
+        human_motion("cmu:131_01", data_dir=shared_data, with_root=True)

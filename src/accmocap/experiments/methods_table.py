@@ -13,6 +13,9 @@ results).  Two sensor conditions:
 
 The model-based estimator assumes 5 mg measurement noise under ``noise`` and 15 mg under
 ``realistic`` (:data:`METHOD_OPTIONS`; noise plus an allowance for the errors it cannot model).
+A last case adds the running subject's pelvis translation (vertical accelerations up to 1.8 g) as
+a moving root; there the model-based rows estimate the root acceleration
+(``moving_root=True, root_accel_psd=3000``).
 Methods are looked up in :data:`accmocap.capture.METHODS` at run time, so every registered method
 that applies to a model is run (``gravity``, ``dual`` where present, ``model``), plus
 ``model-rts``: the model-based estimator offline (filter and Rauch-Tung-Striebel smoother,
@@ -55,8 +58,10 @@ METHOD_OPTIONS = {
 }
 
 
-def _options(condition: str, method: str, model) -> dict:
+def _options(condition: str, method: str, model, moving_root: bool = False) -> dict:
     opts = dict(METHOD_OPTIONS.get((condition, method), {}))
+    if moving_root and method == "model":
+        opts.update(moving_root=True, root_accel_psd=3000.0)
     if opts.get("noise_cov_g2") == "15mg":
         opts["noise_cov_g2"] = {u: (0.015 ** 2) * np.eye(3) for u in model.unit_names}
     return opts
@@ -71,6 +76,7 @@ class Case:
     motion: str
     human: bool = False
     side: str = "right"
+    moving_root: bool = False      # the shoulder translates with the pelvis; model methods estimate it
 
 
 def default_cases() -> list[Case]:
@@ -79,13 +85,15 @@ def default_cases() -> list[Case]:
     for name in HUMAN_MOTIONS:
         sides = ("right",) if name == "opensim:arm26" else ("right", "left")
         cases += [Case(f"{name} {side} arm", "arm", name, human=True, side=side) for side in sides]
+    cases.append(Case("opensense:running right arm + pelvis translation (moving root)", "arm", "opensense:running",
+                      human=True, moving_root=True))
     return cases
 
 
 def _motion(case: Case, model, data_dir):
     if case.human:
         from ..humanmotion import human_motion
-        return human_motion(case.motion, model, data_dir=data_dir, side=case.side)
+        return human_motion(case.motion, model, data_dir=data_dir, side=case.side, with_root=case.moving_root)
     return make_motion(case.motion, model)
 
 
@@ -130,7 +138,7 @@ def run_methods_table(duration_s: float | None = 10.0, rate_hz: float = 100.0, s
                 try:
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
-                        pipe = CapturePipeline(model, method=name, **_options(cond, name, model))
+                        pipe = CapturePipeline(model, method=name, **_options(cond, name, model, case.moving_root))
                         t0 = time.perf_counter()
                         res = pipe.run(sim.recording)
                         row["fps"] = len(sim.recording) / (time.perf_counter() - t0)
@@ -159,7 +167,7 @@ def _rts_row(case, model, cond, sim) -> dict:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            meth = ModelBasedMethod(model, **_options(cond, "model", model))
+            meth = ModelBasedMethod(model, **_options(cond, "model", model, case.moving_root))
             t0 = time.perf_counter()
             out = meth.smooth(sim.recording.time_s, sim.recording.f_g)
             row["fps"] = len(sim.recording) / (time.perf_counter() - t0)

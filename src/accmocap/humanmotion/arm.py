@@ -34,6 +34,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.signal import butter, filtfilt
 
 from ..angles.solve import solve_joint
@@ -43,7 +44,7 @@ from ..io.mot import MotTable, read_mot
 from ..model.body import BodyModel
 from ..simulate.motions import TableMotion
 
-__all__ = ["ARM_DOFS", "HUMAN_MOTIONS", "arm_angles_from_bvh", "arm_angles_from_mot", "human_motion",
+__all__ = ["ARM_DOFS", "HUMAN_MOTIONS", "RootedTableMotion", "arm_angles_from_bvh", "arm_angles_from_mot", "human_motion",
            "find_data_dir", "lowpass"]
 
 ARM_DOFS = ["shoulder_1", "shoulder_2", "elbow_1"]
@@ -174,13 +175,32 @@ def arm_angles_from_mot(mot: MotTable, model: BodyModel | None = None, side: str
     raise MotionError(f"{mot.source}: no {side}-arm coordinates; expected columns {wanted}")
 
 
+class RootedTableMotion(TableMotion):
+    """A :class:`TableMotion` whose root (the shoulder) also translates: ``root_p_m`` (N, 3) at
+    the table's times, world frame, fitted by a cubic spline (acceleration from its second
+    derivative, held at zero outside the table)."""
+
+    def __init__(self, time_s, q_rad, root_p_m):
+        super().__init__(time_s, q_rad)
+        self._root = CubicSpline(self.time_s, np.asarray(root_p_m, float), axis=0)
+
+    def root(self, t_s):
+        t = np.atleast_1d(np.asarray(t_s, float)) + self.time_s[0]
+        inside = (t >= self.time_s[0]) & (t <= self.time_s[-1])
+        tc = np.clip(t, self.time_s[0], self.time_s[-1])
+        return self._root(tc), self._root(tc, 2) * inside[:, None]
+
+
 def human_motion(spec: str | Path, model: BodyModel | None = None, *, side: str = "right",
                  lowpass_hz: float | None = 6.0, data_dir: str | Path | None = None,
-                 in_degrees: bool | None = None) -> TableMotion:
+                 in_degrees: bool | None = None, with_root: bool = False) -> TableMotion:
     """A real person's arm motion on the ``arm`` preset, as a :class:`TableMotion`.
 
     ``spec``: a name of :data:`HUMAN_MOTIONS` (e.g. ``"cmu:131_01"``, resolved in the real-data
     folder, see :func:`find_data_dir`) or a path to a ``.bvh`` or ``.mot`` file.
+    ``with_root`` (.mot only): also translate the shoulder with the pelvis (``pelvis_tx/ty/tz``;
+    the OpenSim ground frame is x forward, y up, z right as here), low-passed like the angles: a
+    moving root (:class:`RootedTableMotion`).  The torso's rotation is still ignored.
     """
     key = str(spec)
     if key in HUMAN_MOTIONS:
@@ -189,8 +209,21 @@ def human_motion(spec: str | Path, model: BodyModel | None = None, *, side: str 
         path = Path(key)
         if path.suffix.lower() not in (".bvh", ".mot", ".sto"):
             raise MotionError(f"unknown human motion '{spec}': use one of {', '.join(HUMAN_MOTIONS)} or a .bvh/.mot path")
+    root = None
     if path.suffix.lower() == ".bvh":
-        t, q = arm_angles_from_bvh(read_bvh(path), model, side=side)
+        bvh = read_bvh(path)
+        t, q = arm_angles_from_bvh(bvh, model, side=side)
+        if with_root:
+            raise MotionError(f"{path}: with_root is available for OpenSim .mot files (pelvis_tx/ty/tz) only; "
+                              "a BVH root walks in the room's axes, not the torso's")
     else:
-        t, q = arm_angles_from_mot(read_mot(path, in_degrees=in_degrees), model, side=side)
+        mot = read_mot(path, in_degrees=in_degrees)
+        t, q = arm_angles_from_mot(mot, model, side=side)
+        if with_root:
+            cols = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
+            if not all(mot.has(c) for c in cols):
+                raise MotionError(f"{path}: with_root needs columns {', '.join(cols)}")
+            root = np.column_stack([mot.column(c) for c in cols])
+    if root is not None:
+        return RootedTableMotion(t, lowpass(t, q, lowpass_hz), lowpass(t, root, lowpass_hz))
     return TableMotion(t, lowpass(t, q, lowpass_hz))

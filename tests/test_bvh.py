@@ -70,7 +70,8 @@ def test_channel_order_is_respected(order, expected):
 
 
 @pytest.mark.parametrize("edit, match", [
-    (lambda s: s.replace("OFFSET 0 0 1\n    CHANNELS", "OFFSET 0 x 1\n    CHANNELS"), r"line 8: OFFSET: 'x' is not a number"),
+    (lambda s: s.replace("OFFSET 0 0 1\n    CHANNELS", "OFFSET 0 x 1\n    CHANNELS"),
+     r"line 8: OFFSET: 'x' is not a number"),
     (lambda s: s.replace("CHANNELS 3 {order}", "CHANNELS 4 {order}"), "line 9: CHANNELS says 4 but lists 3"),
     (lambda s: s.replace("1 2 3 90 0 0 {arm}", "1 2 3 90 0 0 0 0"), "line 20: frame has 8 values"),
     (lambda s: s.replace("1 2 3 90 0 0 {arm}", "1 2 3 90 0 0 0 zz 0"), "line 20: frame 2: 'zz' is not a number"),

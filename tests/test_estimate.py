@@ -1,6 +1,5 @@
 """The model-based estimator (capture method ``model``) and its lean sensor model."""
 
-import warnings
 from dataclasses import replace
 
 import numpy as np

@@ -1,6 +1,5 @@
 """Real human arm motion (BVH, .mot) mapped onto the arm preset, and the estimator on it."""
 
-import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -46,7 +45,8 @@ def _mirror_bvh(n=40):
       }}
     }}
 """
-    head = "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n" \
+    head = "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n" \
+           "  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n" \
            "  JOINT Chest2\n  {\n    OFFSET 0 0.2 0\n    CHANNELS 3 Zrotation Yrotation Xrotation\n" \
            + arm("Left", 1) + arm("Right", -1) + "  }\n}\n"
     t = np.linspace(0, 1, n)

@@ -47,7 +47,8 @@ def _register_builtin():
     register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
     from ..estimate import ModelBasedMethod
-    register_method("model", ModelBasedMethod, "cubature Kalman filter over the whole chain (all units, Newton-Euler sensor model)", applies=lambda m: bool(m.units), rank=20)
+    register_method("model", ModelBasedMethod, "cubature Kalman filter over the whole chain (all units at once)",
+                    applies=lambda m: bool(m.units), rank=20)
 
 
 _register_builtin()

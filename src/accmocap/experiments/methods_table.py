@@ -38,7 +38,7 @@ from ..capture import METHODS, CapturePipeline
 from ..errors import AccmocapError, MotionError
 from ..model.load import load_model
 from ..report.metrics import angle_errors
-from ..simulate import IDEAL, ErrorModel, make_motion
+from ..simulate import ErrorModel, make_motion
 from .softtissue import Wobble, simulate_with_wobble
 
 __all__ = ["CONDITIONS", "METHOD_OPTIONS", "Case", "default_cases", "run_methods_table", "format_markdown"]
@@ -47,7 +47,8 @@ CONDITIONS = {
     "noise": (ErrorModel(noise_mg=5.0, bias_mg=0, scale_pct=0, misalign_deg=0, attach_deg=0, position_error_mm=0,
                          range_g=0, adc_bits=0, time_offset_ms=0), None),
     "realistic": (ErrorModel(noise_mg=5.0, bias_mg=2.0, scale_pct=0.2, misalign_deg=0.2, attach_deg=0.5,
-                             position_error_mm=3.0, range_g=8.0, adc_bits=12, time_offset_ms=0), Wobble(0.5, (3.0, 6.0))),
+                             position_error_mm=3.0, range_g=8.0, adc_bits=12, time_offset_ms=0),
+                  Wobble(0.5, (3.0, 6.0))),
 }
 
 METHOD_OPTIONS = {
@@ -81,7 +82,8 @@ class Case:
 
 def default_cases() -> list[Case]:
     from ..humanmotion import HUMAN_MOTIONS
-    cases = [Case("arm-swing (seed Fig. 12)", "arm", "arm-swing"), Case("pendulum (seed Fig. 8)", "pendulum", "pendulum")]
+    cases = [Case("arm-swing (seed Fig. 12)", "arm", "arm-swing"),
+             Case("pendulum (seed Fig. 8)", "pendulum", "pendulum")]
     for name in HUMAN_MOTIONS:
         sides = ("right",) if name == "opensim:arm26" else ("right", "left")
         cases += [Case(f"{name} {side} arm", "arm", name, human=True, side=side) for side in sides]
@@ -188,7 +190,8 @@ def _fmt(v, nd=2):
 
 def _line(row) -> str:
     per = ", ".join(f"{d} {_fmt(v)}" for d, v in row["rmse_deg"].items())
-    return f"{row['case']:32s} {row['condition']:9s} {row['method']:8s} worst {_fmt(row['worst_rmse_deg']):>6s} deg  ({per})"
+    worst = _fmt(row["worst_rmse_deg"])
+    return f"{row['case']:32s} {row['condition']:9s} {row['method']:9s} worst {worst:>6s} deg  ({per})"
 
 
 def format_markdown(rows: list[dict]) -> str:
@@ -228,6 +231,7 @@ def write_outputs(rows: list[dict], out_dir: Path, meta: dict) -> dict[str, Path
                                                 "position_error_mm", "range_g", "adc_bits"))
                       + (f", wobble {wb.amplitude_deg} deg at {wb.freq_hz[0]}-{wb.freq_hz[1]} Hz" if wb else "")
                       for k, (em, wb) in CONDITIONS.items())
-    paths["markdown"].write_text(f"# Joint-angle RMSE per capture method\n\n{conds}.  Rate {meta['rate_hz']} Hz, "
-                                 f"duration cap {meta['duration_s']} s, seed {meta['seed']}.\n\n" + format_markdown(rows))
+    head = (f"# Joint-angle RMSE per capture method\n\n{conds}.  Rate {meta['rate_hz']} Hz, "
+            f"duration cap {meta['duration_s']} s, seed {meta['seed']}.\n\n")
+    paths["markdown"].write_text(head + format_markdown(rows))
     return paths

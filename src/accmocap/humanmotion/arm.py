@@ -44,7 +44,8 @@ from ..io.mot import MotTable, read_mot
 from ..model.body import BodyModel
 from ..simulate.motions import TableMotion
 
-__all__ = ["ARM_DOFS", "HUMAN_MOTIONS", "RootedTableMotion", "arm_angles_from_bvh", "arm_angles_from_mot", "human_motion",
+__all__ = ["ARM_DOFS", "HUMAN_MOTIONS", "RootedTableMotion", "arm_angles_from_bvh", "arm_angles_from_mot",
+           "human_motion",
            "find_data_dir", "lowpass"]
 
 ARM_DOFS = ["shoulder_1", "shoulder_2", "elbow_1"]
@@ -112,7 +113,8 @@ def _bvh_axes(bvh: BvhData, side: str, torso: str, shoulder: str) -> np.ndarray:
         raise MotionError(f"BVH joint '{shoulder}' is not below '{torso}'; pass torso= the joint above the arm")
     lat = lat - (lat @ up) * up
     if np.linalg.norm(lat) < 1e-6:
-        raise MotionError(f"cannot tell left from right: '{shoulder}' lies straight above/below '{torso}' in the rest pose")
+        raise MotionError(f"cannot tell left from right: '{shoulder}' lies straight above/below '{torso}' "
+                          "in the rest pose")
     lat /= np.linalg.norm(lat)
     if side == "right":
         fwd = np.cross(up, lat)
@@ -208,7 +210,8 @@ def human_motion(spec: str | Path, model: BodyModel | None = None, *, side: str 
     else:
         path = Path(key)
         if path.suffix.lower() not in (".bvh", ".mot", ".sto"):
-            raise MotionError(f"unknown human motion '{spec}': use one of {', '.join(HUMAN_MOTIONS)} or a .bvh/.mot path")
+            raise MotionError(f"unknown human motion '{spec}': use one of {', '.join(HUMAN_MOTIONS)} "
+                              "or a .bvh/.mot path")
     root = None
     if path.suffix.lower() == ".bvh":
         bvh = read_bvh(path)

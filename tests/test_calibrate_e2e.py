@@ -41,9 +41,11 @@ def test_static_angles_after_both_calibrations_within_0p05_deg(tmp_path, capsys)
                  "--out", f"{d}/intrinsics.json"]) == 0
     assert main(["calibrate", "link2dof", f"{d}/body/recording.csv", "--mounting", "--reference",
                  f"{d}/body/truth.csv", "--calibration", f"{d}/intrinsics.json", "--out", f"{d}/mounting.json"]) == 0
-    assert main(["capture", "link2dof", f"{d}/test/recording.csv", "--out", f"{d}/raw"]) == 0
+    # static poses held then jumped between instantly: the gravity-only method is the exact estimator here
+    g = ["--method", "gravity"]
+    assert main(["capture", "link2dof", f"{d}/test/recording.csv", "--out", f"{d}/raw", *g]) == 0
     assert main(["capture", "link2dof", f"{d}/test/recording.csv", "--calibration", f"{d}/intrinsics.json",
-                 "--calibration", f"{d}/mounting.json", "--out", f"{d}/cal"]) == 0
+                 "--calibration", f"{d}/mounting.json", "--out", f"{d}/cal", *g]) == 0
     before = _pose_mean_errors(f"{d}/raw/angles.csv", model, hold)
     after = _pose_mean_errors(f"{d}/cal/angles.csv", model, hold)
     print("before", before.round(3).tolist(), "after", after.round(4).tolist())
@@ -51,7 +53,7 @@ def test_static_angles_after_both_calibrations_within_0p05_deg(tmp_path, capsys)
     assert after.max() < 0.05
     # the intrinsics alone are not enough: the mounting rotation matters
     assert main(["capture", "link2dof", f"{d}/test/recording.csv", "--calibration", f"{d}/intrinsics.json",
-                 "--out", f"{d}/intr"]) == 0
+                 "--out", f"{d}/intr", *g]) == 0
     assert _pose_mean_errors(f"{d}/intr/angles.csv", model, hold).max() > 0.5
 
 
@@ -75,7 +77,7 @@ def test_multi_position_then_mounting_also_reaches_0p05_deg():
     idx = (test.recording.time_s // 10.0).astype(int)
 
     def worst(cal):
-        q = np.degrees(capture(model, test.recording, calibration=cal).angles.q_rad)
+        q = np.degrees(capture(model, test.recording, method="gravity", calibration=cal).angles.q_rad)
         return max(np.abs(q[idx == i][25:-25].mean(axis=0) - p).max() for i, p in enumerate(TEST_POSES_DEG))
 
     assert worst(CalibrationSet(intr.units)) > 0.3        # intrinsics alone: the frame rotation remains

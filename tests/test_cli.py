@@ -52,7 +52,8 @@ def test_ideal_simulation_captures_exactly(tmp_path, capsys):
     rc, _, err = run(capsys, "simulate", "arm", "--motion", "static:30,20,60", "--ideal", "--out", str(tmp_path),
                      "--duration", "0.5")
     assert rc == 0, err
-    rc, _, err = run(capsys, "capture", "arm", str(tmp_path / "recording.csv"), "--out", str(tmp_path / "c"))
+    rc, _, err = run(capsys, "capture", "arm", str(tmp_path / "recording.csv"), "--out", str(tmp_path / "c"),
+                     "--method", "gravity")
     assert rc == 0, err
     est = read_angles_csv(tmp_path / "c" / "angles.csv", load_model("arm"))
     np.testing.assert_allclose(np.degrees(est.q_rad), np.broadcast_to([30, 20, 60], est.q_rad.shape), atol=1e-5)
@@ -107,7 +108,7 @@ def test_unobservable_dof_warns_on_the_command_line(tmp_path, capsys):
                      "--duration", "1")
     assert rc == 0, err
     rc, _, err = run(capsys, "capture", str(tmp_path / "turn.toml"), str(tmp_path / "s" / "recording.csv"),
-                     "--out", str(tmp_path / "c"))
+                     "--out", str(tmp_path / "c"), "--method", "gravity")
     assert rc == 0
     assert "warning: gravity cannot observe turn_1 (rotation about the vertical)" in err
     est = read_angles_csv(tmp_path / "c" / "angles.csv", dof_names=["turn_1"], allow_nan=True)

@@ -1,25 +1,150 @@
-"""Jacobians of the joint-angle functions of :func:`accmocap.angles.solve.solve_joint`.
+"""Analytic Jacobians of the joint-angle functions of :func:`accmocap.angles.solve.solve_joint`
+(seed eq. 14-17: ``V[x_i] = J_i Q_i J_i^T``).
 
 ``angle_jacobian(joint, u_parent, u_segment, q)`` returns ``(J_P, J_S)``, each (N, ndof, 3): the
-derivative of the solved angles with respect to the reference vector in the parent frame and in
-the segment frame, on the branch ``q`` (N, ndof).
+derivative of the solved angles (radians) with respect to the reference vector in the parent frame
+(``u_parent``, any length) and in the segment frame (``u_segment``, any length, e.g. a reading in g),
+on the branch ``q`` (N, ndof).  The solver uses only the directions ``P = u_P/|u_P|`` and
+``S = u_S/|u_S|``, so ``J @ u = 0`` (a change of length changes no angle) and
+``J_raw = J_hat (I - u u^T/|u|^2) / |u|``.
 
-NOTE: this first version differentiates numerically (central differences on the chosen branch);
-the fusion stage replaces it with the analytic form and tests it against this.
+Derivation (notation of :mod:`accmocap.angles.solve`; ``phi_a(v)`` is the angle of ``v`` about the
+axis ``a``, with ``d phi_a / d v = (a x v) / |v - (v.a) a|^2``):
+
+* 1 DOF about ``a``: ``q = phi_a(P) - phi_a(S)``, so
+  ``dq/dP = (a x P)/|P_perp|^2`` and ``dq/dS = -(a x S)/|S_perp|^2``.
+* 2 DOF ``R_a1(q1) R_a2(q2)``, ``a3 = a1 x a2``: ``c1 = P.a1``, ``c2 = S.a2``,
+  ``c3 = +-sqrt(1 - c1^2 - c2^2)`` (the sign is the branch, read from ``q``: ``c3 = (R_a1(q1)^T P).a3``),
+  ``w = c1 a1 + c2 a2 + c3 a3``, ``q1 = phi_a1(P) - phi_a1(w)``, ``q2 = phi_a2(w) - phi_a2(S)``.
+  With ``dc3 = -(c1 dc1 + c2 dc2)/c3``, ``|w_perp1|^2 = 1 - c1^2`` and ``|w_perp2|^2 = 1 - c2^2``:
+
+  ``dq1/dP = (a1 x P)/(1 - c1^2) + c1 c2 / (c3 (1 - c1^2)) a1``,   ``dq1/dS = a2 / c3``,
+  ``dq2/dP = a1 / c3``,   ``dq2/dS = c1 c2 / (c3 (1 - c2^2)) a2 - (a2 x S)/(1 - c2^2)``.
+
+  For the root ``zx`` joint with ``u_P = y`` this is ``d alpha/d f_x = 1/cos(alpha)`` (seed eq. 10-11).
+* 3 DOF: the held DOF (see :func:`accmocap.angles.solve.held_dof`) has a zero row; the other two are
+  the 2-DOF case on the remaining axes.
+
+Singularities (``|P_perp|``, ``|S_perp|`` or ``c3`` going to 0) are regularised: each squared
+denominator gets ``+ reg`` (default 1e-12), so the Jacobian stays finite (at most ~1e6) instead of
+NaN; callers cap the propagated variances (see :mod:`accmocap.fuse`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..kinematics.rotations import AXIS_INDEX, axis_rotation
 from ..model.body import Joint
 from .solve import solve_joint
 
-__all__ = ["angle_jacobian"]
+__all__ = ["angle_jacobian", "angle_jacobian_numeric", "propagate_cov", "reference_jacobian"]
+
+_E = np.eye(3)
+
+
+def _sub_axes(joint: Joint, hold: int | None):
+    """The axes the solver really solves, and their DOF indices in the joint."""
+    if joint.ndof == 3:
+        h = 0 if hold is None else hold
+        return (joint.axes[1:], [1, 2]) if h == 0 else (joint.axes[:2], [0, 1])
+    return joint.axes, list(range(joint.ndof))
+
+
+def _dot(a, b):
+    return np.einsum("ni,ni->n", a, b)
 
 
 def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
-                   hold: int | None = None, step: float = 1e-6):
+                   hold: int | None = None, *, reg: float = 1e-12):
+    """Analytic ``(J_P, J_S)``, each (N, ndof, 3), radians per unit of the input vectors.
+
+    Parameters
+    ----------
+    u_parent, u_segment : (N, 3) the reference vector in the parent and segment frames (any length).
+    q : (N, ndof) the solved angles (radians); only used to know the branch of a 2-DOF solution.
+    hold : the held DOF of a 3-DOF joint (as given to ``solve_joint``).
+    reg : regularisation added to each squared denominator (dimensionless).
+    """
+    uP = np.asarray(u_parent, float)
+    uS = np.asarray(u_segment, float)
+    q = np.asarray(q, float)
+    n = len(uP)
+    nP = np.maximum(np.linalg.norm(uP, axis=1), 1e-300)
+    nS = np.maximum(np.linalg.norm(uS, axis=1), 1e-300)
+    P = uP / nP[:, None]
+    S = uS / nS[:, None]
+    sub, idx = _sub_axes(joint, hold)
+    m = len(sub)
+    JP = np.zeros((n, m, 3))
+    JS = np.zeros((n, m, 3))
+    if m == 1:
+        a = _E[AXIS_INDEX[sub[0]]]
+        cP, cS = P @ a, S @ a
+        JP[:, 0] = np.cross(a, P) / (1.0 - cP ** 2 + reg)[:, None]
+        JS[:, 0] = -np.cross(a, S) / (1.0 - cS ** 2 + reg)[:, None]
+    else:
+        a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
+        a3 = np.cross(a1, a2)
+        c1, c2 = P @ a1, S @ a2
+        w = np.einsum("nij,nj->ni", axis_rotation(sub[0], -q[:, idx[0]]), P)   # R_a1(q1)^T P
+        sign = np.where(w @ a3 >= 0, 1.0, -1.0)
+        c3 = sign * np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg)
+        d1 = 1.0 - c1 ** 2 + reg
+        d2 = 1.0 - c2 ** 2 + reg
+        k = c1 * c2 / c3
+        JP[:, 0] = np.cross(a1, P) / d1[:, None] + np.outer(k / d1, a1)
+        JS[:, 0] = np.outer(1.0 / c3, a2)
+        JP[:, 1] = np.outer(1.0 / c3, a1)
+        JS[:, 1] = np.outer(k / d2, a2) - np.cross(a2, S) / d2[:, None]
+    # through the normalisation: J_raw = J_hat (I - u u^T) / |u|
+    JP = (JP - np.einsum("nk,ni->nki", np.einsum("nki,ni->nk", JP, P), P)) / nP[:, None, None]
+    JS = (JS - np.einsum("nk,ni->nki", np.einsum("nki,ni->nk", JS, S), S)) / nS[:, None, None]
+    if m == joint.ndof:
+        return JP, JS
+    J_P = np.zeros((n, joint.ndof, 3))
+    J_S = np.zeros((n, joint.ndof, 3))
+    J_P[:, idx] = JP
+    J_S[:, idx] = JS
+    return J_P, J_S
+
+
+def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):
+    """``u_seg = R_parent_segment(q)^T u_P`` (N, 3) and its derivatives.
+
+    Returns ``(u_seg, M_P, M_q)``: ``M_P = R^T`` (N, 3, 3) = d u_seg / d u_P and ``M_q`` (N, 3, ndof)
+    = d u_seg / d q, with ``d/dq_k = -(R_{k+1} .. R_m)^T (a_k x (R_1 .. R_k)^T u_P)``.  Used to carry a
+    segment's reference vector (and its covariance) to its children.
+    """
+    q = np.asarray(q, float)
+    n = len(q)
+    Rts = [axis_rotation(ax, -q[:, k]) for k, ax in enumerate(joint.axes)]   # R_ak(q_k)^T
+    x = np.asarray(u_parent, float)
+    M_q = np.zeros((n, 3, joint.ndof))
+    cols = []
+    for k, ax in enumerate(joint.axes):
+        x = np.einsum("nij,nj->ni", Rts[k], x)
+        cols.append(-np.cross(_E[AXIS_INDEX[ax]], x))
+    for k in range(joint.ndof):
+        c = cols[k]
+        for r in Rts[k + 1:]:
+            c = np.einsum("nij,nj->ni", r, c)
+        M_q[:, :, k] = c
+    M_P = Rts[0]
+    for r in Rts[1:]:
+        M_P = r @ M_P
+    return x, M_P, M_q
+
+
+def propagate_cov(J: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``V = J Q J^T``: J (N, d, 3), Q (3, 3) or (N, 3, 3) -> V (N, d, d)."""
+    JQ = J @ Q
+    return JQ @ np.swapaxes(J, -1, -2)
+
+
+def angle_jacobian_numeric(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
+                           hold: int | None = None, step: float = 1e-6):
+    """Central finite differences of ``solve_joint`` on the branch nearest ``q`` (a slow reference)."""
     n = len(u_parent)
     J_P = np.zeros((n, joint.ndof, 3))
     J_S = np.zeros((n, joint.ndof, 3))
@@ -32,7 +157,6 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
                 uP = u_parent + sgn * d if which == 0 else u_parent
                 uS = u_segment + sgn * d if which == 1 else u_segment
                 _, _, cands = solve_joint(joint, uP, uS, None, hold=hold)
-                # follow the branch closest to q
                 dist = np.abs(_wrap(cands - q[:, None, :])).sum(axis=2)
                 b = np.argmin(dist, axis=1)
                 out.append(cands[np.arange(n), b])

@@ -1,0 +1,314 @@
+"""Fusion of the redundant units on one segment (seed section III, eq. 12-19), with the uncertainty
+of every joint angle carried down the chain.
+
+Two ways to fuse the K units of a segment (``mode``):
+
+* ``"information"`` -- the seed's eq. 18-19 (Nakamura and Xu): every unit i gives its own angles
+  ``x_i = f(u_P, v_i)`` with ``V_i = J_i Q_i J_i^T`` (eq. 14-17); the fused angles are
+  ``x = sum_i W_i x_i`` with ``W_i = (sum_j V_j^-1)^-1 V_i^-1`` and covariance ``(sum_j V_j^-1)^-1``.
+* ``"measurement"`` -- combine the readings first, ``v = (sum_i Q_i^-1)^-1 sum_i Q_i^-1 v_i`` with
+  ``Q = (sum_i Q_i^-1)^-1`` (all in the segment frame), then solve once and propagate
+  ``V = J Q J^T``.
+
+To first order the two are the same estimator; they differ where the angle function is far from
+linear over the noise (near a singularity, large noise) and in cost.  The default, chosen by
+measurement (``docs/fusion.md``), is :data:`DEFAULT_MODE`.
+
+Down the chain: the reference vector in the parent frame, ``u_P``, comes from the parent's estimated
+angles, so its covariance ``C_uP`` (3, 3) is added through ``J_P``:
+``V = V_own + J_P C_uP J_P^T``.  The segment's own estimated reference ``u_S = R(q)^T u_P`` then
+has ``C_uS = B C_uP B^T + M_q V_own M_q^T`` with ``B = R^T + M_q J_P`` (``M_q = d u_S / d q``), which
+is what its children receive.  This is first-order error propagation along the tree; a unit's own
+noise enters only its segment and the segments below it.
+
+Singularities: the Jacobians are regularised (never infinite), each variance is capped at
+:data:`VAR_CAP_RAD2` = pi^2/3 (the variance of an angle uniform on the circle: "no information"),
+and samples near a singular pose, or near the fold where the two 2-DOF branches merge, are flagged
+``FLAG_SINGULAR``.  Units with ``valid = False`` for a sample get zero weight in that sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..angles.jacobian import _sub_axes, angle_jacobian, reference_jacobian
+from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
+                            solve_joint, wrap_into_limits)
+from ..errors import AccmocapError
+from ..kinematics.rotations import AXIS_INDEX
+from ..model.body import Joint
+
+__all__ = ["MODES", "DEFAULT_MODE", "VAR_CAP_RAD2", "FusionError", "SegmentFusion", "fuse_readings",
+           "fuse_information", "fuse_segment", "segment_noise_cov", "inv_small"]
+
+MODES = ("measurement", "information")
+DEFAULT_MODE = "measurement"
+"""Measured in docs/fusion.md: equal to the seed's information-level fusion within Monte Carlo error
+away from singularities, better near them, and cheaper (one solve instead of K)."""
+
+VAR_CAP_RAD2 = np.pi ** 2 / 3.0
+"""Largest reported angle variance, rad^2: an angle uniform on the circle (sd = 104 deg)."""
+
+_E = np.eye(3)
+
+
+class FusionError(AccmocapError, ValueError):
+    """A fusion option is invalid."""
+
+
+def check_mode(mode: str) -> str:
+    if mode not in MODES:
+        raise FusionError(f"fusion mode '{mode}' is unknown; choose one of {', '.join(MODES)}")
+    return mode
+
+
+# ---------------------------------------------------------------------------- small linear algebra
+def inv_small(A: np.ndarray) -> np.ndarray:
+    """Inverse of (..., d, d) matrices for d = 1, 2, 3 by closed forms (vectorised, no LAPACK loop)."""
+    d = A.shape[-1]
+    if d == 1:
+        return 1.0 / A
+    if d == 2:
+        a, b, c, e = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+        det = a * e - b * c
+        out = np.empty_like(A)
+        out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = e, -b, -c, a
+        return out / det[..., None, None]
+    if d == 3:
+        C = np.empty_like(A)
+        C[..., 0, 0] = A[..., 1, 1] * A[..., 2, 2] - A[..., 1, 2] * A[..., 2, 1]
+        C[..., 0, 1] = A[..., 0, 2] * A[..., 2, 1] - A[..., 0, 1] * A[..., 2, 2]
+        C[..., 0, 2] = A[..., 0, 1] * A[..., 1, 2] - A[..., 0, 2] * A[..., 1, 1]
+        C[..., 1, 0] = A[..., 1, 2] * A[..., 2, 0] - A[..., 1, 0] * A[..., 2, 2]
+        C[..., 1, 1] = A[..., 0, 0] * A[..., 2, 2] - A[..., 0, 2] * A[..., 2, 0]
+        C[..., 1, 2] = A[..., 0, 2] * A[..., 1, 0] - A[..., 0, 0] * A[..., 1, 2]
+        C[..., 2, 0] = A[..., 1, 0] * A[..., 2, 1] - A[..., 1, 1] * A[..., 2, 0]
+        C[..., 2, 1] = A[..., 0, 1] * A[..., 2, 0] - A[..., 0, 0] * A[..., 2, 1]
+        C[..., 2, 2] = A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] * A[..., 1, 0]
+        det = A[..., 0, 0] * C[..., 0, 0] + A[..., 0, 1] * C[..., 1, 0] + A[..., 0, 2] * C[..., 2, 0]
+        return C / det[..., None, None]
+    return np.linalg.inv(A)
+
+
+def _sandwich(J, Q):
+    """J Q J^T for J (N, d, 3) and Q (N, 3, 3) or (3, 3)."""
+    return np.matmul(np.matmul(J, Q), np.swapaxes(J, -1, -2))
+
+
+def segment_noise_cov(R_segment_unit: np.ndarray, Q_unit_g2: np.ndarray) -> np.ndarray:
+    """Each unit's reading covariance in its segment frame: ``R Q R^T``, (K, 3, 3) g^2."""
+    return np.einsum("kij,kjl,kml->kim", R_segment_unit, Q_unit_g2, R_segment_unit)
+
+
+# ---------------------------------------------------------------------------- the two fusions
+def fuse_readings(v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray):
+    """Measurement-level fusion: inverse-covariance weighted mean of the readings.
+
+    v_seg : (N, K, 3) readings in the segment frame, g; Q_seg : (K, 3, 3) their covariances, g^2;
+    valid : (N, K) bool.  Returns ``(v (N, 3) g, Q (N, 3, 3) g^2, count (N,))``; where no unit is
+    valid, v = 0 and Q = 0 (callers treat those samples as having no data).
+    """
+    n, k, _ = v_seg.shape
+    valid = np.asarray(valid, bool)
+    Qinv = inv_small(Q_seg)
+    count = valid.sum(axis=1)
+    v = np.zeros((n, 3))
+    Q = np.zeros((n, 3, 3))
+    if valid.all():
+        patterns, inverse = np.ones((1, k), bool), None
+    else:
+        codes = valid.astype(np.int64) @ (1 << np.arange(k, dtype=np.int64))
+        ucodes, inverse = np.unique(codes, return_inverse=True)
+        patterns = ((ucodes[:, None] >> np.arange(k)) & 1).astype(bool)
+    for p, pat in enumerate(patterns):
+        if not pat.any():
+            continue
+        Qf = inv_small(Qinv[pat].sum(axis=0))
+        sel = slice(None) if inverse is None else (inverse == p)
+        acc = 0.0
+        for u in np.nonzero(pat)[0]:
+            acc = acc + v_seg[sel, u] @ (Qf @ Qinv[u]).T
+        v[sel] = acc
+        Q[sel] = Qf
+    return v, Q, count
+
+
+def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
+    """The seed's eq. 18-19 for K estimates of the same d angles.
+
+    x : (N, K, d) each unit's angles (already on one branch, unwrapped to one another), radians;
+    V : (N, K, d, d) their covariances, rad^2; valid : (N, K) bool (False: weight zero; at least one
+    True per sample).  Returns ``(x_fused (N, d), V_fused (N, d, d), W (N, K, d, d))`` with
+    ``W_i = (sum_j V_j^-1)^-1 V_i^-1``.
+    """
+    d = x.shape[-1]
+    scale = np.trace(V, axis1=-2, axis2=-1)[..., None, None] / d
+    Vinv = inv_small(V + (1e-12 * scale + 1e-300) * np.eye(d))
+    Vinv = Vinv * np.asarray(valid, float)[..., None, None]
+    Vf = inv_small(Vinv.sum(axis=1))
+    W = np.matmul(Vf[:, None], Vinv)
+    xf = np.einsum("nkij,nkj->ni", W, x)
+    return xf, Vf, W
+
+
+# ---------------------------------------------------------------------------- one segment
+@dataclass
+class SegmentFusion:
+    """One joint's result over N samples.
+
+    q_rad (N, ndof) angles; cov_rad2 (N, ndof, ndof) their covariance, including the parent's
+    uncertainty; flags (N,) ``FLAG_*``; n_units (N,) units used; norm_g (N,) norm of the fused
+    reading (1 g at rest); u_seg (N, 3) unit reference vector in the segment frame (for the
+    children); cov_u_seg (N, 3, 3) its covariance.
+    """
+
+    q_rad: np.ndarray
+    cov_rad2: np.ndarray
+    flags: np.ndarray
+    n_units: np.ndarray
+    norm_g: np.ndarray
+    u_seg: np.ndarray
+    cov_u_seg: np.ndarray
+
+    @property
+    def sd_rad(self) -> np.ndarray:
+        return np.sqrt(np.diagonal(self.cov_rad2, axis1=1, axis2=2))
+
+
+def _fold_flags(joint, uP, v, hold, singular_deg):
+    """FLAG_SINGULAR where a 2-DOF solution is near the fold (c3 small: the two branches merge)."""
+    sub, _ = _sub_axes(joint, hold)
+    if len(sub) < 2:
+        return 0
+    a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
+    P = uP / np.linalg.norm(uP, axis=1, keepdims=True)
+    S = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)
+    c3sq = 1.0 - (P @ a1) ** 2 - (S @ a2) ** 2
+    return np.where(c3sq < np.sin(np.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
+
+
+def _cap(V):
+    """Scale rows/columns so that no variance exceeds VAR_CAP_RAD2 (correlations kept)."""
+    dg = np.diagonal(V, axis1=-2, axis2=-1)
+    if np.all(dg <= VAR_CAP_RAD2) and np.isfinite(V).all():
+        return V
+    V = np.where(np.isfinite(V), V, VAR_CAP_RAD2)
+    dg = np.diagonal(V, axis1=-2, axis2=-1)
+    s = np.sqrt(np.minimum(1.0, VAR_CAP_RAD2 / np.maximum(dg, 1e-300)))
+    return V * s[..., :, None] * s[..., None, :]
+
+
+def _hold_previous(q, missing, prev):
+    q = q.copy()
+    last = np.zeros(q.shape[1]) if prev is None else np.asarray(prev, float)
+    for i in range(len(q)):
+        if missing[i]:
+            q[i] = last
+        else:
+            last = q[i]
+    return q
+
+
+def _wrap_pi(x):
+    return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray,
+                 prev_q: np.ndarray | None = None, *, cov_u_parent: np.ndarray | None = None,
+                 mode: str = DEFAULT_MODE, hold: int | None = None, singular_deg: float = 10.0,
+                 fixed_dofs=()) -> SegmentFusion:
+    """Fuse a segment's units and solve its joint, with the angles' covariance.
+
+    Parameters
+    ----------
+    joint : the joint that moves the segment.
+    u_parent : (N, 3) the reference vector ("up", or gravity minus joint acceleration) in the parent frame.
+    v_seg : (N, K, 3) the K units' readings rotated into the segment frame, g (NaN allowed where invalid).
+    Q_seg : (K, 3, 3) the units' reading covariances in the segment frame, g^2.
+    valid : (N, K) bool; a unit with False is left out of that sample.
+    prev_q : (ndof,) the previous frame's angles (branch continuity), or None.
+    cov_u_parent : (N, 3, 3) covariance of ``u_parent`` (from the parent's estimate), or None (exact).
+    mode : ``"measurement"`` or ``"information"`` (see the module docstring).
+    hold : held DOF of a 3-DOF joint; fixed_dofs : DOF indices (within the joint) that the reference
+        vector cannot observe: their Jacobian rows are zeroed (reported elsewhere as NaN).
+    """
+    check_mode(mode)
+    v_seg = np.asarray(v_seg, float)
+    n, k, _ = v_seg.shape
+    d = joint.ndof
+    valid = np.asarray(valid, bool) & np.isfinite(v_seg).all(axis=2)
+    count = valid.sum(axis=1)
+    none = count == 0
+    use = valid.copy()
+    use[none, 0] = True                       # defined arithmetic where nothing is valid; overwritten below
+    vv = np.where(use[..., None], v_seg, 0.0)
+    if none.any():
+        vv[none, 0] = u_parent[none]
+    uP = np.asarray(u_parent, float)
+    uP = uP / np.linalg.norm(uP, axis=1, keepdims=True)
+    v, Qf, _ = fuse_readings(vv, Q_seg, use)
+    free = [i for i in range(d) if i not in set(fixed_dofs) and not (d == 3 and i == (0 if hold is None else hold))]
+    fix = [i for i in range(d) if i not in free]
+    lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
+    if mode == "measurement":
+        q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold)
+        JP, JS = angle_jacobian(joint, uP, v, q, hold)
+        JP[:, fix] = 0.0
+        JS[:, fix] = 0.0
+        V_own = _sandwich(JS, Qf)
+    else:
+        sols = []
+        for u in range(k):
+            vk = np.where(use[:, u, None], vv[:, u], v)
+            sols.append((vk,) + solve_joint(joint, uP, vk, prev_q, singular_deg=singular_deg, hold=hold))
+        first = np.argmax(use, axis=1)
+        ref = np.stack([s[1] for s in sols], axis=1)[np.arange(n), first]            # (N, d)
+        ref_flags = np.stack([s[2] for s in sols], axis=1)[np.arange(n), first]
+        xs = np.empty((n, k, d))
+        Vs = np.empty((n, k, len(free), len(free)))
+        JPs = np.empty((n, k, d, 3))
+        Qsk = Q_seg
+        for u, (vk, _, _, cands) in enumerate(sols):
+            dist = np.abs(_wrap_pi(cands - ref[:, None])).sum(axis=2)
+            xk = cands[np.arange(n), np.argmin(dist, axis=1)]
+            xk = ref + _wrap_pi(xk - ref)
+            JPk, JSk = angle_jacobian(joint, uP, vk, xk, hold)
+            JPk[:, fix] = 0.0
+            JSk = JSk[:, free]
+            xs[:, u] = xk
+            JPs[:, u] = JPk
+            Vs[:, u] = _sandwich(JSk, Qsk[u])
+        xf, Vf, W = fuse_information(xs[:, :, free], Vs, use)
+        x = ref.copy()
+        x[:, free] = xf
+        q = wrap_into_limits(x, lim, prev=None)
+        dl = (np.maximum(lim[:, 0] - q, 0) + np.maximum(q - lim[:, 1], 0)).sum(axis=1)
+        flags = (ref_flags & (FLAG_AMBIGUOUS | FLAG_SINGULAR)) | np.where(dl > 1e-12, FLAG_OUT_OF_LIMITS, 0)
+        V_own = np.zeros((n, d, d))
+        V_own[:, np.ix_(free, free)[0], np.ix_(free, free)[1]] = Vf
+        JP = np.zeros((n, d, 3))
+        JP[:, free] = np.einsum("nkij,nkjl->nil", W, JPs[:, :, free])
+    flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
+    V_own = _cap(V_own)
+    if cov_u_parent is not None:
+        V = _cap(V_own + _sandwich(JP, cov_u_parent))
+    else:
+        V = V_own
+    flags = flags | np.where(count < k, FLAG_UNIT_EXCLUDED, 0)
+    if none.any():
+        q = _hold_previous(q, none, prev_q)
+        V = V.copy()
+        V[none] = np.eye(d) * VAR_CAP_RAD2
+        V_own = V_own.copy()
+        V_own[none] = np.eye(d) * VAR_CAP_RAD2
+        flags = np.where(none, flags | FLAG_NO_DATA, flags)
+    u_seg, M_P, M_q = reference_jacobian(joint, uP, q)
+    M_q[:, :, fix] = 0.0
+    cov_u = _sandwich(M_q, V_own)
+    if cov_u_parent is not None:
+        B = M_P + M_q @ JP
+        cov_u = cov_u + _sandwich(B, cov_u_parent)
+    norm_g = np.linalg.norm(v, axis=1)
+    return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, u_seg, cov_u)

@@ -38,7 +38,7 @@ from ..kinematics.rotations import AXIS_INDEX, axis_rotation
 from ..model.body import Joint
 from .solve import solve_joint
 
-__all__ = ["angle_jacobian", "angle_jacobian_numeric", "propagate_cov", "reference_jacobian"]
+__all__ = ["angle_jacobian", "angle_gain2", "angle_jacobian_numeric", "propagate_cov", "reference_jacobian"]
 
 _E = np.eye(3)
 
@@ -107,6 +107,46 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     J_P[:, idx] = JP
     J_S[:, idx] = JS
     return J_P, J_S
+
+
+def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
+                hold: int | None = None, *, reg: float = 1e-12):
+    """Squared row norms of ``(J_P, J_S)``, (N, ndof) each, from closed forms that stay large at a
+    singularity (where the projected Jacobian itself can collapse to 0 because the direction of
+    the sensitivity is undefined).  Away from singularities they equal ``(J**2).sum(-1)``.
+
+    Closed forms (for unit vectors; divide by ``|u|^2``): 1 DOF ``1/(1 - (P.a)^2)`` and
+    ``1/(1 - (S.a)^2)``; 2 DOF, ``k2 = c1^2 c2^2 / c3^2``:
+    ``|dq1/dP|^2 = (1 + k2)/(1 - c1^2)``, ``|dq1/dS|^2 = (1 - c2^2)/c3^2``,
+    ``|dq2/dP|^2 = (1 - c1^2)/c3^2``, ``|dq2/dS|^2 = (1 + k2)/(1 - c2^2)``.
+    Used to floor propagated variances: ``var_k >= lambda_min(Q) |J_k|^2`` (see :mod:`accmocap.fuse`).
+    """
+    uP = np.asarray(u_parent, float)
+    uS = np.asarray(u_segment, float)
+    n2P = np.maximum((uP ** 2).sum(axis=1), 1e-300)
+    n2S = np.maximum((uS ** 2).sum(axis=1), 1e-300)
+    P = uP / np.sqrt(n2P)[:, None]
+    S = uS / np.sqrt(n2S)[:, None]
+    sub, idx = _sub_axes(joint, hold)
+    n = len(uP)
+    gP = np.zeros((n, joint.ndof))
+    gS = np.zeros((n, joint.ndof))
+    if len(sub) == 1:
+        a = _E[AXIS_INDEX[sub[0]]]
+        gP[:, idx[0]] = 1.0 / (1.0 - (P @ a) ** 2 + reg)
+        gS[:, idx[0]] = 1.0 / (1.0 - (S @ a) ** 2 + reg)
+    else:
+        a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
+        c1, c2 = P @ a1, S @ a2
+        c3sq = np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg
+        d1 = 1.0 - c1 ** 2 + reg
+        d2 = 1.0 - c2 ** 2 + reg
+        k2 = c1 ** 2 * c2 ** 2 / c3sq
+        gP[:, idx[0]] = (1.0 + k2) / d1
+        gS[:, idx[0]] = d2 / c3sq
+        gP[:, idx[1]] = d1 / c3sq
+        gS[:, idx[1]] = (1.0 + k2) / d2
+    return gP / n2P[:, None], gS / n2S[:, None]
 
 
 def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):

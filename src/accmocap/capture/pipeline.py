@@ -50,13 +50,24 @@ class CapturePipeline:
         ``apply_mounting(model) -> model`` (see ``accmocap.calibrate``); applied before the method.
     range_g : per-unit measurement range in g (float or dict name -> float) for saturation; a
         reading within 0.1 % of it counts as saturated.  ``None``: no saturation check.
-    method_options : passed to the method's constructor.
+    method_options : passed to the method's constructor.  ``noise_cov_g2`` (unit name -> (3, 3) g^2,
+        see ``accmocap.fuse``) fixes the units' noise; otherwise it comes from the calibration
+        (``calibration.noise_cov_g2(unit_names)``, if offered), or :meth:`run` estimates it from the
+        recording's static stretches; :meth:`step` alone (streaming) uses the method's default.
     """
 
     def __init__(self, model: BodyModel, method="auto", calibration=None, range_g=None, **method_options):
         self.calibration = calibration
         self.nominal_model = model
         self.model = calibration.apply_mounting(model) if calibration is not None else model
+        self.noise_cov_g2, self.noise_source = method_options.get("noise_cov_g2"), "given"
+        if self.noise_cov_g2 is None and calibration is not None and hasattr(calibration, "noise_cov_g2"):
+            self.noise_cov_g2, self.noise_source = calibration.noise_cov_g2(model.unit_names), "calibration"
+            if self.noise_cov_g2 is not None:
+                method_options = dict(method_options, noise_cov_g2=self.noise_cov_g2)
+        if self.noise_cov_g2 is None:
+            self.noise_source = None
+        self._method_spec = (method, method_options)
         self.method = make_method(method, self.model, **method_options) if isinstance(method, str) else method
         k = len(model.units)
         if range_g is None and calibration is not None and hasattr(calibration, "range_g"):
@@ -104,17 +115,42 @@ class CapturePipeline:
     def run(self, recording: Recording, chunk_size: int | None = None, progress=None) -> CaptureResult:
         """Batch: the whole recording (optionally in chunks, same result)."""
         recording.check_against(self.nominal_model)
-        state = self.init_state()
+        pipeline, noise = self._with_noise_estimate(recording)
+        state = pipeline.init_state()
         n = len(recording)
         size = n if not chunk_size else int(chunk_size)
         tables = []
         for start in range(0, n, max(size, 1)):
-            tab, state = self.step(state, recording.slice(start, start + size))
+            tab, state = pipeline.step(state, recording.slice(start, start + size))
             tables.append(tab)
             if progress is not None:
                 progress(len(tab))
         angles = concat_tables(tables)
-        return CaptureResult(angles, summarise(angles, self.model, frames_in=n))
+        summary = summarise(angles, self.model, frames_in=n)
+        summary["noise"] = noise
+        return CaptureResult(angles, summary)
+
+    def _with_noise_estimate(self, recording: Recording):
+        """``(pipeline, noise summary)``: self when the noise is fixed, else a copy whose method uses
+        the noise covariance estimated from the recording's static stretches (``accmocap.fuse``)."""
+        from ..fuse.noise import NoiseEstimate, estimate_noise_cov
+        names = self.model.unit_names
+        if self.noise_source is not None:
+            given = {u: np.asarray(self.noise_cov_g2[u], float) for u in names if u in self.noise_cov_g2}
+            est = NoiseEstimate(given, {}, {u: self.noise_source for u in given})
+            return self, est.summary()
+        method, options = self._method_spec
+        if not isinstance(method, str):
+            return self, {"source": "set by the method object", "units": {}, "notes": []}
+        f = recording.f_g
+        valid = self.unit_status(f) == 0
+        if self.calibration is not None:
+            f = self.calibration.apply_intrinsics(f, recording.unit_names)
+        est = estimate_noise_cov(recording.time_s, f, names, valid)
+        other = copy.copy(self)
+        other.noise_cov_g2, other.noise_source = est.cov_g2, "static"
+        other.method = make_method(method, self.model, **dict(options, noise_cov_g2=est.cov_g2))
+        return other, est.summary()
 
 
 def concat_tables(tables: list[AnglesTable]) -> AnglesTable:

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..angles.jacobian import _sub_axes, angle_jacobian, reference_jacobian
+from ..angles.jacobian import _sub_axes, angle_gain2, angle_jacobian, reference_jacobian
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, wrap_into_limits)
 from ..errors import AccmocapError
@@ -110,9 +110,16 @@ def fuse_readings(v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray):
     valid : (N, K) bool.  Returns ``(v (N, 3) g, Q (N, 3, 3) g^2, count (N,))``; where no unit is
     valid, v = 0 and Q = 0 (callers treat those samples as having no data).
     """
+    v, Q, count, _ = _fuse_readings(v_seg, Q_seg, valid)
+    return v, Q, count
+
+
+def _fuse_readings(v_seg, Q_seg, valid):
+    """fuse_readings plus the smallest eigenvalue (N,) of the fused covariance."""
     n, k, _ = v_seg.shape
     valid = np.asarray(valid, bool)
     Qinv = inv_small(Q_seg)
+    lam = np.zeros(n)
     count = valid.sum(axis=1)
     v = np.zeros((n, 3))
     Q = np.zeros((n, 3, 3))
@@ -132,7 +139,8 @@ def fuse_readings(v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray):
             acc = acc + v_seg[sel, u] @ (Qf @ Qinv[u]).T
         v[sel] = acc
         Q[sel] = Qf
-    return v, Q, count
+        lam[sel] = np.linalg.eigvalsh(Qf)[0]
+    return v, Q, count, lam
 
 
 def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
@@ -248,7 +256,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         vv[none, 0] = u_parent[none]
     uP = np.asarray(u_parent, float)
     uP = uP / np.linalg.norm(uP, axis=1, keepdims=True)
-    v, Qf, _ = fuse_readings(vv, Q_seg, use)
+    v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
     free = [i for i in range(d) if i not in set(fixed_dofs) and not (d == 3 and i == (0 if hold is None else hold))]
     fix = [i for i in range(d) if i not in free]
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
@@ -291,6 +299,13 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         JP = np.zeros((n, d, 3))
         JP[:, free] = np.einsum("nkij,nkjl->nil", W, JPs[:, :, free])
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
+    # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
+    # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
+    _, gS2 = angle_gain2(joint, uP, v, q, hold)
+    floor = lam[:, None] * gS2
+    floor[:, fix] = 0.0
+    dg = np.diagonal(V_own, axis1=1, axis2=2)
+    V_own = V_own + np.eye(d) * np.maximum(floor - dg, 0.0)[:, None, :]
     V_own = _cap(V_own)
     if cov_u_parent is not None:
         V = _cap(V_own + _sandwich(JP, cov_u_parent))

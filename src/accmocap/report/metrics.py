@@ -41,6 +41,16 @@ def format_summary(summary: dict, model: BodyModel) -> str:
     for j, c in summary.get("joint_flags", {}).items():
         if any(c.values()):
             lines.append(f"  joint {j}: flagged " + ", ".join(f"{k} {v}" for k, v in c.items() if v))
+    noise = summary.get("noise")
+    if noise and noise.get("units"):
+        lines.append(f"  unit noise ({noise['source']}):")
+        for u, c in noise["units"].items():
+            n_static = c.get("static_samples")
+            lines.append(f"    {u}: sd " + ", ".join(f"{x:.2f}" for x in c["sd_mg"]) + " mg (x, y, z)"
+                         + (f" from {n_static} static samples" if c.get("source") == "static" else
+                            f" [{c.get('source')}]"))
+        for note in noise.get("notes", []):
+            lines.append(f"    note: {note}")
     errs = summary.get("errors_deg")
     if errs:
         lines.append(f"  {'DOF':14s} {'RMSE deg':>9s} {'max deg':>9s}")

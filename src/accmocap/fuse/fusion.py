@@ -154,7 +154,8 @@ def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
     d = x.shape[-1]
     scale = np.trace(V, axis1=-2, axis2=-1)[..., None, None] / d
     Vinv = inv_small(V + (1e-12 * scale + 1e-300) * np.eye(d))
-    Vinv = Vinv * np.asarray(valid, float)[..., None, None]
+    ok = np.asarray(valid, bool) & np.isfinite(Vinv).all(axis=(-2, -1))
+    Vinv = np.where(ok[..., None, None], Vinv, 0.0)
     Vf = inv_small(Vinv.sum(axis=1))
     W = np.matmul(Vf[:, None], Vinv)
     xf = np.einsum("nkij,nkj->ni", W, x)
@@ -206,6 +207,15 @@ def _cap(V):
     dg = np.diagonal(V, axis1=-2, axis2=-1)
     s = np.sqrt(np.minimum(1.0, VAR_CAP_RAD2 / np.maximum(dg, 1e-300)))
     return V * s[..., :, None] * s[..., None, :]
+
+
+def _floor_and_cap(V, floor, fix):
+    """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap."""
+    floor = floor.copy()
+    floor[:, fix] = 0.0
+    dg = np.diagonal(V, axis1=1, axis2=2)
+    V = V + np.eye(V.shape[-1]) * np.maximum(floor - dg, 0.0)[:, None, :]
+    return _cap(V)
 
 
 def _hold_previous(q, missing, prev):
@@ -278,16 +288,17 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         Vs = np.empty((n, k, len(free), len(free)))
         JPs = np.empty((n, k, d, 3))
         Qsk = Q_seg
+        lam_k = np.linalg.eigvalsh(Q_seg)[:, 0]
         for u, (vk, _, _, cands) in enumerate(sols):
             dist = np.abs(_wrap_pi(cands - ref[:, None])).sum(axis=2)
             xk = cands[np.arange(n), np.argmin(dist, axis=1)]
             xk = ref + _wrap_pi(xk - ref)
             JPk, JSk = angle_jacobian(joint, uP, vk, xk, hold)
             JPk[:, fix] = 0.0
-            JSk = JSk[:, free]
             xs[:, u] = xk
             JPs[:, u] = JPk
-            Vs[:, u] = _sandwich(JSk, Qsk[u])
+            Vk = _floor_and_cap(_sandwich(JSk, Qsk[u]), lam_k[u] * angle_gain2(joint, uP, vk, xk, hold)[1], fix)
+            Vs[:, u] = Vk[:, free][:, :, free]
         xf, Vf, W = fuse_information(xs[:, :, free], Vs, use)
         x = ref.copy()
         x[:, free] = xf
@@ -301,12 +312,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
     # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
     # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
-    _, gS2 = angle_gain2(joint, uP, v, q, hold)
-    floor = lam[:, None] * gS2
-    floor[:, fix] = 0.0
-    dg = np.diagonal(V_own, axis1=1, axis2=2)
-    V_own = V_own + np.eye(d) * np.maximum(floor - dg, 0.0)[:, None, :]
-    V_own = _cap(V_own)
+    V_own = _floor_and_cap(V_own, lam[:, None] * angle_gain2(joint, uP, v, q, hold)[1], fix)
     if cov_u_parent is not None:
         V = _cap(V_own + _sandwich(JP, cov_u_parent))
     else:

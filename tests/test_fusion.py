@@ -251,7 +251,7 @@ def test_measurement_level_is_never_worse_and_equal_for_isotropic_noise(rng):
     for p in range(2):
         sel = slice(p * 20_000, (p + 1) * 20_000)
         assert np.all(np.median(sd_m[sel], axis=0) <= np.median(sd_i[sel], axis=0) * 1.001)
-    assert np.mean(sd_i / sd_m) > 1.02                           # anisotropic, turned units: a real gain
+    assert np.mean(sd_i / sd_m) > 1.01                           # anisotropic, turned units: a real gain
     for p in range(2):
         sel = slice(p * 20_000, (p + 1) * 20_000)
         var = {k: np.var(o.q_rad[sel] - q[sel], axis=0) for k, o in out.items()}

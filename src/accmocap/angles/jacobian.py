@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics.rotations import AXIS_INDEX, axis_rotation
+from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
 from .solve import solve_joint
 
@@ -51,8 +51,32 @@ def _sub_axes(joint: Joint, hold: int | None):
     return joint.axes, list(range(joint.ndof))
 
 
-def _dot(a, b):
-    return np.einsum("ni,ni->n", a, b)
+def _cross_axis(i: int, v: np.ndarray) -> np.ndarray:
+    """``e_i x v`` for a coordinate axis e_i and vectors v (N, 3), without a general cross product."""
+    j, k = (i + 1) % 3, (i + 2) % 3
+    out = np.zeros_like(v)
+    out[:, j] = -v[:, k]
+    out[:, k] = v[:, j]
+    return out
+
+
+def _rot_t(i: int, angle: np.ndarray, v: np.ndarray, cs=None) -> np.ndarray:
+    """``R_ei(angle)^T v`` (N, 3) for a coordinate axis e_i, without building matrices
+    (``cs``: precomputed ``(cos(angle), sin(angle))``)."""
+    j, k = (i + 1) % 3, (i + 2) % 3
+    c, s = (np.cos(angle), np.sin(angle)) if cs is None else cs
+    out = v.copy()
+    out[:, j] = c * v[:, j] + s * v[:, k]
+    out[:, k] = -s * v[:, j] + c * v[:, k]
+    return out
+
+
+def _project_rows(J, u, norm):
+    """J (N, m, 3) -> J (I - u u^T) / |u| for unit u (N, 3)."""
+    Ju = J[:, :, 0] * u[:, 0:1] + J[:, :, 1] * u[:, 1:2] + J[:, :, 2] * u[:, 2:3]
+    J = J - Ju[:, :, None] * u[:, None, :]
+    J *= (1.0 / norm)[:, None, None]
+    return J
 
 
 def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
@@ -70,8 +94,8 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     uS = np.asarray(u_segment, float)
     q = np.asarray(q, float)
     n = len(uP)
-    nP = np.maximum(np.linalg.norm(uP, axis=1), 1e-300)
-    nS = np.maximum(np.linalg.norm(uS, axis=1), 1e-300)
+    nP = np.sqrt(np.maximum(np.einsum("ni,ni->n", uP, uP), 1e-300))
+    nS = np.sqrt(np.maximum(np.einsum("ni,ni->n", uS, uS), 1e-300))
     P = uP / nP[:, None]
     S = uS / nS[:, None]
     sub, idx = _sub_axes(joint, hold)
@@ -79,27 +103,30 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     JP = np.zeros((n, m, 3))
     JS = np.zeros((n, m, 3))
     if m == 1:
-        a = _E[AXIS_INDEX[sub[0]]]
-        cP, cS = P @ a, S @ a
-        JP[:, 0] = np.cross(a, P) / (1.0 - cP ** 2 + reg)[:, None]
-        JS[:, 0] = -np.cross(a, S) / (1.0 - cS ** 2 + reg)[:, None]
+        i = AXIS_INDEX[sub[0]]
+        cP, cS = P[:, i], S[:, i]
+        JP[:, 0] = _cross_axis(i, P) / (1.0 - cP ** 2 + reg)[:, None]
+        JS[:, 0] = -_cross_axis(i, S) / (1.0 - cS ** 2 + reg)[:, None]
     else:
-        a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
-        a3 = np.cross(a1, a2)
-        c1, c2 = P @ a1, S @ a2
-        w = np.einsum("nij,nj->ni", axis_rotation(sub[0], -q[:, idx[0]]), P)   # R_a1(q1)^T P
-        sign = np.where(w @ a3 >= 0, 1.0, -1.0)
+        i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
+        a3 = np.cross(_E[i1], _E[i2])
+        i3 = int(np.argmax(np.abs(a3)))
+        c1, c2 = P[:, i1], S[:, i2]
+        w3 = _rot_t(i1, q[:, idx[0]], P)[:, i3] * a3[i3]                      # (R_a1(q1)^T P) . a3
+        sign = np.where(w3 >= 0, 1.0, -1.0)
         c3 = sign * np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg)
         d1 = 1.0 - c1 ** 2 + reg
         d2 = 1.0 - c2 ** 2 + reg
         k = c1 * c2 / c3
-        JP[:, 0] = np.cross(a1, P) / d1[:, None] + np.outer(k / d1, a1)
-        JS[:, 0] = np.outer(1.0 / c3, a2)
-        JP[:, 1] = np.outer(1.0 / c3, a1)
-        JS[:, 1] = np.outer(k / d2, a2) - np.cross(a2, S) / d2[:, None]
+        JP[:, 0] = _cross_axis(i1, P) / d1[:, None]
+        JP[:, 0, i1] += k / d1
+        JS[:, 0, i2] = 1.0 / c3
+        JP[:, 1, i1] = 1.0 / c3
+        JS[:, 1] = -_cross_axis(i2, S) / d2[:, None]
+        JS[:, 1, i2] += k / d2
     # through the normalisation: J_raw = J_hat (I - u u^T) / |u|
-    JP = (JP - np.einsum("nk,ni->nki", np.einsum("nki,ni->nk", JP, P), P)) / nP[:, None, None]
-    JS = (JS - np.einsum("nk,ni->nki", np.einsum("nki,ni->nk", JS, S), S)) / nS[:, None, None]
+    JP = _project_rows(JP, P, nP)
+    JS = _project_rows(JS, S, nS)
     if m == joint.ndof:
         return JP, JS
     J_P = np.zeros((n, joint.ndof, 3))
@@ -123,8 +150,8 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     """
     uP = np.asarray(u_parent, float)
     uS = np.asarray(u_segment, float)
-    n2P = np.maximum((uP ** 2).sum(axis=1), 1e-300)
-    n2S = np.maximum((uS ** 2).sum(axis=1), 1e-300)
+    n2P = np.maximum(np.einsum("ni,ni->n", uP, uP), 1e-300)
+    n2S = np.maximum(np.einsum("ni,ni->n", uS, uS), 1e-300)
     P = uP / np.sqrt(n2P)[:, None]
     S = uS / np.sqrt(n2S)[:, None]
     sub, idx = _sub_axes(joint, hold)
@@ -132,12 +159,11 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     gP = np.zeros((n, joint.ndof))
     gS = np.zeros((n, joint.ndof))
     if len(sub) == 1:
-        a = _E[AXIS_INDEX[sub[0]]]
-        gP[:, idx[0]] = 1.0 / (1.0 - (P @ a) ** 2 + reg)
-        gS[:, idx[0]] = 1.0 / (1.0 - (S @ a) ** 2 + reg)
+        i = AXIS_INDEX[sub[0]]
+        gP[:, idx[0]] = 1.0 / (1.0 - P[:, i] ** 2 + reg)
+        gS[:, idx[0]] = 1.0 / (1.0 - S[:, i] ** 2 + reg)
     else:
-        a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
-        c1, c2 = P @ a1, S @ a2
+        c1, c2 = P[:, AXIS_INDEX[sub[0]]], S[:, AXIS_INDEX[sub[1]]]
         c3sq = np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg
         d1 = 1.0 - c1 ** 2 + reg
         d2 = 1.0 - c2 ** 2 + reg
@@ -158,21 +184,28 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):
     """
     q = np.asarray(q, float)
     n = len(q)
-    Rts = [axis_rotation(ax, -q[:, k]) for k, ax in enumerate(joint.axes)]   # R_ak(q_k)^T
+    ax = [AXIS_INDEX[a] for a in joint.axes]
+    cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(joint.ndof)]
     x = np.asarray(u_parent, float)
     M_q = np.zeros((n, 3, joint.ndof))
     cols = []
-    for k, ax in enumerate(joint.axes):
-        x = np.einsum("nij,nj->ni", Rts[k], x)
-        cols.append(-np.cross(_E[AXIS_INDEX[ax]], x))
+    for k, i in enumerate(ax):
+        x = _rot_t(i, None, x, cs[k])
+        cols.append(-_cross_axis(i, x))
     for k in range(joint.ndof):
         c = cols[k]
-        for r in Rts[k + 1:]:
-            c = np.einsum("nij,nj->ni", r, c)
+        for r in range(k + 1, joint.ndof):
+            c = _rot_t(ax[r], None, c, cs[r])
         M_q[:, :, k] = c
-    M_P = Rts[0]
-    for r in Rts[1:]:
-        M_P = r @ M_P
+    # M_P = R^T = R_am^T ... R_a1^T: rotate the three columns of the identity at once
+    M_P = np.broadcast_to(np.eye(3), (n, 3, 3))
+    for k, i in enumerate(ax):
+        j2, k2 = (i + 1) % 3, (i + 2) % 3
+        c, s = cs[k][0][:, None], cs[k][1][:, None]
+        new = M_P.copy()
+        new[:, j2] = c * M_P[:, j2] + s * M_P[:, k2]
+        new[:, k2] = -s * M_P[:, j2] + c * M_P[:, k2]
+        M_P = new
     return x, M_P, M_q
 
 

@@ -60,13 +60,21 @@ def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
     """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits."""
     q = np.asarray(q, float)
-    cands = q[..., None] + 2 * np.pi * np.array([-1.0, 0.0, 1.0])        # (N, D, 3)
-    lo, hi = limits[:, 0][None, :, None], limits[:, 1][None, :, None]
-    outside = np.maximum(lo - cands, 0) + np.maximum(cands - hi, 0)       # 0 inside
-    score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
-    if prev is not None:
-        score = outside * 1e3 + np.abs(cands - prev[..., None])
-    return np.take_along_axis(cands, np.argmin(score, axis=-1)[..., None], axis=-1)[..., 0]
+    lo, hi = limits[:, 0], limits[:, 1]
+    # the candidates q - 2 pi, q, q + 2 pi in turn; a later one wins only with a strictly lower score
+    # (the same choice as an argmin over the three, without building and indexing (N, D, 3) arrays)
+    best = bs = None
+    for shift in (-2 * np.pi, 0.0, 2 * np.pi):
+        c = q + shift
+        outside = np.maximum(lo - c, 0) + np.maximum(c - hi, 0)
+        sc = outside * 1e3 + (np.abs(c - q) * 1e-6 if prev is None else np.abs(c - prev))
+        if best is None:
+            best, bs = c, sc
+        else:
+            better = sc < bs
+            best = np.where(better, c, best)
+            bs = np.where(better, sc, bs)
+    return best
 
 
 def _dist_to_limits(q, limits):

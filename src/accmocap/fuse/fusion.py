@@ -93,8 +93,18 @@ def inv_small(A: np.ndarray) -> np.ndarray:
 
 
 def _sandwich(J, Q):
-    """J Q J^T for J (N, d, 3) and Q (N, 3, 3) or (3, 3)."""
-    return np.matmul(np.matmul(J, Q), np.swapaxes(J, -1, -2))
+    """``J Q J^T`` for J (N, a, b) and a symmetric Q (b, b) or (N, b, b), by explicit sums over the
+    small axes (several times faster than einsum or stacked matmul for b <= 3, and no BLAS threads)."""
+    b = J.shape[-1]
+    cols = [J[:, :, i] for i in range(b)]
+    Qc = (lambda i, j: Q[i, j]) if Q.ndim == 2 else (lambda i, j: Q[:, i, j][:, None])
+    V = 0.0
+    for j in range(b):
+        JQj = cols[0] * Qc(0, j)
+        for i in range(1, b):
+            JQj = JQj + cols[i] * Qc(i, j)
+        V = V + JQj[:, :, None] * cols[j][:, None, :]
+    return V
 
 
 def segment_noise_cov(R_segment_unit: np.ndarray, Q_unit_g2: np.ndarray) -> np.ndarray:
@@ -136,7 +146,9 @@ def _fuse_readings(v_seg, Q_seg, valid):
         sel = slice(None) if inverse is None else (inverse == p)
         acc = 0.0
         for u in np.nonzero(pat)[0]:
-            acc = acc + v_seg[sel, u] @ (Qf @ Qinv[u]).T
+            W = Qf @ Qinv[u]
+            x = v_seg[sel, u]
+            acc = acc + x[:, 0:1] * W[:, 0] + x[:, 1:2] * W[:, 1] + x[:, 2:3] * W[:, 2]
         v[sel] = acc
         Q[sel] = Qf
         lam[sel] = np.linalg.eigvalsh(Qf)[0]
@@ -157,7 +169,7 @@ def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
     ok = np.asarray(valid, bool) & np.isfinite(Vinv).all(axis=(-2, -1))
     Vinv = np.where(ok[..., None, None], Vinv, 0.0)
     Vf = inv_small(Vinv.sum(axis=1))
-    W = np.matmul(Vf[:, None], Vinv)
+    W = np.einsum("nij,nkjl->nkil", Vf, Vinv)
     xf = np.einsum("nkij,nkj->ni", W, x)
     return xf, Vf, W
 
@@ -194,7 +206,7 @@ def _fold_flags(joint, uP, v, hold, singular_deg):
     a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
     P = uP / np.linalg.norm(uP, axis=1, keepdims=True)
     S = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)
-    c3sq = 1.0 - (P @ a1) ** 2 - (S @ a2) ** 2
+    c3sq = 1.0 - P[:, AXIS_INDEX[sub[0]]] ** 2 - S[:, AXIS_INDEX[sub[1]]] ** 2
     return np.where(c3sq < np.sin(np.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
 
 
@@ -329,7 +341,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     M_q[:, :, fix] = 0.0
     cov_u = _sandwich(M_q, V_own)
     if cov_u_parent is not None:
-        B = M_P + M_q @ JP
+        B = M_P + np.einsum("nik,nkj->nij", M_q, JP)
         cov_u = cov_u + _sandwich(B, cov_u_parent)
     norm_g = np.linalg.norm(v, axis=1)
     return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, u_seg, cov_u)

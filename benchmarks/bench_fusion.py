@@ -2,7 +2,7 @@
 against a bare numpy atan2 tilt of the same samples (every unit's alpha, beta; no fusion, no
 covariance), measured in the same run.  Prints samples/s and the ratio fused / bare.
 
-    PYTHONPATH=src python benchmarks/bench_fusion.py [--samples 200000] [--repeat 5]
+    PYTHONPATH=src python benchmarks/bench_fusion.py [--samples 200000] [--repeat 7]
 """
 
 from __future__ import annotations
@@ -30,19 +30,22 @@ def bare_tilt(f):
     return alpha, beta
 
 
-def best_time(fn, repeat):
-    best = np.inf
+def best_times(fns, repeat):
+    """Best wall time of each function, measured interleaved (the machine may be shared: alternating
+    the runs exposes all of them to the same load, and the best of several is the least disturbed)."""
+    best = [np.inf] * len(fns)
     for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
+        for i, fn in enumerate(fns):
+            t = time.perf_counter()
+            fn()
+            best[i] = min(best[i], time.perf_counter() - t)
     return best
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=200_000)
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     n = args.samples
@@ -59,9 +62,11 @@ def main():
         Qs = segment_noise_cov(np.stack([u.R_segment_unit for u in m.units]), Q)
         up = np.tile([0.0, 1.0, 0.0], (n, 1))
         valid = np.ones((n, k), bool)
-        t_bare = best_time(lambda: bare_tilt(f), args.repeat)
-        for mode in ("measurement", "information"):
-            t_f = best_time(lambda: fuse_segment(j, up, f, Qs, valid, None, mode=mode), args.repeat)
+        modes = ("measurement", "information")
+        times = best_times([lambda: bare_tilt(f)] + [lambda m=m: fuse_segment(j, up, f, Qs, valid, None, mode=m)
+                                                    for m in modes], args.repeat)
+        t_bare = times[0]
+        for mode, t_f in zip(modes, times[1:]):
             print(f"{k:5d} {mode:>12s} {n / t_f:16.3g} {n / t_bare:20.3g} {t_bare / t_f:7.3f}")
 
 

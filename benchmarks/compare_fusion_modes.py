@@ -53,6 +53,30 @@ def scenario(name, model, covs, pose_deg, n, rng):
               f"{res['measurement'][2][d]:+8.3f} {res['information'][2][d]:+8.3f}")
 
 
+def coverage_table(n, rng):
+    """Coverage of +-1.96 reported sd for 1, 2, 4 turned units with full random Q (2-8 mg), several poses."""
+    poses = [(0.0, 0.0), (30.0, -40.0), (-60.0, 120.0), (84.0, 30.0), (88.0, 30.0)]
+    print(f"\ncoverage of +-1.96 sd [%], default (measurement) fusion, {n} samples per cell "
+          f"(binomial SE {100 * np.sqrt(0.95 * 0.05 / n):.2f} points); alpha / beta")
+    print(f"{'units':>5s} " + " ".join(f"{str(list(p)):>16s}" for p in poses))
+    for k in (1, 2, 4):
+        model = link(k, True)
+        covs = {u: rand_cov(rng, 2.0, 8.0) for u in model.unit_names}
+        q = np.repeat(np.radians(poses), n, axis=0)
+        z = np.zeros_like(q)
+        f = sensor_model(model, q, z, z).f_unit_g.copy()
+        for i, u in enumerate(model.unit_names):
+            f[:, i] += rng.standard_normal((len(q), 3)) @ np.linalg.cholesky(covs[u]).T
+        m = GravityMethod(model, noise_cov_g2=covs)
+        out, _ = m.step(m.init_state(), np.arange(len(q)) * 0.01, f, np.ones((len(q), k), bool))
+        inside = np.abs((out.q_rad - q + np.pi) % (2 * np.pi) - np.pi) <= 1.96 * out.sd_rad
+        cells = []
+        for p in range(len(poses)):
+            c = 100 * inside[p * n:(p + 1) * n].mean(axis=0)
+            cells.append(f"{c[0]:7.2f} /{c[1]:6.2f}")
+        print(f"{k:5d} " + " ".join(f"{c:>16s}" for c in cells))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=40_000)
@@ -77,6 +101,7 @@ def main():
     scenario("near singular [89,30], 5 mg", link(2, True), five, [89.0, 30.0], n, rng)
     big = {"u0": np.eye(3) * 0.05 ** 2, "u1": np.eye(3) * 0.08 ** 2}
     scenario("large noise 50/80 mg [60,0]", link(2, True), big, [60.0, 0.0], n, rng)
+    coverage_table(n, rng)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,6 @@
-"""Benchmark: fused joint angles + covariance for one segment with 2 and with 4 units (seed eq. 18-19),
+"""Benchmark: fused joint angles + covariance for one (leaf) segment with 2 and with 4 units on a 2-DOF
+joint (``fuse_segment``: the weighted mean or seed eq. 18-19, the solve, the analytic Jacobian,
+``J Q J^T``, the singularity floor/cap and flags; no children, so no reference vector to carry),
 against a bare numpy atan2 tilt of the same samples (every unit's alpha, beta; no fusion, no
 covariance), measured in the same run.  Prints samples/s and the ratio fused / bare.
 
@@ -63,7 +65,8 @@ def main():
         up = np.tile([0.0, 1.0, 0.0], (n, 1))
         valid = np.ones((n, k), bool)
         modes = ("measurement", "information")
-        times = best_times([lambda: bare_tilt(f)] + [lambda m=m: fuse_segment(j, up, f, Qs, valid, None, mode=m)
+        times = best_times([lambda: bare_tilt(f)] + [lambda m=m: fuse_segment(j, up, f, Qs, valid, None, mode=m,
+                                                                          need_reference=False)
                                                     for m in modes], args.repeat)
         t_bare = times[0]
         for mode, t_f in zip(modes, times[1:]):

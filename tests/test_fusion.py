@@ -222,6 +222,7 @@ def test_batch_equals_streaming_with_carried_state(mode, rng):
     sd = np.concatenate([p.sd_rad for p in parts])
     np.testing.assert_allclose(q, batch.q_rad, atol=1e-12, rtol=0)
     np.testing.assert_allclose(sd, batch.sd_rad, atol=1e-12, rtol=0)
+    assert np.isfinite(sd[:, :2]).all() and (sd[:, :2] > 0).all()          # the sd is really there
     for key in batch.extra:
         np.testing.assert_array_equal(np.concatenate([p.extra[key] for p in parts]), batch.extra[key])
 

@@ -63,6 +63,7 @@ class GravityMethod:
         self._Q_seg = segment_noise_cov(self._R_su, self.noise_cov_g2_units) if model.units else np.zeros((0, 3, 3))
         up = model.up_world
         self._hold = {j.name: held_dof(j, up) for j in model.joints}
+        self._has_children = {j.name: bool(model.children(j)) for j in model.joints}
         self._fixed = {j.name: [k for k, dn in enumerate(j.dof_names) if dn in self.unobservable] for j in model.joints}
         for j in model.joints:
             if not self._units_by_seg[j.segment]:
@@ -91,7 +92,7 @@ class GravityMethod:
             prev_j = None if prev is None else prev[j.dof_slice]
             res = fuse_segment(j, u_P, f_seg[:, idx], self._Q_seg[idx], valid[:, idx], prev_j, cov_u_parent=C_P,
                                mode=self.fusion, hold=self._hold[j.name], singular_deg=self.singular_deg,
-                               fixed_dofs=self._fixed[j.name])
+                               fixed_dofs=self._fixed[j.name], need_reference=self._has_children[j.name])
             fj = res.flags | np.where(np.abs(res.norm_g - 1.0) > self.motion_tol_g, FLAG_MOTION, 0)
             q[:, j.dof_slice] = res.q_rad
             sd[:, j.dof_slice] = res.sd_rad

@@ -41,7 +41,14 @@ _E = np.eye(3)
 
 def _angle_about(axis_vec, v_from, v_to):
     """Signed angle about ``axis_vec`` (3,) turning the projection of v_from (N,3) onto v_to (N,3)."""
-    a = axis_vec
+    a = np.asarray(axis_vec, float)
+    i = int(np.argmax(np.abs(a)))
+    if abs(abs(a[i]) - 1.0) < 1e-15:   # a coordinate axis (every joint axis): the same numbers, no temporaries
+        j, k = (i + 1) % 3, (i + 2) % 3
+        fj, fk, tj, tk = v_from[:, j], v_from[:, k], v_to[:, j], v_to[:, k]
+        s = (fj * tk - fk * tj) * np.sign(a[i])
+        c = fj * tj + fk * tk
+        return np.arctan2(s, c), np.sqrt(fj * fj + fk * fk) * np.sqrt(tj * tj + tk * tk)
     f = v_from - np.outer(v_from @ a, a)
     t = v_to - np.outer(v_to @ a, a)
     s = np.cross(f, t) @ a

@@ -248,7 +248,7 @@ def _wrap_pi(x):
 def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray,
                  prev_q: np.ndarray | None = None, *, cov_u_parent: np.ndarray | None = None,
                  mode: str = DEFAULT_MODE, hold: int | None = None, singular_deg: float = 10.0,
-                 fixed_dofs=()) -> SegmentFusion:
+                 fixed_dofs=(), need_reference: bool = True) -> SegmentFusion:
     """Fuse a segment's units and solve its joint, with the angles' covariance.
 
     Parameters
@@ -263,6 +263,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     mode : ``"measurement"`` or ``"information"`` (see the module docstring).
     hold : held DOF of a 3-DOF joint; fixed_dofs : DOF indices (within the joint) that the reference
         vector cannot observe: their Jacobian rows are zeroed (reported elsewhere as NaN).
+    need_reference : False for a segment without children: ``u_seg`` and ``cov_u_seg`` are then None.
     """
     check_mode(mode)
     v_seg = np.asarray(v_seg, float)
@@ -337,11 +338,13 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         V_own = V_own.copy()
         V_own[none] = np.eye(d) * VAR_CAP_RAD2
         flags = np.where(none, flags | FLAG_NO_DATA, flags)
+    norm_g = np.sqrt(np.einsum("ni,ni->n", v, v))
+    if not need_reference:
+        return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, None, None)
     u_seg, M_P, M_q = reference_jacobian(joint, uP, q)
     M_q[:, :, fix] = 0.0
     cov_u = _sandwich(M_q, V_own)
     if cov_u_parent is not None:
         B = M_P + np.einsum("nik,nkj->nij", M_q, JP)
         cov_u = cov_u + _sandwich(B, cov_u_parent)
-    norm_g = np.linalg.norm(v, axis=1)
     return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, u_seg, cov_u)

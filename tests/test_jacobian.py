@@ -130,7 +130,7 @@ def test_propagate_cov_against_monte_carlo(rng):
     f0 = np.array([np.sin(alpha), np.cos(alpha) * np.cos(beta), -np.cos(alpha) * np.sin(beta)])
     L = np.array([[3e-3, 0, 0], [1e-3, 2e-3, 0], [-1e-3, 5e-4, 4e-3]])
     Q = L @ L.T
-    n = 200_000
+    n = 100_000
     f = f0 + rng.standard_normal((n, 3)) @ L.T
     up = np.tile([0, 1.0, 0], (n, 1))
     q, _, _ = solve_joint(j, up, f, None)

@@ -231,14 +231,11 @@ def _floor_and_cap(V, floor, fix):
 
 
 def _hold_previous(q, missing, prev):
-    q = q.copy()
-    last = np.zeros(q.shape[1]) if prev is None else np.asarray(prev, float)
-    for i in range(len(q)):
-        if missing[i]:
-            q[i] = last
-        else:
-            last = q[i]
-    return q
+    """Rows flagged missing take the last good row before them (or ``prev``, or zeros); vectorised."""
+    n = len(q)
+    last_good = np.maximum.accumulate(np.where(missing, -1, np.arange(n)))
+    start = np.zeros(q.shape[1]) if prev is None else np.asarray(prev, float)
+    return np.where(missing[:, None], np.where(last_good[:, None] >= 0, q[np.maximum(last_good, 0)], start), q)
 
 
 def _wrap_pi(x):

@@ -393,3 +393,28 @@ def test_cli_table1_writes_csv_and_json(tmp_path):
     import json
     data = json.loads((tmp_path / "table1.json").read_text())
     assert data["samples_per_pose"] == 200 and len(data["rows"]) == 6
+
+
+def test_static_detection_on_real_data_against_labels(shared_data):
+    """Real recording (imucal_ferraris/example_ferraris_session.csv: one uncalibrated IMU, six labelled
+    static poses and three labelled turns, 102.4 Hz): the automatic detector finds most of every
+    labelled rest, none of the turns, and its noise estimate matches the one from the labelled rests."""
+    import json
+    folder = shared_data / "imucal_ferraris"
+    d = np.genfromtxt(folder / "example_ferraris_session.csv", delimiter=",", names=True)
+    f = (np.column_stack([d["acc_x"], d["acc_y"], d["acc_z"]]) / 9.80665)[:, None]      # m/s^2 -> g
+    t = np.arange(len(f)) / 102.4
+    sections = json.loads((folder / "example_ferraris_session_list.json").read_text())
+    mask = find_static(t, f)[:, 0]
+    rests = []
+    for name, s in sections.items():
+        frac = mask[s["start"]:s["end"]].mean()
+        if name.endswith("_rot"):
+            assert frac == 0.0, name
+        else:
+            assert frac > 0.8, (name, frac)
+            rests.append((s["start"] / 102.4, (s["end"] - 1) / 102.4))
+    auto = estimate_noise_cov(t, f, ["imu"]).cov_g2["imu"]
+    labelled = estimate_noise_cov(t, f, ["imu"], intervals_s=rests).cov_g2["imu"]
+    np.testing.assert_allclose(np.sqrt(np.diag(auto)), np.sqrt(np.diag(labelled)), rtol=0.08)
+    assert np.all(np.sqrt(np.diag(auto)) < 5e-3)          # a few mg: a real MEMS unit at rest

@@ -84,7 +84,7 @@ def _floor_psd(Q: np.ndarray) -> np.ndarray:
 
 
 def find_static(time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray | None = None, *,
-                window_s: float = 0.5, norm_tol_g: float = 0.05, quantile: float = 0.999) -> np.ndarray:
+                window_s: float = 0.5, norm_tol_g: float = 0.1, quantile: float = 0.999) -> np.ndarray:
     """(N, K) bool: True where unit k is at rest (see the module docstring).
 
     time_s : (N,) s; f_g : (N, K, 3) readings in g; valid : (N, K) bool or None (all valid).

@@ -418,3 +418,30 @@ def test_static_detection_on_real_data_against_labels(shared_data):
     labelled = estimate_noise_cov(t, f, ["imu"], intervals_s=rests).cov_g2["imu"]
     np.testing.assert_allclose(np.sqrt(np.diag(auto)), np.sqrt(np.diag(labelled)), rtol=0.08)
     assert np.all(np.sqrt(np.diag(auto)) < 5e-3)          # a few mg: a real MEMS unit at rest
+
+
+def test_any_split_equals_batch_property():
+    """Hypothesis: for random chunk boundaries (and missing samples), streaming = batch bit for bit."""
+    from hypothesis import given, settings, strategies as st
+
+    model = load_model("arm")
+    sim = simulate(model, make_motion("arm-swing", model), duration_s=2.0, rate_hz=100.0, errors=ErrorModel(), seed=9)
+    f = sim.recording.f_g.copy()
+    f[30:40, 1] = np.nan                                  # a unit drops out for a while
+    rec = Recording(sim.recording.time_s, f, model.unit_names)
+    pipe = CapturePipeline(model, method="gravity", noise_cov_g2={u: np.eye(3) * 3e-5 for u in model.unit_names})
+    batch, _ = pipe.step(pipe.init_state(), rec)
+
+    @settings(max_examples=25, deadline=None)
+    @given(st.lists(st.integers(min_value=1, max_value=len(rec) - 1), max_size=6, unique=True))
+    def check(cuts):
+        edges = [0] + sorted(cuts) + [len(rec)]
+        state, qs, sds = pipe.init_state(), [], []
+        for a, b in zip(edges, edges[1:]):
+            tab, state = pipe.step(state, rec.slice(a, b))
+            qs.append(tab.q_rad)
+            sds.append(tab.sd_rad)
+        assert np.array_equal(np.concatenate(qs), batch.q_rad)
+        assert np.array_equal(np.concatenate(sds), batch.sd_rad)
+
+    check()

@@ -9,10 +9,10 @@ import pytest
 from accmocap import CapturePipeline, ErrorModel, Recording, load_model, make_motion, simulate
 from accmocap.angles import FLAG_NO_DATA, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED
 from accmocap.angles.gravity import GravityMethod
-from accmocap.experiments.table1 import PAPER_TABLE1_DEG2, linearised_variances_rad2, run_table1
+from accmocap.experiments.table1 import PAPER_TABLE1_DEG2, run_table1
 from accmocap.fuse import (VAR_CAP_RAD2, FusionError, NoiseModelError, estimate_noise_cov, find_static, fuse_segment,
                            fuse_information)
-from accmocap.kinematics import forward_kinematics, sensor_model
+from accmocap.kinematics import sensor_model
 from accmocap.model.body import BodyModel
 
 
@@ -337,12 +337,10 @@ def test_pipeline_estimates_noise_when_none_given_and_reports_it(rng):
     np.testing.assert_allclose(n["units"]["B"]["sd_mg"], [7, 2, 3], rtol=0.06)
     assert n["units"]["A"]["static_samples"] > 2500
     # batch with the estimate = streaming given the same Q
-    est = {u: np.diag(np.array(n["units"][u]["sd_mg"]) * 1e-3) ** 2 for u in ("A", "B")}
     est_full = estimate_noise_cov(rec.time_s, f, ["A", "B"]).cov_g2
     pipe = CapturePipeline(model, method="gravity", noise_cov_g2=est_full)
     tab, _ = pipe.step(pipe.init_state(), rec)
     np.testing.assert_allclose(tab.sd_rad, res.angles.sd_rad, atol=1e-12)
-    assert est  # (sd only summary is what the CLI prints)
 
 
 def test_calibration_noise_is_used(rng):
@@ -445,3 +443,18 @@ def test_any_split_equals_batch_property():
         assert np.array_equal(np.concatenate(sds), batch.sd_rad)
 
     check()
+
+
+def test_cli_capture_reports_the_noise_it_found(tmp_path, capsys):
+    import json
+    from accmocap.cli import main
+    assert main(["simulate", "link2dof", "--motion", "table1", "--duration", "12", "--out", str(tmp_path / "s")]) == 0
+    assert main(["capture", "link2dof", str(tmp_path / "s" / "recording.csv"), "--out", str(tmp_path / "c")]) == 0
+    out = capsys.readouterr().out
+    assert "unit noise (static)" in out and "static samples" in out
+    summary = json.loads((tmp_path / "c" / "summary.json").read_text())
+    for u in ("A", "B"):
+        sd = summary["noise"]["units"][u]["sd_mg"]
+        assert all(4.5 < x < 5.6 for x in sd)            # simulated: 5 mg white + 12-bit quantisation (0.7 mg)
+    header = (tmp_path / "c" / "angles.csv").read_text().splitlines()[0]
+    assert "joint_1_sd" in header and "joint_2_sd" in header

@@ -41,7 +41,14 @@ _E = np.eye(3)
 
 def _angle_about(axis_vec, v_from, v_to):
     """Signed angle about ``axis_vec`` (3,) turning the projection of v_from (N,3) onto v_to (N,3)."""
-    a = axis_vec
+    a = np.asarray(axis_vec, float)
+    i = int(np.argmax(np.abs(a)))
+    if abs(abs(a[i]) - 1.0) < 1e-15:   # a coordinate axis (every joint axis): the same numbers, no temporaries
+        j, k = (i + 1) % 3, (i + 2) % 3
+        fj, fk, tj, tk = v_from[:, j], v_from[:, k], v_to[:, j], v_to[:, k]
+        s = (fj * tk - fk * tj) * np.sign(a[i])
+        c = fj * tj + fk * tk
+        return np.arctan2(s, c), np.sqrt(fj * fj + fk * fk) * np.sqrt(tj * tj + tk * tk)
     f = v_from - np.outer(v_from @ a, a)
     t = v_to - np.outer(v_to @ a, a)
     s = np.cross(f, t) @ a
@@ -60,13 +67,21 @@ def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
     """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits."""
     q = np.asarray(q, float)
-    cands = q[..., None] + 2 * np.pi * np.array([-1.0, 0.0, 1.0])        # (N, D, 3)
-    lo, hi = limits[:, 0][None, :, None], limits[:, 1][None, :, None]
-    outside = np.maximum(lo - cands, 0) + np.maximum(cands - hi, 0)       # 0 inside
-    score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
-    if prev is not None:
-        score = outside * 1e3 + np.abs(cands - prev[..., None])
-    return np.take_along_axis(cands, np.argmin(score, axis=-1)[..., None], axis=-1)[..., 0]
+    lo, hi = limits[:, 0], limits[:, 1]
+    # the candidates q - 2 pi, q, q + 2 pi in turn; a later one wins only with a strictly lower score
+    # (the same choice as an argmin over the three, without building and indexing (N, D, 3) arrays)
+    best = bs = None
+    for shift in (-2 * np.pi, 0.0, 2 * np.pi):
+        c = q + shift
+        outside = np.maximum(lo - c, 0) + np.maximum(c - hi, 0)
+        sc = outside * 1e3 + (np.abs(c - q) * 1e-6 if prev is None else np.abs(c - prev))
+        if best is None:
+            best, bs = c, sc
+        else:
+            better = sc < bs
+            best = np.where(better, c, best)
+            bs = np.where(better, sc, bs)
+    return best
 
 
 def _dist_to_limits(q, limits):

@@ -34,6 +34,7 @@ from . import core  # noqa: E402,F401
 from . import experiment  # noqa: E402,F401
 from . import calibrate  # noqa: E402,F401
 from . import estimate  # noqa: E402,F401
+from . import fusion  # noqa: E402,F401
 
 
 def main(argv=None) -> int:

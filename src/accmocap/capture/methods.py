@@ -46,6 +46,9 @@ def _register_builtin():
     from ..angles.gravity import GravityMethod
     register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
+    from ..separate.method import SeparationMethod, rigid_applies, separation_applies
+    register_method("dual", SeparationMethod, "dual-unit gravity/motion separation along the chain (seed eq. 29-51)", applies=separation_applies, rank=10)
+    register_method("rigid", lambda m, **o: SeparationMethod(m, mode="rigid", **o), "rigid-body affine separation with every unit of a segment, f(p) = f0 + K p", applies=rigid_applies, rank=11)
 
 
 _register_builtin()

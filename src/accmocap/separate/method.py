@@ -1,0 +1,276 @@
+"""Gravity/motion separation along the chain: the ``dual`` and ``rigid`` capture methods (seed eq. 29-51).
+
+For every joint ``j`` (parent segment P, segment S):
+
+* ``u_S``: the specific force at j's centre seen in S, ``f_S(0) = f0_S``, from S's units (eq. 32,
+  or the affine fit of three or more units): the joint's acceleration plus gravity, seen in S.
+* ``u_P``: the same physical vector seen in P.  For a root joint (fixed base) it is "up"; else it is
+  the parent's separated estimate carried to the child's joint centre ``r_j`` (in P),
+  ``f_P(r_j) = f0_P + K_P r_j`` (eq. 46-48), which the parent's units give exactly when ``r_j`` lies
+  on their line (or in their plane/solid).
+* the joint angles follow from that one vector seen in both frames (eq. 49-51), by
+  :func:`accmocap.angles.solve_joint` (branches by limits then continuity, flagged).
+
+No joint needs its parent's *angles*: both vectors are measured directly, so an error in a parent
+angle does not propagate down the chain, and every joint is solved vectorised over time.
+
+Uncertainty: each estimate is a weighted sum of readings, so its covariance is
+``sum_i w_i^2 R_i Sigma_i R_i^T`` (the ``k/(k-1)`` and ``1/(k-1)`` weights of eq. 33-37);
+the angle covariance is ``J_P C_P J_P^T + J_S C_S J_S^T`` with the Jacobians of
+:func:`accmocap.angles.jacobian.angle_jacobian` (the parent's units enter through ``C_P``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..angles.jacobian import angle_jacobian
+from ..angles.observability import unobservable_dofs
+from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, solve_joint
+from ..errors import AccmocapWarning, ObservabilityWarning, warn
+from ..model.body import WORLD, BodyModel
+from .geometry import (TYPICAL_ACCEL_RADPS2, TYPICAL_RATE_RADPS, SeparationError, offset_bias_g,
+                       plan_segments)
+
+__all__ = ["SeparationMethod", "GeometryWarning", "separation_applies"]
+
+
+class GeometryWarning(AccmocapWarning):
+    """Units are not where separation needs them (off the line through the joint, unused units)."""
+
+
+def separation_applies(model: BodyModel, min_spread_m: float = 0.01, min_units: int = 2) -> bool:
+    """True when every segment has at least ``min_units`` units and two of them are at least
+    ``min_spread_m`` apart (what separation needs; fewer units leave gravity and motion mixed)."""
+    for s in model.segments:
+        units = model.units_on(s)
+        if len(units) < min_units:
+            return False
+        P = np.stack([u.position_m for u in units])
+        if np.max(np.linalg.norm(P[:, None] - P[None], axis=2)) < min_spread_m:
+            return False
+    return True
+
+
+def rigid_applies(model: BodyModel, min_spread_m: float = 0.01) -> bool:
+    """``rigid`` differs from ``dual`` only where a segment has three or more units."""
+    return separation_applies(model, min_spread_m) and any(len(model.units_on(s)) >= 3 for s in model.segments)
+
+
+class SeparationMethod:
+    """Joint angles from separated gravity plus joint acceleration (seed section V).
+
+    Parameters
+    ----------
+    model : the body model (units as mounted; calibrated readings expected).
+    mode : "dual" (the seed's method: one pair per segment, eq. 29-32) or "rigid" (every unit of a
+        segment, affine least squares ``f(p) = f0 + K p``).
+    noise_cov_g2 : unit name -> (3, 3) noise covariance in the unit frame, g^2; ``None`` gives
+        ``(5 mg)^2 I`` for every unit.  Used for ``sd_rad`` (and to weight units in "rigid").
+    with_sd : compute ``sd_rad`` (the angle Jacobian costs most of the time).
+    track_jerk_g_ps3 : causal smoothing of the separated vectors before the angles are solved: a
+        steady-state constant-acceleration Kalman filter per component (``accmocap.separate.tracking``)
+        whose process noise is this jerk, g/s^3, and whose measurement noise is the vector's own sd.
+        It has no lag for signals that are quadratic in time.  ``None``: per sample, exactly seed eq. 32
+        (more noise: near a singular pose the angle noise is large).
+    collinear_tol_mm : warn when a query point is farther than this from the units' line/plane.
+    rate_radps, accel_radps2 : the "typical" motion used to say what an offset costs.
+    """
+
+    def __init__(self, model: BodyModel, *, mode: str = "dual", noise_cov_g2: dict | None = None,
+                 singular_deg: float = 10.0, min_spread_m: float = 0.01, collinear_tol_mm: float = 2.0,
+                 with_sd: bool = True, track_jerk_g_ps3: float | None = 200.0, rate_radps: float = TYPICAL_RATE_RADPS,
+                 accel_radps2: float = TYPICAL_ACCEL_RADPS2, warn_geometry: bool = True,
+                 warn_unobservable: bool = True):
+        self.model = model
+        self.name = mode
+        if noise_cov_g2 is not None:
+            unknown = sorted(set(noise_cov_g2) - set(model.unit_names))
+            if unknown:
+                raise SeparationError(f"noise_cov_g2 names unit(s) {', '.join(unknown)} that model '{model.name}' "
+                                      f"does not have (units: {', '.join(model.unit_names)})")
+        self.plans = plan_segments(model, mode, noise_cov_g2, min_spread_m)
+        bad = [s for s in model.segments if s not in self.plans or self.plans[s].mode == "single"]
+        if bad:
+            raise SeparationError(
+                f"method '{mode}' needs at least two units at least {min_spread_m * 1000:g} mm apart on every "
+                f"segment; segment(s) {', '.join(bad)} of model '{model.name}' have fewer. Add a unit or use "
+                "--method gravity (or the model-based method)")
+        self.singular_deg = float(singular_deg)
+        self.with_sd = bool(with_sd)
+        if track_jerk_g_ps3 is not None and not (np.isfinite(track_jerk_g_ps3) and track_jerk_g_ps3 > 0):
+            raise SeparationError(f"track_jerk_g_ps3 must be a positive number (g/s^3) or None, got {track_jerk_g_ps3!r}")
+        self.track_jerk = None if track_jerk_g_ps3 is None else float(track_jerk_g_ps3)
+        self._tracker_cache = {}
+        up = model.up_world
+        self._hold = {j.name: held_dof(j, up) for j in model.joints}
+        self.unobservable = unobservable_dofs(model)
+        if warn_unobservable and self.unobservable:
+            warn(f"{mode} cannot observe " + "; ".join(f"{d} ({why})" for d, why in self.unobservable.items())
+                 + ": these are reported as NaN, not estimated", ObservabilityWarning)
+        self._unobs_idx = [model.dof_names.index(d) for d in self.unobservable]
+        self.geometry_notes = []
+        tol = collinear_tol_mm / 1000.0
+        for plan in self.plans.values():
+            used = set(plan.unit_names)
+            unused = [u.name for u in model.units_on(plan.segment) if u.name not in used]
+            if unused:
+                self.geometry_notes.append(
+                    f"segment '{plan.segment}': unit(s) {', '.join(unused)} not used by '{mode}' (it pairs "
+                    f"{' and '.join(plan.unit_names)}); use method 'rigid' to use every unit")
+            for qw in plan.queries.values():
+                if qw.offset_m > tol:
+                    bias = offset_bias_g(qw.offset_m, rate_radps, accel_radps2)
+                    ang = f", {plan.line_angle_deg:.1f} deg off the line" if plan.line_angle_deg is not None and \
+                        qw.what == "joint centre" else ""
+                    self.geometry_notes.append(
+                        f"segment '{plan.segment}': the {qw.what} is {qw.offset_m * 1000:.1f} mm{ang} from the line/"
+                        f"plane of units {', '.join(plan.unit_names)}; at {np.degrees(rate_radps):.0f} deg/s and "
+                        f"{np.degrees(accel_radps2):.0f} deg/s^2 the unremoved motion term is about "
+                        f"{bias * 1000:.0f} mg (~{np.degrees(bias):.1f} deg of angle error)")
+        if warn_geometry:
+            for note in self.geometry_notes:
+                warn(note, GeometryWarning)
+
+    # ------------------------------------------------------------------ state
+    def init_state(self) -> dict:
+        """``prev_q`` (ndof,) last angles; ``dt_s`` (1,) sample interval once known; per tracked vector
+        ``zi:<segment>:<key>`` the filter state (order, 3) and ``last:<segment>:<key>`` (3,) its last input."""
+        st = {"prev_q": None, "dt_s": None, "t_last": None}
+        if self.track_jerk is not None:
+            for seg, plan in self.plans.items():
+                for key in plan.queries:
+                    st[f"zi:{seg}:{key}"] = None
+                    st[f"last:{seg}:{key}"] = None
+        return st
+
+    def _tracker(self, dt, sd_g):
+        key = (round(dt, 12), round(sd_g, 12))
+        if key not in self._tracker_cache:
+            from .tracking import ca_tracker
+            self._tracker_cache[key] = ca_tracker(dt, sd_g, self.track_jerk)
+        return self._tracker_cache[key]
+
+    def _track(self, state, new_state, time_s, est):
+        """Causal smoothing of every separated vector (in place in ``est``); updates ``new_state``."""
+        from scipy.signal import lfilter
+        n = len(time_s)
+        dt = state["dt_s"]
+        if dt is None:
+            t_all = time_s if state["t_last"] is None else np.r_[state["t_last"], time_s]
+            if len(t_all) < 2:
+                # a first chunk of one sample: a filter started at rest on it outputs it unchanged
+                for (seg, key), (u, *_r) in est.items():
+                    new_state[f"last:{seg}:{key}"] = u[-1].copy()
+                return est, None
+            dt = np.array([float(np.median(np.diff(t_all)))])
+        new_state["dt_s"] = dt
+        gain_by_key = {}
+        for (seg, key), (u, C, ex, lost, none) in list(est.items()):
+            c_mean = C if C.ndim == 2 else self.plans[seg].queries[key].C_by_pattern[-1]
+            sd_g = float(np.sqrt(np.trace(c_mean) / 3.0))
+            b, a, zi0, gain = self._tracker(float(dt[0]), sd_g)
+            zi = state[f"zi:{seg}:{key}"]
+            last = state[f"last:{seg}:{key}"]
+            if none.any():   # hold the last input through samples without data
+                u = _forward_fill(u, none, last)
+            if zi is None:   # start at rest on the very first sample (held from a one-sample chunk)
+                zi = zi0[:, None] * (u[0] if last is None else last)
+            y, zf = lfilter(b, a, u, axis=0, zi=zi)
+            new_state[f"zi:{seg}:{key}"] = zf
+            new_state[f"last:{seg}:{key}"] = u[-1].copy() if n else last
+            est[(seg, key)] = (y, C * gain ** 2, ex, lost, none)
+        return est, None
+
+    # ------------------------------------------------------------------ separation (shared with `separate`)
+    def segment_estimates(self, f_g: np.ndarray, valid: np.ndarray | None = None) -> dict:
+        """Per segment and query point: ``(u (N,3) g in the segment frame, C (N,3,3) or (3,3) g^2,
+        excluded (N,) bool, lost (N,) bool, none (N,) bool)``.  Keys ``(segment, "origin")`` (the
+        segment's joint centre) and ``(segment, child_joint_name)``.  ``lost``: too few valid units
+        remained to separate (gravity and motion mixed); ``none``: no valid unit."""
+        n = f_g.shape[0]
+        out = {}
+        for seg, plan in self.plans.items():
+            idx = plan.unit_index
+            fs = np.einsum("kij,nkj->nki", plan.R_segment_unit, f_g[:, idx])
+            if valid is None or valid[:, idx].all():
+                full = (1 << plan.m) - 1
+                zeros = np.zeros(n, dtype=bool)
+                for key, qw in plan.queries.items():
+                    u = np.einsum("k,nki->ni", qw.W_by_pattern[full], fs)
+                    out[(seg, key)] = (u, qw.C_by_pattern[full], zeros, np.full(n, bool(qw.lost_by_pattern[full])),
+                                       zeros)
+                continue
+            v = valid[:, idx]
+            codes = v.astype(np.int64) @ (1 << np.arange(plan.m))
+            fs = np.where(v[:, :, None], fs, 0.0)
+            excluded = codes != (1 << plan.m) - 1
+            none = codes == 0
+            for key, qw in plan.queries.items():
+                u = np.einsum("nk,nki->ni", qw.W_by_pattern[codes], fs)
+                out[(seg, key)] = (u, qw.C_by_pattern[codes], excluded, qw.lost_by_pattern[codes], none)
+        return out
+
+    # ------------------------------------------------------------------ one step
+    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+        from ..angles.gravity import MethodOutput
+        model = self.model
+        n = len(time_s)
+        prev = state["prev_q"]
+        q = np.zeros((n, model.ndof))
+        sd = np.zeros((n, model.ndof)) if self.with_sd else None
+        flags = np.zeros((n, len(model.joints)), dtype=np.int64)
+        est = self.segment_estimates(f_g, valid)
+        new_state = dict(state)
+        if self.track_jerk is not None and n:
+            est, _ = self._track(state, new_state, time_s, est)
+        up = model.up_world
+        for ji, j in enumerate(model.joints):
+            uS, CS, exS, lostS, noneS = est[(j.segment, "origin")]
+            if j.parent == WORLD:
+                uP, CP = np.broadcast_to(up, (n, 3)), None
+                exP = lostP = noneP = np.zeros(n, dtype=bool)
+            else:
+                uP, CP, exP, lostP, noneP = est[(j.parent, j.name)]
+            prev_j = None if prev is None else prev[j.dof_slice]
+            hold = self._hold[j.name]
+            qj, fj, _ = solve_joint(j, uP, uS, prev_j, singular_deg=self.singular_deg, hold=hold)
+            fj |= np.where(exS | exP, FLAG_UNIT_EXCLUDED, 0)
+            fj |= np.where(lostS | lostP, FLAG_MOTION, 0)
+            none = noneS | noneP
+            if sd is not None:
+                J_P, J_S = angle_jacobian(j, uP, uS, qj, hold=hold)
+                var = _quad(J_S, CS)
+                if CP is not None:
+                    var = var + _quad(J_P, CP)
+                sd[:, j.dof_slice] = np.sqrt(var)
+            if none.any():
+                fj = np.where(none, fj | FLAG_NO_DATA, fj)
+                qj = _forward_fill(qj, none, prev_j)
+                if sd is not None:
+                    sd[none, j.dof_slice] = np.nan
+            q[:, j.dof_slice] = qj
+            flags[:, ji] = fj
+        new_state["prev_q"] = q[-1].copy() if n else prev
+        new_state["t_last"] = np.array([float(time_s[-1])]) if n else state["t_last"]
+        if self._unobs_idx:
+            q[:, self._unobs_idx] = np.nan
+            if sd is not None:
+                sd[:, self._unobs_idx] = np.nan
+        return MethodOutput(q, sd, flags), new_state
+
+
+def _quad(J, C):
+    """Diagonal of ``J C J^T``: J (N, d, 3), C (3, 3) or (N, 3, 3) -> (N, d)."""
+    if C.ndim == 2:
+        return np.einsum("nai,ij,naj->na", J, C, J)
+    return np.einsum("nai,nij,naj->na", J, C, J)
+
+
+def _forward_fill(q, missing, prev):
+    """Rows flagged ``missing`` take the last good row before them (or ``prev``, or zeros); vectorised."""
+    n = len(q)
+    idx = np.where(~missing, np.arange(n), -1)
+    np.maximum.accumulate(idx, out=idx)
+    first = np.zeros(q.shape[1]) if prev is None else np.asarray(prev, float)
+    return np.where((idx >= 0)[:, None], q[np.maximum(idx, 0)], first)

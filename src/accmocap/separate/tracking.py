@@ -1,0 +1,37 @@
+"""A causal smoother for separated vectors: the steady-state Kalman filter of a constant-acceleration model.
+
+Each component ``y`` of a separated vector is modelled as position, rate and acceleration driven by
+white jerk (``jerk_g_ps3``, g/s^3) and measured with white noise of sd ``sd_g``.  The steady-state
+filter is a fixed linear recursive (IIR) filter, so it runs vectorised over time with
+:func:`scipy.signal.lfilter` and its state (``zi``) carries across chunks exactly.  Its output has
+no lag for signals quadratic in time; ``noise_gain`` is its white-noise sd ratio ``sqrt(sum h_k^2)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+from scipy.signal import lfilter, lfilter_zi, ss2tf
+
+__all__ = ["ca_tracker"]
+
+
+def ca_tracker(dt_s: float, sd_g: float, jerk_g_ps3: float):
+    """``(b, a, zi_unit, noise_gain)`` of the steady-state constant-acceleration filter.
+
+    ``zi_unit`` (order,) times a first sample gives the filter state of a signal that has been
+    constant at that value (so the output starts without a transient).
+    """
+    F = np.array([[1.0, dt_s, dt_s ** 2 / 2], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
+    G = np.array([[dt_s ** 3 / 6], [dt_s ** 2 / 2], [dt_s]])
+    Qn = G @ G.T * jerk_g_ps3 ** 2
+    H = np.array([[1.0, 0.0, 0.0]])
+    R = np.array([[max(sd_g, 1e-9) ** 2]])
+    P = solve_discrete_are(F.T, H.T, Qn, R)               # prior covariance, steady state
+    L = P @ H.T / (H @ P @ H.T + R)                        # Kalman gain (3, 1)
+    A = (np.eye(3) - L @ H) @ F                            # x_k = A x_{k-1} + L y_k
+    b, a = ss2tf(A, L, H @ A, H @ L)
+    b = np.asarray(b)[0]
+    zi = lfilter_zi(b, a)
+    imp = lfilter(b, a, np.r_[1.0, np.zeros(4999)])
+    return b, a, zi, float(np.sqrt(np.sum(imp ** 2)))

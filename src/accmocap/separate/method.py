@@ -136,7 +136,7 @@ class SeparationMethod:
     def init_state(self) -> dict:
         """``prev_q`` (ndof,) last angles; ``dt_s`` (1,) sample interval once known; per tracked vector
         ``zi:<segment>:<key>`` the filter state (order, 3) and ``last:<segment>:<key>`` (3,) its last input."""
-        st = {"prev_q": None, "dt_s": None, "t_last": None}
+        st = {"prev_q": None, "dt_s": None, "t_last": None, "n_seen": None}
         if self.track_jerk is not None:
             for seg, plan in self.plans.items():
                 for key in plan.queries:
@@ -152,9 +152,12 @@ class SeparationMethod:
         return self._tracker_cache[key]
 
     def _track(self, state, new_state, time_s, est):
-        """Causal smoothing of every separated vector (in place in ``est``); updates ``new_state``."""
+        """Causal smoothing of every separated vector; returns the new estimates and, per key, the
+        factor (scalar or (N,)) by which the smoothing scales the noise variance."""
         from scipy.signal import lfilter
         n = len(time_s)
+        n_seen = 0 if state["n_seen"] is None else int(state["n_seen"][0])
+        new_state["n_seen"] = np.array([n_seen + n])
         dt = state["dt_s"]
         if dt is None:
             t_all = time_s if state["t_last"] is None else np.r_[state["t_last"], time_s]
@@ -162,14 +165,14 @@ class SeparationMethod:
                 # a first chunk of one sample: a filter started at rest on it outputs it unchanged
                 for (seg, key), (u, *_r) in est.items():
                     new_state[f"last:{seg}:{key}"] = u[-1].copy()
-                return est, None
+                return est, {k: 1.0 for k in est}
             dt = np.array([float(np.median(np.diff(t_all)))])
         new_state["dt_s"] = dt
-        gain_by_key = {}
-        for (seg, key), (u, C, ex, lost, none) in list(est.items()):
-            c_mean = C if C.ndim == 2 else self.plans[seg].queries[key].C_by_pattern[-1]
-            sd_g = float(np.sqrt(np.trace(c_mean) / 3.0))
-            b, a, zi0, gain = self._tracker(float(dt[0]), sd_g)
+        out, scale = {}, {}
+        for (seg, key), (u, C, ex, lost, none) in est.items():
+            c_ref = C if C.ndim == 2 else self.plans[seg].queries[key].C_by_pattern[-1]
+            sd_g = float(np.sqrt(np.trace(c_ref) / 3.0))
+            b, a, zi0, vfac = self._tracker(float(dt[0]), sd_g)
             zi = state[f"zi:{seg}:{key}"]
             last = state[f"last:{seg}:{key}"]
             if none.any():   # hold the last input through samples without data
@@ -179,8 +182,12 @@ class SeparationMethod:
             y, zf = lfilter(b, a, u, axis=0, zi=zi)
             new_state[f"zi:{seg}:{key}"] = zf
             new_state[f"last:{seg}:{key}"] = u[-1].copy() if n else last
-            est[(seg, key)] = (y, C * gain ** 2, ex, lost, none)
-        return est, None
+            out[(seg, key)] = (y, C, ex, lost, none)
+            if n_seen >= len(vfac) - 1:
+                scale[(seg, key)] = float(vfac[-1])
+            else:
+                scale[(seg, key)] = vfac[np.minimum(np.arange(n_seen, n_seen + n), len(vfac) - 1)]
+        return out, scale
 
     # ------------------------------------------------------------------ separation (shared with `separate`)
     def segment_estimates(self, f_g: np.ndarray, valid: np.ndarray | None = None) -> dict:
@@ -222,8 +229,9 @@ class SeparationMethod:
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
         est = self.segment_estimates(f_g, valid)
         new_state = dict(state)
+        scale = None
         if self.track_jerk is not None and n:
-            est, _ = self._track(state, new_state, time_s, est)
+            est, scale = self._track(state, new_state, time_s, est)
         up = model.up_world
         for ji, j in enumerate(model.joints):
             uS, CS, exS, lostS, noneS = est[(j.segment, "origin")]
@@ -240,9 +248,9 @@ class SeparationMethod:
             none = noneS | noneP
             if sd is not None:
                 J_P, J_S = angle_jacobian(j, uP, uS, qj, hold=hold)
-                var = _quad(J_S, CS)
+                var = _quad(J_S, CS) * _col(1.0 if scale is None else scale[(j.segment, "origin")])
                 if CP is not None:
-                    var = var + _quad(J_P, CP)
+                    var = var + _quad(J_P, CP) * _col(1.0 if scale is None else scale[(j.parent, j.name)])
                 sd[:, j.dof_slice] = np.sqrt(var)
             if none.any():
                 fj = np.where(none, fj | FLAG_NO_DATA, fj)
@@ -265,6 +273,10 @@ def _quad(J, C):
     if C.ndim == 2:
         return np.einsum("nai,ij,naj->na", J, C, J)
     return np.einsum("nai,nij,naj->na", J, C, J)
+
+
+def _col(s):
+    return s[:, None] if np.ndim(s) else s
 
 
 def _forward_fill(q, missing, prev):

@@ -17,10 +17,13 @@ __all__ = ["ca_tracker"]
 
 
 def ca_tracker(dt_s: float, sd_g: float, jerk_g_ps3: float):
-    """``(b, a, zi_unit, noise_gain)`` of the steady-state constant-acceleration filter.
+    """``(b, a, zi_unit, var_factor)`` of the steady-state constant-acceleration filter.
 
     ``zi_unit`` (order,) times a first sample gives the filter state of a signal that has been
-    constant at that value (so the output starts without a transient).
+    constant at that value (so the output starts without a transient).  ``var_factor`` (L,): the
+    output's white-noise variance over the input's at sample k after that start,
+    ``sum_{j<k} h_j^2 + (1 - sum_{j<k} h_j)^2`` (the start weighs the first sample by the rest of the
+    step response); its last value is the steady state ``sum h^2`` and holds for every later sample.
     """
     F = np.array([[1.0, dt_s, dt_s ** 2 / 2], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
     G = np.array([[dt_s ** 3 / 6], [dt_s ** 2 / 2], [dt_s]])
@@ -33,5 +36,10 @@ def ca_tracker(dt_s: float, sd_g: float, jerk_g_ps3: float):
     b, a = ss2tf(A, L, H @ A, H @ L)
     b = np.asarray(b)[0]
     zi = lfilter_zi(b, a)
-    imp = lfilter(b, a, np.r_[1.0, np.zeros(4999)])
-    return b, a, zi, float(np.sqrt(np.sum(imp ** 2)))
+    imp = lfilter(b, a, np.r_[1.0, np.zeros(19999)])
+    c1 = np.r_[0.0, np.cumsum(imp)[:-1]]
+    c2 = np.r_[0.0, np.cumsum(imp ** 2)[:-1]]
+    v = c2 + (1.0 - c1) ** 2
+    settled = np.nonzero(np.abs(v - v[-1]) > 1e-12 * v[-1])[0]
+    stop = int(settled[-1]) + 2 if len(settled) else 1
+    return b, a, zi, v[:stop].copy()

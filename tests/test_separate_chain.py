@@ -1,0 +1,106 @@
+"""The dual-unit chain method (seed eq. 46-51) as a capture method: accuracy against the simulator's
+truth, the done-when figures of issue 5, uncertainty against Monte-Carlo error, streaming = batch."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from accmocap import IDEAL, CapturePipeline, Recording, capture, load_model, make_motion, simulate
+from accmocap.angles import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED
+from accmocap.capture.methods import METHODS
+from accmocap.report.metrics import angle_errors
+
+
+@pytest.fixture(scope="module")
+def arm_swing():
+    m = load_model("arm")
+    sim = simulate(m, make_motion("arm-swing", m), duration_s=10.0, rate_hz=100.0,
+                   errors=replace(IDEAL, noise_mg=5.0), seed=3)
+    return m, sim
+
+
+def test_registered_with_rank_above_gravity():
+    assert METHODS["dual"][3] == 10 and METHODS["gravity"][3] == 0
+    m = load_model("arm")
+    assert METHODS["dual"][2](m) and not METHODS["rigid"][2](m)     # two units per segment: dual, not rigid
+
+
+def test_ideal_arm_swing_is_exact_per_sample():
+    m = load_model("arm")
+    sim = simulate(m, make_motion("arm-swing", m), duration_s=4.0, rate_hz=100.0, errors=IDEAL)
+    res = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None)
+    assert np.max(np.abs(res.angles.q_rad - sim.truth.q_rad)) < 1e-9
+    grav = capture(m, sim.recording, method="gravity")
+    assert np.max(np.abs(grav.angles.q_rad - sim.truth.q_rad)) > np.radians(10)   # motion really is large
+
+
+def test_done_when_arm_swing_5mg(arm_swing):
+    """Issue 5: every joint angle below 1 deg RMSE with the dual chain; gravity only above 3 deg on some DOF."""
+    m, sim = arm_swing
+    dual = angle_errors(capture(m, sim.recording, method="dual").angles, sim.truth)
+    grav = angle_errors(capture(m, sim.recording, method="gravity").angles, sim.truth)
+    assert all(dual[d]["rmse"] < 1.0 for d in m.dof_names), dual
+    assert max(grav[d]["rmse"] for d in m.dof_names) > 3.0, grav
+
+
+def test_sd_matches_monte_carlo_error(arm_swing):
+    """Per sample (no tracking) the predicted sd is the propagated k/(k-1) noise: compare with the error."""
+    m, sim = arm_swing
+    a = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None, noise_cov_g2=None).angles
+    err = a.q_rad - sim.truth.q_rad
+    z = err / a.sd_rad
+    ok = np.isfinite(z).all(axis=1) & (np.abs(np.degrees(a.sd_rad)) < 3).all(axis=1)   # away from the singularity
+    ratio = np.sqrt(np.mean(z[ok] ** 2, axis=0))
+    assert np.all((ratio > 0.8) & (ratio < 1.25)), ratio
+    # a smaller stated noise gives a proportionally smaller sd
+    b = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None,
+                noise_cov_g2={u: (0.0025 ** 2) * np.eye(3) for u in m.unit_names}).angles
+    assert np.allclose(b.sd_rad, a.sd_rad / 2, rtol=1e-6)
+
+
+@pytest.mark.parametrize("opts", [{}, {"track_jerk_g_ps3": None}])
+def test_chunked_equals_batch(arm_swing, opts):
+    m, sim = arm_swing
+    pipe = CapturePipeline(m, method="dual", **opts)
+    rec = sim.recording.slice(0, 300)
+    whole = pipe.run(rec).angles
+    for size in (7, 64):
+        parts = pipe.run(rec, chunk_size=size).angles
+        assert np.max(np.abs(parts.q_rad - whole.q_rad)) <= 1e-12
+        assert np.max(np.abs(parts.sd_rad - whole.sd_rad)) <= 1e-12
+    ones = pipe.run(rec.slice(0, 40), chunk_size=1).angles
+    ref = pipe.run(rec.slice(0, 40)).angles
+    assert np.max(np.abs(ones.q_rad - ref.q_rad)) <= 1e-12
+    assert np.max(np.abs(ones.sd_rad - ref.sd_rad)) <= 1e-10
+
+
+def test_missing_units_are_flagged_and_held(arm_swing):
+    m, sim = arm_swing
+    f = sim.recording.f_g[:200].copy()
+    f[50:60, m.unit_names.index("fa_far")] = np.nan          # one of the forearm pair: separation lost
+    f[100:110, m.unit_names.index("fa_near")] = np.nan
+    f[100:110, m.unit_names.index("fa_far")] = np.nan        # both: nothing to solve the elbow from
+    rec = Recording(sim.recording.time_s[:200], f, m.unit_names)
+    a = capture(m, rec, method="dual").angles
+    fl = a.extra["elbow_flags"]
+    assert np.all(fl[50:60] & FLAG_UNIT_EXCLUDED) and np.all(fl[50:60] & FLAG_MOTION)
+    assert np.all(fl[100:110] & FLAG_NO_DATA)
+    assert not np.any(fl[:50] & (FLAG_UNIT_EXCLUDED | FLAG_MOTION | FLAG_NO_DATA))
+    assert np.all(np.isfinite(a.q_rad))
+    assert np.all(a.q_rad[100:110, 2] == a.q_rad[99, 2])       # held
+    assert np.all(np.isnan(a.sd_rad[100:110, 2]))
+    assert not np.any(a.extra["shoulder_flags"][50:60] & FLAG_UNIT_EXCLUDED)
+
+
+def test_fig10_and_fig12_experiments(tmp_path):
+    from accmocap.experiments.fig10 import run_fig10
+    from accmocap.experiments.fig12 import run_fig12
+    r10 = run_fig10(tmp_path, duration_s=3.0, echo=lambda *a: None)
+    t = r10["angle_errors"]
+    assert t["dual, per sample (eq. 32)"]["rmse_deg"] < 1.0
+    assert t["unit A as gravity"]["rmse_deg"] > 5.0 and t["unit B as gravity"]["rmse_deg"] > 5.0
+    assert (tmp_path / "fig10.png").stat().st_size > 10_000
+    r12 = run_fig12(tmp_path, duration_s=4.0, echo=lambda *a: None)
+    assert (tmp_path / "fig12.png").exists() and (tmp_path / "fig12.json").exists()
+    assert set(r12["angle_errors_deg"]) >= {"gravity", "dual"}

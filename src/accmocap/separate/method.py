@@ -102,6 +102,15 @@ class SeparationMethod:
             raise SeparationError(f"track_jerk_g_ps3 must be a positive number (g/s^3) or None, got {track_jerk_g_ps3!r}")
         self.track_jerk = None if track_jerk_g_ps3 is None else float(track_jerk_g_ps3)
         self._tracker_cache = {}
+        # u = sum_i w_i R_segment_unit_i f_i for every query of a segment, as one (3K, 3Q) matrix
+        self._full_matrix = {}
+        for seg, plan in self.plans.items():
+            M = np.zeros((plan.m, 3, len(plan.queries), 3))
+            full = (1 << plan.m) - 1
+            for c, qw in enumerate(plan.queries.values()):
+                for i in range(plan.m):
+                    M[i, :, c, :] = qw.W_by_pattern[full][i] * plan.R_segment_unit[i].T
+            self._full_matrix[seg] = M.reshape(3 * plan.m, 3 * len(plan.queries))
         up = model.up_world
         self._hold = {j.name: held_dof(j, up) for j in model.joints}
         self.unobservable = unobservable_dofs(model)
@@ -197,17 +206,18 @@ class SeparationMethod:
         remained to separate (gravity and motion mixed); ``none``: no valid unit."""
         n = f_g.shape[0]
         out = {}
+        zeros = np.zeros(n, dtype=bool)
         for seg, plan in self.plans.items():
             idx = plan.unit_index
-            fs = np.einsum("kij,nkj->nki", plan.R_segment_unit, f_g[:, idx])
             if valid is None or valid[:, idx].all():
+                # every unit valid: all of the segment's estimates in one matrix product, (N, 3m) @ (3m, 3Q)
+                u_all = f_g[:, idx].reshape(n, -1) @ self._full_matrix[seg]
                 full = (1 << plan.m) - 1
-                zeros = np.zeros(n, dtype=bool)
-                for key, qw in plan.queries.items():
-                    u = np.einsum("k,nki->ni", qw.W_by_pattern[full], fs)
-                    out[(seg, key)] = (u, qw.C_by_pattern[full], zeros, np.full(n, bool(qw.lost_by_pattern[full])),
-                                       zeros)
+                for c, (key, qw) in enumerate(plan.queries.items()):
+                    out[(seg, key)] = (u_all[:, 3 * c:3 * c + 3], qw.C_by_pattern[full], zeros,
+                                       np.full(n, bool(qw.lost_by_pattern[full])), zeros)
                 continue
+            fs = np.einsum("kij,nkj->nki", plan.R_segment_unit, f_g[:, idx])
             v = valid[:, idx]
             codes = v.astype(np.int64) @ (1 << np.arange(plan.m))
             fs = np.where(v[:, :, None], fs, 0.0)

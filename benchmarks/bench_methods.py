@@ -11,6 +11,11 @@ listed and skipped.  The closed-form methods (gravity, dual) also run without th
 from __future__ import annotations
 
 import argparse
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")      # one thread: CPU time = the method's own cost, fair across methods
+
 import time
 import warnings
 from dataclasses import replace
@@ -22,12 +27,15 @@ from accmocap.capture.methods import METHODS
 
 
 def best_time(fn, repeat):
-    ts = []
+    """Best of ``repeat`` runs: (wall seconds, CPU seconds of this process).  On a shared machine the
+    CPU time is the fairer figure (other people's jobs stretch the wall time, not the CPU time)."""
+    walls, cpus = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        ts.append(time.perf_counter() - t0)
-    return min(ts)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus)
 
 
 def main(argv=None):
@@ -35,7 +43,7 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=200_000, help="frames per run (100 Hz)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--slow-frames", type=int, default=5_000,
-                    help="frames for methods slower than 1e5 frames/s in a first 1000-frame probe")
+                    help="frames for methods slower than 2e4 frames/s in a first 1000-frame probe")
     args = ap.parse_args(argv)
     model = load_model("arm")
     motion = make_motion("arm-swing", model)
@@ -57,17 +65,18 @@ def main(argv=None):
             warnings.simplefilter("ignore")
             pipe = CapturePipeline(model, method=name, **opts)
         probe = rec.slice(0, 1000)
-        t_probe = best_time(lambda: pipe.run(probe), 1)
-        r = rec if 1000 / t_probe > 1e5 else rec.slice(0, min(args.slow_frames, len(rec)))
-        t = best_time(lambda: pipe.run(r), args.repeat)
-        results[label] = len(r) / t
+        t_probe = best_time(lambda: pipe.run(probe), 3)[0]
+        r = rec if 1000 / t_probe > 2e4 else rec.slice(0, min(args.slow_frames, len(rec)))
+        wall, cpu = best_time(lambda: pipe.run(r), args.repeat)
+        results[label] = (len(r), len(r) / wall, len(r) / cpu)
     base = results.get("gravity")
-    print(f"arm model ({model.ndof} DOF, {len(model.units)} units), batch of up to {len(rec)} frames, "
-          f"best of {args.repeat}; numpy {np.__version__}")
-    print(f"{'method':30s} {'frames/s':>12s} {'x real time @100 Hz':>20s} {'vs gravity':>11s}")
-    for label, fps in results.items():
-        rel = f"{fps / base:11.2f}" if base else f"{'n/a':>11s}"
-        print(f"{label:30s} {fps:12.4g} {fps / 100.0:20.4g} {rel}")
+    print(f"arm model ({model.ndof} DOF, {len(model.units)} units), batch, best of {args.repeat}; numpy {np.__version__}; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(f"{'method':30s} {'frames':>7s} {'frames/s wall':>14s} {'frames/s CPU':>13s} {'x real time (CPU)':>18s} "
+          f"{'vs gravity (CPU)':>17s}")
+    for label, (nf, fw, fc) in results.items():
+        rel = f"{fc / base[2]:17.2f}" if base else f"{'n/a':>17s}"
+        print(f"{label:30s} {nf:7d} {fw:14.4g} {fc:13.4g} {fc / 100.0:18.4g} {rel}")
 
 
 if __name__ == "__main__":

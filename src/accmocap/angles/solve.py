@@ -73,8 +73,22 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
     """
     q = np.asarray(q, float)
     lo, hi = limits[:, 0], limits[:, 1]
+    if prev is None:
+        # an angle already inside its limits is its own best candidate: only the others need work
+        inside = (q >= lo) & (q <= hi)
+        if inside.all():
+            return q.copy()
+        if q.ndim == 2:
+            rows = np.nonzero(~inside.all(axis=1))[0]
+            out = q.copy()
+            out[rows] = _wrap_candidates(q[rows], lo, hi, q[rows], 1e-6)
+            return out
     ref = q if prev is None else prev
-    w = 1e-6 if prev is None else 1.0
+    return _wrap_candidates(q, lo, hi, ref, 1e-6 if prev is None else 1.0)
+
+
+def _wrap_candidates(q, lo, hi, ref, w):
+    """Of ``q - 2 pi, q, q + 2 pi`` the least outside ``[lo, hi]``, then the nearest ``ref`` (weight ``w``)."""
     best = best_score = None
     for shift in (-2 * np.pi, 0.0, 2 * np.pi):
         c = q + shift

@@ -105,7 +105,7 @@ def _offset_model(dx=0.02):
 
 
 def test_units_off_the_line_warn_with_distance_and_cost():
-    with pytest.warns(GeometryWarning, match=r"joint centre is 20\.0 mm.*deg off the line.*mg"):
+    with pytest.warns(GeometryWarning, match=r"joint centre is 20\.0 mm \(\d+\.\d deg\) off the line of units A, B.*mg"):
         SeparationMethod(_offset_model(0.02))
     with warnings.catch_warnings():
         warnings.simplefilter("error", GeometryWarning)
@@ -155,3 +155,25 @@ def test_inspect_cli(capsys):
     out = capsys.readouterr().out
     assert "ua_near + ua_far, k = 2.500" in out and "near unit x1.667" in out
     assert main(["inspect", "no_such_model"]) == 2
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000))
+def test_solve_joint_round_trip(seed):
+    """angles -> the vector in both frames -> angles (the branch inside the limits), for zx and z joints;
+    guards the vectorised solve_joint helpers (accmocap.angles.solve) the chain relies on."""
+    from accmocap.angles import solve_joint
+    from accmocap.kinematics.forward import joint_rotation
+    rng = np.random.default_rng(seed)
+    m = load_model("arm")
+    for j in m.joints:
+        lo, hi = j.limits_rad[:, 0] + 0.2, j.limits_rad[:, 1] - 0.2
+        if j.ndof == 2:
+            hi = np.minimum(hi, [np.pi / 2 - 0.2, np.pi / 2 - 0.2])   # away from cos(q1) = 0
+        q = rng.uniform(lo, hi, (50, j.ndof))
+        u_P = rng.normal(size=(50, 3)) if j.ndof == 1 else np.broadcast_to(m.up_world, (50, 3))
+        u_S = np.einsum("nji,nj->ni", joint_rotation(j, q), u_P)
+        q_hat, flags, _ = solve_joint(j, u_P, u_S, None)
+        ok = (flags & 1) == 0                                         # not singular
+        assert ok.mean() > 0.5
+        assert np.max(np.abs(q_hat[ok] - q[ok])) < 1e-9

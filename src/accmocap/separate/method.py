@@ -130,11 +130,11 @@ class SeparationMethod:
             for qw in plan.queries.values():
                 if qw.offset_m > tol:
                     bias = offset_bias_g(qw.offset_m, rate_radps, accel_radps2)
-                    ang = f", {plan.line_angle_deg:.1f} deg off the line" if plan.line_angle_deg is not None and \
+                    ang = f" ({plan.line_angle_deg:.1f} deg)" if plan.line_angle_deg is not None and \
                         qw.what == "joint centre" else ""
                     self.geometry_notes.append(
-                        f"segment '{plan.segment}': the {qw.what} is {qw.offset_m * 1000:.1f} mm{ang} from the line/"
-                        f"plane of units {', '.join(plan.unit_names)}; at {np.degrees(rate_radps):.0f} deg/s and "
+                        f"segment '{plan.segment}': the {qw.what} is {qw.offset_m * 1000:.1f} mm{ang} off the "
+                        f"{'line' if plan.m == 2 else 'span'} of units {', '.join(plan.unit_names)}; at {np.degrees(rate_radps):.0f} deg/s and "
                         f"{np.degrees(accel_radps2):.0f} deg/s^2 the unremoved motion term is about "
                         f"{bias * 1000:.0f} mg (~{np.degrees(bias):.1f} deg of angle error)")
         if warn_geometry:

@@ -45,7 +45,22 @@ def main(argv=None):
     ap.add_argument("--slow-frames", type=int, default=5_000,
                     help="frames for methods slower than 2e4 frames/s in a first 1000-frame probe")
     args = ap.parse_args(argv)
-    model = load_model("arm")
+    arm = load_model("arm")
+    print(f"arm model ({arm.ndof} DOF, {len(arm.units)} units); 'arm+1' adds a third unit per segment "
+          "(in the plane of the joints) so that 'rigid' applies")
+    for label, model in (("arm", arm), ("arm+1", _arm_plus_one(arm))):
+        print(f"--- {label}")
+        _bench_model(model, args)
+
+
+def _arm_plus_one(arm):
+    d = arm.to_dict()
+    units = d["units"] + [{"name": "ua_side", "segment": "upper_arm", "position": [0.03, -0.18, 0.0]},
+                          {"name": "fa_side", "segment": "forearm", "position": [0.03, -0.15, 0.0]}]
+    return arm.replace_units(units)
+
+
+def _bench_model(model, args):
     motion = make_motion("arm-swing", model)
     sim = simulate(model, motion, duration_s=args.frames / 100.0, rate_hz=100.0,
                    errors=replace(IDEAL, noise_mg=5.0), seed=0)
@@ -53,7 +68,7 @@ def main(argv=None):
     runs = []
     for name, (_f, _d, applies, _r) in METHODS.items():
         if not applies(model):
-            print(f"skip {name}: does not apply to the arm model")
+            print(f"skip {name}: does not apply to this model")
             continue
         runs.append((name, name, {}))
         if name in ("dual", "rigid"):
@@ -70,7 +85,7 @@ def main(argv=None):
         wall, cpu = best_time(lambda: pipe.run(r), args.repeat)
         results[label] = (len(r), len(r) / wall, len(r) / cpu)
     base = results.get("gravity")
-    print(f"arm model ({model.ndof} DOF, {len(model.units)} units), batch, best of {args.repeat}; numpy {np.__version__}; "
+    print(f"{model.name}: {len(model.units)} units, batch, best of {args.repeat}; numpy {np.__version__}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(f"{'method':30s} {'frames':>7s} {'frames/s wall':>14s} {'frames/s CPU':>13s} {'x real time (CPU)':>18s} "
           f"{'vs gravity (CPU)':>17s}")

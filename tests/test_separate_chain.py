@@ -104,3 +104,27 @@ def test_fig10_and_fig12_experiments(tmp_path):
     r12 = run_fig12(tmp_path, duration_s=4.0, echo=lambda *a: None)
     assert (tmp_path / "fig12.png").exists() and (tmp_path / "fig12.json").exists()
     assert set(r12["angle_errors_deg"]) >= {"gravity", "dual"}
+
+
+def test_split_anywhere_equals_batch_including_empty_chunks(arm_swing):
+    from hypothesis import given, settings, strategies as st
+    m, sim = arm_swing
+    rec = sim.recording.slice(0, 120)
+    valid = np.ones((len(rec), len(m.units)), bool)
+    valid[30:40, 1] = False                     # a unit missing across a split, too
+    meth = METHODS["dual"][0](m)
+    whole, _ = meth.step(meth.init_state(), rec.time_s, rec.f_g, valid)
+
+    @settings(max_examples=25, deadline=None)
+    @given(st.lists(st.integers(0, 120), min_size=1, max_size=4))
+    def check(cuts):
+        edges = [0] + sorted(cuts) + [120]
+        state, qs, sds = meth.init_state(), [], []
+        for a, b in zip(edges, edges[1:]):
+            out, state = meth.step(state, rec.time_s[a:b], rec.f_g[a:b], valid[a:b])
+            qs.append(out.q_rad)
+            sds.append(out.sd_rad)
+        assert np.max(np.abs(np.concatenate(qs) - whole.q_rad)) <= 1e-12
+        assert np.nanmax(np.abs(np.concatenate(sds) - whole.sd_rad)) <= 1e-10
+
+    check()

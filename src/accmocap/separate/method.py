@@ -211,7 +211,7 @@ class SeparationMethod:
             idx = plan.unit_index
             if valid is None or valid[:, idx].all():
                 # every unit valid: all of the segment's estimates in one matrix product, (N, 3m) @ (3m, 3Q)
-                u_all = f_g[:, idx].reshape(n, -1) @ self._full_matrix[seg]
+                u_all = f_g[:, idx].reshape(n, 3 * plan.m) @ self._full_matrix[seg]
                 full = (1 << plan.m) - 1
                 for c, (key, qw) in enumerate(plan.queries.items()):
                     out[(seg, key)] = (u_all[:, 3 * c:3 * c + 3], qw.C_by_pattern[full], zeros,

@@ -128,3 +128,21 @@ def test_split_anywhere_equals_batch_including_empty_chunks(arm_swing):
         assert np.nanmax(np.abs(np.concatenate(sds) - whole.sd_rad)) <= 1e-10
 
     check()
+
+
+def test_two_dof_child_branches_by_continuity_and_flags():
+    from accmocap.angles import FLAG_AMBIGUOUS
+    from accmocap.model.body import BodyModel
+    joints = [{"name": "shoulder", "parent": "world", "segment": "upper", "origin": [0, 0, 0], "axes": "zx",
+               "limits": [[-60, 180], [-90, 90]]},
+              {"name": "wrist", "parent": "upper", "segment": "hand", "origin": [0, -0.3, 0], "axes": "zx",
+               "limits": [[-180, 180], [-180, 180]]}]
+    units = [{"name": "u1", "segment": "upper", "position": [0, -0.1, 0]},
+             {"name": "u2", "segment": "upper", "position": [0, -0.25, 0]},
+             {"name": "h1", "segment": "hand", "position": [0, -0.05, 0]},
+             {"name": "h2", "segment": "hand", "position": [0, -0.15, 0]}]
+    m = BodyModel.build("chain2", joints, units)
+    sim = simulate(m, make_motion("swing", m), duration_s=3.0, rate_hz=100.0, errors=IDEAL)
+    a = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None).angles
+    assert np.all(a.extra["wrist_flags"] & FLAG_AMBIGUOUS)           # both branches inside the wide limits
+    assert np.max(np.abs(a.q_rad - sim.truth.q_rad)) < 1e-9           # continuity kept the true branch

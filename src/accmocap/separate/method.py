@@ -102,7 +102,7 @@ class SeparationMethod:
             raise SeparationError(f"track_jerk_g_ps3 must be a positive number (g/s^3) or None, got {track_jerk_g_ps3!r}")
         self.track_jerk = None if track_jerk_g_ps3 is None else float(track_jerk_g_ps3)
         self._tracker_cache = {}
-        # u = sum_i w_i R_segment_unit_i f_i for every query of a segment, as one (3K, 3Q) matrix
+        # u = sum_i w_i R_segment_unit_i f_i for every query of a segment, as one (3m, 3Q) matrix
         self._full_matrix = {}
         for seg, plan in self.plans.items():
             M = np.zeros((plan.m, 3, len(plan.queries), 3))

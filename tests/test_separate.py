@@ -2,7 +2,6 @@
 segment states, analytic weights and random affine fields."""
 
 import warnings
-from dataclasses import replace
 
 import numpy as np
 import pytest

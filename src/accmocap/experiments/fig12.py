@@ -17,7 +17,7 @@ from ..capture.pipeline import CapturePipeline
 from ..model.load import load_model
 from ..report.metrics import angle_errors
 from ..report.plots import plot_angles
-from ..simulate.errors import IDEAL
+from ..simulate.errors import IDEAL, REALISTIC
 from ..simulate.motions import make_motion
 from ..simulate.simulator import simulate
 
@@ -45,11 +45,19 @@ def run_fig12(out: Path | None, seed: int = 0, noise_mg: float = 5.0, duration_s
                 errs[dof]["predicted_sd"] = float(np.degrees(np.sqrt(np.nanmean(est.sd_rad[:, k] ** 2))))
                 errs[dof]["in_95pct_band"] = float(np.mean(np.abs(err[:, k]) <= 1.96 * est.sd_rad[:, k]))
         table[label] = errs
+    # contrast: the same motion with uncalibrated realistic units (bias, scale, misalignment): the near
+    # unit's errors are amplified by k/(k-1) (seed eq. 33-37), so separation needs calibrated units
+    sim_r = simulate(model, make_motion("arm-swing", model), duration_s=duration_s, rate_hz=rate_hz,
+                     errors=REALISTIC, seed=seed)
+    uncal = {label: angle_errors(CapturePipeline(model, method=meth, **opts).run(sim_r.recording).angles, sim_r.truth)
+             for label, (meth, opts) in FIG12_METHODS.items()}
     report = {"experiment": "fig12", "model": "arm", "motion": "arm-swing", "duration_s": duration_s,
               "rate_hz": rate_hz, "seed": seed, "noise_mg": noise_mg,
               "errors": "noise only (calibrated units: no bias, scale, misalignment)",
               "methods": {k: {"method": v[0], "options": v[1]} for k, v in FIG12_METHODS.items()},
-              "angle_errors_deg": table}
+              "angle_errors_deg": table,
+              "uncalibrated_realistic_errors_deg": uncal,
+              "uncalibrated_errors": "REALISTIC: 5 mg noise, +-20 mg bias, +-2 % scale, +-1 deg misalignment, +-5 g 12-bit"}
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -60,6 +68,8 @@ def run_fig12(out: Path | None, seed: int = 0, noise_mg: float = 5.0, duration_s
     echo(f"  {'DOF':12s}" + "".join(f"{lab:>22s}" for lab in table) + "   RMSE / max [deg]")
     for dof in model.dof_names:
         echo(f"  {dof:12s}" + "".join(f"{table[lab][dof]['rmse']:13.3f} /{table[lab][dof]['max']:6.2f}" for lab in table))
+    echo("  for contrast, uncalibrated units (bias, scale, misalignment; RMSE deg): " + "; ".join(
+        f"{lab} " + "/".join(f"{uncal[lab][d]['rmse']:.2f}" for d in model.dof_names) for lab in uncal))
     if out is not None:
         echo(f"wrote {out / 'fig12.png'} and {out / 'fig12.json'}")
     return report

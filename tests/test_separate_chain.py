@@ -146,3 +146,32 @@ def test_two_dof_child_branches_by_continuity_and_flags():
     a = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None).angles
     assert np.all(a.extra["wrist_flags"] & FLAG_AMBIGUOUS)           # both branches inside the wide limits
     assert np.max(np.abs(a.q_rad - sim.truth.q_rad)) < 1e-9           # continuity kept the true branch
+
+
+def test_accelerating_base_is_flagged():
+    """A root joint is solved with 'up' in the world; a base that accelerates breaks that, and the
+    separated root vector's size (1 g for a fixed base) shows it."""
+    from accmocap.simulate.motions import SinusoidMotion
+
+    class Shaken(SinusoidMotion):
+        def root(self, t_s):
+            t = np.atleast_1d(np.asarray(t_s, float))
+            w = 2 * np.pi * 1.5
+            p = np.zeros((len(t), 3))
+            p[:, 0] = 0.1 * np.sin(w * t)
+            a = np.zeros((len(t), 3))
+            a[:, 0] = -0.1 * w ** 2 * np.sin(w * t)            # up to 0.9 g forward/back
+            return p, a
+
+    m = load_model("arm")
+    base = make_motion("arm-swing", m)
+    mot = Shaken(base.mean_rad, base.amp_rad, base.freq_hz, base.phase_rad)
+    sim = simulate(m, mot, duration_s=2.0, rate_hz=100.0, errors=IDEAL)
+    a = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None).angles
+    fl = a.extra["shoulder_flags"]
+    acc = np.abs(mot.root(sim.recording.time_s)[1][:, 0]) / 9.80665
+    # a horizontal base acceleration a changes the size only to sqrt(1 + a^2): seen from about 0.45 g on
+    assert np.all(fl[acc > 0.55] & FLAG_MOTION) and (fl & FLAG_MOTION).any()
+    fixed = capture(m, simulate(m, base, duration_s=2.0, rate_hz=100.0, errors=replace(IDEAL, noise_mg=5.0)).recording,
+                    method="dual").angles
+    assert not np.any(fixed.extra["shoulder_flags"] & FLAG_MOTION)

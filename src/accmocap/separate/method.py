@@ -74,12 +74,16 @@ class SeparationMethod:
         It has no lag for signals that are quadratic in time.  ``None``: per sample, exactly seed eq. 32
         (more noise: near a singular pose the angle noise is large).
     collinear_tol_mm : warn when a query point is farther than this from the units' line/plane.
+    root_tol_g : a root joint (parent "world") is solved with "up" as the parent's vector, which holds
+        for a fixed base; samples where the separated root vector's size differs from 1 g by more than
+        this are flagged ``MOTION`` (the base accelerates: use the model-based method).  Only the size
+        is checked: a horizontal base acceleration a shows as sqrt(1 + a^2), i.e. from about 0.45 g on.
     rate_radps, accel_radps2 : the "typical" motion used to say what an offset costs.
     """
 
     def __init__(self, model: BodyModel, *, mode: str = "dual", noise_cov_g2: dict | None = None,
                  singular_deg: float = 10.0, min_spread_m: float = 0.01, collinear_tol_mm: float = 2.0,
-                 with_sd: bool = True, track_jerk_g_ps3: float | None = 200.0, rate_radps: float = TYPICAL_RATE_RADPS,
+                 root_tol_g: float = 0.1, with_sd: bool = True, track_jerk_g_ps3: float | None = 200.0, rate_radps: float = TYPICAL_RATE_RADPS,
                  accel_radps2: float = TYPICAL_ACCEL_RADPS2, warn_geometry: bool = True,
                  warn_unobservable: bool = True):
         self.model = model
@@ -97,6 +101,7 @@ class SeparationMethod:
                 f"segment; segment(s) {', '.join(bad)} of model '{model.name}' have fewer. Add a unit or use "
                 "--method gravity (or the model-based method)")
         self.singular_deg = float(singular_deg)
+        self.root_tol_g = float(root_tol_g)
         self.with_sd = bool(with_sd)
         if track_jerk_g_ps3 is not None and not (np.isfinite(track_jerk_g_ps3) and track_jerk_g_ps3 > 0):
             raise SeparationError(f"track_jerk_g_ps3 must be a positive number (g/s^3) or None, got {track_jerk_g_ps3!r}")
@@ -247,7 +252,9 @@ class SeparationMethod:
             uS, CS, exS, lostS, noneS = est[(j.segment, "origin")]
             if j.parent == WORLD:
                 uP, CP = np.broadcast_to(up, (n, 3)), None
-                exP = lostP = noneP = np.zeros(n, dtype=bool)
+                exP = noneP = np.zeros(n, dtype=bool)
+                # a fixed base sees gravity alone at the root joint: |f0| = 1 g; otherwise the base accelerates
+                lostP = np.abs(np.sqrt(np.einsum("ni,ni->n", uS, uS)) - 1.0) > self.root_tol_g
             else:
                 uP, CP, exP, lostP, noneP = est[(j.parent, j.name)]
             prev_j = None if prev is None else prev[j.dof_slice]

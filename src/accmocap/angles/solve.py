@@ -40,20 +40,13 @@ _E = np.eye(3)
 
 
 def _angle_about(axis_vec, v_from, v_to):
-    """Signed angle about ``axis_vec`` (3,) turning the projection of v_from (N,3) onto v_to (N,3).
-
-    Computed without forming the projections: ``c = f.t = v_from.v_to - (v_from.a)(v_to.a)``,
-    ``s = (f x t).a = a.(v_from x v_to)``, ``|f| |t| = sqrt((|v_from|^2 - (v_from.a)^2)(|v_to|^2 - (v_to.a)^2))``.
-    """
+    """Signed angle about ``axis_vec`` (3,) turning the projection of v_from (N,3) onto v_to (N,3)."""
     a = axis_vec
-    fa, ta = v_from @ a, v_to @ a
-    u0, u1, u2 = v_from[:, 0], v_from[:, 1], v_from[:, 2]
-    w0, w1, w2 = v_to[:, 0], v_to[:, 1], v_to[:, 2]
-    s = a[0] * (u1 * w2 - u2 * w1) + a[1] * (u2 * w0 - u0 * w2) + a[2] * (u0 * w1 - u1 * w0)
-    c = u0 * w0 + u1 * w1 + u2 * w2 - fa * ta
-    ff = np.clip(u0 * u0 + u1 * u1 + u2 * u2 - fa * fa, 0.0, None)
-    tt = np.clip(w0 * w0 + w1 * w1 + w2 * w2 - ta * ta, 0.0, None)
-    return np.arctan2(s, c), np.sqrt(ff * tt)
+    f = v_from - np.outer(v_from @ a, a)
+    t = v_to - np.outer(v_to @ a, a)
+    s = np.cross(f, t) @ a
+    c = np.einsum("ni,ni->n", f, t)
+    return np.arctan2(s, c), np.linalg.norm(f, axis=1) * np.linalg.norm(t, axis=1)
 
 
 def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
@@ -65,41 +58,15 @@ def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
 
 
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
-    """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits.
-
-    Of ``q - 2 pi, q, q + 2 pi`` the one inside the limits (else the least outside) wins, ties going
-    to the one nearest ``q`` (or to ``prev`` when given); evaluated candidate by candidate (no
-    (N, D, 3) temporaries).
-    """
+    """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits."""
     q = np.asarray(q, float)
-    lo, hi = limits[:, 0], limits[:, 1]
-    if prev is None:
-        # an angle already inside its limits is its own best candidate: only the others need work
-        inside = (q >= lo) & (q <= hi)
-        if inside.all():
-            return q.copy()
-        if q.ndim == 2:
-            rows = np.nonzero(~inside.all(axis=1))[0]
-            out = q.copy()
-            out[rows] = _wrap_candidates(q[rows], lo, hi, q[rows], 1e-6)
-            return out
-    ref = q if prev is None else prev
-    return _wrap_candidates(q, lo, hi, ref, 1e-6 if prev is None else 1.0)
-
-
-def _wrap_candidates(q, lo, hi, ref, w):
-    """Of ``q - 2 pi, q, q + 2 pi`` the least outside ``[lo, hi]``, then the nearest ``ref`` (weight ``w``)."""
-    best = best_score = None
-    for shift in (-2 * np.pi, 0.0, 2 * np.pi):
-        c = q + shift
-        score = (np.maximum(lo - c, 0) + np.maximum(c - hi, 0)) * 1e3 + np.abs(c - ref) * w
-        if best is None:
-            best, best_score = c, score
-        else:
-            better = score < best_score          # strict: ties keep the earlier candidate, as argmin does
-            best = np.where(better, c, best)
-            best_score = np.where(better, score, best_score)
-    return best
+    cands = q[..., None] + 2 * np.pi * np.array([-1.0, 0.0, 1.0])        # (N, D, 3)
+    lo, hi = limits[:, 0][None, :, None], limits[:, 1][None, :, None]
+    outside = np.maximum(lo - cands, 0) + np.maximum(cands - hi, 0)       # 0 inside
+    score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
+    if prev is not None:
+        score = outside * 1e3 + np.abs(cands - prev[..., None])
+    return np.take_along_axis(cands, np.argmin(score, axis=-1)[..., None], axis=-1)[..., 0]
 
 
 def _dist_to_limits(q, limits):

@@ -190,6 +190,8 @@ class SeparationMethod:
             zi = state[f"zi:{seg}:{key}"]
             last = state[f"last:{seg}:{key}"]
             if none.any():   # hold the last input through samples without data
+                if last is None and none[0] and not none.all():
+                    last = u[int(np.argmin(none))]      # no data yet: start from the first real sample
                 u = _forward_fill(u, none, last)
             if zi is None:   # start at rest on the very first sample (held from a one-sample chunk)
                 zi = zi0[:, None] * (u[0] if last is None else last)

@@ -40,7 +40,7 @@ def inspect(model, mode, noise_mg, rate_dps, accel_dps2, length_error_mm, as_jso
     click.echo("capture methods that apply: " + ", ".join(n for n, ok in rep["methods"].items() if ok))
 
 
-@experiment.command("fig10")
+@experiment.command("fig10", short_help="pendulum (seed Fig. 8/10): single-unit angles vs dual separation")
 @click.option("--out", "out_dir", default="accmocap-fig10", show_default=True, type=click.Path(file_okay=False))
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--noise-mg", type=float, default=5.0, show_default=True, help="white noise per axis, mg")
@@ -51,7 +51,7 @@ def fig10(out_dir, seed, noise_mg, duration):
     run_fig10(Path(out_dir), seed=seed, noise_mg=noise_mg, duration_s=duration, echo=click.echo)
 
 
-@experiment.command("fig12")
+@experiment.command("fig12", short_help="arm swing (seed Fig. 12): gravity only vs the dual-unit chain")
 @click.option("--out", "out_dir", default="accmocap-fig12", show_default=True, type=click.Path(file_okay=False))
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--noise-mg", type=float, default=5.0, show_default=True, help="white noise per axis, mg")
@@ -62,7 +62,7 @@ def fig12(out_dir, seed, noise_mg, duration):
     run_fig12(Path(out_dir), seed=seed, noise_mg=noise_mg, duration_s=duration, echo=click.echo)
 
 
-@experiment.command("broad")
+@experiment.command("broad", short_help="real BROAD data: one-unit inclination error at rest and in motion")
 @click.option("--data", "data_dir", default=None, type=click.Path(file_okay=False),
               help="folder with the BROAD .npz trials (default ../shared/data/broad)")
 @click.option("--out", "out_dir", default="accmocap-broad", show_default=True, type=click.Path(file_okay=False))

@@ -71,7 +71,7 @@ def test_affine_weights_reproduce_any_affine_field(seed, m):
     if np.linalg.svd(P - P.mean(0), compute_uv=False)[-1] < 0.03:
         return                                  # nearly coplanar draw: the units span less than 3-D
     f0, K, x = rng.normal(size=3), rng.normal(size=(3, 3)), rng.uniform(-0.3, 0.3, 3)
-    w, off, rank = affine_weights(P, x, var=rng.uniform(0.5, 2.0, m))
+    w, off, rank = affine_weights(P, x, var=rng.uniform(0.5, 2.0, m), min_spread_m=1e-3)
     f = f0 + P @ K.T
     assert rank == 3 and off < 1e-12
     assert np.allclose(w @ f, f0 + K @ x, atol=1e-9)

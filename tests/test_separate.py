@@ -176,3 +176,28 @@ def test_solve_joint_round_trip(seed):
         ok = (flags & 1) == 0                                         # not singular
         assert ok.mean() > 0.5
         assert np.max(np.abs(q_hat[ok] - q[ok])) < 1e-9
+
+
+def test_length_error_leaves_the_predicted_motion_term():
+    """Seed eq. 33-37: unit A really 1 mm farther out than assumed leaves w_A K delta in the separated
+    vector; the report's figure bounds it at the motion's own peak rate and acceleration."""
+    from accmocap.separate import length_error_bias_g
+    from accmocap.simulate import UnitErrors
+    m = load_model("pendulum")
+    mot = make_motion("pendulum", m)
+    errs = [UnitErrors(position_error_m=np.array([0.0, -0.001, 0.0])), UnitErrors()]
+    sim = simulate(m, mot, duration_s=3.0, rate_hz=100.0, errors=errs)
+    res = separate(m, sim.recording.f_g)
+    seg = _truth_segments(m, mot, sim.recording.time_s)["link"]
+    R = seg.R_world_segment
+    f0 = np.einsum("nji,j->ni", R, m.up_world)
+    w = np.einsum("nji,nj->ni", R, seg.omega_world_radps)
+    al = np.einsum("nji,nj->ni", R, seg.alpha_world_radps2)
+    d = np.broadcast_to([0.0, -0.001, 0.0], w.shape)
+    k = 0.35 / 0.15
+    expect = k / (k - 1) * (np.cross(al, d) + np.cross(w, np.cross(w, d))) / G0_MPS2
+    err = res.joint_g["link"] - f0
+    assert np.max(np.abs(err - expect)) < 1e-12
+    bound = length_error_bias_g(np.array([k / (k - 1), 0.0]), 0.001, np.max(np.abs(w[:, 2])), np.max(np.abs(al[:, 2])))
+    assert np.max(np.linalg.norm(err, axis=1)) <= bound * (1 + 1e-9)
+    assert np.max(np.linalg.norm(err, axis=1)) > 0.5 * bound      # and the bound is not loose

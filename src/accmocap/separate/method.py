@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..angles.gravity import MethodOutput
 from ..angles.jacobian import angle_jacobian
 from ..angles.observability import unobservable_dofs
 from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, solve_joint
@@ -237,7 +238,6 @@ class SeparationMethod:
 
     # ------------------------------------------------------------------ one step
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
-        from ..angles.gravity import MethodOutput
         model = self.model
         n = len(time_s)
         prev = state["prev_q"]

@@ -49,6 +49,9 @@ def _register_builtin():
     from ..estimate import ModelBasedMethod
     register_method("model", ModelBasedMethod, "cubature Kalman filter over the whole chain (all units at once)",
                     applies=lambda m: bool(m.units), rank=20)
+    from ..separate.method import SeparationMethod, rigid_applies, separation_applies
+    register_method("dual", SeparationMethod, "dual-unit gravity/motion separation along the chain (seed eq. 29-51)", applies=separation_applies, rank=10)
+    register_method("rigid", lambda m, **o: SeparationMethod(m, mode="rigid", **o), "rigid-body affine separation with every unit of a segment, f(p) = f0 + K p", applies=rigid_applies, rank=11)
 
 
 _register_builtin()

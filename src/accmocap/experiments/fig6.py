@@ -49,8 +49,8 @@ def run_fig6(out_dir: str | Path, *, misalign_deg: float = 3.0, bias_mg: float =
     test = simulate(model, StaticMotion(pose), duration_s=hold_s, rate_hz=rate_hz, errors=units, seed=seed + 2)
     bench.write(out / "bench")          # to try `accmocap calibrate link2dof bench/recording.csv --reference ...`
     test.write(out / "test")
-    before = capture(model, test.recording).angles
-    after = capture(model, test.recording, calibration=cal).angles
+    before = capture(model, test.recording, method="gravity").angles   # static: the exact estimator
+    after = capture(model, test.recording, method="gravity", calibration=cal).angles
     err = {}
     for label, tab in (("before", before), ("after", after)):
         e = np.degrees(tab.q_rad - pose)

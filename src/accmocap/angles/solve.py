@@ -37,16 +37,25 @@ FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_O
               FLAG_UNIT_EXCLUDED: "unit_excluded", FLAG_NO_DATA: "no_data", FLAG_MOTION: "motion"}
 
 _E = np.eye(3)
+_BRANCH_SIGN = np.array([1.0, -1.0])
+_PERM_SIGN = {("x", "y"): 1.0, ("y", "z"): 1.0, ("z", "x"): 1.0, ("y", "x"): -1.0, ("z", "y"): -1.0, ("x", "z"): -1.0}
 
 
 def _angle_about(axis_vec, v_from, v_to):
     """Signed angle about ``axis_vec`` (3,) turning the projection of v_from (N,3) onto v_to (N,3)."""
     a = axis_vec
-    f = v_from - np.outer(v_from @ a, a)
-    t = v_to - np.outer(v_to @ a, a)
-    s = np.cross(f, t) @ a
+    f = v_from - (v_from @ a)[:, None] * a
+    t = v_to - (v_to @ a)[:, None] * a
+    # (f x t) . a, written out: np.cross costs ~40 us of Python overhead per call on one frame
+    s = ((f[:, 1] * t[:, 2] - f[:, 2] * t[:, 1]) * a[0] + (f[:, 2] * t[:, 0] - f[:, 0] * t[:, 2]) * a[1]
+         + (f[:, 0] * t[:, 1] - f[:, 1] * t[:, 0]) * a[2])
     c = np.einsum("ni,ni->n", f, t)
-    return np.arctan2(s, c), np.linalg.norm(f, axis=1) * np.linalg.norm(t, axis=1)
+    return np.arctan2(s, c), np.sqrt(np.einsum("ni,ni->n", f, f) * np.einsum("ni,ni->n", t, t))
+
+
+def _unit_rows(v):
+    """Rows of v (N, 3) scaled to unit length (zero rows stay zero)."""
+    return v / np.maximum(np.sqrt(np.einsum("ni,ni->n", v, v)), 1e-300)[:, None]
 
 
 def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
@@ -66,7 +75,7 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
     score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
     if prev is not None:
         score = outside * 1e3 + np.abs(cands - prev[..., None])
-    return np.take_along_axis(cands, np.argmin(score, axis=-1)[..., None], axis=-1)[..., 0]
+    return q + 2 * np.pi * (np.argmin(score, axis=-1) - 1.0)   # = the chosen candidate, without take_along_axis
 
 
 def _dist_to_limits(q, limits):
@@ -89,8 +98,8 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     q : (N, ndof) radians; flags : (N,) int bit field (``FLAG_*``); branch : (N, 2, ndof) both candidates.
     """
     n = len(u_parent)
-    uP = u_parent / np.maximum(np.linalg.norm(u_parent, axis=1, keepdims=True), 1e-300)
-    uS = u_segment / np.maximum(np.linalg.norm(u_segment, axis=1, keepdims=True), 1e-300)
+    uP = _unit_rows(u_parent)
+    uS = _unit_rows(u_segment)
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (joint.ndof, 1))
     sing_sin = np.sin(np.radians(singular_deg))
     flags = np.zeros(n, dtype=np.int64)
@@ -107,15 +116,17 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         cands = q1[:, None, None] * np.ones((1, 2, 1))
     else:
         a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
-        a3 = np.cross(a1, a2)
+        a3 = _E[3 - AXIS_INDEX[sub[0]] - AXIS_INDEX[sub[1]]] * _PERM_SIGN[(sub[0], sub[1])]   # a1 x a2
         c1 = uP @ a1
         c2 = uS @ a2
         c3 = np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None))
-        cands = np.empty((n, 2, 2))
-        for b, sign in enumerate((1.0, -1.0)):
-            w = np.outer(c1, a1) + np.outer(c2, a2) + np.outer(sign * c3, a3)
-            cands[:, b, 0], _ = _angle_about(a1, w, uP)
-            cands[:, b, 1], _ = _angle_about(a2, uS, w)
+        # both branches at once: rows (sample, branch) flattened to 2N
+        w = (c1[:, None, None] * a1 + c2[:, None, None] * a2
+             + (_BRANCH_SIGN[None, :] * c3[:, None])[:, :, None] * a3).reshape(2 * n, 3)
+        cands = np.empty((2 * n, 2))
+        cands[:, 0], _ = _angle_about(a1, w, np.repeat(uP, 2, axis=0))
+        cands[:, 1], _ = _angle_about(a2, np.repeat(uS, 2, axis=0), w)
+        cands = cands.reshape(n, 2, 2)
         # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2
         sin1 = np.sqrt(np.clip(1 - c1 ** 2, 0, None))
         sin2 = np.sqrt(np.clip(1 - c2 ** 2, 0, None))
@@ -126,17 +137,15 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         full[:, :, idx] = cands
         cands = full
     # wrap each candidate into the limits
-    sub_lim = lim
-    for b in range(2):
-        cands[:, b] = wrap_into_limits(cands[:, b], sub_lim)
-    d = np.stack([_dist_to_limits(cands[:, b], lim) for b in range(2)], axis=1)   # (N, 2)
+    cands = wrap_into_limits(cands.reshape(2 * n, joint.ndof), lim).reshape(n, 2, joint.ndof)
+    d = _dist_to_limits(cands, lim)   # (N, 2)
     in_lim = d <= 1e-12
     same = np.max(np.abs(cands[:, 0] - cands[:, 1]), axis=1) < 1e-9
     choice = np.where(in_lim[:, 0], 0, np.where(in_lim[:, 1], 1, np.argmin(d, axis=1)))
     flags |= np.where(~in_lim.any(axis=1), FLAG_OUT_OF_LIMITS, 0)
     ambiguous = in_lim.all(axis=1) & ~same
     flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
-    q = np.take_along_axis(cands, choice[:, None, None] * np.ones((1, 1, joint.ndof), dtype=int), axis=1)[:, 0]
+    q = cands[np.arange(n), choice]
     if ambiguous.any():
         # continuity with the previous frame: sequential over the ambiguous samples only
         for i in np.nonzero(ambiguous)[0]:

@@ -11,7 +11,7 @@ from .body import BodyModel
 
 __all__ = ["load_model", "model_from_toml", "PRESETS", "preset_path"]
 
-PRESETS = ("pendulum", "link2dof", "arm")
+PRESETS = ("pendulum", "link2dof", "arm", "fullbody")
 
 _TOP_KEYS = {"name", "gravity", "joints", "units", "description"}
 _JOINT_KEYS = {"name", "parent", "segment", "origin", "axes", "limits"}

@@ -1,0 +1,170 @@
+"""The text line protocol of live sources (serial, UDP, stdin, replayed files): one CSV line per frame.
+
+Small firmware can print it with ``printf``; the full description is in ``docs/formats.md``
+("Serial/UDP line protocol").  In short, for a model with K units:
+
+* ``t,u1x,u1y,u1z,...,uKx,uKy,uKz``                (3K + 1 fields)
+* ``seq,t,u1x,...,uKz``                            (3K + 2 fields: a frame counter first)
+* ``seq,t,u1x,...,uKz,bad``                        (3K + 3 fields: and a bit mask of units flagged bad)
+
+``t`` in seconds (or milliseconds with a ``time_ms`` header), readings in g in each unit's own
+frame, in model unit order.  An empty field or ``nan`` marks a missing value (a unit that stopped
+sending).  A header line naming the columns (``[seq,]time|time_ms,<unit>_x,...[,bad]``, the same
+names as a recording CSV) is optional; lines starting with ``#`` are comments.  A line that does not
+parse is *malformed*: it is counted, with its line number and reason, and skipped; it never stops
+the stream.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..model.body import BodyModel
+
+__all__ = ["LineParser", "ParsedFrame"]
+
+_MAX_EXAMPLES = 5
+
+
+class ParsedFrame:
+    """One parsed line: ``time_s`` (s), ``values_g`` (list of 3K floats, NaN = missing),
+    ``seq`` (int or None), ``bad_mask`` (int, bit k = unit k flagged bad by the sender)."""
+
+    __slots__ = ("time_s", "values_g", "seq", "bad_mask")
+
+    def __init__(self, time_s, values_g, seq, bad_mask):
+        self.time_s, self.values_g, self.seq, self.bad_mask = time_s, values_g, seq, bad_mask
+
+
+class LineParser:
+    """Parse protocol lines for one model; counts what it rejects.
+
+    Attributes (counters): ``lines`` (non-empty lines seen), ``comments``, ``headers``,
+    ``malformed`` (rejected lines) and ``examples`` (the first few rejections: line number and reason).
+    """
+
+    def __init__(self, model: BodyModel, source: str = "source"):
+        self.model = model
+        self.source = source
+        self.k = len(model.units)
+        self.n_values = 3 * self.k
+        self._unit_cols = [c for u in model.units for c in u.columns]
+        self.lines = 0
+        self.comments = 0
+        self.headers = 0
+        self.malformed = 0
+        self.examples: list[str] = []
+        # layout: None = decided by the field count of each line; else (has_seq, time_scale, has_bad)
+        self._layout: tuple[bool, float, bool] | None = None
+
+    def reject(self, reason: str) -> None:
+        self.malformed += 1
+        if len(self.examples) < _MAX_EXAMPLES:
+            self.examples.append(f"{self.source} line {self.lines}: {reason}")
+
+    def _header(self, fields: list[str]) -> None:
+        names = [f.strip() for f in fields]
+        has_seq = bool(names) and names[0] == "seq"
+        rest = names[1:] if has_seq else names
+        has_bad = bool(rest) and rest[-1] == "bad"
+        if has_bad:
+            rest = rest[:-1]
+        if not rest or rest[0] not in ("time", "time_ms", "time_s"):
+            self.reject(f"header must start with [seq,]time or time_ms, got '{','.join(names[:3])}...'")
+            return
+        if rest[1:] != self._unit_cols:
+            exp = ",".join(self._unit_cols[:3])
+            self.reject(f"header columns {','.join(rest[1:4])}... do not match model '{self.model.name}' "
+                        f"units (expected {exp},... in model order)")
+            return
+        self.headers += 1
+        self._layout = (has_seq, 1e-3 if rest[0] == "time_ms" else 1.0, has_bad)
+
+    def parse(self, line) -> ParsedFrame | None:
+        """One line (str or bytes, with or without the newline) -> a frame, or None (blank,
+        comment, header or malformed; counted)."""
+        if isinstance(line, (bytes, bytearray)):
+            try:
+                line = line.decode("ascii")
+            except UnicodeDecodeError:
+                self.lines += 1
+                self.reject("not ASCII text (wrong baud rate?)")
+                return None
+        line = line.strip()
+        if not line:
+            return None
+        self.lines += 1
+        if line[0] == "#":
+            self.comments += 1
+            return None
+        fields = line.split(",")
+        first = fields[0].strip()
+        if first and (first[0].isalpha() and first.lower() not in ("nan", "inf", "-inf")):
+            self._header(fields)
+            return None
+        n = len(fields)
+        nv = self.n_values
+        if self._layout is not None:
+            has_seq, scale, has_bad = self._layout
+            need = nv + 1 + has_seq + has_bad
+            if n != need:
+                self.reject(f"has {n} fields, the header says {need}")
+                return None
+        else:
+            scale = 1.0
+            if n == nv + 1:
+                has_seq, has_bad = False, False
+            elif n == nv + 2:
+                has_seq, has_bad = True, False
+            elif n == nv + 3:
+                has_seq, has_bad = True, True
+            else:
+                self.reject(f"has {n} fields; expected {nv + 1} (t + 3 x {self.k} units), {nv + 2} (seq first) "
+                            f"or {nv + 3} (and a bad mask last)")
+                return None
+        i = 0
+        seq = None
+        try:
+            if has_seq:
+                seq = int(fields[0])
+                i = 1
+            t = float(fields[i]) * scale
+        except ValueError:
+            self.reject(f"sequence number or time '{','.join(fields[:i + 1])}' is not a number")
+            return None
+        if not math.isfinite(t):
+            self.reject(f"time '{fields[i]}' is not a finite number")
+            return None
+        vals = fields[i + 1:i + 1 + nv]
+        try:
+            values = [float(v) if v.strip() else math.nan for v in vals]
+        except ValueError:
+            for c, v in enumerate(vals):
+                try:
+                    float(v) if v.strip() else None
+                except ValueError:
+                    self.reject(f"value '{v.strip()}' of column {self._unit_cols[c]} is not a number")
+                    return None
+            return None  # pragma: no cover - unreachable
+        bad = 0
+        if has_bad:
+            try:
+                bad = int(fields[-1]) if fields[-1].strip() else 0
+            except ValueError:
+                self.reject(f"bad mask '{fields[-1].strip()}' is not an integer")
+                return None
+        return ParsedFrame(t, values, seq, bad)
+
+    def counts(self) -> dict:
+        return {"lines": self.lines, "comments": self.comments, "headers": self.headers,
+                "malformed": self.malformed, "malformed_examples": list(self.examples)}
+
+
+def format_line(time_s: float, values_g, seq: int | None = None, bad_mask: int | None = None) -> str:
+    """One protocol line (what firmware would print), values in g with 5 decimals, NaN as empty."""
+    parts = [] if seq is None else [str(int(seq))]
+    parts.append(f"{time_s:.6f}")
+    parts.extend("" if v != v else f"{v:.5f}" for v in values_g)
+    if bad_mask is not None:
+        parts.append(str(int(bad_mask)))
+    return ",".join(parts)

@@ -1,0 +1,367 @@
+"""Live sources, one interface: an iterator of :class:`Frames` chunks.
+
+Every source yields chunks of N >= 0 frames (an empty chunk is a heartbeat: nothing arrived within
+the source's poll interval, so the runner can check its stop conditions).  A chunk carries
+
+* ``time_s`` (N,) the sender's timestamps, seconds;
+* ``f_g`` (N, K, 3) readings in g in each unit's frame (NaN = missing, e.g. a unit that stopped);
+* ``bad`` (N, K) bool, samples the sender flagged bad;
+* ``seq`` (N,) int frame counters from the sender, -1 where it sends none;
+* ``arrival_s`` (N,) ``time.perf_counter()`` when each frame arrived (for latency).
+
+Text sources (serial, UDP, stdin, files) parse the line protocol of
+:mod:`accmocap.stream.protocol`; their ``counts()`` say how many lines were malformed and why.
+Ordering, gaps and repeats are the runner's job (:mod:`accmocap.stream.runner`), the same for all.
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputFileError, SourceError
+from ..model.body import BodyModel
+from .protocol import LineParser
+
+__all__ = ["Frames", "Source", "LineSource", "SerialSource", "UDPSource", "FileSource", "SimSource",
+           "open_source"]
+
+
+@dataclass
+class Frames:
+    """A chunk of frames from a source (see the module docstring for shapes and units)."""
+
+    time_s: np.ndarray
+    f_g: np.ndarray
+    bad: np.ndarray
+    seq: np.ndarray
+    arrival_s: np.ndarray
+
+    def __len__(self):
+        return len(self.time_s)
+
+    @classmethod
+    def empty(cls, k: int) -> "Frames":
+        return cls(np.zeros(0), np.zeros((0, k, 3)), np.zeros((0, k), bool), np.zeros(0, np.int64), np.zeros(0))
+
+
+class Source:
+    """Base class: iterate to get :class:`Frames`; ``close()`` releases the device; ``counts()``."""
+
+    name = "source"
+    realtime = True    # frames arrive at the sender's pace (False: replayed as fast as possible)
+
+    def __init__(self, model: BodyModel):
+        self.model = model
+        self.k = len(model.units)
+
+    def __iter__(self):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def counts(self) -> dict:
+        return {}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class _LineMixin:
+    """Turns parsed lines into Frames."""
+
+    def _frames(self, parsed: list, arrival: list) -> Frames:
+        n, k = len(parsed), self.k
+        t = np.fromiter((p.time_s for p in parsed), float, n)
+        f = np.array([p.values_g for p in parsed], float).reshape(n, k, 3)
+        seq = np.fromiter((-1 if p.seq is None else p.seq for p in parsed), np.int64, n)
+        masks = np.fromiter((p.bad_mask for p in parsed), np.int64, n)
+        bad = (masks[:, None] >> np.arange(k)[None, :]) & 1 > 0
+        return Frames(t, f, bad, seq, np.asarray(arrival, float))
+
+
+class LineSource(_LineMixin, Source):
+    """Protocol lines from any iterable of str/bytes lines (a file object, ``sys.stdin``, a list).
+
+    ``batch``: the most lines parsed into one chunk (1 for live input: no waiting for more).
+    """
+
+    def __init__(self, model: BodyModel, lines, name: str = "lines", batch: int = 1, realtime: bool = True):
+        super().__init__(model)
+        self.lines = lines
+        self.name = name
+        self.batch = max(int(batch), 1)
+        self.realtime = realtime
+        self.parser = LineParser(model, name)
+
+    def __iter__(self):
+        parsed, arrival = [], []
+        parse = self.parser.parse
+        for line in self.lines:
+            p = parse(line)
+            if p is None:
+                continue
+            parsed.append(p)
+            arrival.append(time.perf_counter())
+            if len(parsed) >= self.batch:
+                yield self._frames(parsed, arrival)
+                parsed, arrival = [], []
+        if parsed:
+            yield self._frames(parsed, arrival)
+
+    def counts(self) -> dict:
+        return self.parser.counts()
+
+
+class SerialSource(_LineMixin, Source):
+    """A serial port (pyserial) sending protocol lines.  ``port`` is a device (``/dev/ttyACM0``,
+    ``COM3``) or any pyserial URL (``loop://``, ``socket://host:port``, ``rfc2217://...``)."""
+
+    def __init__(self, model: BodyModel, port: str, baud: int = 115200, poll_s: float = 0.1, serial_port=None):
+        super().__init__(model)
+        self.name = f"serial:{port}"
+        self.parser = LineParser(model, self.name)
+        if serial_port is not None:
+            self.port = serial_port
+        else:
+            import serial
+            try:
+                self.port = serial.serial_for_url(port, baudrate=int(baud), timeout=poll_s)
+            except (serial.SerialException, ValueError) as exc:
+                raise SourceError(f"cannot open serial port '{port}' at {baud} baud: {exc}. Check the device "
+                                  "name (ls /dev/tty*), that nothing else holds it, and your permissions "
+                                  "(the 'dialout' group)") from None
+
+    def __iter__(self):
+        parse = self.parser.parse
+        buf = b""
+        while True:
+            try:
+                data = self.port.read(max(1, self.port.in_waiting))
+            except Exception as exc:  # pyserial raises SerialException / OSError when unplugged
+                raise SourceError(f"{self.name}: read failed ({exc}); was the device unplugged?") from None
+            if not data:
+                yield Frames.empty(self.k)
+                continue
+            now = time.perf_counter()
+            buf += data
+            *lines, buf = buf.split(b"\n")
+            parsed = [p for p in map(parse, lines) if p is not None]
+            if parsed:
+                yield self._frames(parsed, [now] * len(parsed))
+
+    def close(self) -> None:
+        self.port.close()
+
+    def counts(self) -> dict:
+        return self.parser.counts()
+
+
+class UDPSource(_LineMixin, Source):
+    """UDP datagrams, each holding one or more protocol lines.  ``port`` 0 picks a free port
+    (see :attr:`address`)."""
+
+    def __init__(self, model: BodyModel, host: str = "127.0.0.1", port: int = 0, poll_s: float = 0.1):
+        super().__init__(model)
+        self.parser = LineParser(model, f"udp:{host}:{port}")
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, int(port)))
+        except OSError as exc:
+            self.sock.close()
+            raise SourceError(f"cannot listen on UDP {host}:{port}: {exc.strerror}; pick another port or "
+                              "check the address") from None
+        self.sock.settimeout(poll_s)
+        self.address = self.sock.getsockname()
+        self.name = f"udp:{self.address[0]}:{self.address[1]}"
+        self.parser.source = self.name
+        self.datagrams = 0
+
+    def __iter__(self):
+        parse = self.parser.parse
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except socket.timeout:
+                yield Frames.empty(self.k)
+                continue
+            except OSError:
+                return  # closed
+            now = time.perf_counter()
+            self.datagrams += 1
+            parsed = [p for p in map(parse, data.split(b"\n")) if p is not None]
+            if parsed:
+                yield self._frames(parsed, [now] * len(parsed))
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def counts(self) -> dict:
+        return dict(self.parser.counts(), datagrams=self.datagrams)
+
+
+class FileSource(_LineMixin, Source):
+    """A recording file (recording CSV or protocol lines), replayed as fast as possible (chunks of
+    ``batch`` frames) or, with ``realtime``, one frame at a time at the pace of its timestamps."""
+
+    def __init__(self, model: BodyModel, path: str | Path, realtime: bool = False, batch: int = 256,
+                 speed: float = 1.0):
+        super().__init__(model)
+        self.path = Path(path)
+        if not self.path.exists():
+            raise InputFileError(f"recording '{self.path}' does not exist")
+        self.name = str(self.path)
+        self.parser = LineParser(model, self.name)
+        self.realtime = bool(realtime)
+        self.batch = 1 if realtime else max(int(batch), 1)
+        self.speed = float(speed)
+
+    def __iter__(self):
+        parse = self.parser.parse
+        t_wall0 = t_data0 = None
+        parsed, arrival = [], []
+        with open(self.path, "rb") as fh:
+            for line in fh:
+                p = parse(line)
+                if p is None:
+                    continue
+                if self.realtime:
+                    if t_wall0 is None:
+                        t_wall0, t_data0 = time.perf_counter(), p.time_s
+                    wait = t_wall0 + (p.time_s - t_data0) / self.speed - time.perf_counter()
+                    if wait > 0:
+                        time.sleep(wait)
+                parsed.append(p)
+                arrival.append(time.perf_counter())
+                if len(parsed) >= self.batch:
+                    yield self._frames(parsed, arrival)
+                    parsed, arrival = [], []
+        if parsed:
+            yield self._frames(parsed, arrival)
+
+    def counts(self) -> dict:
+        return self.parser.counts()
+
+
+class SimSource(Source):
+    """The simulator as a live source: ``motion`` on ``model`` with sensor errors, generated in blocks
+    of ``block_s`` seconds, one frame at a time at ``rate_hz`` (real time unless ``realtime=False``).
+
+    Unit errors (bias, scale, misalignment) are drawn once from ``seed``; noise continues from block
+    to block.  ``duration_s`` None: endless.  The true angles of the frames sent so far are kept in
+    :attr:`truth` (a list of (t, q_rad) chunks) for checks.
+    """
+
+    def __init__(self, model: BodyModel, motion: str = "swing", rate_hz: float = 100.0, realtime: bool = True,
+                 duration_s: float | None = None, errors=None, seed: int = 0, block_s: float = 1.0,
+                 batch: int = 1):
+        super().__init__(model)
+        from ..simulate import REALISTIC, make_motion
+        self.motion_name = motion
+        self.motion = make_motion(motion, model)
+        if rate_hz <= 0:
+            raise SourceError(f"simulator rate must be > 0 Hz, got {rate_hz}")
+        self.rate_hz = float(rate_hz)
+        self.realtime = bool(realtime)
+        self.duration_s = duration_s
+        self.rng = np.random.default_rng(seed)
+        em = REALISTIC if errors is None else errors
+        self.unit_errors = em.draw(self.k, self.rng) if hasattr(em, "draw") else list(em)
+        self.block = max(int(round(block_s * self.rate_hz)), 1)
+        self.batch = 1 if realtime else max(int(batch), 1)
+        self.name = f"sim:{motion}"
+        self.truth: list[tuple[np.ndarray, np.ndarray]] = []
+        self.sent = 0
+
+    def _block(self, start: int, n: int):
+        from ..simulate import simulate
+        from ..simulate.motions import Motion
+
+        base, t0 = self.motion, start / self.rate_hz
+
+        class _Shifted(Motion):
+            ndof = base.ndof
+
+            def evaluate(self, t_s):
+                return base.evaluate(np.asarray(t_s, float) + t0)
+
+            def root(self, t_s):
+                r = base.root(np.asarray(t_s, float) + t0)
+                return r
+
+        sim = simulate(self.model, _Shifted(), duration_s=n / self.rate_hz, rate_hz=self.rate_hz,
+                       errors=self.unit_errors, seed=int(self.rng.integers(2 ** 63)))
+        # times as start + i over the rate, the same as a recording of the whole run
+        t = (start + np.arange(len(sim.recording))) / self.rate_hz
+        return t, sim.recording.f_g, sim.truth.q_rad
+
+    def __iter__(self):
+        total = None if self.duration_s is None else max(int(round(self.duration_s * self.rate_hz)), 0)
+        start = 0
+        t_wall0 = None
+        while total is None or start < total:
+            n = self.block if total is None else min(self.block, total - start)
+            t, f, q = self._block(start, n)
+            for i in range(0, n, self.batch):
+                j = min(i + self.batch, n)
+                if self.realtime:
+                    if t_wall0 is None:
+                        t_wall0 = time.perf_counter() - t[i]
+                    wait = t_wall0 + t[i] - time.perf_counter()
+                    if wait > 0:
+                        time.sleep(wait)
+                now = time.perf_counter()
+                self.truth.append((t[i:j], q[i:j]))
+                self.sent += j - i
+                yield Frames(t[i:j], f[i:j], np.zeros((j - i, self.k), bool), np.arange(start + i, start + j),
+                             np.full(j - i, now))
+            start += n
+
+    def counts(self) -> dict:
+        return {"simulated": self.sent}
+
+
+def open_source(spec: str, model: BodyModel, *, realtime: bool | None = None, rate_hz: float = 100.0,
+                seed: int = 0, stdin=None) -> Source:
+    """A source from its command-line spelling.
+
+    ``PATH`` (a recording CSV or a file of protocol lines), ``serial:PORT[:BAUD]``,
+    ``udp:HOST:PORT``, ``-`` (stdin), ``sim:MOTION`` (e.g. ``sim:arm-swing``).  ``realtime`` None:
+    files replay as fast as possible, the simulator runs in real time.
+    """
+    s = str(spec)
+    if s == "-":
+        stream = stdin if stdin is not None else sys.stdin.buffer
+        return LineSource(model, stream, name="stdin", batch=1)
+    kind, sep, rest = s.partition(":")
+    if sep and kind == "sim":
+        if not rest:
+            raise SourceError("source 'sim:' needs a motion, e.g. sim:arm-swing or sim:swing")
+        return SimSource(model, rest, rate_hz=rate_hz, realtime=True if realtime is None else realtime, seed=seed)
+    if sep and kind == "serial":
+        if not rest:
+            raise SourceError("source 'serial:' needs a port, e.g. serial:/dev/ttyACM0:115200")
+        port, baud = rest, 115200
+        head, sep2, tail = rest.rpartition(":")
+        if sep2 and tail.isdigit() and head:
+            port, baud = head, int(tail)
+        return SerialSource(model, port, baud)
+    if sep and kind == "udp":
+        host, sep2, port = rest.rpartition(":")
+        if not sep2 or not port.isdigit() or not host:
+            raise SourceError(f"source '{s}': expected udp:HOST:PORT, e.g. udp:127.0.0.1:9000")
+        return UDPSource(model, host, int(port))
+    p = Path(s)
+    if not p.exists():
+        raise SourceError(f"source '{s}' is not an existing recording file and not one of: -, serial:PORT[:BAUD], "
+                          "udp:HOST:PORT, sim:MOTION")
+    return FileSource(model, p, realtime=bool(realtime))

@@ -28,12 +28,14 @@ _MAX_EXAMPLES = 5
 
 class ParsedFrame:
     """One parsed line: ``time_s`` (s), ``values_g`` (list of 3K floats, NaN = missing),
-    ``seq`` (int or None), ``bad_mask`` (int, bit k = unit k flagged bad by the sender)."""
+    ``seq`` (int or None), ``bad_mask`` (int, bit k = unit k flagged bad by the sender),
+    ``rejected`` (malformed lines just before this one)."""
 
-    __slots__ = ("time_s", "values_g", "seq", "bad_mask")
+    __slots__ = ("time_s", "values_g", "seq", "bad_mask", "rejected")
 
-    def __init__(self, time_s, values_g, seq, bad_mask):
+    def __init__(self, time_s, values_g, seq, bad_mask, rejected=0):
         self.time_s, self.values_g, self.seq, self.bad_mask = time_s, values_g, seq, bad_mask
+        self.rejected = rejected
 
 
 class LineParser:
@@ -56,9 +58,11 @@ class LineParser:
         self.examples: list[str] = []
         # layout: None = decided by the field count of each line; else (has_seq, time_scale, has_bad)
         self._layout: tuple[bool, float, bool] | None = None
+        self._since = 0   # malformed lines since the last frame returned
 
     def reject(self, reason: str) -> None:
         self.malformed += 1
+        self._since += 1
         if len(self.examples) < _MAX_EXAMPLES:
             self.examples.append(f"{self.source} line {self.lines}: {reason}")
 
@@ -153,7 +157,9 @@ class LineParser:
             except ValueError:
                 self.reject(f"bad mask '{fields[-1].strip()}' is not an integer")
                 return None
-        return ParsedFrame(t, values, seq, bad)
+        frame = ParsedFrame(t, values, seq, bad, self._since)
+        self._since = 0
+        return frame
 
     def counts(self) -> dict:
         return {"lines": self.lines, "comments": self.comments, "headers": self.headers,

@@ -152,7 +152,6 @@ class StreamRunner:
         self._last_seq = None
         self._last_t = self.state.get("last_time", -np.inf)
         self._dt_samples: list[float] = []
-        self._rejected_seen = 0
         self._pending_flag = 0
         self._lat: list[np.ndarray] = []
         self._stop = False
@@ -183,16 +182,11 @@ class StreamRunner:
         if not keep.all():
             s.dropped["repeated_time"] += int((t == prev_max).sum())
             s.dropped["out_of_order"] += int((t < prev_max).sum())
-        flags = np.zeros(n, np.int64)
-        # rejected input before a kept frame: malformed lines (parser count) and dropped frames
-        rej_total = self.source.counts().get("malformed", 0)
-        if rej_total > self._rejected_seen:
-            self._pending_flag |= STREAM_REJECTED_BEFORE
-            self._rejected_seen = rej_total
+        # rejected input before a kept frame: malformed lines and dropped frames since the previous kept one
         dropped_before = np.concatenate([[0], np.cumsum(~keep)])[:-1]
         idx = np.nonzero(keep)[0]
         kept = Frames(t[idx], fr.f_g[idx], fr.bad[idx], fr.seq[idx], fr.arrival_s[idx])
-        fl = flags[idx]
+        fl = np.where(fr.rejected[idx] > 0, STREAM_REJECTED_BEFORE, 0).astype(np.int64)
         if len(idx):
             # rejection since the previous kept frame
             prev_kept_drops = np.concatenate([[0], dropped_before[idx][:-1]])
@@ -231,8 +225,11 @@ class StreamRunner:
     # ------------------------------------------------------------------ the loop
     def process(self, fr: Frames) -> AnglesTable | None:
         """Screen one chunk, run the pipeline on it, write it; return the written table."""
+        self.summary.frames_in += len(fr)
+        return self._process(fr)
+
+    def _process(self, fr: Frames) -> AnglesTable | None:
         s = self.summary
-        s.frames_in += len(fr)
         kept, fl, missed = self._screen(fr)
         if not len(kept):
             return None
@@ -264,6 +261,7 @@ class StreamRunner:
         interrupted = None
         try:
             for fr in self.source:
+                s.frames_in += len(fr)
                 if self._stop:
                     reason = "stopped"
                     s.unprocessed += len(fr)
@@ -276,16 +274,18 @@ class StreamRunner:
                     room = max(max_frames - s.frames_out, 0)
                     s.unprocessed += len(fr) - room
                     fr = _slice(fr, 0, room)
-                if duration_s is not None and self.t_first is not None:
+                if self.t_first is None:
+                    self.t_first = float(fr.time_s[0])
+                if duration_s is not None:
                     within = fr.time_s - self.t_first < duration_s
                     if not within.all():
                         s.unprocessed += int((~within).sum())
                         fr = _slice(fr, 0, int(np.argmin(within)))
-                        self.process(fr)
+                        self._process(fr)
                         reason = f"--duration {duration_s:g} s"
                         break
                 for a in range(0, len(fr), self.max_chunk):
-                    self.process(_slice(fr, a, a + self.max_chunk) if len(fr) > self.max_chunk else fr)
+                    self._process(_slice(fr, a, a + self.max_chunk) if len(fr) > self.max_chunk else fr)
                 if self.on_progress is not None:
                     self.on_progress(self)
                 if max_frames is not None and s.frames_out >= max_frames:

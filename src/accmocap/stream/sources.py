@@ -7,7 +7,8 @@ the source's poll interval, so the runner can check its stop conditions).  A chu
 * ``f_g`` (N, K, 3) readings in g in each unit's frame (NaN = missing, e.g. a unit that stopped);
 * ``bad`` (N, K) bool, samples the sender flagged bad;
 * ``seq`` (N,) int frame counters from the sender, -1 where it sends none;
-* ``arrival_s`` (N,) ``time.perf_counter()`` when each frame arrived (for latency).
+* ``arrival_s`` (N,) ``time.perf_counter()`` when each frame arrived (for latency);
+* ``rejected`` (N,) int, malformed lines the source skipped just before each frame.
 
 Text sources (serial, UDP, stdin, files) parse the line protocol of
 :mod:`accmocap.stream.protocol`; their ``counts()`` say how many lines were malformed and why.
@@ -41,6 +42,11 @@ class Frames:
     bad: np.ndarray
     seq: np.ndarray
     arrival_s: np.ndarray
+    rejected: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.rejected is None:
+            self.rejected = np.zeros(len(self.time_s), np.int64)
 
     def __len__(self):
         return len(self.time_s)
@@ -86,7 +92,8 @@ class _LineMixin:
         seq = np.fromiter((-1 if p.seq is None else p.seq for p in parsed), np.int64, n)
         masks = np.fromiter((p.bad_mask for p in parsed), np.int64, n)
         bad = (masks[:, None] >> np.arange(k)[None, :]) & 1 > 0
-        return Frames(t, f, bad, seq, np.asarray(arrival, float))
+        rej = np.fromiter((p.rejected for p in parsed), np.int64, n)
+        return Frames(t, f, bad, seq, np.asarray(arrival, float), rej)
 
 
 class LineSource(_LineMixin, Source):

@@ -90,7 +90,7 @@ function drawFigure() {
   const lo = state.box.lo, hi = state.box.hi;
   const centre = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2];
   const size = Math.max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 0.3);
-  const scale = state.zoom * 0.8 * Math.min(fig.width, fig.height) / (2 * size);
+  const scale = state.zoom * 0.85 * Math.min(fig.width, fig.height) / size;
   // ground grid (world x-z plane through the lowest point)
   fctx.strokeStyle = "#e4e4e4"; fctx.lineWidth = 1;
   for (let k = -5; k <= 5; k++) {

@@ -58,14 +58,16 @@ class GravityMethod:
         """Per segment: the mean of its valid units' readings in the segment frame, (N, 3), and the
         number of valid units (N,)."""
         f_seg = np.einsum("kij,nkj->nki", self._R_su, f_g)       # each unit's reading in its segment frame
+        f_seg = np.nan_to_num(f_seg)                                 # once for all units (per-call overhead)
+        w_all = valid.astype(float)
         out = {}
         for s, idx in self._units_by_seg.items():
             if not idx:
                 out[s] = (None, None)
                 continue
-            w = valid[:, idx].astype(float)
+            w = w_all[:, idx]
             cnt = w.sum(axis=1)
-            v = np.einsum("nk,nki->ni", w, np.nan_to_num(f_seg[:, idx])) / np.maximum(cnt, 1)[:, None]
+            v = np.einsum("nk,nki->ni", w, f_seg[:, idx]) / np.maximum(cnt, 1)[:, None]
             out[s] = (v, cnt)
         return out
 

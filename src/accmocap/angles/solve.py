@@ -19,6 +19,8 @@ frame (flag ``AMBIGUOUS``).  Each angle is wrapped by multiples of 2 pi into its
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..model.body import Joint
@@ -101,7 +103,7 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     uP = _unit_rows(u_parent)
     uS = _unit_rows(u_segment)
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (joint.ndof, 1))
-    sing_sin = np.sin(np.radians(singular_deg))
+    sing_sin = math.sin(math.radians(singular_deg))
     flags = np.zeros(n, dtype=np.int64)
     axes = joint.axes
     if joint.ndof == 3:
@@ -119,7 +121,7 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         a3 = _E[3 - AXIS_INDEX[sub[0]] - AXIS_INDEX[sub[1]]] * _PERM_SIGN[(sub[0], sub[1])]   # a1 x a2
         c1 = uP @ a1
         c2 = uS @ a2
-        c3 = np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None))
+        c3 = np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0))
         # both branches at once: rows (sample, branch) flattened to 2N
         w = (c1[:, None, None] * a1 + c2[:, None, None] * a2
              + (_BRANCH_SIGN[None, :] * c3[:, None])[:, :, None] * a3).reshape(2 * n, 3)
@@ -128,8 +130,8 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         cands[:, 1], _ = _angle_about(a2, np.repeat(uS, 2, axis=0), w)
         cands = cands.reshape(n, 2, 2)
         # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2
-        sin1 = np.sqrt(np.clip(1 - c1 ** 2, 0, None))
-        sin2 = np.sqrt(np.clip(1 - c2 ** 2, 0, None))
+        sin1 = np.sqrt(np.maximum(1 - c1 ** 2, 0))   # np.maximum: same values as np.clip, less overhead
+        sin2 = np.sqrt(np.maximum(1 - c2 ** 2, 0))
         flags |= np.where((sin1 < sing_sin) | (sin2 < sing_sin), FLAG_SINGULAR, 0)
     if h is not None:  # put the held DOF back at zero
         full = np.zeros((n, 2, 3))

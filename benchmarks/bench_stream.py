@@ -1,0 +1,144 @@
+"""Streaming latency and throughput (a benchmark, not a test).
+
+Latency: from a frame's arrival (its protocol line is available to the program) to its angles
+being written and flushed to angles.csv, for the ``arm`` preset and the 15-segment ``fullbody``
+preset (two units per segment), frames processed one at a time as they come.  Throughput: frames
+per second sustained (a) one frame at a time and (b) when frames queue up faster than they are
+processed, so that the runner takes the queued frames as one chunk (``--chunk`` frames).
+
+The baseline, measured in the same run on the same lines, is a bare loop that parses each line
+and writes (and flushes) one CSV row of the same width: what any streaming tool must pay.
+
+    PYTHONPATH=src python benchmarks/bench_stream.py [--frames 1500] [--chunk 32]
+
+Targets (issue 6): p99 < 1 ms (arm), p99 < 5 ms (fullbody), >= 1000 frames/s sustained (fullbody).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+import accmocap as am
+from accmocap.capture import CapturePipeline
+from accmocap.stream import AnglesCsvWriter, LineParser, Source, StreamRunner, format_line
+from accmocap.stream.sources import LineSource
+
+
+class _ArrivingLines(Source):
+    """Protocol lines that 'arrive' back to back: each frame's arrival time is taken just before its
+    line is parsed; ``chunk`` > 1 hands over that many queued lines at once."""
+
+    def __init__(self, model, lines, chunk=1):
+        super().__init__(model)
+        self.name = "bench"
+        self.lines = lines
+        self.chunk = chunk
+        self.parser = LineParser(model, "bench")
+        self._mk = LineSource(model, [], name="bench")
+
+    def __iter__(self):
+        parse = self.parser.parse
+        for a in range(0, len(self.lines), self.chunk):
+            arrival = [time.perf_counter()] * len(self.lines[a:a + self.chunk])
+            parsed = [parse(ln) for ln in self.lines[a:a + self.chunk]]
+            yield self._mk._frames(parsed, arrival)
+
+    def counts(self):
+        return self.parser.counts()
+
+
+def _lines(model, motion, n, rate_hz=100.0):
+    sim = am.simulate(model, am.make_motion(motion, model), duration_s=n / rate_hz, rate_hz=rate_hz,
+                      errors=am.REALISTIC, seed=0)
+    rec = sim.recording
+    return [format_line(t, f.ravel(), seq=i) for i, (t, f) in enumerate(zip(rec.time_s, rec.f_g))]
+
+
+def _baseline(model, lines, path, width):
+    """Parse each line, write one row of ``width`` numbers, flush; per-frame times (ms)."""
+    parser = LineParser(model, "baseline")
+    row = ",".join(["%.6f"] * width) + "\n"
+    lat = np.empty(len(lines))
+    with open(path, "w") as fh:
+        t0 = time.perf_counter()
+        for i, ln in enumerate(lines):
+            a = time.perf_counter()
+            p = parser.parse(ln)
+            vals = (p.time_s, *p.values_g)
+            fh.write(row % (vals * (width // len(vals) + 1))[:width])
+            fh.flush()
+            lat[i] = time.perf_counter() - a
+        wall = time.perf_counter() - t0
+    return lat * 1e3, len(lines) / wall
+
+
+def _stream(model, method, lines, path, chunk):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pipe = CapturePipeline(model, method=method)
+    w = AnglesCsvWriter(path)
+    runner = StreamRunner(pipe, _ArrivingLines(model, lines, chunk), writer=w)
+    t0 = time.perf_counter()
+    s = runner.run()
+    wall = time.perf_counter() - t0
+    w.close()
+    assert s.frames_out == len(lines), s.format()
+    return runner.latencies_ms(), len(lines) / wall, pipe.method.name
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=1500, help="frames per case")
+    ap.add_argument("--chunk", type=int, default=32, help="frames per chunk when frames queue up")
+    ap.add_argument("--method", default="gravity", help="capture method (gravity: the only one that needs no "
+                                                        "gyroscope or model fit; see docs/streaming.md)")
+    ap.add_argument("--json", default=None, help="also write the figures here")
+    args = ap.parse_args(argv)
+    results = {}
+    targets = {"arm": 1.0, "fullbody": 5.0}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, motion in (("arm", "arm-swing"), ("fullbody", "swing")):
+            m = am.load_model(name)
+            lines = _lines(m, motion, args.frames)
+            width = 1 + m.ndof + 2 * len(m.joints) + len(m.units)
+            gc.collect()
+            base_lat, base_fps = _baseline(m, lines, Path(tmp) / "base.csv", width)
+            _stream(m, args.method, lines[:100], Path(tmp) / "warm.csv", 1)        # warm-up
+            lat, fps1, method = _stream(m, args.method, lines, Path(tmp) / "a1.csv", 1)
+            _, fpsc, _ = _stream(m, args.method, lines, Path(tmp) / "ac.csv", args.chunk)
+            r = {"model": name, "segments": len(m.segments), "units": len(m.units), "dof": m.ndof, "method": method,
+                 "frames": len(lines),
+                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
+                 "latency_max_ms": float(lat.max()), "fps_one_at_a_time": fps1, f"fps_chunks_of_{args.chunk}": fpsc,
+                 "baseline_p50_ms": float(np.percentile(base_lat, 50)),
+                 "baseline_p99_ms": float(np.percentile(base_lat, 99)), "baseline_fps": base_fps}
+            results[name] = r
+            ok_lat = "meets" if r["latency_p99_ms"] < targets[name] else "MISSES"
+            print(f"{name}: {len(m.segments)} segments, {len(m.units)} units, {m.ndof} DOF, method '{method}', "
+                  f"{len(lines)} frames")
+            print(f"  latency arrival->written  p50 {r['latency_p50_ms']:.3f} ms  p99 {r['latency_p99_ms']:.3f} ms  "
+                  f"max {r['latency_max_ms']:.3f} ms  ({ok_lat} the p99 < {targets[name]:g} ms target)")
+            print(f"  baseline parse+write      p50 {r['baseline_p50_ms']:.3f} ms  p99 {r['baseline_p99_ms']:.3f} ms"
+                  f"  -> stream/baseline p50 x{r['latency_p50_ms'] / r['baseline_p50_ms']:.1f}, "
+                  f"p99 x{r['latency_p99_ms'] / r['baseline_p99_ms']:.1f}")
+            print(f"  sustained: {fps1:.0f} frames/s one at a time, {fpsc:.0f} frames/s in chunks of {args.chunk}; "
+                  f"baseline {base_fps:.0f} frames/s (ratios {fps1 / base_fps:.3f}, {fpsc / base_fps:.3f})")
+    if "fullbody" in results:
+        fb = results["fullbody"]
+        best = max(fb["fps_one_at_a_time"], fb[f"fps_chunks_of_{args.chunk}"])
+        print(f"fullbody sustained {best:.0f} frames/s: {'meets' if best >= 1000 else 'MISSES'} the >= 1000 frames/s target")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()

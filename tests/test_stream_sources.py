@@ -180,8 +180,8 @@ def test_udp_datagrams_on_localhost(arm, arm_sim):
     finally:
         tx.close()
         src.close()
-    assert s.frames_out == 40 and s.source_counts["datagrams"] == 10
-    # the malformed datagram may or may not have been read before the 40th frame; never an error
+    # everything was queued before the run: read as one chunk, the malformed datagram with it
+    assert s.frames_out == 40 and s.source_counts["datagrams"] == 11 and s.source_counts["malformed"] == 1
 
 
 def test_simulator_source_matches_its_truth(arm):

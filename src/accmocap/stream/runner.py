@@ -16,6 +16,7 @@ just before it).  The summary balances: ``frames_in = frames_out + dropped + unp
 from __future__ import annotations
 
 import collections
+import gc
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -256,6 +257,9 @@ class StreamRunner:
         """Until the source ends, ``stop()``, Ctrl-C, ``max_frames`` rows or ``duration_s`` seconds of
         data time; returns the summary (also on Ctrl-C, which is re-raised after)."""
         s = self.summary
+        # objects alive now (the model, the pipeline, imported modules) need no more garbage-collector
+        # scans: fewer millisecond pauses in the per-frame loop
+        gc.freeze()
         t0 = time.perf_counter()
         reason = "end of source"
         interrupted = None

@@ -17,6 +17,7 @@ Ordering, gaps and repeats are the runner's job (:mod:`accmocap.stream.runner`),
 
 from __future__ import annotations
 
+import select
 import socket
 import sys
 import time
@@ -205,7 +206,15 @@ class UDPSource(_LineMixin, Source):
                 return  # closed
             now = time.perf_counter()
             self.datagrams += 1
-            parsed = [p for p in map(parse, data.split(b"\n")) if p is not None]
+            datagrams = [data]
+            # take what else is queued now as the same chunk (less overhead per frame when frames pile up)
+            while len(datagrams) < 256 and select.select([self.sock], [], [], 0)[0]:
+                try:
+                    datagrams.append(self.sock.recv(65536))
+                except OSError:
+                    break
+                self.datagrams += 1
+            parsed = [p for d in datagrams for p in map(parse, d.split(b"\n")) if p is not None]
             if parsed:
                 yield self._frames(parsed, [now] * len(parsed))
 

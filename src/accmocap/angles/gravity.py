@@ -49,6 +49,7 @@ class GravityMethod:
                  + ": these are reported as NaN, not estimated", ObservabilityWarning)
         self._unobs_idx = [model.dof_names.index(d) for d in self.unobservable]
         self._units_by_seg = {s: [u.index for u in model.units_on(s)] for s in model.segments}
+        self._hold = [held_dof(j, model.up_world) for j in model.joints]   # per joint, decided once
         self._R_su = np.stack([u.R_segment_unit for u in model.units]) if model.units else np.zeros((0, 3, 3))
 
     def init_state(self) -> dict:
@@ -89,11 +90,12 @@ class GravityMethod:
                 raise ValueError(f"segment '{j.segment}' has no units; the gravity method needs at least one "
                                  "unit per segment (use --method model)")
             qj, fj, _ = solve_joint(j, u_P, u_S, prev_j, singular_deg=self.singular_deg,
-                                    hold=held_dof(j, up))
+                                    hold=self._hold[ji])
             nunits = len(self._units_by_seg[j.segment])
             none = cnt == 0
             fj |= np.where(cnt < nunits, FLAG_UNIT_EXCLUDED, 0)
-            fj |= np.where(np.abs(np.linalg.norm(u_S, axis=1) - 1.0) > self.motion_tol_g, FLAG_MOTION, 0)
+            norm_S = np.sqrt(np.einsum("ni,ni->n", u_S, u_S))
+            fj |= np.where(np.abs(norm_S - 1.0) > self.motion_tol_g, FLAG_MOTION, 0)
             if none.any():
                 fj = np.where(none, fj | FLAG_NO_DATA, fj)
                 qj = _hold_previous(qj, none, prev_j)

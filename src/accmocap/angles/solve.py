@@ -40,19 +40,22 @@ FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_O
 
 _E = np.eye(3)
 _BRANCH_SIGN = np.array([1.0, -1.0])
+_NEXT = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
 _PERM_SIGN = {("x", "y"): 1.0, ("y", "z"): 1.0, ("z", "x"): 1.0, ("y", "x"): -1.0, ("z", "y"): -1.0, ("x", "z"): -1.0}
 
 
-def _angle_about(axis_vec, v_from, v_to):
-    """Signed angle about ``axis_vec`` (3,) turning the projection of v_from (N,3) onto v_to (N,3)."""
-    a = axis_vec
-    f = v_from - (v_from @ a)[:, None] * a
-    t = v_to - (v_to @ a)[:, None] * a
-    # (f x t) . a, written out: np.cross costs ~40 us of Python overhead per call on one frame
-    s = ((f[:, 1] * t[:, 2] - f[:, 2] * t[:, 1]) * a[0] + (f[:, 2] * t[:, 0] - f[:, 0] * t[:, 2]) * a[1]
-         + (f[:, 0] * t[:, 1] - f[:, 1] * t[:, 0]) * a[2])
-    c = np.einsum("ni,ni->n", f, t)
-    return np.arctan2(s, c), np.sqrt(np.einsum("ni,ni->n", f, f) * np.einsum("ni,ni->n", t, t))
+def _angle_about(i, v_from, v_to):
+    """Signed angle about the coordinate axis ``i`` (0, 1, 2 = x, y, z) turning the projection of
+    v_from (..., 3) onto v_to (..., 3) (arrays broadcast); also the product of the projections' lengths.
+
+    Written out per component: projecting on the plane normal to a coordinate axis drops that
+    component, and ``(f x t) . e_i = f_j t_k - f_k t_j`` (i, j, k cyclic); the same numbers as the
+    general vector form, without its ~15 small numpy calls."""
+    j, k = _NEXT[i]
+    fj, fk, tj, tk = v_from[..., j], v_from[..., k], v_to[..., j], v_to[..., k]
+    s = fj * tk - fk * tj
+    c = fj * tj + fk * tk
+    return np.arctan2(s, c), np.sqrt((fj * fj + fk * fk) * (tj * tj + tk * tk))
 
 
 def _unit_rows(v):
@@ -112,8 +115,7 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     else:
         h, sub = None, axes
     if len(sub) == 1:
-        a = _E[AXIS_INDEX[sub[0]]]
-        q1, mag = _angle_about(a, uS, uP)
+        q1, mag = _angle_about(AXIS_INDEX[sub[0]], uS, uP)
         flags |= np.where(mag < sing_sin ** 2, FLAG_SINGULAR, 0)
         cands = q1[:, None, None] * np.ones((1, 2, 1))
     else:
@@ -122,13 +124,12 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         c1 = uP @ a1
         c2 = uS @ a2
         c3 = np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0))
-        # both branches at once: rows (sample, branch) flattened to 2N
+        # both branches at once: w is (N, 2 branches, 3)
         w = (c1[:, None, None] * a1 + c2[:, None, None] * a2
-             + (_BRANCH_SIGN[None, :] * c3[:, None])[:, :, None] * a3).reshape(2 * n, 3)
-        cands = np.empty((2 * n, 2))
-        cands[:, 0], _ = _angle_about(a1, w, np.repeat(uP, 2, axis=0))
-        cands[:, 1], _ = _angle_about(a2, np.repeat(uS, 2, axis=0), w)
-        cands = cands.reshape(n, 2, 2)
+             + (_BRANCH_SIGN[None, :] * c3[:, None])[:, :, None] * a3)
+        cands = np.empty((n, 2, 2))
+        cands[:, :, 0], _ = _angle_about(AXIS_INDEX[sub[0]], w, uP[:, None, :])
+        cands[:, :, 1], _ = _angle_about(AXIS_INDEX[sub[1]], uS[:, None, :], w)
         # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2
         sin1 = np.sqrt(np.maximum(1 - c1 ** 2, 0))   # np.maximum: same values as np.clip, less overhead
         sin2 = np.sqrt(np.maximum(1 - c2 ** 2, 0))

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -110,11 +112,23 @@ def stream(model, source_spec, out_dir, method, calibrations, view, host, port, 
                           nominal_rate_hz=rate if not source_spec.startswith("sim:") else None, on_progress=progress)
     click.echo(f"streaming '{m.name}' from {source.name} with method '{pipeline.method.name}'"
                + (f" -> {out / 'angles.csv'}" if out else ""), err=True)
+
+    def on_sigint(signum, frame):
+        # first Ctrl-C: finish the current chunk and stop cleanly; a second one interrupts at once
+        if runner.stopping:
+            raise KeyboardInterrupt
+        runner.stop("interrupted (Ctrl-C)")
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         summary = runner.run(max_frames=max_frames, duration_s=duration)
     except KeyboardInterrupt:
         summary = runner.summary
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
         status.clear()
         source.close()
         if writer is not None:

@@ -156,6 +156,7 @@ class StreamRunner:
         self._pending_flag = 0
         self._lat: list[np.ndarray] = []
         self._stop = False
+        self._stop_reason = "stopped"
         from ..angles.solve import FLAG_NAMES
         from ..capture.pipeline import STATUS_FLAGGED, STATUS_MISSING, STATUS_SATURATED
         model = pipeline.model
@@ -168,9 +169,14 @@ class StreamRunner:
         self._progress = collections.deque(maxlen=256)   # (perf_counter, frames_out) for the recent rate
         self.t_first = None
 
-    def stop(self) -> None:
-        """Ask the run to stop after the current chunk (thread-safe)."""
+    def stop(self, reason: str = "stopped") -> None:
+        """Ask the run to stop after the current chunk (thread-safe; also from a signal handler)."""
+        self._stop_reason = reason
         self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop
 
     # ------------------------------------------------------------------ checks before the pipeline
     def _screen(self, fr: Frames):
@@ -266,24 +272,21 @@ class StreamRunner:
         try:
             for fr in self.source:
                 s.frames_in += len(fr)
-                if self._stop:
-                    reason = "stopped"
-                    s.unprocessed += len(fr)
-                    break
                 if not len(fr):
                     if self.on_progress is not None:
                         self.on_progress(self)
+                    if self._stop:
+                        reason = self._stop_reason
+                        break
                     continue
                 if max_frames is not None and s.frames_out + len(fr) > max_frames:
                     room = max(max_frames - s.frames_out, 0)
-                    s.unprocessed += len(fr) - room
                     fr = _slice(fr, 0, room)
                 if self.t_first is None:
                     self.t_first = float(fr.time_s[0])
                 if duration_s is not None:
                     within = fr.time_s - self.t_first < duration_s
                     if not within.all():
-                        s.unprocessed += int((~within).sum())
                         fr = _slice(fr, 0, int(np.argmin(within)))
                         self._process(fr)
                         reason = f"--duration {duration_s:g} s"
@@ -296,7 +299,7 @@ class StreamRunner:
                     reason = f"--frames {max_frames}"
                     break
                 if self._stop:
-                    reason = "stopped"
+                    reason = self._stop_reason
                     break
         except KeyboardInterrupt as exc:
             reason = "interrupted (Ctrl-C)"
@@ -331,6 +334,9 @@ class StreamRunner:
 
     def finish(self) -> None:
         s = self.summary
+        # frames received but neither written nor dropped (stopped by --frames/--duration, or an
+        # interrupt in the middle of a chunk): by construction, so the counts always balance
+        s.unprocessed = s.frames_in - s.frames_out - sum(s.dropped.values())
         s.capture = self._capture_summary()
         s.source_counts = self.source.counts()
         # malformed lines counted after the last written row still count (in source_counts)

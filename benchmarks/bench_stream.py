@@ -86,12 +86,12 @@ def _stream(model, method, lines, path, chunk):
         pipe = CapturePipeline(model, method=method)
     w = AnglesCsvWriter(path)
     runner = StreamRunner(pipe, _ArrivingLines(model, lines, chunk), writer=w)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     s = runner.run()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     w.close()
     assert s.frames_out == len(lines), s.format()
-    return runner.latencies_ms(), len(lines) / wall, pipe.method.name
+    return runner.latencies_ms(), len(lines) / wall, pipe.method.name, cpu / len(lines) * 1e3, cpu / wall
 
 
 def main(argv=None):
@@ -112,12 +112,13 @@ def main(argv=None):
             gc.collect()
             base_lat, base_fps = _baseline(m, lines, Path(tmp) / "base.csv", width)
             _stream(m, args.method, lines[:100], Path(tmp) / "warm.csv", 1)        # warm-up
-            lat, fps1, method = _stream(m, args.method, lines, Path(tmp) / "a1.csv", 1)
-            _, fpsc, _ = _stream(m, args.method, lines, Path(tmp) / "ac.csv", args.chunk)
+            lat, fps1, method, cpu1, share = _stream(m, args.method, lines, Path(tmp) / "a1.csv", 1)
+            _, fpsc, _, cpuc, _ = _stream(m, args.method, lines, Path(tmp) / "ac.csv", args.chunk)
             r = {"model": name, "segments": len(m.segments), "units": len(m.units), "dof": m.ndof, "method": method,
                  "frames": len(lines),
                  "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
-                 "latency_max_ms": float(lat.max()), "fps_one_at_a_time": fps1, f"fps_chunks_of_{args.chunk}": fpsc,
+                 "latency_max_ms": float(lat.max()), "cpu_ms_per_frame_one_at_a_time": cpu1,
+                 f"cpu_ms_per_frame_chunks_of_{args.chunk}": cpuc, "cpu_share": share, "fps_one_at_a_time": fps1, f"fps_chunks_of_{args.chunk}": fpsc,
                  "baseline_p50_ms": float(np.percentile(base_lat, 50)),
                  "baseline_p99_ms": float(np.percentile(base_lat, 99)), "baseline_fps": base_fps}
             results[name] = r
@@ -129,6 +130,8 @@ def main(argv=None):
             print(f"  baseline parse+write      p50 {r['baseline_p50_ms']:.3f} ms  p99 {r['baseline_p99_ms']:.3f} ms"
                   f"  -> stream/baseline p50 x{r['latency_p50_ms'] / r['baseline_p50_ms']:.1f}, "
                   f"p99 x{r['latency_p99_ms'] / r['baseline_p99_ms']:.1f}")
+            print(f"  CPU time per frame {cpu1:.3f} ms one at a time, {cpuc:.3f} ms in chunks of {args.chunk}; "
+                  f"this process got {100 * share:.0f} % of a core while streaming (the rest: other load)")
             print(f"  sustained: {fps1:.0f} frames/s one at a time, {fpsc:.0f} frames/s in chunks of {args.chunk}; "
                   f"baseline {base_fps:.0f} frames/s (ratios {fps1 / base_fps:.3f}, {fpsc / base_fps:.3f})")
     if "fullbody" in results:

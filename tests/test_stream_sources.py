@@ -121,6 +121,16 @@ def test_irregular_input_is_counted_and_flagged(arm, arm_sim, tmp_path):
     assert np.max(np.abs(out.q_rad - ref.q_rad)) < 1e-6 * np.pi / 180 * 2   # file rounding: 1e-6 deg
 
 
+def test_status_line_reports_rate_and_drops(arm, arm_sim):
+    lines = _lines(arm_sim.recording)
+    runner = StreamRunner(_pipe(arm), LineSource(arm, lines[:10] + lines[9:10] + lines[10:30] + ["x"]))
+    seen = []
+    runner.on_progress = lambda r: seen.append(r.status_line())
+    runner.run()
+    assert seen and seen[-1].startswith("30 frames") and "frames/s" in seen[-1]
+    assert "dropped 1" in seen[-1] and "latency" in seen[-1]
+
+
 def test_time_gaps_without_sequence_numbers(arm, arm_sim):
     lines = _lines(arm_sim.recording, seq=False)
     feed = lines[:20] + lines[25:]                    # 5 frames missing; no seq: found from the time step

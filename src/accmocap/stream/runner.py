@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import collections
 import gc
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -164,6 +165,7 @@ class StreamRunner:
         self._flag_cols = [f"{j.name}_flags" for j in model.joints]
         self._status_bits = np.array([STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED])
         self._flag_bits = np.array(list(FLAG_NAMES))
+        self._pending_counts: list = []
         self._status_counts = np.zeros((len(self._status_cols), 3), np.int64)
         self._flag_counts = np.zeros((len(self._flag_cols), len(self._flag_bits)), np.int64)
         self._progress = collections.deque(maxlen=256)   # (perf_counter, frames_out) for the recent rate
@@ -180,54 +182,55 @@ class StreamRunner:
 
     # ------------------------------------------------------------------ checks before the pipeline
     def _screen(self, fr: Frames):
-        """Drop repeated/out-of-order frames; return (kept Frames, stream_flags (M,), missed (M,))."""
-        t = fr.time_s
-        n = len(t)
-        prev_max = np.maximum.accumulate(np.concatenate([[self._last_t], t]))[:-1]
-        keep = t > prev_max
-        s = self.summary
-        if not keep.all():
-            s.dropped["repeated_time"] += int((t == prev_max).sum())
-            s.dropped["out_of_order"] += int((t < prev_max).sum())
-        # rejected input before a kept frame: malformed lines and dropped frames since the previous kept one
-        dropped_before = np.concatenate([[0], np.cumsum(~keep)])[:-1]
-        idx = np.nonzero(keep)[0]
-        kept = Frames(t[idx], fr.f_g[idx], fr.bad[idx], fr.seq[idx], fr.arrival_s[idx])
-        fl = np.where(fr.rejected[idx] > 0, STREAM_REJECTED_BEFORE, 0).astype(np.int64)
-        if len(idx):
-            # rejection since the previous kept frame
-            prev_kept_drops = np.concatenate([[0], dropped_before[idx][:-1]])
-            fl |= np.where(dropped_before[idx] > prev_kept_drops, STREAM_REJECTED_BEFORE, 0)
-            fl[0] |= self._pending_flag
-            self._pending_flag = 0
-            if (~keep[idx[-1] + 1:]).any():
-                self._pending_flag |= STREAM_REJECTED_BEFORE
-        elif not keep.all():
-            self._pending_flag |= STREAM_REJECTED_BEFORE
-        missed = np.zeros(len(idx), np.int64)
-        if len(idx):
-            seq = kept.seq
-            has_seq = seq >= 0
-            prev_seq = np.concatenate([[-1 if self._last_seq is None else self._last_seq], seq[:-1]])
-            gap_seq = np.where(has_seq & (prev_seq >= 0), seq - prev_seq - 1, 0)
-            tt = kept.time_s
-            prev_t = np.concatenate([[self._last_t], tt[:-1]])
-            dt = tt - prev_t
-            if self.nominal_dt is None:
-                self._dt_samples.extend(dt[np.isfinite(dt)][:64].tolist())
+        """Drop repeated/out-of-order frames; return (kept Frames, stream_flags (M,), missed (M,)).
+
+        A plain loop over the frames: for the usual chunk of one frame it costs a few microseconds,
+        where the vectorised form costs ~30 small numpy calls."""
+        n = len(fr)
+        t = fr.time_s.tolist()
+        seq = fr.seq.tolist()
+        rej = fr.rejected.tolist()
+        nan_unit = np.isnan(fr.f_g).reshape(n, -1).any(axis=1).tolist()
+        dropped = self.summary.dropped
+        last_t, last_seq, pending, nominal = self._last_t, self._last_seq, self._pending_flag, self.nominal_dt
+        keep, flags, missed = [], [], []
+        for i in range(n):
+            ti = t[i]
+            if not ti > last_t:                       # not after the last accepted frame: drop
+                dropped["repeated_time" if ti == last_t else "out_of_order"] += 1
+                pending |= STREAM_REJECTED_BEFORE
+                continue
+            fl = pending | (STREAM_REJECTED_BEFORE if rej[i] else 0)
+            pending = 0
+            dt = ti - last_t
+            if nominal is None and dt != math.inf:
+                self._dt_samples.append(dt)
                 if len(self._dt_samples) >= 8:
-                    self.nominal_dt = float(np.median(self._dt_samples))
-            gap_t = np.zeros(len(idx), np.int64)
-            if self.nominal_dt:
-                dtf = np.where(np.isfinite(dt), dt, 0.0)
-                gap_t = np.where(dtf > 1.5 * self.nominal_dt, np.rint(dtf / self.nominal_dt).astype(np.int64) - 1, 0)
-            missed = np.where(has_seq & (prev_seq >= 0), np.maximum(gap_seq, 0), gap_t)
-            fl |= np.where(missed > 0, STREAM_GAP, 0)
-            self._last_seq = int(seq[-1]) if seq[-1] >= 0 else self._last_seq
-            self._last_t = float(tt[-1])
-            nan_unit = np.isnan(kept.f_g).any(axis=2).any(axis=1)
-            fl |= np.where(nan_unit, STREAM_UNIT_MISSING, 0)
-        return kept, fl, missed
+                    nominal = self.nominal_dt = float(np.median(self._dt_samples))
+            si = seq[i]
+            if si >= 0 and last_seq is not None:
+                miss = max(si - last_seq - 1, 0)
+            elif nominal and dt != math.inf and dt > 1.5 * nominal:
+                miss = int(round(dt / nominal)) - 1
+            else:
+                miss = 0
+            if miss:
+                fl |= STREAM_GAP
+            if nan_unit[i]:
+                fl |= STREAM_UNIT_MISSING
+            if si >= 0:
+                last_seq = si
+            last_t = ti
+            keep.append(i)
+            flags.append(fl)
+            missed.append(miss)
+        self._last_t, self._last_seq, self._pending_flag = last_t, last_seq, pending
+        if len(keep) == n:
+            kept = fr
+        else:
+            idx = np.array(keep, dtype=np.int64)
+            kept = Frames(fr.time_s[idx], fr.f_g[idx], fr.bad[idx], fr.seq[idx], fr.arrival_s[idx], fr.rejected[idx])
+        return kept, np.array(flags, dtype=np.int64), np.array(missed, dtype=np.int64)
 
     # ------------------------------------------------------------------ the loop
     def process(self, fr: Frames) -> AnglesTable | None:
@@ -313,16 +316,25 @@ class StreamRunner:
         return s
 
     def _count(self, table: AnglesTable) -> None:
-        """Accumulate unit-status and joint-flag counts (vectorised; summarised at the end)."""
+        """Keep the chunk's unit-status and joint-flag columns; they are counted 256 chunks at a time."""
         ex = table.extra
-        st = np.column_stack([ex[c] for c in self._status_cols]) if self._status_cols else None
-        fl = np.column_stack([ex[c] for c in self._flag_cols])
-        if st is not None:
+        self._pending_counts.append(([ex[c] for c in self._status_cols], [ex[c] for c in self._flag_cols]))
+        if len(self._pending_counts) >= 256:
+            self._flush_counts()
+
+    def _flush_counts(self) -> None:
+        pend, self._pending_counts = self._pending_counts, []
+        if not pend:
+            return
+        if self._status_cols:
+            st = np.concatenate([np.column_stack(p[0]) for p in pend])
             self._status_counts += ((st[:, :, None] & self._status_bits) > 0).sum(axis=0)
+        fl = np.concatenate([np.column_stack(p[1]) for p in pend])
         self._flag_counts += ((fl[:, :, None] & self._flag_bits) > 0).sum(axis=0)
 
     def _capture_summary(self) -> dict:
         from ..angles.solve import FLAG_NAMES
+        self._flush_counts()
         model = self.pipeline.model
         sc, fc = self._status_counts, self._flag_counts
         units = {u: {"saturated": int(sc[k, 0]), "missing": int(sc[k, 1]), "flagged": int(sc[k, 2])}

@@ -43,10 +43,12 @@ class _ArrivingLines(Source):
         self.chunk = chunk
         self.parser = LineParser(model, "bench")
         self._mk = LineSource(model, [], name="bench")
+        self.cpu_arrival: list[float] = []   # thread CPU time at each chunk's arrival
 
     def __iter__(self):
         parse = self.parser.parse
         for a in range(0, len(self.lines), self.chunk):
+            self.cpu_arrival.append(time.thread_time())
             arrival = [time.perf_counter()] * len(self.lines[a:a + self.chunk])
             parsed = [parse(ln) for ln in self.lines[a:a + self.chunk]]
             yield self._mk._frames(parsed, arrival)
@@ -85,13 +87,69 @@ def _stream(model, method, lines, path, chunk):
         warnings.simplefilter("ignore")
         pipe = CapturePipeline(model, method=method)
     w = AnglesCsvWriter(path)
-    runner = StreamRunner(pipe, _ArrivingLines(model, lines, chunk), writer=w)
+    src = _ArrivingLines(model, lines, chunk)
+    cpu_done: list[float] = []
+    # listeners run right after a chunk is written: thread CPU time from arrival to written, which leaves out
+    # the time the operating system gave to other processes (the machine is shared)
+    runner = StreamRunner(pipe, src, writer=w, listeners=[lambda table: cpu_done.append(time.thread_time())])
     t0, c0 = time.perf_counter(), time.process_time()
     s = runner.run()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     w.close()
     assert s.frames_out == len(lines), s.format()
-    return runner.latencies_ms(), len(lines) / wall, pipe.method.name, cpu / len(lines) * 1e3, cpu / wall
+    cpu_lat = (np.array(cpu_done) - np.array(src.cpu_arrival[:len(cpu_done)])) * 1e3
+    return runner.latencies_ms(), len(lines) / wall, pipe.method.name, cpu / len(lines) * 1e3, cpu / wall, cpu_lat
+
+
+_SENDER = r"""
+import socket, sys, time
+port, rate, path = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+lines = open(path, "rb").read().splitlines()
+tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+t0 = time.perf_counter() + 0.2
+for i, ln in enumerate(lines):
+    while time.perf_counter() < t0 + i / rate:
+        pass
+    tx.sendto(ln, ("127.0.0.1", port))
+"""
+
+
+def _udp_paced(model, method, lines, rate_hz, tmp):
+    """A sender process paces datagrams (one frame each) at ``rate_hz`` to a UDPSource on 127.0.0.1;
+    the runner takes what has queued as one chunk.  Returns (latencies ms, frames/s, summary)."""
+    import subprocess
+    import sys
+    from accmocap.stream import UDPSource
+    path = Path(tmp) / "lines.txt"
+    path.write_text("\n".join(lines) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pipe = CapturePipeline(model, method=method)
+    src = UDPSource(model, "127.0.0.1", 0)
+    src.sock.setsockopt(__import__("socket").SOL_SOCKET, __import__("socket").SO_RCVBUF, 1 << 22)
+    w = AnglesCsvWriter(Path(tmp) / "udp.csv")
+    written: list[tuple[float, int]] = []
+    runner = StreamRunner(pipe, src, writer=w, listeners=[lambda tab: written.append((time.perf_counter(), len(tab)))])
+    sender = subprocess.Popen([sys.executable, "-c", _SENDER, str(src.address[1]), str(rate_hz), str(path)])
+    try:
+        # the last frames may be lost in transit (UDP): stop when the sender is done and the queue is empty
+        done = {"t": None}
+
+        def stop_when_idle(r):
+            if sender.poll() is not None:
+                done["t"] = done["t"] or time.perf_counter()
+                if time.perf_counter() - done["t"] > 0.3:
+                    r.stop("sender finished")
+        runner.on_progress = stop_when_idle
+        s = runner.run(max_frames=len(lines))
+    finally:
+        sender.wait(30)
+        src.close()
+        w.close()
+    lat = runner.latencies_ms()
+    # frames/s from the first written chunk to the last (the sender's start-up and the idle tail left out)
+    (t_a, n_a), (t_b, _) = written[0], written[-1]
+    return lat, (s.frames_out - n_a) / (t_b - t_a), s
 
 
 def main(argv=None):
@@ -100,6 +158,8 @@ def main(argv=None):
     ap.add_argument("--chunk", type=int, default=32, help="frames per chunk when frames queue up")
     ap.add_argument("--method", default="gravity", help="capture method (gravity: the only one that needs no "
                                                         "gyroscope or model fit; see docs/streaming.md)")
+    ap.add_argument("--udp-rate", type=float, default=1000.0, help="frames/s the UDP sender paces (fullbody)")
+    ap.add_argument("--udp-seconds", type=float, default=2.0, help="seconds the UDP sender runs")
     ap.add_argument("--json", default=None, help="also write the figures here")
     args = ap.parse_args(argv)
     results = {}
@@ -112,12 +172,13 @@ def main(argv=None):
             gc.collect()
             base_lat, base_fps = _baseline(m, lines, Path(tmp) / "base.csv", width)
             _stream(m, args.method, lines[:100], Path(tmp) / "warm.csv", 1)        # warm-up
-            lat, fps1, method, cpu1, share = _stream(m, args.method, lines, Path(tmp) / "a1.csv", 1)
-            _, fpsc, _, cpuc, _ = _stream(m, args.method, lines, Path(tmp) / "ac.csv", args.chunk)
+            lat, fps1, method, cpu1, share, cpu_lat = _stream(m, args.method, lines, Path(tmp) / "a1.csv", 1)
+            _, fpsc, _, cpuc, _, _ = _stream(m, args.method, lines, Path(tmp) / "ac.csv", args.chunk)
             r = {"model": name, "segments": len(m.segments), "units": len(m.units), "dof": m.ndof, "method": method,
                  "frames": len(lines),
                  "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
-                 "latency_max_ms": float(lat.max()), "cpu_ms_per_frame_one_at_a_time": cpu1,
+                 "latency_max_ms": float(lat.max()), "cpu_latency_p50_ms": float(np.percentile(cpu_lat, 50)),
+                 "cpu_latency_p99_ms": float(np.percentile(cpu_lat, 99)), "cpu_ms_per_frame_one_at_a_time": cpu1,
                  f"cpu_ms_per_frame_chunks_of_{args.chunk}": cpuc, "cpu_share": share, "fps_one_at_a_time": fps1, f"fps_chunks_of_{args.chunk}": fpsc,
                  "baseline_p50_ms": float(np.percentile(base_lat, 50)),
                  "baseline_p99_ms": float(np.percentile(base_lat, 99)), "baseline_fps": base_fps}
@@ -127,6 +188,8 @@ def main(argv=None):
                   f"{len(lines)} frames")
             print(f"  latency arrival->written  p50 {r['latency_p50_ms']:.3f} ms  p99 {r['latency_p99_ms']:.3f} ms  "
                   f"max {r['latency_max_ms']:.3f} ms  ({ok_lat} the p99 < {targets[name]:g} ms target)")
+            print(f"  the same in CPU time      p50 {r['cpu_latency_p50_ms']:.3f} ms  p99 {r['cpu_latency_p99_ms']:.3f} ms"
+                  f"  (without the time other processes had the core)")
             print(f"  baseline parse+write      p50 {r['baseline_p50_ms']:.3f} ms  p99 {r['baseline_p99_ms']:.3f} ms"
                   f"  -> stream/baseline p50 x{r['latency_p50_ms'] / r['baseline_p50_ms']:.1f}, "
                   f"p99 x{r['latency_p99_ms'] / r['baseline_p99_ms']:.1f}")
@@ -134,6 +197,17 @@ def main(argv=None):
                   f"this process got {100 * share:.0f} % of a core while streaming (the rest: other load)")
             print(f"  sustained: {fps1:.0f} frames/s one at a time, {fpsc:.0f} frames/s in chunks of {args.chunk}; "
                   f"baseline {base_fps:.0f} frames/s (ratios {fps1 / base_fps:.3f}, {fpsc / base_fps:.3f})")
+        m = am.load_model("fullbody")
+        rate = args.udp_rate
+        lines = _lines(m, "swing", int(rate * args.udp_seconds), rate_hz=rate)
+        lat, fps, s = _udp_paced(m, args.method, lines, rate, tmp)
+        results["fullbody_udp"] = {"rate_hz": rate, "frames_sent": len(lines), "frames_out": s.frames_out,
+                                   "lost": s.missed, "latency_p50_ms": float(np.percentile(lat, 50)),
+                                   "latency_p99_ms": float(np.percentile(lat, 99)), "fps": fps}
+        print(f"fullbody over UDP, a sender process pacing {rate:g} frames/s for {args.udp_seconds:g} s: "
+              f"{s.frames_out} of {len(lines)} frames written ({s.missed} lost in transit), {fps:.0f} frames/s "
+              f"sustained; latency datagram received->written p50 {np.percentile(lat, 50):.2f} ms, "
+              f"p99 {np.percentile(lat, 99):.2f} ms")
     if "fullbody" in results:
         fb = results["fullbody"]
         best = max(fb["fps_one_at_a_time"], fb[f"fps_chunks_of_{args.chunk}"])

@@ -203,6 +203,19 @@ def test_simulator_source_matches_its_truth(arm):
     assert np.allclose(np.degrees(q), [30, 10, 60], atol=1e-9)   # ideal units at rest: gravity is exact
 
 
+def test_resumed_simulator_stream_continues_where_it_stopped(arm, tmp_path):
+    r1 = CliRunner().invoke(cli, ["stream", "arm", "--source", "sim:arm-swing", "--fast", "--frames", "30", "--out",
+                                  str(tmp_path / "a"), "--save-state", str(tmp_path / "s.npz")])
+    assert r1.exit_code == 0, r1.output
+    r2 = CliRunner().invoke(cli, ["stream", "arm", "--source", "sim:arm-swing", "--fast", "--frames", "20", "--out",
+                                  str(tmp_path / "b"), "--resume", str(tmp_path / "s.npz")])
+    assert r2.exit_code == 0, r2.output
+    assert "20 frames in, 20 out" in r2.output
+    t1 = am.read_angles_csv(tmp_path / "a" / "angles.csv", arm).time_s
+    t2 = am.read_angles_csv(tmp_path / "b" / "angles.csv", arm).time_s
+    assert np.allclose(np.concatenate([t1, t2]), np.arange(50) / 100.0)
+
+
 def test_file_source_realtime_replays_every_frame(arm, arm_sim, tmp_path):
     am.write_recording_csv(tmp_path / "rec.csv", arm_sim.recording.slice(0, 5))
     src = FileSource(arm, tmp_path / "rec.csv", realtime=True, speed=50.0)

@@ -81,8 +81,9 @@ def stream(model, source_spec, out_dir, method, calibrations, view, host, port, 
         cal = load_calibrations(calibrations, m)
     pipeline = CapturePipeline(m, method=method, calibration=cal)
     realtime = None if pace is None else pace == "realtime"
-    source = open_source(source_spec, m, realtime=realtime, rate_hz=rate or 100.0, seed=seed)
     state = load_state(pipeline, resume) if resume else None
+    source = open_source(source_spec, m, realtime=realtime, rate_hz=rate or 100.0, seed=seed,
+                         after_s=None if state is None else state.get("last_time"))
     writer = None
     out = None
     if out_dir:

@@ -273,13 +273,13 @@ class SimSource(Source):
     of ``block_s`` seconds, one frame at a time at ``rate_hz`` (real time unless ``realtime=False``).
 
     Unit errors (bias, scale, misalignment) are drawn once from ``seed``; noise continues from block
-    to block.  ``duration_s`` None: endless.  The true angles of the frames sent so far are kept in
+    to block.  ``start_s``: time of the first frame (to continue a resumed stream).  ``duration_s`` None: endless.  The true angles of the frames sent so far are kept in
     :attr:`truth` (a list of (t, q_rad) chunks) for checks.
     """
 
     def __init__(self, model: BodyModel, motion: str = "swing", rate_hz: float = 100.0, realtime: bool = True,
                  duration_s: float | None = None, errors=None, seed: int = 0, block_s: float = 1.0,
-                 batch: int = 1):
+                 batch: int = 1, start_s: float = 0.0):
         super().__init__(model)
         from ..simulate import REALISTIC, make_motion
         self.motion_name = motion
@@ -297,6 +297,7 @@ class SimSource(Source):
         self.name = f"sim:{motion}"
         self.truth: list[tuple[np.ndarray, np.ndarray]] = []
         self.sent = 0
+        self.first = int(np.ceil(start_s * self.rate_hz - 1e-9))   # frame index of the first frame (resume)
 
     def _block(self, start: int, n: int):
         from ..simulate import simulate
@@ -322,7 +323,9 @@ class SimSource(Source):
 
     def __iter__(self):
         total = None if self.duration_s is None else max(int(round(self.duration_s * self.rate_hz)), 0)
-        start = 0
+        if total is not None:
+            total += self.first
+        start = self.first
         t_wall0 = None
         while total is None or start < total:
             n = self.block if total is None else min(self.block, total - start)
@@ -347,12 +350,13 @@ class SimSource(Source):
 
 
 def open_source(spec: str, model: BodyModel, *, realtime: bool | None = None, rate_hz: float = 100.0,
-                seed: int = 0, stdin=None) -> Source:
+                seed: int = 0, stdin=None, after_s: float | None = None) -> Source:
     """A source from its command-line spelling.
 
     ``PATH`` (a recording CSV or a file of protocol lines), ``serial:PORT[:BAUD]``,
     ``udp:HOST:PORT``, ``-`` (stdin), ``sim:MOTION`` (e.g. ``sim:arm-swing``).  ``realtime`` None:
-    files replay as fast as possible, the simulator runs in real time.
+    files replay as fast as possible, the simulator runs in real time.  ``after_s``: the last time
+    already processed (a resumed stream); the simulator continues after it.
     """
     s = str(spec)
     if s == "-":
@@ -362,7 +366,9 @@ def open_source(spec: str, model: BodyModel, *, realtime: bool | None = None, ra
     if sep and kind == "sim":
         if not rest:
             raise SourceError("source 'sim:' needs a motion, e.g. sim:arm-swing or sim:swing")
-        return SimSource(model, rest, rate_hz=rate_hz, realtime=True if realtime is None else realtime, seed=seed)
+        start = 0.0 if after_s is None or not np.isfinite(after_s) else after_s + 1.0 / rate_hz
+        return SimSource(model, rest, rate_hz=rate_hz, realtime=True if realtime is None else realtime, seed=seed,
+                         start_s=start)
     if sep and kind == "serial":
         if not rest:
             raise SourceError("source 'serial:' needs a port, e.g. serial:/dev/ttyACM0:115200")

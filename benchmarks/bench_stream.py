@@ -179,7 +179,8 @@ def main(argv=None):
                  "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
                  "latency_max_ms": float(lat.max()), "cpu_latency_p50_ms": float(np.percentile(cpu_lat, 50)),
                  "cpu_latency_p99_ms": float(np.percentile(cpu_lat, 99)), "cpu_ms_per_frame_one_at_a_time": cpu1,
-                 f"cpu_ms_per_frame_chunks_of_{args.chunk}": cpuc, "cpu_share": share, "fps_one_at_a_time": fps1, f"fps_chunks_of_{args.chunk}": fpsc,
+                 f"cpu_ms_per_frame_chunks_of_{args.chunk}": cpuc, "cpu_share": share, "fps_one_at_a_time": fps1,
+                 f"fps_chunks_of_{args.chunk}": fpsc,
                  "baseline_p50_ms": float(np.percentile(base_lat, 50)),
                  "baseline_p99_ms": float(np.percentile(base_lat, 99)), "baseline_fps": base_fps}
             results[name] = r
@@ -188,7 +189,8 @@ def main(argv=None):
                   f"{len(lines)} frames")
             print(f"  latency arrival->written  p50 {r['latency_p50_ms']:.3f} ms  p99 {r['latency_p99_ms']:.3f} ms  "
                   f"max {r['latency_max_ms']:.3f} ms  ({ok_lat} the p99 < {targets[name]:g} ms target)")
-            print(f"  the same in CPU time      p50 {r['cpu_latency_p50_ms']:.3f} ms  p99 {r['cpu_latency_p99_ms']:.3f} ms"
+            print(f"  the same in CPU time      p50 {r['cpu_latency_p50_ms']:.3f} ms  "
+                  f"p99 {r['cpu_latency_p99_ms']:.3f} ms"
                   f"  (without the time other processes had the core)")
             print(f"  baseline parse+write      p50 {r['baseline_p50_ms']:.3f} ms  p99 {r['baseline_p99_ms']:.3f} ms"
                   f"  -> stream/baseline p50 x{r['latency_p50_ms'] / r['baseline_p50_ms']:.1f}, "
@@ -211,7 +213,8 @@ def main(argv=None):
     if "fullbody" in results:
         fb = results["fullbody"]
         best = max(fb["fps_one_at_a_time"], fb[f"fps_chunks_of_{args.chunk}"])
-        print(f"fullbody sustained {best:.0f} frames/s: {'meets' if best >= 1000 else 'MISSES'} the >= 1000 frames/s target")
+        verdict = "meets" if best >= 1000 else "MISSES"
+        print(f"fullbody sustained {best:.0f} frames/s: {verdict} the >= 1000 frames/s target")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=2))

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import os
 import socket
+import subprocess
+import sys
+from pathlib import Path
 import warnings
 
 import numpy as np
@@ -257,6 +260,16 @@ def test_stream_command_from_stdin(arm, arm_sim, tmp_path):
     assert r.exit_code == 0, r.output
     assert "20 frames in, 20 out" in r.output and "malformed lines 1" in r.output
     assert len((tmp_path / "angles.csv").read_text().splitlines()) == 21
+
+
+def test_stream_command_from_a_real_pipe(arm, arm_sim, tmp_path):
+    lines = _lines(arm_sim.recording)
+    env = dict(os.environ, PYTHONPATH=str(Path(am.__file__).parents[1]))
+    text = "\n".join(lines[:25] + ["1,2,3"] + lines[25:40])      # no newline after the last line
+    r = subprocess.run([sys.executable, "-m", "accmocap", "stream", "arm", "--source", "-", "--out", str(tmp_path)],
+                       input=text, capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "40 frames in, 40 out" in r.stdout and "malformed lines 1" in r.stdout
 
 
 def test_stream_command_errors_exit_2(tmp_path, capsys):

@@ -374,7 +374,8 @@ class StreamRunner:
         s = self.summary
         lat = 1e3 * float(np.max(self._lat[-1])) if self._lat else 0.0
         return (f"{s.frames_out} frames  {self.recent_rate_hz():7.1f} frames/s  latency {lat:6.2f} ms  "
-                f"dropped {sum(s.dropped.values())}  lost {s.missed}  malformed {self.source.counts().get('malformed', 0)}")
+                f"dropped {sum(s.dropped.values())}  lost {s.missed}  "
+                f"malformed {self.source.counts().get('malformed', 0)}")
 
 
 def _slice(fr: Frames, a: int, b: int) -> Frames:

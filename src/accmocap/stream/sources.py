@@ -17,6 +17,7 @@ Ordering, gaps and repeats are the runner's job (:mod:`accmocap.stream.runner`),
 
 from __future__ import annotations
 
+import os
 import select
 import socket
 import sys
@@ -30,7 +31,7 @@ from ..errors import InputFileError, SourceError
 from ..model.body import BodyModel
 from .protocol import LineParser
 
-__all__ = ["Frames", "Source", "LineSource", "SerialSource", "UDPSource", "FileSource", "SimSource",
+__all__ = ["Frames", "Source", "LineSource", "PipeSource", "SerialSource", "UDPSource", "FileSource", "SimSource",
            "open_source"]
 
 
@@ -125,6 +126,43 @@ class LineSource(_LineMixin, Source):
                 parsed, arrival = [], []
         if parsed:
             yield self._frames(parsed, arrival)
+
+    def counts(self) -> dict:
+        return self.parser.counts()
+
+
+class PipeSource(_LineMixin, Source):
+    """Protocol lines from a pipe or terminal file descriptor (stdin): reads what is waiting, so a
+    backlog becomes one chunk, and yields a heartbeat every ``poll_s`` when nothing comes."""
+
+    def __init__(self, model: BodyModel, fd: int, name: str = "stdin", poll_s: float = 0.1):
+        super().__init__(model)
+        self.fd = fd
+        self.name = name
+        self.poll_s = poll_s
+        self.parser = LineParser(model, name)
+
+    def __iter__(self):
+        parse = self.parser.parse
+        buf = b""
+        while True:
+            ready, _, _ = select.select([self.fd], [], [], self.poll_s)
+            if not ready:
+                yield Frames.empty(self.k)
+                continue
+            data = os.read(self.fd, 1 << 16)
+            now = time.perf_counter()
+            if not data:        # end of input
+                if buf.strip():
+                    p = parse(buf)
+                    if p is not None:
+                        yield self._frames([p], [now])
+                return
+            buf += data
+            *lines, buf = buf.split(b"\n")
+            parsed = [p for p in map(parse, lines) if p is not None]
+            if parsed:
+                yield self._frames(parsed, [now] * len(parsed))
 
     def counts(self) -> dict:
         return self.parser.counts()
@@ -273,7 +311,8 @@ class SimSource(Source):
     of ``block_s`` seconds, one frame at a time at ``rate_hz`` (real time unless ``realtime=False``).
 
     Unit errors (bias, scale, misalignment) are drawn once from ``seed``; noise continues from block
-    to block.  ``start_s``: time of the first frame (to continue a resumed stream).  ``duration_s`` None: endless.  The true angles of the frames sent so far are kept in
+    to block.  ``start_s``: time of the first frame (to continue a resumed stream).  ``duration_s``
+    None: endless.  The true angles of the frames sent so far are kept in
     :attr:`truth` (a list of (t, q_rad) chunks) for checks.
     """
 
@@ -360,8 +399,13 @@ def open_source(spec: str, model: BodyModel, *, realtime: bool | None = None, ra
     """
     s = str(spec)
     if s == "-":
-        stream = stdin if stdin is not None else sys.stdin.buffer
-        return LineSource(model, stream, name="stdin", batch=1)
+        stream = stdin if stdin is not None else getattr(sys.stdin, "buffer", sys.stdin)
+        try:
+            fd = stream.fileno()
+            select.select([fd], [], [], 0)
+        except (AttributeError, OSError, ValueError, __import__("io").UnsupportedOperation):
+            return LineSource(model, stream, name="stdin", batch=1)     # not a real file (e.g. in tests)
+        return PipeSource(model, fd, name="stdin")
     kind, sep, rest = s.partition(":")
     if sep and kind == "sim":
         if not rest:

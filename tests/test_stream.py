@@ -122,13 +122,21 @@ def test_any_split_of_the_arm_equals_batch(recordings, cuts):
 def test_state_round_trip_keeps_every_value(tmp_path):
     m = am.load_model("arm")
     pipe = _pipeline(m, "gravity")
-    state = {"method": {"prev_q": np.array([0.1, -0.2, 1.5]), "nested": {"a": None, "b": [1, 2.5, "x"], "c": True}},
+    nested = {"a": None, "b": [1, 2.5, "x"], "c": True, 3: (0.5, np.nan), "d": {"e": np.float64(1e-300)}}
+    state = {"method": {"prev_q": np.array([0.1, -0.2, 1.5]), "P": np.eye(2, dtype=np.float32),
+                        "mask": np.array([[True, False]]), "nested": nested},
              "frames": 12, "last_time": -np.inf}
     save_state(pipe, state, tmp_path / "s.npz")
     back = load_state(pipe, tmp_path / "s.npz")
     assert np.array_equal(back["method"]["prev_q"], state["method"]["prev_q"])
-    assert back["method"]["nested"] == {"a": None, "b": [1, 2.5, "x"], "c": True}
+    assert back["method"]["P"].dtype == np.float32 and np.array_equal(back["method"]["P"], np.eye(2))
+    assert back["method"]["mask"].dtype == bool and back["method"]["mask"].shape == (1, 2)
+    bn = back["method"]["nested"]
+    assert bn["a"] is None and bn["b"] == [1, 2.5, "x"] and bn["c"] is True and bn["d"] == {"e": 1e-300}
+    assert isinstance(bn[3], tuple) and bn[3][0] == 0.5 and np.isnan(bn[3][1])
     assert back["frames"] == 12 and back["last_time"] == -np.inf
+    with pytest.raises(StateError, match="state entry state.method.bad has type object"):
+        save_state(pipe, {"method": {"bad": object()}}, tmp_path / "x.npz")
 
 
 def test_state_of_another_model_is_refused(tmp_path):

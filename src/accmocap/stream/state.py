@@ -1,7 +1,8 @@
 """Save and restore a pipeline state (resume a stream where it stopped).
 
-A state is a nested dict of numpy arrays, floats, ints, strings, None, lists and dicts (the
-pipeline's and its method's).  It is stored as a NumPy ``.npz`` archive without pickles: the arrays
+A state is a nested dict of numpy arrays, floats, ints, bools, strings, None, lists, tuples and
+dicts (the pipeline's and its method's); types are kept (a tuple comes back a tuple, an int key an
+int key, an array with its dtype and shape).  It is stored as a NumPy ``.npz`` archive without pickles: the arrays
 as entries and the structure as a JSON manifest, with a format version, the model name, its units
 and DOFs, and the method name.  Loading refuses a state written for another model or method.
 """
@@ -27,9 +28,12 @@ class StateError(AccmocapError, ValueError):
 
 
 def _encode(obj, arrays: dict, where: str):
-    if isinstance(obj, dict):
-        return {"dict": {str(k): _encode(v, arrays, f"{where}.{k}") for k, v in obj.items()}}
-    if isinstance(obj, (list, tuple)):
+    if isinstance(obj, dict):   # key/value pairs: keys keep their type (str, int, ...)
+        return {"dict": [[_encode(k, arrays, f"{where} key"), _encode(v, arrays, f"{where}.{k}")]
+                         for k, v in obj.items()]}
+    if isinstance(obj, tuple):
+        return {"tuple": [_encode(v, arrays, f"{where}[{i}]") for i, v in enumerate(obj)]}
+    if isinstance(obj, list):
         return {"list": [_encode(v, arrays, f"{where}[{i}]") for i, v in enumerate(obj)]}
     if isinstance(obj, np.ndarray):
         if obj.dtype == object:
@@ -49,15 +53,17 @@ def _encode(obj, arrays: dict, where: str):
     if isinstance(obj, str):
         return {"str": obj}
     raise StateError(f"state entry {where} has type {type(obj).__name__}; a state may hold only arrays, numbers, "
-                     "strings, None, lists and dicts")
+                     "strings, None, lists, tuples and dicts")
 
 
 def _decode(node, arrays):
     (kind, v), = node.items()
     if kind == "dict":
-        return {k: _decode(x, arrays) for k, x in v.items()}
+        return {_decode(k, arrays): _decode(x, arrays) for k, x in v}
     if kind == "list":
         return [_decode(x, arrays) for x in v]
+    if kind == "tuple":
+        return tuple(_decode(x, arrays) for x in v)
     if kind == "array":
         return np.array(arrays[v])
     if kind == "none":

@@ -90,7 +90,7 @@ function drawFigure() {
   const lo = state.box.lo, hi = state.box.hi;
   const centre = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2];
   const size = Math.max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 0.3);
-  const scale = state.zoom * 0.85 * Math.min(fig.width, fig.height) / size;
+  const scale = state.zoom * 0.75 * Math.min(fig.width, fig.height) / size;
   // ground grid (world x-z plane through the lowest point)
   fctx.strokeStyle = "#e4e4e4"; fctx.lineWidth = 1;
   for (let k = -5; k <= 5; k++) {
@@ -155,6 +155,9 @@ function drawTraces() {
   for (let v = Math.ceil(lo / step) * step; v <= hi; v += step) {
     tctx.beginPath(); tctx.moveTo(40, Y(v)); tctx.lineTo(tr.width - 10, Y(v)); tctx.stroke(); tctx.fillText(String(v), 4, Y(v) + 4);
   }
+  tctx.fillStyle = "#666";
+  tctx.fillText(`t = ${t0.toFixed(1)} s`, 40, tr.height - 5);
+  tctx.fillText(`${t1.toFixed(1)} s`, tr.width - 50, tr.height - 5);
   model.dof_names.forEach((name, d) => {
     const col = COLORS[d % COLORS.length];
     // uncertainty band

@@ -99,6 +99,8 @@ def stream(model, source_spec, out_dir, method, calibrations, view, host, port, 
         server = LiveServer(m, host=host, port=port, method=pipeline.method.name).start()
         listeners.append(server.publish)
         click.echo(f"live view: {server.url}  (Ctrl-C to stop)")
+        if host not in ("127.0.0.1", "localhost", "::1"):
+            click.echo(f"note: the view is bound to {host}: other machines on the network can open it", err=True)
         sys.stdout.flush()
 
     def progress(runner):

@@ -84,3 +84,30 @@ def test_live_page_draws_the_captured_angles(tmp_path):
         assert np.allclose(frame["units"][u.name], p_units[0, u.index], atol=1e-6), u.name
     # not a trivial pose: the forearm is off the vertical line through the shoulder
     assert np.linalg.norm(np.asarray(frame["units"]["fa_far"])[[0, 2]]) > 0.05
+
+
+def test_live_page_shows_uncertainty_and_flags():
+    """A method that reports standard deviations: the page's table shows them in degrees, flags by name."""
+    sync_api = _need_browser()
+    from accmocap.live import LiveServer
+    model = am.load_model("arm")
+    n = 5
+    q = np.radians(np.tile([20.0, 10.0, 45.0], (n, 1)))
+    sd = np.radians(np.tile([1.5, 0.25, 3.0], (n, 1)))
+    flags = {"shoulder_flags": np.zeros(n, np.int64), "elbow_flags": np.full(n, 1 | 8, np.int64)}
+    table = am.AnglesTable(np.arange(n) / 100.0, q, model.dof_names, sd, flags)
+    with LiveServer(model, port=0) as server, sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        page = browser.new_page()
+        page.goto(server.url)
+        page.wait_for_function("window.accmocap && window.accmocap.connected && window.accmocap.model", timeout=30000)
+        server.publish(table)
+        server.flush()
+        page.wait_for_function(f"window.accmocap.frames >= {n}", timeout=30000)
+        page.wait_for_function("document.querySelector('#joints tbody tr .sd').textContent !== ''", timeout=30000)
+        cells = page.evaluate("""() => [...document.querySelectorAll('#joints tbody tr')].map(r =>
+            [r.dataset.dof, r.querySelector('.q').textContent, r.querySelector('.sd').textContent,
+             r.querySelector('.fl').textContent, r.classList.contains('flagged')])""")
+        browser.close()
+    assert cells == [["shoulder_1", "20.0", "1.50", "", False], ["shoulder_2", "10.0", "0.25", "", False],
+                     ["elbow_1", "45.0", "3.00", "singular unit_excluded", True]]

@@ -308,6 +308,7 @@ class StreamRunner:
             reason = "interrupted (Ctrl-C)"
             interrupted = exc
         finally:
+            gc.unfreeze()
             s.wall_s = time.perf_counter() - t0
             s.stop_reason = reason
             self.finish()

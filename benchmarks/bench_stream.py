@@ -152,6 +152,21 @@ def _udp_paced(model, method, lines, rate_hz, tmp):
     return lat, (s.frames_out - n_a) / (t_b - t_a), s
 
 
+def step_cpu_ms(name, motion, frames=400):
+    """CPU time (ms) of one ``CapturePipeline.step`` on one frame, the mean over ``frames`` frames."""
+    m = am.load_model(name)
+    sim = am.simulate(m, am.make_motion(motion, m), duration_s=frames / 100.0, errors=am.REALISTIC, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pipe = CapturePipeline(m, method="gravity")
+    chunks = [sim.recording.slice(i, i + 1) for i in range(frames)]
+    state = pipe.init_state()
+    c0 = time.thread_time()
+    for c in chunks:
+        _, state = pipe.step(state, c)
+    return (time.thread_time() - c0) / frames * 1e3
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1500, help="frames per case")
@@ -161,7 +176,13 @@ def main(argv=None):
     ap.add_argument("--udp-rate", type=float, default=1000.0, help="frames/s the UDP sender paces (fullbody)")
     ap.add_argument("--udp-seconds", type=float, default=2.0, help="seconds the UDP sender runs")
     ap.add_argument("--json", default=None, help="also write the figures here")
+    ap.add_argument("--step-only", action="store_true",
+                    help="only the CPU time of CapturePipeline.step per single frame (to compare code versions)")
     args = ap.parse_args(argv)
+    if args.step_only:
+        for name, motion in (("arm", "arm-swing"), ("fullbody", "swing")):
+            print(f"{name}: CapturePipeline.step on one frame: {step_cpu_ms(name, motion):.3f} ms CPU")
+        return
     results = {}
     targets = {"arm": 1.0, "fullbody": 5.0}
     with tempfile.TemporaryDirectory() as tmp:

@@ -162,6 +162,20 @@ def test_serial_loopback(arm, arm_sim):
     assert s.frames_out == 30 and s.source_counts["headers"] == 1 and s.source_counts["malformed"] == 0
 
 
+def test_serial_garbage_is_counted_not_fatal(arm, arm_sim):
+    import serial
+    port = serial.serial_for_url("loop://", timeout=0.05)
+    lines = _lines(arm_sim.recording)
+    port.write(b"\xff\xfe binary noise\n" + b"x" * 1500 + b"\n" + ("\n".join(lines[:10]) + "\n").encode())
+    src = SerialSource(arm, "loop://", serial_port=port)
+    src.max_line = 1000          # (64 KiB by default; loop:// holds only 4 KiB)
+    s = StreamRunner(_pipe(arm), src).run(max_frames=10)
+    port.close()
+    assert s.frames_out == 10
+    reasons = " ".join(s.source_counts["malformed_examples"])
+    assert "not ASCII" in reasons and "no end of line" in reasons
+
+
 def test_serial_pty_device(arm, arm_sim, tmp_path):
     master, slave = os.openpty()
     try:

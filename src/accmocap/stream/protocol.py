@@ -74,11 +74,11 @@ class LineParser:
         if has_bad:
             rest = rest[:-1]
         if not rest or rest[0] not in ("time", "time_ms", "time_s"):
-            self.reject(f"header must start with [seq,]time or time_ms, got '{','.join(names[:3])}...'")
+            self.reject(f"header must start with [seq,]time or time_ms, got '{','.join(names[:3])[:40]}...'")
             return
         if rest[1:] != self._unit_cols:
             exp = ",".join(self._unit_cols[:3])
-            self.reject(f"header columns {','.join(rest[1:4])}... do not match model '{self.model.name}' "
+            self.reject(f"header columns {','.join(rest[1:4])[:40]}... do not match model '{self.model.name}' "
                         f"units (expected {exp},... in model order)")
             return
         self.headers += 1
@@ -134,7 +134,7 @@ class LineParser:
                 i = 1
             t = float(fields[i]) * scale
         except ValueError:
-            self.reject(f"sequence number or time '{','.join(fields[:i + 1])}' is not a number")
+            self.reject(f"sequence number or time '{','.join(fields[:i + 1])[:40]}' is not a number")
             return None
         if not math.isfinite(t):
             self.reject(f"time '{fields[i]}' is not a finite number")
@@ -147,7 +147,7 @@ class LineParser:
                 try:
                     float(v) if v.strip() else None
                 except ValueError:
-                    self.reject(f"value '{v.strip()}' of column {self._unit_cols[c]} is not a number")
+                    self.reject(f"value '{v.strip()[:20]}' of column {self._unit_cols[c]} is not a number")
                     return None
             return None  # pragma: no cover - unreachable
         bad = 0

@@ -31,6 +31,8 @@ from ..errors import InputFileError, SourceError
 from ..model.body import BodyModel
 from .protocol import LineParser
 
+_MAX_LINE = 1 << 16   # bytes without a newline before the input is called malformed
+
 __all__ = ["Frames", "Source", "LineSource", "PipeSource", "SerialSource", "UDPSource", "FileSource", "SimSource",
            "open_source"]
 
@@ -86,6 +88,22 @@ class Source:
 
 class _LineMixin:
     """Turns parsed lines into Frames."""
+
+    max_line = _MAX_LINE   # bytes without a newline before the input is called malformed
+
+    def _split(self, buf: bytes):
+        """Complete lines of ``buf`` and the incomplete rest; over-long lines are rejected (counted)."""
+        *lines, rest = buf.split(b"\n")
+        long = [ln for ln in lines if len(ln) > self.max_line]
+        if len(rest) > self.max_line:
+            long.append(rest)
+            rest = b""
+        for ln in long:
+            self.parser.lines += 1
+            self.parser.reject(f"no end of line in {len(ln)} bytes (wrong baud rate, or not the line protocol?)")
+        if long:
+            lines = [ln for ln in lines if len(ln) <= self.max_line]
+        return lines, rest
 
     def _frames(self, parsed: list, arrival: list) -> Frames:
         n, k = len(parsed), self.k
@@ -159,7 +177,7 @@ class PipeSource(_LineMixin, Source):
                         yield self._frames([p], [now])
                 return
             buf += data
-            *lines, buf = buf.split(b"\n")
+            lines, buf = self._split(buf)
             parsed = [p for p in map(parse, lines) if p is not None]
             if parsed:
                 yield self._frames(parsed, [now] * len(parsed))
@@ -200,7 +218,7 @@ class SerialSource(_LineMixin, Source):
                 continue
             now = time.perf_counter()
             buf += data
-            *lines, buf = buf.split(b"\n")
+            lines, buf = self._split(buf)
             parsed = [p for p in map(parse, lines) if p is not None]
             if parsed:
                 yield self._frames(parsed, [now] * len(parsed))

@@ -41,6 +41,7 @@ FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_O
 _E = np.eye(3)
 _BRANCH_SIGN = np.array([1.0, -1.0])
 _NEXT = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
+_SHIFTS = 2 * np.pi * np.array([-1.0, 0.0, 1.0])
 _PERM_SIGN = {("x", "y"): 1.0, ("y", "z"): 1.0, ("z", "x"): 1.0, ("y", "x"): -1.0, ("z", "y"): -1.0, ("x", "z"): -1.0}
 
 
@@ -74,12 +75,13 @@ def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
     """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits."""
     q = np.asarray(q, float)
-    cands = q[..., None] + 2 * np.pi * np.array([-1.0, 0.0, 1.0])        # (N, D, 3)
-    lo, hi = limits[:, 0][None, :, None], limits[:, 1][None, :, None]
+    cands = q[..., None] + _SHIFTS                                        # (N, D, 3)
+    lo, hi = limits[:, 0, None], limits[:, 1, None]                       # (D, 1), broadcast
     outside = np.maximum(lo - cands, 0) + np.maximum(cands - hi, 0)       # 0 inside
-    score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
     if prev is not None:
         score = outside * 1e3 + np.abs(cands - prev[..., None])
+    else:
+        score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
     return q + 2 * np.pi * (np.argmin(score, axis=-1) - 1.0)   # = the chosen candidate, without take_along_axis
 
 

@@ -13,6 +13,7 @@ import warnings
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings, strategies as st
 
 import accmocap as am
 from accmocap.capture import STATUS_MISSING, CapturePipeline
@@ -74,6 +75,21 @@ def test_parser_layouts_header_and_errors(arm):
     assert p.malformed == 3 and "do not match model 'arm'" in p.examples[2]
     e = p.parse(b"4,1510," + b",".join([b""] * 3 + [b"0.5"] * 9))   # bytes; empty fields are missing
     assert np.isnan(e.values_g[:3]).all() and e.values_g[3] == 0.5
+
+
+@settings(max_examples=60, deadline=None)
+@given(t=st.floats(0, 1e6), seq=st.one_of(st.none(), st.integers(0, 2 ** 40)),
+       vals=st.lists(st.one_of(st.floats(-16, 16), st.just(float("nan"))), min_size=12, max_size=12),
+       bad=st.one_of(st.none(), st.integers(0, 15)))
+def test_protocol_round_trip(t, seq, vals, bad):
+    arm = am.load_model("arm")
+    if bad is not None and seq is None:
+        seq = 0                                   # a bad mask needs the seq column (3K + 3 fields)
+    p = LineParser(arm).parse(format_line(t, vals, seq=seq, bad_mask=bad))
+    assert p.time_s == pytest.approx(t, abs=1e-6) and p.seq == seq and p.bad_mask == (bad or 0)
+    got, exp = np.array(p.values_g), np.array(vals)
+    assert np.array_equal(np.isnan(got), np.isnan(exp))
+    assert np.allclose(got[~np.isnan(exp)], exp[~np.isnan(exp)], atol=5e-6, rtol=0)
 
 
 # ---------------------------------------------------------------------------------------------- irregular input

@@ -167,7 +167,10 @@ class LineParser:
 
 
 def format_line(time_s: float, values_g, seq: int | None = None, bad_mask: int | None = None) -> str:
-    """One protocol line (what firmware would print), values in g with 5 decimals, NaN as empty."""
+    """One protocol line (what firmware would print), values in g with 5 decimals, NaN as empty.
+    A bad mask needs a sequence number (the 3K + 3 layout)."""
+    if bad_mask is not None and seq is None:
+        raise ValueError("format_line: a bad mask needs a sequence number (layout seq,t,values,bad)")
     parts = [] if seq is None else [str(int(seq))]
     parts.append(f"{time_s:.6f}")
     parts.extend("" if v != v else f"{v:.5f}" for v in values_g)

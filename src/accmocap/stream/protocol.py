@@ -21,7 +21,7 @@ import math
 
 from ..model.body import BodyModel
 
-__all__ = ["LineParser", "ParsedFrame"]
+__all__ = ["LineParser", "ParsedFrame", "format_line"]
 
 _MAX_EXAMPLES = 5
 

@@ -155,7 +155,9 @@ class StreamRunner:
         self._last_t = self.state.get("last_time", -np.inf)
         self._dt_samples: list[float] = []
         self._pending_flag = 0
-        self._lat: list[np.ndarray] = []
+        self._lat_s = np.empty(4096)       # latency of every written frame, seconds (grows by doubling)
+        self._n_lat = 0
+        self._last_lat_s = 0.0
         self._stop = False
         self._stop_reason = "stopped"
         from ..angles.solve import FLAG_NAMES
@@ -254,7 +256,7 @@ class StreamRunner:
         if self.writer is not None:
             self.writer.write(table)
         done = time.perf_counter()
-        self._lat.append(done - kept.arrival_s)
+        self._add_latencies(done - kept.arrival_s)
         s.frames_out += len(table)
         self._count(table)
         self._progress.append((done, s.frames_out))
@@ -353,15 +355,26 @@ class StreamRunner:
         s.capture = self._capture_summary()
         s.source_counts = self.source.counts()
         # malformed lines counted after the last written row still count (in source_counts)
-        if self._lat:
-            lat = np.concatenate(self._lat) * 1e3
+        if self._n_lat:
+            lat = self.latencies_ms()
             s.latency_ms = {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                             "max": float(lat.max()), "frames": int(len(lat))}
         if self.writer is not None and hasattr(self.writer, "fh"):
             self.writer.fh.flush()
 
+    def _add_latencies(self, lat_s: np.ndarray) -> None:
+        n = len(lat_s)
+        if self._n_lat + n > len(self._lat_s):
+            grown = np.empty(max(2 * len(self._lat_s), self._n_lat + n))
+            grown[:self._n_lat] = self._lat_s[:self._n_lat]
+            self._lat_s = grown
+        self._lat_s[self._n_lat:self._n_lat + n] = lat_s
+        self._n_lat += n
+        self._last_lat_s = float(lat_s.max())
+
     def latencies_ms(self) -> np.ndarray:
-        return np.concatenate(self._lat) * 1e3 if self._lat else np.zeros(0)
+        """Latency of every frame written so far, ms (arrival -> written and flushed)."""
+        return self._lat_s[:self._n_lat] * 1e3
 
     def recent_rate_hz(self) -> float:
         """Frames written per second over the recent chunks."""
@@ -373,7 +386,7 @@ class StreamRunner:
     def status_line(self) -> str:
         """One line for a terminal: rate, latest latency, drops."""
         s = self.summary
-        lat = 1e3 * float(np.max(self._lat[-1])) if self._lat else 0.0
+        lat = 1e3 * self._last_lat_s
         return (f"{s.frames_out} frames  {self.recent_rate_hz():7.1f} frames/s  latency {lat:6.2f} ms  "
                 f"dropped {sum(s.dropped.values())}  lost {s.missed}  "
                 f"malformed {self.source.counts().get('malformed', 0)}")

@@ -17,6 +17,7 @@ Ordering, gaps and repeats are the runner's job (:mod:`accmocap.stream.runner`),
 
 from __future__ import annotations
 
+import collections
 import os
 import select
 import socket
@@ -330,13 +331,13 @@ class SimSource(Source):
 
     Unit errors (bias, scale, misalignment) are drawn once from ``seed``; noise continues from block
     to block.  ``start_s``: time of the first frame (to continue a resumed stream).  ``duration_s``
-    None: endless.  The true angles of the frames sent so far are kept in
-    :attr:`truth` (a list of (t, q_rad) chunks) for checks.
+    None: endless.  The true angles of the last ``keep_truth`` chunks sent are kept in
+    :attr:`truth` ((t, q_rad) pairs) for checks.
     """
 
     def __init__(self, model: BodyModel, motion: str = "swing", rate_hz: float = 100.0, realtime: bool = True,
                  duration_s: float | None = None, errors=None, seed: int = 0, block_s: float = 1.0,
-                 batch: int = 1, start_s: float = 0.0):
+                 batch: int = 1, start_s: float = 0.0, keep_truth: int = 1000):
         super().__init__(model)
         from ..simulate import REALISTIC, make_motion
         self.motion_name = motion
@@ -352,7 +353,7 @@ class SimSource(Source):
         self.block = max(int(round(block_s * self.rate_hz)), 1)
         self.batch = 1 if realtime else max(int(batch), 1)
         self.name = f"sim:{motion}"
-        self.truth: list[tuple[np.ndarray, np.ndarray]] = []
+        self.truth: collections.deque = collections.deque(maxlen=keep_truth)
         self.sent = 0
         self.first = int(np.ceil(start_s * self.rate_hz - 1e-9))   # frame index of the first frame (resume)
 

@@ -19,6 +19,8 @@ frame (flag ``AMBIGUOUS``).  Each angle is wrapped by multiples of 2 pi into its
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..model.body import Joint
@@ -37,23 +39,29 @@ FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_O
               FLAG_UNIT_EXCLUDED: "unit_excluded", FLAG_NO_DATA: "no_data", FLAG_MOTION: "motion"}
 
 _E = np.eye(3)
+_BRANCH_SIGN = np.array([1.0, -1.0])
+_NEXT = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
+_SHIFTS = 2 * np.pi * np.array([-1.0, 0.0, 1.0])
+_PERM_SIGN = {("x", "y"): 1.0, ("y", "z"): 1.0, ("z", "x"): 1.0, ("y", "x"): -1.0, ("z", "y"): -1.0, ("x", "z"): -1.0}
 
 
-def _angle_about(axis_vec, v_from, v_to):
-    """Signed angle about ``axis_vec`` (3,) turning the projection of v_from (N,3) onto v_to (N,3)."""
-    a = np.asarray(axis_vec, float)
-    i = int(np.argmax(np.abs(a)))
-    if abs(abs(a[i]) - 1.0) < 1e-15:   # a coordinate axis (every joint axis): the same numbers, no temporaries
-        j, k = (i + 1) % 3, (i + 2) % 3
-        fj, fk, tj, tk = v_from[:, j], v_from[:, k], v_to[:, j], v_to[:, k]
-        s = (fj * tk - fk * tj) * np.sign(a[i])
-        c = fj * tj + fk * tk
-        return np.arctan2(s, c), np.sqrt(fj * fj + fk * fk) * np.sqrt(tj * tj + tk * tk)
-    f = v_from - np.outer(v_from @ a, a)
-    t = v_to - np.outer(v_to @ a, a)
-    s = np.cross(f, t) @ a
-    c = np.einsum("ni,ni->n", f, t)
-    return np.arctan2(s, c), np.linalg.norm(f, axis=1) * np.linalg.norm(t, axis=1)
+def _angle_about(i, v_from, v_to):
+    """Signed angle about the coordinate axis ``i`` (0, 1, 2 = x, y, z) turning the projection of
+    v_from (..., 3) onto v_to (..., 3) (arrays broadcast); also the product of the projections' lengths.
+
+    Written out per component: projecting on the plane normal to a coordinate axis drops that
+    component, and ``(f x t) . e_i = f_j t_k - f_k t_j`` (i, j, k cyclic); the same numbers as the
+    general vector form, without its ~15 small numpy calls."""
+    j, k = _NEXT[i]
+    fj, fk, tj, tk = v_from[..., j], v_from[..., k], v_to[..., j], v_to[..., k]
+    s = fj * tk - fk * tj
+    c = fj * tj + fk * tk
+    return np.arctan2(s, c), np.sqrt((fj * fj + fk * fk) * (tj * tj + tk * tk))
+
+
+def _unit_rows(v):
+    """Rows of v (N, 3) scaled to unit length (zero rows stay zero)."""
+    return v / np.maximum(np.sqrt(np.einsum("ni,ni->n", v, v)), 1e-300)[:, None]
 
 
 def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
@@ -67,21 +75,14 @@ def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
     """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits."""
     q = np.asarray(q, float)
-    lo, hi = limits[:, 0], limits[:, 1]
-    # the candidates q - 2 pi, q, q + 2 pi in turn; a later one wins only with a strictly lower score
-    # (the same choice as an argmin over the three, without building and indexing (N, D, 3) arrays)
-    best = bs = None
-    for shift in (-2 * np.pi, 0.0, 2 * np.pi):
-        c = q + shift
-        outside = np.maximum(lo - c, 0) + np.maximum(c - hi, 0)
-        sc = outside * 1e3 + (np.abs(c - q) * 1e-6 if prev is None else np.abs(c - prev))
-        if best is None:
-            best, bs = c, sc
-        else:
-            better = sc < bs
-            best = np.where(better, c, best)
-            bs = np.where(better, sc, bs)
-    return best
+    cands = q[..., None] + _SHIFTS                                        # (N, D, 3)
+    lo, hi = limits[:, 0, None], limits[:, 1, None]                       # (D, 1), broadcast
+    outside = np.maximum(lo - cands, 0) + np.maximum(cands - hi, 0)       # 0 inside
+    if prev is not None:
+        score = outside * 1e3 + np.abs(cands - prev[..., None])
+    else:
+        score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
+    return q + 2 * np.pi * (np.argmin(score, axis=-1) - 1.0)   # = the chosen candidate, without take_along_axis
 
 
 def _dist_to_limits(q, limits):
@@ -104,10 +105,10 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     q : (N, ndof) radians; flags : (N,) int bit field (``FLAG_*``); branch : (N, 2, ndof) both candidates.
     """
     n = len(u_parent)
-    uP = u_parent / np.maximum(np.linalg.norm(u_parent, axis=1, keepdims=True), 1e-300)
-    uS = u_segment / np.maximum(np.linalg.norm(u_segment, axis=1, keepdims=True), 1e-300)
+    uP = _unit_rows(u_parent)
+    uS = _unit_rows(u_segment)
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (joint.ndof, 1))
-    sing_sin = np.sin(np.radians(singular_deg))
+    sing_sin = math.sin(math.radians(singular_deg))
     flags = np.zeros(n, dtype=np.int64)
     axes = joint.axes
     if joint.ndof == 3:
@@ -116,26 +117,26 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     else:
         h, sub = None, axes
     if len(sub) == 1:
-        a = _E[AXIS_INDEX[sub[0]]]
-        q1, mag = _angle_about(a, uS, uP)
+        q1, mag = _angle_about(AXIS_INDEX[sub[0]], uS, uP)
         flags |= np.where(mag < sing_sin ** 2, FLAG_SINGULAR, 0)
         cands = q1[:, None, None] * np.ones((1, 2, 1))
     else:
         a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
-        a3 = np.cross(a1, a2)
+        a3 = _E[3 - AXIS_INDEX[sub[0]] - AXIS_INDEX[sub[1]]] * _PERM_SIGN[(sub[0], sub[1])]   # a1 x a2
         c1 = uP @ a1
         c2 = uS @ a2
-        c3 = np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None))
+        c3 = np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0))
+        # both branches at once: w is (N, 2 branches, 3)
+        w = (c1[:, None, None] * a1 + c2[:, None, None] * a2
+             + (_BRANCH_SIGN[None, :] * c3[:, None])[:, :, None] * a3)
         cands = np.empty((n, 2, 2))
-        for b, sign in enumerate((1.0, -1.0)):
-            w = np.outer(c1, a1) + np.outer(c2, a2) + np.outer(sign * c3, a3)
-            cands[:, b, 0], _ = _angle_about(a1, w, uP)
-            cands[:, b, 1], _ = _angle_about(a2, uS, w)
+        cands[:, :, 0], _ = _angle_about(AXIS_INDEX[sub[0]], w, uP[:, None, :])
+        cands[:, :, 1], _ = _angle_about(AXIS_INDEX[sub[1]], uS[:, None, :], w)
         # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2, and both where the two
         # branches meet (w in the a1-a2 plane, c3 -> 0: d c3 / d c = -c / c3 grows without bound).  For a
         # root joint with u_P = up, c1 = 0 and c3 = sin2, so for zx all three say cos(alpha) -> 0.
-        sin1 = np.sqrt(np.clip(1 - c1 ** 2, 0, None))
-        sin2 = np.sqrt(np.clip(1 - c2 ** 2, 0, None))
+        sin1 = np.sqrt(np.maximum(1 - c1 ** 2, 0))   # np.maximum: same values as np.clip, less overhead
+        sin2 = np.sqrt(np.maximum(1 - c2 ** 2, 0))
         flags |= np.where((sin1 < sing_sin) | (sin2 < sing_sin) | (c3 < sing_sin), FLAG_SINGULAR, 0)
     if h is not None:  # put the held DOF back at zero
         full = np.zeros((n, 2, 3))
@@ -143,17 +144,15 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         full[:, :, idx] = cands
         cands = full
     # wrap each candidate into the limits
-    sub_lim = lim
-    for b in range(2):
-        cands[:, b] = wrap_into_limits(cands[:, b], sub_lim)
-    d = np.stack([_dist_to_limits(cands[:, b], lim) for b in range(2)], axis=1)   # (N, 2)
+    cands = wrap_into_limits(cands.reshape(2 * n, joint.ndof), lim).reshape(n, 2, joint.ndof)
+    d = _dist_to_limits(cands, lim)   # (N, 2)
     in_lim = d <= 1e-12
     same = np.max(np.abs(cands[:, 0] - cands[:, 1]), axis=1) < 1e-9
     choice = np.where(in_lim[:, 0], 0, np.where(in_lim[:, 1], 1, np.argmin(d, axis=1)))
     flags |= np.where(~in_lim.any(axis=1), FLAG_OUT_OF_LIMITS, 0)
     ambiguous = in_lim.all(axis=1) & ~same
     flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
-    q = np.take_along_axis(cands, choice[:, None, None] * np.ones((1, 1, joint.ndof), dtype=int), axis=1)[:, 0]
+    q = cands[np.arange(n), choice]
     if ambiguous.any():
         # continuity with the previous frame: sequential over the ambiguous samples only
         for i in np.nonzero(ambiguous)[0]:

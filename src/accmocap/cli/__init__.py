@@ -36,6 +36,7 @@ from . import calibrate  # noqa: E402,F401
 from . import estimate  # noqa: E402,F401
 from . import fusion  # noqa: E402,F401
 from . import separate  # noqa: E402,F401
+from . import stream  # noqa: E402,F401
 
 
 def main(argv=None) -> int:

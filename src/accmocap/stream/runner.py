@@ -1,0 +1,396 @@
+"""The streaming runner: source -> checks -> :class:`CapturePipeline` step -> angles.csv (+ live view).
+
+Per chunk from the source, before the pipeline sees it:
+
+* a frame whose time is not after the last accepted one is dropped and counted
+  (``repeated_time`` if equal, ``out_of_order`` if earlier): the pipeline needs increasing time;
+* a gap (sequence numbers skipping, or without them a time step over 1.5 nominal periods) is
+  counted as ``missed`` frames (lost before they reached us) and the next frame is flagged;
+* malformed lines (counted by the source's parser) flag the next frame that is written;
+* a unit with missing values (NaN) is marked missing by the pipeline (``<unit>_status``).
+
+Each written row carries ``stream_flags`` (``STREAM_*`` bits) and ``stream_missed`` (frames lost
+just before it).  The summary balances: ``frames_in = frames_out + dropped + unprocessed``.
+"""
+
+from __future__ import annotations
+
+import collections
+import gc
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..capture.pipeline import CapturePipeline
+from ..io.tables import AnglesTable, Recording
+from .sources import Frames, Source
+
+__all__ = ["StreamRunner", "StreamSummary", "AnglesCsvWriter", "STREAM_GAP", "STREAM_REJECTED_BEFORE",
+           "STREAM_UNIT_MISSING", "STREAM_FLAG_NAMES"]
+
+STREAM_GAP = 1              # frames were lost just before this one (see stream_missed)
+STREAM_REJECTED_BEFORE = 2  # input was rejected (malformed, repeated or out of order) since the previous row
+STREAM_UNIT_MISSING = 4     # at least one unit sent no (or NaN) values for this frame
+STREAM_FLAG_NAMES = {STREAM_GAP: "gap", STREAM_REJECTED_BEFORE: "rejected_before", STREAM_UNIT_MISSING: "unit_missing"}
+
+
+class AnglesCsvWriter:
+    """Appends angle tables to a CSV (the format of ``write_angles_csv``), flushing after each chunk."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.fh = open(self.path, "w", newline="")
+        self._row = None
+        self._cols = None
+        self.rows = 0
+
+    def write(self, table: AnglesTable) -> None:
+        if self._cols is None:
+            self._cols = table.column_names()
+            fmts = ["%.6f"] * (1 + table.q_rad.shape[1])
+            if table.sd_rad is not None:
+                fmts += ["%.6g"] * table.sd_rad.shape[1]
+            for v in table.extra.values():
+                v = np.asarray(v)
+                fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
+            self._row = ",".join(fmts) + "\n"
+            self.fh.write(",".join(self._cols) + "\n")
+        elif table.column_names() != self._cols:
+            raise ValueError("angles columns changed during the stream")
+        n = len(table)
+        if n:
+            parts = [table.time_s[:, None], np.degrees(table.q_rad)]
+            if table.sd_rad is not None:
+                parts.append(np.degrees(table.sd_rad))
+            parts.extend(np.asarray(v, float)[:, None] for v in table.extra.values())
+            data = np.hstack(parts).tolist()
+            row = self._row
+            self.fh.write("".join([row % tuple(r) for r in data]))
+            self.rows += n
+        self.fh.flush()
+
+    def close(self) -> None:
+        if not self.fh.closed:
+            self.fh.close()
+
+
+@dataclass
+class StreamSummary:
+    """What came in and what went out.  ``frames_in``: frames parsed from the source;
+    ``frames_out``: rows written; ``dropped``: reason -> frames not written; ``missed``: frames the
+    sender's sequence or timing says never arrived; ``unprocessed``: received but not processed
+    because the run stopped (``--frames``)."""
+
+    source: str
+    frames_in: int = 0
+    frames_out: int = 0
+    dropped: dict = field(default_factory=lambda: {"repeated_time": 0, "out_of_order": 0})
+    missed: int = 0
+    gaps: int = 0
+    unprocessed: int = 0
+    source_counts: dict = field(default_factory=dict)
+    capture: dict = field(default_factory=dict)
+    stop_reason: str = ""
+    wall_s: float = 0.0
+    latency_ms: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("source", "frames_in", "frames_out", "dropped", "missed", "gaps",
+                                              "unprocessed", "source_counts", "capture", "stop_reason", "wall_s",
+                                              "latency_ms")}
+
+    def format(self) -> str:
+        d = self.dropped
+        mal = self.source_counts.get("malformed", 0)
+        lines = [f"stream from {self.source}: {self.frames_in} frames in, {self.frames_out} out "
+                 f"({self.stop_reason})",
+                 f"  dropped {sum(d.values())} (repeated time {d['repeated_time']}, out of order {d['out_of_order']})"
+                 f"; not processed at stop {self.unprocessed}",
+                 f"  lost before arrival {self.missed} in {self.gaps} gap(s); malformed lines {mal}"]
+        for ex in self.source_counts.get("malformed_examples", []):
+            lines.append(f"    {ex}")
+        miss = {u: c["missing"] for u, c in self.capture.get("units_excluded", {}).items() if c["missing"]}
+        if miss:
+            lines.append("  unit samples missing: " + ", ".join(f"{u} {n}" for u, n in miss.items()))
+        if self.latency_ms:
+            lat = self.latency_ms
+            lines.append(f"  latency arrival->written p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, "
+                         f"max {lat['max']:.3f} ms; {self.frames_out / max(self.wall_s, 1e-9):.0f} frames/s over "
+                         f"{self.wall_s:.2f} s")
+        return "\n".join(lines)
+
+
+class StreamRunner:
+    """Runs a source through a pipeline.
+
+    Parameters
+    ----------
+    pipeline : the :class:`CapturePipeline`.
+    source : a :class:`~accmocap.stream.sources.Source`.
+    writer : optional :class:`AnglesCsvWriter` (or anything with ``write(table)``).
+    listeners : callables ``f(table)`` called with every written chunk (the live view).
+    state : a pipeline state to resume from (``load_state``); default ``pipeline.init_state()``.
+    nominal_rate_hz : the sender's frame rate for gap detection without sequence numbers
+        (default: estimated from the first frames).
+    max_chunk : the most frames processed in one pipeline step (frames that arrived together are
+        processed together: same results, less overhead per frame).
+    """
+
+    def __init__(self, pipeline: CapturePipeline, source: Source, writer=None, listeners=(), state=None,
+                 nominal_rate_hz: float | None = None, max_chunk: int = 512, on_progress=None):
+        self.pipeline = pipeline
+        self.source = source
+        self.writer = writer
+        self.listeners = list(listeners)
+        self.state = pipeline.init_state() if state is None else state
+        self.nominal_dt = None if not nominal_rate_hz else 1.0 / float(nominal_rate_hz)
+        self.max_chunk = int(max_chunk)
+        self.on_progress = on_progress
+        self.summary = StreamSummary(source=source.name)
+        self._last_seq = None
+        self._last_t = self.state.get("last_time", -np.inf)
+        self._dt_samples: list[float] = []
+        self._pending_flag = 0
+        self._lat_s = np.empty(4096)       # latency of every written frame, seconds (grows by doubling)
+        self._n_lat = 0
+        self._last_lat_s = 0.0
+        self._stop = False
+        self._stop_reason = "stopped"
+        from ..angles.solve import FLAG_NAMES
+        from ..capture.pipeline import STATUS_FLAGGED, STATUS_MISSING, STATUS_SATURATED
+        model = pipeline.model
+        self._status_cols = [f"{u}_status" for u in model.unit_names]
+        self._flag_cols = [f"{j.name}_flags" for j in model.joints]
+        self._status_bits = np.array([STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED])
+        self._flag_bits = np.array(list(FLAG_NAMES))
+        self._pending_counts: list = []
+        self._status_counts = np.zeros((len(self._status_cols), 3), np.int64)
+        self._flag_counts = np.zeros((len(self._flag_cols), len(self._flag_bits)), np.int64)
+        self._progress = collections.deque(maxlen=256)   # (perf_counter, frames_out) for the recent rate
+        self.t_first = None
+
+    def stop(self, reason: str = "stopped") -> None:
+        """Ask the run to stop after the current chunk (thread-safe; also from a signal handler)."""
+        self._stop_reason = reason
+        self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop
+
+    # ------------------------------------------------------------------ checks before the pipeline
+    def _screen(self, fr: Frames):
+        """Drop repeated/out-of-order frames; return (kept Frames, stream_flags (M,), missed (M,)).
+
+        A plain loop over the frames: for the usual chunk of one frame it costs a few microseconds,
+        where the vectorised form costs ~30 small numpy calls."""
+        n = len(fr)
+        t = fr.time_s.tolist()
+        seq = fr.seq.tolist()
+        rej = fr.rejected.tolist()
+        nan_unit = np.isnan(fr.f_g).reshape(n, -1).any(axis=1).tolist()
+        dropped = self.summary.dropped
+        last_t, last_seq, pending, nominal = self._last_t, self._last_seq, self._pending_flag, self.nominal_dt
+        keep, flags, missed = [], [], []
+        for i in range(n):
+            ti = t[i]
+            if not ti > last_t:                       # not after the last accepted frame: drop
+                dropped["repeated_time" if ti == last_t else "out_of_order"] += 1
+                pending |= STREAM_REJECTED_BEFORE
+                continue
+            fl = pending | (STREAM_REJECTED_BEFORE if rej[i] else 0)
+            pending = 0
+            dt = ti - last_t
+            if nominal is None and dt != math.inf:
+                self._dt_samples.append(dt)
+                if len(self._dt_samples) >= 8:
+                    nominal = self.nominal_dt = float(np.median(self._dt_samples))
+            si = seq[i]
+            if si >= 0 and last_seq is not None:
+                miss = max(si - last_seq - 1, 0)
+            elif nominal and dt != math.inf and dt > 1.5 * nominal:
+                miss = int(round(dt / nominal)) - 1
+            else:
+                miss = 0
+            if miss:
+                fl |= STREAM_GAP
+            if nan_unit[i]:
+                fl |= STREAM_UNIT_MISSING
+            if si >= 0:
+                last_seq = si
+            last_t = ti
+            keep.append(i)
+            flags.append(fl)
+            missed.append(miss)
+        self._last_t, self._last_seq, self._pending_flag = last_t, last_seq, pending
+        if len(keep) == n:
+            kept = fr
+        else:
+            idx = np.array(keep, dtype=np.int64)
+            kept = Frames(fr.time_s[idx], fr.f_g[idx], fr.bad[idx], fr.seq[idx], fr.arrival_s[idx], fr.rejected[idx])
+        return kept, np.array(flags, dtype=np.int64), np.array(missed, dtype=np.int64)
+
+    # ------------------------------------------------------------------ the loop
+    def process(self, fr: Frames) -> AnglesTable | None:
+        """Screen one chunk, run the pipeline on it, write it; return the written table."""
+        self.summary.frames_in += len(fr)
+        return self._process(fr)
+
+    def _process(self, fr: Frames) -> AnglesTable | None:
+        s = self.summary
+        kept, fl, missed = self._screen(fr)
+        if not len(kept):
+            return None
+        s.missed += int(missed.sum())
+        s.gaps += int((missed > 0).sum())
+        if self.t_first is None:
+            self.t_first = float(kept.time_s[0])
+        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names)
+        table, self.state = self.pipeline.step(self.state, rec, kept.bad)
+        table.extra["stream_flags"] = fl
+        table.extra["stream_missed"] = missed
+        if self.writer is not None:
+            self.writer.write(table)
+        done = time.perf_counter()
+        self._add_latencies(done - kept.arrival_s)
+        s.frames_out += len(table)
+        self._count(table)
+        self._progress.append((done, s.frames_out))
+        for f in self.listeners:
+            f(table)
+        return table
+
+    def run(self, max_frames: int | None = None, duration_s: float | None = None) -> StreamSummary:
+        """Until the source ends, ``stop()``, Ctrl-C, ``max_frames`` rows or ``duration_s`` seconds of
+        data time; returns the summary (also on Ctrl-C, which is re-raised after)."""
+        s = self.summary
+        # objects alive now (the model, the pipeline, imported modules) need no more garbage-collector
+        # scans: fewer millisecond pauses in the per-frame loop
+        gc.freeze()
+        t0 = time.perf_counter()
+        reason = "end of source"
+        interrupted = None
+        try:
+            for fr in self.source:
+                s.frames_in += len(fr)
+                if not len(fr):
+                    if self.on_progress is not None:
+                        self.on_progress(self)
+                    if self._stop:
+                        reason = self._stop_reason
+                        break
+                    continue
+                if max_frames is not None and s.frames_out + len(fr) > max_frames:
+                    room = max(max_frames - s.frames_out, 0)
+                    fr = _slice(fr, 0, room)
+                if self.t_first is None:
+                    self.t_first = float(fr.time_s[0])
+                if duration_s is not None:
+                    within = fr.time_s - self.t_first < duration_s
+                    if not within.all():
+                        fr = _slice(fr, 0, int(np.argmin(within)))
+                        self._process(fr)
+                        reason = f"--duration {duration_s:g} s"
+                        break
+                for a in range(0, len(fr), self.max_chunk):
+                    self._process(_slice(fr, a, a + self.max_chunk) if len(fr) > self.max_chunk else fr)
+                if self.on_progress is not None:
+                    self.on_progress(self)
+                if max_frames is not None and s.frames_out >= max_frames:
+                    reason = f"--frames {max_frames}"
+                    break
+                if self._stop:
+                    reason = self._stop_reason
+                    break
+        except KeyboardInterrupt as exc:
+            reason = "interrupted (Ctrl-C)"
+            interrupted = exc
+        finally:
+            gc.unfreeze()
+            s.wall_s = time.perf_counter() - t0
+            s.stop_reason = reason
+            self.finish()
+        if interrupted is not None:
+            raise interrupted
+        return s
+
+    def _count(self, table: AnglesTable) -> None:
+        """Keep the chunk's unit-status and joint-flag columns; they are counted 256 chunks at a time."""
+        ex = table.extra
+        self._pending_counts.append(([ex[c] for c in self._status_cols], [ex[c] for c in self._flag_cols]))
+        if len(self._pending_counts) >= 256:
+            self._flush_counts()
+
+    def _flush_counts(self) -> None:
+        pend, self._pending_counts = self._pending_counts, []
+        if not pend:
+            return
+        if self._status_cols:
+            st = np.concatenate([np.column_stack(p[0]) for p in pend])
+            self._status_counts += ((st[:, :, None] & self._status_bits) > 0).sum(axis=0)
+        fl = np.concatenate([np.column_stack(p[1]) for p in pend])
+        self._flag_counts += ((fl[:, :, None] & self._flag_bits) > 0).sum(axis=0)
+
+    def _capture_summary(self) -> dict:
+        from ..angles.solve import FLAG_NAMES
+        self._flush_counts()
+        model = self.pipeline.model
+        sc, fc = self._status_counts, self._flag_counts
+        units = {u: {"saturated": int(sc[k, 0]), "missing": int(sc[k, 1]), "flagged": int(sc[k, 2])}
+                 for k, u in enumerate(model.unit_names)}
+        joints = {j.name: {name: int(fc[i, b]) for b, name in enumerate(FLAG_NAMES.values())}
+                  for i, j in enumerate(model.joints)}
+        return {"frames_in": self.summary.frames_out, "frames_out": self.summary.frames_out,
+                "units_excluded": units, "joint_flags": joints}
+
+    def finish(self) -> None:
+        s = self.summary
+        # frames received but neither written nor dropped (stopped by --frames/--duration, or an
+        # interrupt in the middle of a chunk): by construction, so the counts always balance
+        s.unprocessed = s.frames_in - s.frames_out - sum(s.dropped.values())
+        s.capture = self._capture_summary()
+        s.source_counts = self.source.counts()
+        # malformed lines counted after the last written row still count (in source_counts)
+        if self._n_lat:
+            lat = self.latencies_ms()
+            s.latency_ms = {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
+                            "max": float(lat.max()), "frames": int(len(lat))}
+        if self.writer is not None and hasattr(self.writer, "fh"):
+            self.writer.fh.flush()
+
+    def _add_latencies(self, lat_s: np.ndarray) -> None:
+        n = len(lat_s)
+        if self._n_lat + n > len(self._lat_s):
+            grown = np.empty(max(2 * len(self._lat_s), self._n_lat + n))
+            grown[:self._n_lat] = self._lat_s[:self._n_lat]
+            self._lat_s = grown
+        self._lat_s[self._n_lat:self._n_lat + n] = lat_s
+        self._n_lat += n
+        self._last_lat_s = float(lat_s.max())
+
+    def latencies_ms(self) -> np.ndarray:
+        """Latency of every frame written so far, ms (arrival -> written and flushed)."""
+        return self._lat_s[:self._n_lat] * 1e3
+
+    def recent_rate_hz(self) -> float:
+        """Frames written per second over the recent chunks."""
+        p = self._progress
+        if len(p) < 2 or p[-1][0] <= p[0][0]:
+            return 0.0
+        return (p[-1][1] - p[0][1]) / (p[-1][0] - p[0][0])
+
+    def status_line(self) -> str:
+        """One line for a terminal: rate, latest latency, drops."""
+        s = self.summary
+        lat = 1e3 * self._last_lat_s
+        return (f"{s.frames_out} frames  {self.recent_rate_hz():7.1f} frames/s  latency {lat:6.2f} ms  "
+                f"dropped {sum(s.dropped.values())}  lost {s.missed}  "
+                f"malformed {self.source.counts().get('malformed', 0)}")
+
+
+def _slice(fr: Frames, a: int, b: int) -> Frames:
+    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b])

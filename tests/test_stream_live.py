@@ -63,7 +63,8 @@ def test_server_routes_and_frames_over_websocket():
     q = np.concatenate([t.q_rad for t in tables])
     assert [r["i"] for r in rows] == list(range(20))          # every row sent, in order
     assert np.allclose([r["q"] for r in rows], q, atol=0, rtol=0)
-    assert all(r["sd"] is None for r in rows)                  # gravity gives no sd: sent as null
+    sd = np.concatenate([t.sd_rad for t in tables])
+    assert np.allclose([r["sd"] for r in rows], sd, atol=0, rtol=0)   # every DOF's sd sent with its angle
 
 
 def test_static_page_loads_nothing_from_elsewhere():

@@ -22,8 +22,12 @@ from ..io.tables import AnglesTable, Recording
 from ..model.body import BodyModel
 from .methods import make_method
 
-__all__ = ["CapturePipeline", "CaptureResult", "capture", "STATUS_OK", "STATUS_SATURATED",
+__all__ = ["CapturePipeline", "CaptureResult", "capture", "SD_MAX_RAD", "STATUS_OK", "STATUS_SATURATED",
            "STATUS_MISSING", "STATUS_FLAGGED"]
+
+SD_MAX_RAD = float(np.pi / np.sqrt(3.0))
+"""Largest standard deviation reported (104 deg, that of an angle uniform on the circle): an sd at this
+cap means the angle is not determined at all (e.g. at a singular pose)."""
 
 STATUS_OK = 0
 STATUS_SATURATED = 1   # an axis at (or beyond) the unit's range
@@ -107,7 +111,8 @@ class CapturePipeline:
         model = self.model
         extra = {f"{j.name}_flags": out.joint_flags[:, i] for i, j in enumerate(model.joints)}
         extra.update({f"{u}_status": status[:, k] for k, u in enumerate(model.unit_names)})
-        table = AnglesTable(t.copy(), out.q_rad, model.dof_names, out.sd_rad, extra)
+        sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)   # NaN stays NaN
+        table = AnglesTable(t.copy(), out.q_rad, model.dof_names, sd, extra)
         new_state = {"method": mstate, "frames": state["frames"] + len(t),
                      "last_time": float(t[-1]) if len(t) else state["last_time"]}
         return table, new_state

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
-from .. import (ErrorModel, CapturePipeline, load_model, make_motion, read_angles_csv, read_recording_csv,
-               simulate as run_simulation, write_angles_csv)
-from ..report.metrics import angle_errors, format_summary
+from .. import ErrorModel, load_model, make_motion, simulate as run_simulation
+from ..capture import capture_files
+from ..report.metrics import format_summary
 from . import cli
 from ._progress import run_with_progress
 
@@ -60,23 +59,10 @@ def simulate(model, motion, out_dir, duration, rate, seed, ideal, **sizes):
 def capture(model, recording, out_dir, method, calibrations, truth):
     """Estimate joint angles of MODEL from RECORDING; writes OUT/angles.csv and OUT/summary.json."""
     m = _model(model)
-    rec = read_recording_csv(recording, m)
-    cal = None
-    if calibrations:
-        from ..calibrate import load_calibrations
-        cal = load_calibrations(calibrations, m)
-    pipeline = CapturePipeline(m, method=method, calibration=cal)
-    result = run_with_progress(pipeline, rec)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_angles_csv(out / "angles.csv", result.angles)
-    summary = dict(result.summary)
-    summary["method"] = pipeline.method.name
-    if truth:
-        summary["errors_deg"] = angle_errors(result.angles, read_angles_csv(truth, m))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    click.echo(format_summary(summary, m))
-    click.echo(f"wrote {out / 'angles.csv'}")
+    done = capture_files(m, recording, out_dir, method=method, calibrations=calibrations, truth=truth,
+                         runner=run_with_progress)
+    click.echo(format_summary(done.summary, m))
+    click.echo(f"wrote {done.paths['angles']}")
 
 
 @cli.command()

@@ -32,6 +32,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 # each module adds its commands to `cli`
 from . import core  # noqa: E402,F401
 from . import experiment  # noqa: E402,F401
+from . import batch  # noqa: E402,F401
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,158 @@
+"""The work done for one recording (on a Dask worker, or in-process): skip, or capture and mark.
+
+Outputs of ``OUT/<name>/`` are written by :func:`accmocap.capture.capture_files` (each file under a
+temporary name, then renamed); the completion marker ``.accmocap-complete.json`` is written last,
+the same way.  It holds a fingerprint of the inputs (file contents, model, method, calibration,
+accmocap version), the SHA-256 of every output file, and the summary-table row.  A recording counts
+as done only if its marker parses, its fingerprint matches the job and every output still has its
+checksum; anything else (no marker, a half-written or edited output, changed inputs) is redone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import traceback
+import warnings
+from pathlib import Path
+
+from .. import __version__
+from ..errors import AccmocapError, InputFileError
+from .jobs import Job
+
+__all__ = ["MARKER_NAME", "process_job", "job_fingerprint", "is_complete", "failed_row"]
+
+MARKER_NAME = ".accmocap-complete.json"
+OUTPUT_FILES = ("angles.csv", "summary.json")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def job_fingerprint(job: Job) -> str:
+    """SHA-256 over everything that decides the outputs: input file contents, the model (as data),
+    method, calibration files, truth file, and the accmocap version."""
+    from ..model.load import load_model
+    model = load_model(job.model)
+    parts = {"version": __version__, "method": job.method, "model": model.to_dict(),
+             "recording": _sha256(Path(job.recording)),
+             "calibrations": [_sha256(Path(c)) for c in job.calibrations],
+             "truth": _sha256(Path(job.truth)) if job.truth else None}
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def is_complete(out_dir: Path, fingerprint: str) -> dict | None:
+    """The stored summary row if ``out_dir`` holds complete, valid outputs for ``fingerprint``."""
+    marker = out_dir / MARKER_NAME
+    try:
+        data = json.loads(marker.read_text())
+        if data.get("fingerprint") != fingerprint:
+            return None
+        for name, digest in data["outputs"].items():
+            if _sha256(out_dir / name) != digest:
+                return None
+        return dict(data["row"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+def base_row(job: Job) -> dict:
+    return {"name": job.name, "status": "failed", "reused": False, "recording": job.recording, "model": job.model,
+            "method": job.method, "calibration": ";".join(job.calibrations), "truth": job.truth or "",
+            "error_type": "", "error": "", "warnings": "", "meta": dict(job.meta)}
+
+
+def failed_row(job: Job, exc: BaseException | str, elapsed_s: float = float("nan")) -> dict:
+    row = base_row(job)
+    if isinstance(exc, BaseException):
+        row["error_type"] = type(exc).__name__
+        row["error"] = str(exc) if isinstance(exc, AccmocapError) else \
+            f"internal error (please report): {type(exc).__name__}: {exc}"
+        if not isinstance(exc, AccmocapError):
+            row["traceback"] = "".join(traceback.format_exception(exc))[-2000:]
+    else:
+        row["error_type"], row["error"] = "WorkerError", str(exc)
+    row["time_s"] = elapsed_s
+    return row
+
+
+def _row_from_summary(job: Job, summary: dict, angles, method: str, elapsed_s: float) -> dict:
+    row = base_row(job)
+    t = angles.time_s
+    row.update(status="ok", method=method, frames_in=summary["frames_in"], frames_out=summary["frames_out"],
+               frames_dropped=summary["frames_in"] - summary["frames_out"],
+               duration_s=float(t[-1] - t[0]) if len(t) > 1 else 0.0,
+               rate_hz=float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else float("nan"))
+    flags: dict[str, int] = {}
+    for counts in summary.get("joint_flags", {}).values():
+        for kind, v in counts.items():
+            flags[kind] = flags.get(kind, 0) + int(v)
+    row["flags"] = flags
+    drops: dict[str, int] = {}
+    for counts in summary.get("units_excluded", {}).values():
+        for kind, v in counts.items():
+            drops[kind] = drops.get(kind, 0) + int(v)
+    row["drops"] = drops
+    row["rmse_deg"] = {d: e["rmse"] for d, e in summary.get("errors_deg", {}).items()}
+    row["time_s"] = elapsed_s
+    return row
+
+
+def _write_marker(out_dir: Path, fingerprint: str, row: dict) -> None:
+    data = {"format": "accmocap-batch-complete", "version": 1, "fingerprint": fingerprint,
+            "outputs": {n: _sha256(out_dir / n) for n in OUTPUT_FILES}, "row": row}
+    tmp = out_dir / (MARKER_NAME + ".part")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, out_dir / MARKER_NAME)
+
+
+def process_job(job: Job, out_root: str) -> dict:
+    """Capture one recording into ``out_root/<job.name>/`` unless valid outputs are there already.
+
+    Never raises for a bad recording: returns the summary row, ``status`` ``ok`` or ``failed``
+    (with the error's type and message), ``reused`` True when the outputs were already complete.
+    """
+    from ..capture.files import capture_files
+    out = Path(out_root) / job.name
+    t0 = time.perf_counter()
+    try:
+        fingerprint = job_fingerprint(job)
+    except AccmocapError as exc:
+        return failed_row(job, exc, time.perf_counter() - t0)
+    except OSError as exc:
+        err = InputFileError(f"cannot read '{exc.filename}' ({job.source}): {exc.strerror or exc}; check the path")
+        return failed_row(job, err, time.perf_counter() - t0)
+    done = is_complete(out, fingerprint)
+    if done is not None:
+        done["reused"] = True
+        return done
+    (out / MARKER_NAME).unlink(missing_ok=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            res = capture_files(job.model, job.recording, out, method=job.method, calibrations=job.calibrations,
+                                truth=job.truth)
+        except Exception as exc:  # noqa: BLE001 - one bad recording must not stop the others
+            row = failed_row(job, exc, time.perf_counter() - t0)
+            row["warnings"] = _warning_text(caught)
+            return row
+    row = _row_from_summary(job, res.summary, res.result.angles, res.summary["method"], time.perf_counter() - t0)
+    row["warnings"] = _warning_text(caught)
+    _write_marker(out, fingerprint, row)
+    return row
+
+
+def _warning_text(caught) -> str:
+    msgs = []
+    for w in caught:
+        m = f"{w.category.__name__}: {w.message}"
+        if m not in msgs:
+            msgs.append(m)
+    return " | ".join(msgs)

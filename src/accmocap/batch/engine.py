@@ -92,10 +92,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     n = default_workers() if workers is None else int(workers)
     if n < 1:
         raise AccmocapError(f"--workers must be at least 1, got {n}")
-    dash = ":0" if _have_bokeh() else None
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dash,
+    dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
-        if dash is None:
+        if not dash:
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
                  "dashboard unavailable (bokeh is not installed: pip install bokeh)")
         else:

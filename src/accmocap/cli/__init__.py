@@ -38,7 +38,7 @@ from . import batch  # noqa: E402,F401
 def main(argv=None) -> int:
     warnings.showwarning = _show_warning
     try:
-        cli.main(args=argv, prog_name="accmocap", standalone_mode=False)
+        rv = cli.main(args=argv, prog_name="accmocap", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         return 130
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
         return 130
-    return 0
+    return rv if isinstance(rv, int) else 0  # ctx.exit(n) in a command comes back as n
 
 
 if __name__ == "__main__":  # pragma: no cover

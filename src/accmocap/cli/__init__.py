@@ -33,6 +33,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 from . import core  # noqa: E402,F401
 from . import experiment  # noqa: E402,F401
 from . import batch  # noqa: E402,F401
+from . import export  # noqa: E402,F401
 
 
 def main(argv=None) -> int:

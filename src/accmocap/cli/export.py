@@ -1,0 +1,34 @@
+"""``accmocap export``: angles to BVH, OpenSim .mot/.sto, CSV or Parquet."""
+
+from __future__ import annotations
+
+import click
+
+from . import cli
+
+_LENGTH = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
+
+
+@cli.command()
+@click.argument("angles", type=click.Path())
+@click.option("--model", required=True, help="preset or TOML file the angles belong to")
+@click.option("--format", "fmt", type=click.Choice(["bvh", "mot", "sto", "csv", "parquet"]), default=None,
+              help="output format (default: from the --out suffix)")
+@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), help="output file")
+@click.option("--length-unit", type=click.Choice(list(_LENGTH)), default="m", show_default=True,
+              help="BVH: unit of the skeleton's lengths")
+@click.option("--bvh-minimal", is_flag=True,
+              help="BVH: only each joint's own rotation channels (default: always three, unused ones 0)")
+def export(angles, model, fmt, out_path, length_unit, bvh_minimal):
+    """Export ANGLES (an angles CSV or Parquet file, as `capture` writes it) for other tools."""
+    from ..errors import AccmocapError
+    from ..export import export_angles, format_from_suffix, read_angles
+    from ..model.load import load_model
+    fmt = fmt or format_from_suffix(out_path)
+    if fmt is None:
+        raise AccmocapError(f"cannot tell the format from '{out_path}': pass --format bvh|mot|sto|csv|parquet")
+    m = load_model(model)
+    table = read_angles(angles, m)
+    opts = {"length_scale": _LENGTH[length_unit], "pad": not bvh_minimal} if fmt == "bvh" else {}
+    p = export_angles(table, m, fmt, out_path, **opts)
+    click.echo(f"wrote {len(table)} frames of '{m.name}' as {fmt}: {p}")

@@ -1,0 +1,60 @@
+"""Exports of captured angles to the formats other tools read: BVH, OpenSim .mot/.sto, CSV, Parquet.
+
+``export_angles(table, model, fmt, path)`` writes one; ``read_angles(path, model)`` reads an angles
+CSV or Parquet file.  Formats are described in ``docs/formats.md`` and ``docs/exports.md``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import RecordingFormatError
+from ..io.tables import AnglesTable, read_angles_csv, write_angles_csv
+from ..model.body import BodyModel
+from .bvh import bvh_end_site_m, write_bvh
+from .opensim import read_opensim, read_opensim_angles, write_opensim
+from .parquet import read_angles_parquet, write_angles_parquet
+
+__all__ = ["FORMATS", "export_angles", "read_angles", "write_bvh", "bvh_end_site_m", "write_opensim",
+           "read_opensim", "read_opensim_angles", "write_angles_parquet", "read_angles_parquet",
+           "format_from_suffix"]
+
+FORMATS = {
+    "bvh": "Biovision hierarchy: skeleton from the model, joint rotations in degrees (Blender, MotionBuilder, ...)",
+    "mot": "OpenSim motion file: time and joint angles, degrees, tab-separated",
+    "sto": "OpenSim storage file: as .mot, plus standard deviations when present",
+    "csv": "accmocap angles CSV (degrees), as `capture` writes it",
+    "parquet": "the angles CSV's columns as Parquet, units in the schema metadata (long recordings)",
+}
+
+
+def format_from_suffix(path: str | Path) -> str | None:
+    s = Path(path).suffix.lower().lstrip(".")
+    return s if s in FORMATS else None
+
+
+def read_angles(path: str | Path, model: BodyModel) -> AnglesTable:
+    """An angles table from a CSV or Parquet file (by suffix), checked against the model's DOFs."""
+    if Path(path).suffix.lower() == ".parquet":
+        table = read_angles_parquet(path)
+        if list(table.dof_names) != list(model.dof_names):
+            raise RecordingFormatError(f"has DOFs {', '.join(table.dof_names)}; model '{model.name}' has "
+                                       f"{', '.join(model.dof_names)}", path=str(path))
+        return table
+    return read_angles_csv(path, model)
+
+
+def export_angles(table: AnglesTable, model: BodyModel, fmt: str, path: str | Path, **options) -> Path:
+    """Write ``table`` in format ``fmt`` (a key of :data:`FORMATS`); options go to the writer
+    (``bvh``: ``length_scale``, ``pad``)."""
+    fmt = fmt.lower()
+    if fmt == "bvh":
+        return write_bvh(path, table, model, **options)
+    if fmt in ("mot", "sto"):
+        return write_opensim(path, table, kind=fmt, **options)
+    if fmt == "csv":
+        write_angles_csv(path, table)
+        return Path(path)
+    if fmt == "parquet":
+        return write_angles_parquet(path, table, model_name=model.name)
+    raise RecordingFormatError(f"unknown export format '{fmt}'; use one of {', '.join(FORMATS)}")

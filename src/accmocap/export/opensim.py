@@ -1,0 +1,112 @@
+"""OpenSim motion files: ``.mot`` and ``.sto`` (Storage, ``version=1``), angles in degrees.
+
+Header, as OpenSim's ``Storage`` reads it::
+
+    <name>
+    version=1
+    nRows=<N>
+    nColumns=<1 + columns>      (time counts)
+    inDegrees=yes
+    endheader
+    time<TAB>shoulder_1<TAB>...
+
+then one tab-separated row per sample.  ``.mot`` holds time and the joint angles; ``.sto`` also
+the standard deviations (``<dof>_sd``, degrees) when the table has them.  Column names are the
+model's DOF names (``<joint>_<k>``); rename them to an OpenSim model's coordinate names before
+driving that model.  NaN angles are written as ``NaN`` (OpenSim reads it) with a warning.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import AccmocapWarning, InputFileError, RecordingFormatError, warn
+from ..io.tables import AnglesTable
+
+__all__ = ["write_opensim", "read_opensim", "read_opensim_angles"]
+
+
+def write_opensim(path: str | Path, table: AnglesTable, *, kind: str | None = None, name: str | None = None,
+                  decimals: int = 8) -> Path:
+    """Write ``table`` as an OpenSim ``.mot`` or ``.sto`` (``kind``; default from the suffix)."""
+    p = Path(path)
+    kind = (kind or p.suffix.lstrip(".")).lower()
+    if kind not in ("mot", "sto"):
+        raise RecordingFormatError(f"OpenSim kind must be 'mot' or 'sto', got '{kind}'", path=str(p))
+    cols = ["time"] + list(table.dof_names)
+    parts = [np.asarray(table.time_s, float)[:, None], np.degrees(table.q_rad)]
+    if kind == "sto" and table.sd_rad is not None:
+        cols += [f"{d}_sd" for d in table.dof_names]
+        parts.append(np.degrees(table.sd_rad))
+    data = np.hstack(parts)
+    nan = int(np.isnan(data[:, 1:1 + len(table.dof_names)]).sum())
+    if nan:
+        warn(f"{nan} NaN angle samples written as NaN in {p.name}; OpenSim tools may need them filled",
+             AccmocapWarning)
+    header = [name or p.stem, "version=1", f"nRows={data.shape[0]}", f"nColumns={data.shape[1]}",
+              "inDegrees=yes", "endheader", "\t".join(cols)]
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".part")
+    with open(tmp, "w", newline="\n") as fh:
+        fh.write("\n".join(header) + "\n")
+        np.savetxt(fh, data, fmt=f"%.{decimals}f", delimiter="\t")
+    tmp.replace(p)
+    return p
+
+
+def read_opensim(path: str | Path) -> tuple[dict[str, str], list[str], np.ndarray]:
+    """Read an OpenSim ``.mot``/``.sto`` (version 1, or the older SIMM header): ``(header, columns, data)``.
+
+    ``header`` maps ``key -> value`` for the ``key=value`` lines before ``endheader`` (the first
+    line, the file's name, is ``header["name"]``).  Checks ``nRows``/``nColumns`` where given.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputFileError(f"OpenSim file '{p}' does not exist")
+    lines = p.read_text().splitlines()
+    try:
+        end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader")
+    except StopIteration:
+        raise RecordingFormatError("no 'endheader' line: not an OpenSim .mot/.sto file", path=str(p)) from None
+    header = {"name": lines[0].strip()} if lines and "=" not in lines[0] else {}
+    for ln in lines[:end]:
+        if "=" in ln:
+            k, _, v = ln.partition("=")
+            header[k.strip()] = v.strip()
+    cols = lines[end + 1].split("\t") if end + 1 < len(lines) else []
+    cols = [c.strip() for c in cols]
+    body = [ln for ln in lines[end + 2:] if ln.strip()]
+    try:
+        data = np.array([[float(x) for x in ln.split()] for ln in body], float).reshape(len(body), -1)
+    except ValueError as exc:
+        raise RecordingFormatError(f"a data row is not numeric: {exc}", path=str(p)) from None
+    if data.shape[1] != len(cols) and len(body):
+        raise RecordingFormatError(f"rows have {data.shape[1]} values, the column line {len(cols)}",
+                                   path=str(p), row=end + 3)
+    for key, got in (("nRows", data.shape[0]), ("nColumns", len(cols))):
+        if key in header and int(header[key]) != got:
+            raise RecordingFormatError(f"header says {key}={header[key]} but the file has {got}", path=str(p))
+    return header, cols, data
+
+
+def read_opensim_angles(path: str | Path, dof_names: list[str] | None = None) -> AnglesTable:
+    """An :class:`AnglesTable` (radians) from a ``.mot``/``.sto`` with a ``time`` column.
+
+    ``dof_names``: the columns to take (default: every column except ``time`` and ``*_sd``).
+    """
+    header, cols, data = read_opensim(path)
+    if not cols or cols[0] != "time":
+        raise RecordingFormatError(f"first column is '{cols[0] if cols else ''}'; expected 'time'", path=str(path))
+    names = dof_names or [c for c in cols[1:] if not c.endswith("_sd")]
+    missing = [d for d in names if d not in cols]
+    if missing:
+        raise RecordingFormatError(f"columns {', '.join(missing)} are missing (has {', '.join(cols)})", path=str(path))
+    deg = header.get("inDegrees", "yes").lower() == "yes"
+    conv = np.radians if deg else (lambda x: x)
+    q = conv(data[:, [cols.index(d) for d in names]])
+    sd = None
+    if all(f"{d}_sd" in cols for d in names):
+        sd = conv(data[:, [cols.index(f"{d}_sd") for d in names]])
+    return AnglesTable(data[:, 0], q, list(names), sd)

@@ -1,0 +1,88 @@
+"""Angles as Parquet (pyarrow): the angles CSV's columns, binary and compressed, for long recordings.
+
+Columns as in the angles CSV (``docs/formats.md``): ``time`` (float64, s), one float64 column per
+DOF (degrees), ``<dof>_sd`` (degrees) when present, then the flag and status columns (int64 bit
+fields).  Each field's metadata has its ``unit``; the schema metadata has ``accmocap.format =
+angles``, ``accmocap.version = 1``, ``units`` (JSON column -> unit), ``dof_names`` (JSON) and
+``model`` (the model's name, when known).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputFileError, RecordingFormatError
+from ..io.tables import AnglesTable
+
+__all__ = ["write_angles_parquet", "read_angles_parquet"]
+
+
+def _unit(col: str, dofs: set[str]) -> str:
+    if col == "time":
+        return "s"
+    if col in dofs or (col.endswith("_sd") and col[:-3] in dofs):
+        return "deg"
+    if col.endswith("_flags") or col.endswith("_status"):
+        return "bit field"
+    return ""
+
+
+def write_angles_parquet(path: str | Path, table: AnglesTable, *, model_name: str | None = None) -> Path:
+    """Write ``table`` to ``path`` (written under a temporary name, then renamed)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    dofs = set(table.dof_names)
+    cols = {"time": np.asarray(table.time_s, float)}
+    for k, d in enumerate(table.dof_names):
+        cols[d] = np.degrees(table.q_rad[:, k])
+    if table.sd_rad is not None:
+        for k, d in enumerate(table.dof_names):
+            cols[f"{d}_sd"] = np.degrees(table.sd_rad[:, k])
+    for name, v in table.extra.items():
+        v = np.asarray(v)
+        if (name.endswith("_flags") or name.endswith("_status")) and np.all(np.isfinite(v)) and \
+                np.all(v == np.round(v)):
+            v = v.astype(np.int64)
+        cols[name] = v
+    fields, arrays = [], []
+    for name, v in cols.items():
+        arr = pa.array(v)
+        u = _unit(name, dofs)
+        fields.append(pa.field(name, arr.type, metadata={"unit": u} if u else None))
+        arrays.append(arr)
+    meta = {"accmocap.format": "angles", "accmocap.version": "1",
+            "units": json.dumps({c: _unit(c, dofs) for c in cols if _unit(c, dofs)}),
+            "dof_names": json.dumps(list(table.dof_names))}
+    if model_name:
+        meta["model"] = model_name
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".part")
+    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta)), tmp)
+    tmp.replace(p)
+    return p
+
+
+def read_angles_parquet(path: str | Path) -> AnglesTable:
+    """Read a file written by :func:`write_angles_parquet` (radians in memory)."""
+    import pyarrow.parquet as pq
+    p = Path(path)
+    if not p.is_file():
+        raise InputFileError(f"angles file '{p}' does not exist")
+    t = pq.read_table(p)
+    meta = {k.decode(): v.decode() for k, v in (t.schema.metadata or {}).items()}
+    if meta.get("accmocap.format") != "angles":
+        raise RecordingFormatError("not an accmocap angles Parquet file (schema metadata 'accmocap.format' is "
+                                   f"{meta.get('accmocap.format')!r}, expected 'angles')", path=str(p))
+    dofs = json.loads(meta["dof_names"])
+    data = {c: t.column(c).to_numpy() for c in t.column_names}
+    q = np.radians(np.column_stack([data[d] for d in dofs])) if dofs else np.empty((t.num_rows, 0))
+    sd = None
+    if dofs and all(f"{d}_sd" in data for d in dofs):
+        sd = np.radians(np.column_stack([data[f"{d}_sd"] for d in dofs]))
+    used = {"time", *dofs, *(f"{d}_sd" for d in dofs if sd is not None)}
+    extra = {c: v for c, v in data.items() if c not in used}
+    return AnglesTable(data["time"], q, dofs, sd, extra)

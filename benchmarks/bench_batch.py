@@ -1,0 +1,108 @@
+"""Benchmark of ``accmocap batch`` (not a test): a synthetic study captured with 1 and 2 Dask workers,
+against calling capture in a loop in one process.
+
+    PYTHONPATH=src python benchmarks/bench_batch.py                 # 200 x 60 s arm recordings at 100 Hz
+    PYTHONPATH=src python benchmarks/bench_batch.py --n 40 --duration 20   # a quick run
+
+Prints recordings per second for each engine, the speed-up of 2 workers over 1, and the per-recording
+overhead of the engine (Dask task + completion marker) over the plain loop.  Cluster start-up
+(processes, imports) is timed apart from the run.  Every figure is a ratio against a baseline
+measured in the same run; the machine's load average (``os.getloadavg``) is printed beside them.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):   # as Dask's nanny does for workers
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import shutil  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+
+def _load() -> str:
+    return "load average %.2f %.2f %.2f (1, 5, 15 min) on %d cores" % (*os.getloadavg(), os.cpu_count())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=200, help="recordings (default 200)")
+    ap.add_argument("--duration", type=float, default=60.0, help="seconds per recording (default 60)")
+    ap.add_argument("--rate", type=float, default=100.0, help="Hz (default 100)")
+    ap.add_argument("--workers", default="1,2", help="worker counts to run, comma-separated (default 1,2)")
+    ap.add_argument("--study", default=None, help="reuse (or create) the study in this folder")
+    args = ap.parse_args()
+
+    from accmocap.batch import dask_client, discover_jobs, run_batch, simulate_study
+    from accmocap.batch.worker import process_job
+    from accmocap.capture import capture_files
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_batch_"))
+    study = Path(args.study) if args.study else tmp / "study"
+    print(f"before: {_load()}")
+    t0 = time.perf_counter()
+    if not (study / "manifest.csv").exists():
+        simulate_study("arm", args.n, study, motions=("arm-swing", "swing"), duration_s=args.duration,
+                       rate_hz=args.rate, seed=0)
+    t_sim = time.perf_counter() - t0
+    jobs, _ = discover_jobs(study / "manifest.csv", model="arm")
+    jobs = jobs[:args.n]
+    n = len(jobs)
+    frames = n * int(round(args.duration * args.rate))
+    print(f"study: {n} recordings of 'arm' (arm-swing, swing), {args.duration:g} s at {args.rate:g} Hz, "
+          f"{frames} frames in all; simulated in {t_sim:.1f} s")
+
+    j = jobs[0]   # warm-up (imports, page cache), not timed
+    capture_files(j.model, j.recording, tmp / "warm" / j.name, method=j.method, truth=j.truth)
+    process_job(j, str(tmp / "warm2"))
+    t0 = time.perf_counter()
+    for j in jobs:
+        capture_files(j.model, j.recording, tmp / "loop" / j.name, method=j.method, truth=j.truth)
+    t_loop = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    for j in jobs:
+        process_job(j, str(tmp / "inproc"))
+    t_inproc = time.perf_counter() - t0
+
+    results = {}
+    for w in [int(x) for x in args.workers.split(",")]:
+        t0 = time.perf_counter()
+        with dask_client(workers=w, echo=lambda s: None) as client:
+            client.run(lambda: __import__("accmocap.capture.files") and None)   # imports on every worker
+            t_start = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            res = run_batch(jobs, tmp / f"dask{w}", client=client, progress=False)
+            t_run = time.perf_counter() - t1
+        assert res.ok, [r["error"] for r in res.rows if r["status"] != "ok"]
+        results[w] = (t_start, t_run)
+
+    print(f"after:  {_load()}")
+    print()
+    print(f"{'engine':34s} {'time s':>8s} {'rec/s':>8s} {'frames/s':>10s}")
+    print(f"{'capture_files loop, 1 process':34s} {t_loop:8.2f} {n / t_loop:8.2f} {frames / t_loop:10.0f}")
+    print(f"{'process_job loop (+markers)':34s} {t_inproc:8.2f} {n / t_inproc:8.2f} {frames / t_inproc:10.0f}")
+    for w, (ts, tr) in results.items():
+        print(f"{f'dask, {w} worker(s), run':34s} {tr:8.2f} {n / tr:8.2f} {frames / tr:10.0f}"
+              f"   (+{ts:.2f} s cluster start)")
+    print()
+    if 1 in results:
+        ov = (results[1][1] - t_loop) / n * 1000
+        ov_marker = (t_inproc - t_loop) / n * 1000
+        print(f"engine overhead per recording (dask 1 worker vs loop): {ov:+.1f} ms "
+              f"(of which completion marker/fingerprint: {ov_marker:+.1f} ms); "
+              f"capture itself {t_loop / n * 1000:.1f} ms per recording")
+    if 1 in results and 2 in results:
+        s_run = results[1][1] / results[2][1]
+        s_all = sum(results[1]) / sum(results[2])
+        print(f"speed-up 2 workers vs 1: {s_run:.2f}x on the run, {s_all:.2f}x including cluster start "
+              f"(aim >= 1.7x); 2 workers vs the 1-process loop: {t_loop / results[2][1]:.2f}x")
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -34,6 +34,7 @@ def main():
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per recording (default 60)")
     ap.add_argument("--rate", type=float, default=100.0, help="Hz (default 100)")
     ap.add_argument("--workers", default="1,2", help="worker counts to run, comma-separated (default 1,2)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each engine; the fastest counts (default 1)")
     ap.add_argument("--study", default=None, help="reuse (or create) the study in this folder")
     args = ap.parse_args()
 
@@ -59,15 +60,18 @@ def main():
     j = jobs[0]   # warm-up (imports, page cache), not timed
     capture_files(j.model, j.recording, tmp / "warm" / j.name, method=j.method, truth=j.truth)
     process_job(j, str(tmp / "warm2"))
-    t0 = time.perf_counter()
-    for j in jobs:
-        capture_files(j.model, j.recording, tmp / "loop" / j.name, method=j.method, truth=j.truth)
-    t_loop = time.perf_counter() - t0
+    def loop(fn, tag):
+        best = float("inf")
+        for r in range(args.repeat):
+            t0 = time.perf_counter()
+            for j in jobs:
+                fn(j, tmp / f"{tag}{r}")
+            best = min(best, time.perf_counter() - t0)
+        return best
 
-    t0 = time.perf_counter()
-    for j in jobs:
-        process_job(j, str(tmp / "inproc"))
-    t_inproc = time.perf_counter() - t0
+    t_loop = loop(lambda j, d: capture_files(j.model, j.recording, d / j.name, method=j.method, truth=j.truth),
+                  "loop")
+    t_inproc = loop(lambda j, d: process_job(j, str(d)), "inproc")
 
     results = {}
     for w in [int(x) for x in args.workers.split(",")]:
@@ -75,20 +79,26 @@ def main():
         with dask_client(workers=w, echo=lambda s: None) as client:
             client.run(lambda: __import__("accmocap.capture.files") and None)   # imports on every worker
             t_start = time.perf_counter() - t0
-            t1 = time.perf_counter()
-            res = run_batch(jobs, tmp / f"dask{w}", client=client, progress=False)
-            t_run = time.perf_counter() - t1
+            best = (float("inf"), None)
+            for r in range(args.repeat):
+                t1 = time.perf_counter()
+                res = run_batch(jobs, tmp / f"dask{w}_{r}", client=client, progress=False)
+                best = min(best, (time.perf_counter() - t1, res), key=lambda x: x[0])
+        t_run, res = best
         assert res.ok, [r["error"] for r in res.rows if r["status"] != "ok"]
-        results[w] = (t_start, t_run)
+        assert not any(r["reused"] for r in res.rows)
+        wall = sum(r["time_s"] for r in res.rows) / n
+        cpu = sum(r["cpu_s"] for r in res.rows) / n
+        results[w] = (t_start, t_run, wall, cpu)
 
     print(f"after:  {_load()}")
     print()
     print(f"{'engine':34s} {'time s':>8s} {'rec/s':>8s} {'frames/s':>10s}")
     print(f"{'capture_files loop, 1 process':34s} {t_loop:8.2f} {n / t_loop:8.2f} {frames / t_loop:10.0f}")
     print(f"{'process_job loop (+markers)':34s} {t_inproc:8.2f} {n / t_inproc:8.2f} {frames / t_inproc:10.0f}")
-    for w, (ts, tr) in results.items():
+    for w, (ts, tr, wall, cpu) in results.items():
         print(f"{f'dask, {w} worker(s), run':34s} {tr:8.2f} {n / tr:8.2f} {frames / tr:10.0f}"
-              f"   (+{ts:.2f} s cluster start)")
+              f"   (+{ts:.2f} s cluster start; per task {wall * 1000:.1f} ms wall, {cpu * 1000:.1f} ms CPU)")
     print()
     if 1 in results:
         ov = (results[1][1] - t_loop) / n * 1000
@@ -98,9 +108,11 @@ def main():
               f"capture itself {t_loop / n * 1000:.1f} ms per recording")
     if 1 in results and 2 in results:
         s_run = results[1][1] / results[2][1]
-        s_all = sum(results[1]) / sum(results[2])
+        s_all = sum(results[1][:2]) / sum(results[2][:2])
         print(f"speed-up 2 workers vs 1: {s_run:.2f}x on the run, {s_all:.2f}x including cluster start "
               f"(aim >= 1.7x); 2 workers vs the 1-process loop: {t_loop / results[2][1]:.2f}x")
+        print("  (per-task wall time above its CPU time means the workers waited for a core: the machine's "
+              "other load)")
     shutil.rmtree(tmp, ignore_errors=True)
 
 

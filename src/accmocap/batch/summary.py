@@ -13,11 +13,11 @@ __all__ = ["SUMMARY_COLUMNS", "summary_columns", "flatten_rows", "write_summary"
 
 SUMMARY_COLUMNS = ["name", "status", "reused", "recording", "model", "method", "calibration", "truth",
                    "frames_in", "frames_out", "frames_dropped", "duration_s", "rate_hz"]
-"""Fixed leading columns; then ``flags_<kind>``, ``drops_<reason>``, ``time_s``, ``rmse_deg_<dof>``,
+"""Fixed leading columns; then ``flags_<kind>``, ``drops_<reason>``, ``time_s``, ``cpu_s``, ``rmse_deg_<dof>``,
 ``warnings``, ``error_type``, ``error`` and the manifest's extra columns."""
 
 SUMMARY_UNITS = {"frames_in": "frames", "frames_out": "frames", "frames_dropped": "frames", "duration_s": "s",
-                 "rate_hz": "Hz", "time_s": "s"}
+                 "rate_hz": "Hz", "time_s": "s", "cpu_s": "s"}
 
 _INT = {"frames_in", "frames_out", "frames_dropped"}
 
@@ -33,7 +33,7 @@ def _layout(rows: list[dict]) -> tuple[list[str], dict[str, str]]:
     cols = list(SUMMARY_COLUMNS)
     cols += [f"flags_{k}" for k in union("flags")]
     cols += [f"drops_{k}" for k in union("drops")]
-    cols += ["time_s"] + [f"rmse_deg_{d}" for d in union("rmse_deg")]
+    cols += ["time_s", "cpu_s"] + [f"rmse_deg_{d}" for d in union("rmse_deg")]
     cols += ["warnings", "error_type", "error"]
     taken = set(cols)
     meta = {m: (m if m not in taken else f"manifest_{m}") for m in union("meta")}
@@ -51,7 +51,7 @@ def flatten_rows(rows: list[dict]) -> tuple[list[str], list[dict]]:
     cols, meta = _layout(rows)
     flat = []
     for r in rows:
-        f = {c: r.get(c) for c in SUMMARY_COLUMNS + ["time_s", "warnings", "error_type", "error"]}
+        f = {c: r.get(c) for c in SUMMARY_COLUMNS + ["time_s", "cpu_s", "warnings", "error_type", "error"]}
         for k, v in (r.get("flags") or {}).items():
             f[f"flags_{k}"] = v
         for k, v in (r.get("drops") or {}).items():
@@ -69,7 +69,7 @@ def _kind(col: str) -> str:
         return "bool"
     if col in _INT or col.startswith("flags_") or col.startswith("drops_"):
         return "int"
-    if col in ("duration_s", "rate_hz", "time_s") or col.startswith("rmse_deg_"):
+    if col in ("duration_s", "rate_hz", "time_s", "cpu_s") or col.startswith("rmse_deg_"):
         return "float"
     return "str"
 

@@ -121,7 +121,7 @@ def process_job(job: Job, out_root: str) -> dict:
     """
     from ..capture.files import capture_files
     out = Path(out_root) / job.name
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         fingerprint = job_fingerprint(job)
     except AccmocapError as exc:
@@ -144,6 +144,7 @@ def process_job(job: Job, out_root: str) -> dict:
             row["warnings"] = _warning_text(caught)
             return row
     row = _row_from_summary(job, res.summary, res.result.angles, res.summary["method"], time.perf_counter() - t0)
+    row["cpu_s"] = time.process_time() - c0
     row["warnings"] = _warning_text(caught)
     _write_marker(out, fingerprint, row)
     return row

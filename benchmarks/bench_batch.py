@@ -98,7 +98,8 @@ def main():
     print(f"{'process_job loop (+markers)':34s} {t_inproc:8.2f} {n / t_inproc:8.2f} {frames / t_inproc:10.0f}")
     for w, (ts, tr, wall, cpu) in results.items():
         print(f"{f'dask, {w} worker(s), run':34s} {tr:8.2f} {n / tr:8.2f} {frames / tr:10.0f}"
-              f"   (+{ts:.2f} s cluster start; per task {wall * 1000:.1f} ms wall, {cpu * 1000:.1f} ms CPU)")
+              f"   (+{ts:.2f} s cluster start; per task {wall * 1000:.1f} ms wall, {cpu * 1000:.1f} ms CPU; "
+              f"the workers had {cpu * n / (tr * w):.0%} of their {w} core(s))")
     print()
     if 1 in results:
         ov = (results[1][1] - t_loop) / n * 1000

@@ -145,6 +145,8 @@ def test_worker_reports_each_bad_recording_with_its_own_error(study, tmp_path):
         assert row["error_type"] == "RecordingFormatError"
         assert fragment in row["error"], row["error"]
         assert not (tmp_path / "out" / name / MARKER_NAME).exists()
+        assert fragment in (tmp_path / "out" / name / "error.txt").read_text()
+        assert not (tmp_path / "out" / name / "angles.csv").exists()
     row = process_job(Job("gone", str(root / "gone.csv"), "arm"), str(tmp_path / "out"))
     assert row["status"] == "failed" and row["error_type"] == "InputFileError" and "gone.csv" in row["error"]
 

@@ -3,7 +3,9 @@
 Outputs of ``OUT/<name>/`` are written by :func:`accmocap.capture.capture_files` (each file under a
 temporary name, then renamed); the completion marker ``.accmocap-complete.json`` is written last,
 the same way.  It holds a fingerprint of the inputs (file contents, model, method, calibration,
-accmocap version), the SHA-256 of every output file, and the summary-table row.  A recording counts
+accmocap version), the SHA-256 of every output file, and the summary-table row.  Before a
+recording is (re)done, what an earlier run left in its folder is removed; a failed recording leaves
+only ``error.txt`` (its message, and the traceback of an internal error).  A recording counts
 as done only if its marker parses, its fingerprint matches the job and every output still has its
 checksum; anything else (no marker, a half-written or edited output, changed inputs) is redone.
 """
@@ -26,6 +28,7 @@ __all__ = ["MARKER_NAME", "process_job", "job_fingerprint", "is_complete", "fail
 
 MARKER_NAME = ".accmocap-complete.json"
 OUTPUT_FILES = ("angles.csv", "summary.json")
+ERROR_NAME = "error.txt"   # a failed recording's message (and traceback, for an internal error)
 
 
 def _sha256(path: Path) -> str:
@@ -133,7 +136,7 @@ def process_job(job: Job, out_root: str) -> dict:
     if done is not None:
         done["reused"] = True
         return done
-    (out / MARKER_NAME).unlink(missing_ok=True)
+    _clear(out)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -142,12 +145,25 @@ def process_job(job: Job, out_root: str) -> dict:
         except Exception as exc:  # noqa: BLE001 - one bad recording must not stop the others
             row = failed_row(job, exc, time.perf_counter() - t0)
             row["warnings"] = _warning_text(caught)
+            _clear(out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / ERROR_NAME).write_text(f"{row['error_type']}: {row['error']}\n" + row.pop("traceback", ""))
             return row
     row = _row_from_summary(job, res.summary, res.result.angles, res.summary["method"], time.perf_counter() - t0)
     row["cpu_s"] = time.process_time() - c0
     row["warnings"] = _warning_text(caught)
     _write_marker(out, fingerprint, row)
     return row
+
+
+def _clear(out: Path) -> None:
+    """Remove what an earlier, unfinished or failed run left: marker, outputs, temporaries, error note."""
+    if not out.is_dir():
+        return
+    for name in (MARKER_NAME, ERROR_NAME, *OUTPUT_FILES):
+        (out / name).unlink(missing_ok=True)
+    for p in out.glob("*.part"):
+        p.unlink(missing_ok=True)
 
 
 def _warning_text(caught) -> str:

@@ -28,6 +28,13 @@ def _load() -> str:
     return "load average %.2f %.2f %.2f (1, 5, 15 min) on %d cores" % (*os.getloadavg(), os.cpu_count())
 
 
+def _process_cpu_s() -> float:
+    """CPU seconds (user + system) of the calling process, all threads (run on each worker)."""
+    import psutil   # a dependency of dask.distributed
+    t = psutil.Process().cpu_times()
+    return t.user + t.system
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=200, help="recordings (default 200)")
@@ -61,17 +68,17 @@ def main():
     capture_files(j.model, j.recording, tmp / "warm" / j.name, method=j.method, truth=j.truth)
     process_job(j, str(tmp / "warm2"))
     def loop(fn, tag):
-        best = float("inf")
+        best = (float("inf"), 0.0)
         for r in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for j in jobs:
                 fn(j, tmp / f"{tag}{r}")
-            best = min(best, time.perf_counter() - t0)
+            best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
         return best
 
-    t_loop = loop(lambda j, d: capture_files(j.model, j.recording, d / j.name, method=j.method, truth=j.truth),
+    (t_loop, cpu_loop) = loop(lambda j, d: capture_files(j.model, j.recording, d / j.name, method=j.method, truth=j.truth),
                   "loop")
-    t_inproc = loop(lambda j, d: process_job(j, str(d)), "inproc")
+    (t_inproc, cpu_inproc) = loop(lambda j, d: process_job(j, str(d)), "inproc")
 
     results = {}
     for w in [int(x) for x in args.workers.split(",")]:
@@ -79,24 +86,27 @@ def main():
         with dask_client(workers=w, echo=lambda s: None) as client:
             client.run(lambda: __import__("accmocap.capture.files") and None)   # imports on every worker
             t_start = time.perf_counter() - t0
-            best = (float("inf"), None)
+            best = (float("inf"), None, 0.0)
             for r in range(args.repeat):
+                w0, c0 = sum(client.run(_process_cpu_s).values()), time.process_time()
                 t1 = time.perf_counter()
                 res = run_batch(jobs, tmp / f"dask{w}_{r}", client=client, progress=False)
-                best = min(best, (time.perf_counter() - t1, res), key=lambda x: x[0])
-        t_run, res = best
+                dt = time.perf_counter() - t1
+                engine_cpu = sum(client.run(_process_cpu_s).values()) - w0 + time.process_time() - c0
+                best = min(best, (dt, res, engine_cpu), key=lambda x: x[0])
+        t_run, res, engine_cpu = best
         assert res.ok, [r["error"] for r in res.rows if r["status"] != "ok"]
         assert not any(r["reused"] for r in res.rows)
         wall = sum(r["time_s"] for r in res.rows) / n
         cpu = sum(r["cpu_s"] for r in res.rows) / n
-        results[w] = (t_start, t_run, wall, cpu)
+        results[w] = (t_start, t_run, wall, cpu, engine_cpu)
 
     print(f"after:  {_load()}")
     print()
     print(f"{'engine':34s} {'time s':>8s} {'rec/s':>8s} {'frames/s':>10s}")
     print(f"{'capture_files loop, 1 process':34s} {t_loop:8.2f} {n / t_loop:8.2f} {frames / t_loop:10.0f}")
     print(f"{'process_job loop (+markers)':34s} {t_inproc:8.2f} {n / t_inproc:8.2f} {frames / t_inproc:10.0f}")
-    for w, (ts, tr, wall, cpu) in results.items():
+    for w, (ts, tr, wall, cpu, _) in results.items():
         print(f"{f'dask, {w} worker(s), run':34s} {tr:8.2f} {n / tr:8.2f} {frames / tr:10.0f}"
               f"   (+{ts:.2f} s cluster start; per task {wall * 1000:.1f} ms wall, {cpu * 1000:.1f} ms CPU; "
               f"the workers had {cpu * n / (tr * w):.0%} of their {w} core(s))")
@@ -107,6 +117,10 @@ def main():
         print(f"engine overhead per recording (dask 1 worker vs loop): {ov:+.1f} ms "
               f"(of which completion marker/fingerprint: {ov_marker:+.1f} ms); "
               f"capture itself {t_loop / n * 1000:.1f} ms per recording")
+    print(f"CPU per recording: loop {cpu_loop / n * 1000:.1f} ms, loop with markers {cpu_inproc / n * 1000:.1f} ms"
+          + "".join(f", dask {w} worker(s) {r[4] / n * 1000:.1f} ms (workers + scheduler/client process)"
+                    for w, r in results.items())
+          + "; CPU time depends far less on the machine's other load than wall time")
     if 1 in results and 2 in results:
         s_run = results[1][1] / results[2][1]
         s_all = sum(results[1][:2]) / sum(results[2][:2])

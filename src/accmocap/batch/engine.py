@@ -2,7 +2,7 @@
 
 One Dask task per recording (:func:`accmocap.batch.worker.process_job`).  A local cluster has one
 worker process per core, one thread each (Dask's nanny also pins OpenMP/BLAS to one thread per
-worker).  ``scheduler="tcp://HOST:PORT"`` sends the same tasks to an existing cluster instead; its
+worker; see :func:`_local_worker_config` for the two settings changed from Dask's defaults).  ``scheduler="tcp://HOST:PORT"`` sends the same tasks to an existing cluster instead; its
 workers need accmocap installed and the input and output paths visible under the same names.
 """
 
@@ -65,6 +65,24 @@ def _have_bokeh() -> bool:
     return True
 
 
+def _local_worker_config() -> dict:
+    """Dask settings for the local cluster's workers (measured with ``benchmarks/bench_batch.py``).
+
+    * Dask's nanny sets ``MALLOC_TRIM_THRESHOLD_`` in each worker's environment.  Setting it
+      turns off glibc's dynamic mmap threshold, so every numpy temporary above 128 KiB becomes a
+      fresh ``mmap`` with its page faults; a capture then costs about 20 % more CPU in a worker
+      than in a plain loop.  Our tasks are short and free what they allocate, so it is left unset.
+    * The worker's statistical profiler (a stack sample every 10 ms) is switched off: it costs a
+      few per cent and nobody reads it for this work.
+    The OpenMP/BLAS one-thread settings of the nanny are kept.
+    """
+    import dask
+    import distributed  # noqa: F401 - registers the distributed.* defaults
+    env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+           if k != "MALLOC_TRIM_THRESHOLD_"}
+    return {"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False}
+
+
 @contextlib.contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None, echo: Callable[[str], None] = print):
     """A ``dask.distributed.Client``: to ``scheduler`` if given, else to a new local cluster.
@@ -73,6 +91,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     closed on exit.  Its dashboard address is echoed; without bokeh there is no dashboard and
     that is said instead.
     """
+    import dask
     from dask.distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -93,8 +112,9 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     if n < 1:
         raise AccmocapError(f"--workers must be at least 1, got {n}")
     dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    with dask.config.set(_local_worker_config()), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                         silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         if not dash:
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
                  "dashboard unavailable (bokeh is not installed: pip install bokeh)")

@@ -92,7 +92,8 @@ def main():
                 t1 = time.perf_counter()
                 res = run_batch(jobs, tmp / f"dask{w}_{r}", client=client, progress=False)
                 dt = time.perf_counter() - t1
-                engine_cpu = sum(client.run(_process_cpu_s).values()) - w0 + time.process_time() - c0
+                parent_cpu = time.process_time() - c0
+                engine_cpu = (sum(client.run(_process_cpu_s).values()) - w0, parent_cpu)
                 best = min(best, (dt, res, engine_cpu), key=lambda x: x[0])
         t_run, res, engine_cpu = best
         assert res.ok, [r["error"] for r in res.rows if r["status"] != "ok"]
@@ -118,8 +119,8 @@ def main():
               f"(of which completion marker/fingerprint: {ov_marker:+.1f} ms); "
               f"capture itself {t_loop / n * 1000:.1f} ms per recording")
     print(f"CPU per recording: loop {cpu_loop / n * 1000:.1f} ms, loop with markers {cpu_inproc / n * 1000:.1f} ms"
-          + "".join(f", dask {w} worker(s) {r[4] / n * 1000:.1f} ms (workers + scheduler/client process)"
-                    for w, r in results.items())
+          + "".join(f", dask {w} worker(s) {sum(r[4]) / n * 1000:.1f} ms (workers {r[4][0] / n * 1000:.1f} + "
+                    f"scheduler/client process {r[4][1] / n * 1000:.1f})" for w, r in results.items())
           + "; CPU time depends far less on the machine's other load than wall time")
     if 1 in results and 2 in results:
         s_run = results[1][1] / results[2][1]

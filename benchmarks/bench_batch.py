@@ -76,8 +76,8 @@ def main():
             best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
         return best
 
-    (t_loop, cpu_loop) = loop(lambda j, d: capture_files(j.model, j.recording, d / j.name, method=j.method, truth=j.truth),
-                  "loop")
+    (t_loop, cpu_loop) = loop(
+        lambda j, d: capture_files(j.model, j.recording, d / j.name, method=j.method, truth=j.truth), "loop")
     (t_inproc, cpu_inproc) = loop(lambda j, d: process_job(j, str(d)), "inproc")
 
     results = {}

@@ -179,7 +179,8 @@ def test_simulate_study_is_reproducible_and_varies_each_recording(tmp_path):
     m2 = simulate_study("arm", 3, tmp_path / "b", motions=("arm-swing",), duration_s=1.0, rate_hz=50, seed=3)
     for i in range(3):
         for f in ("recording.csv", "truth.csv", "errors.json"):
-            assert (tmp_path / "a" / f"rec_{i:04d}" / f).read_bytes() == (tmp_path / "b" / f"rec_{i:04d}" / f).read_bytes()
+            a, b = (tmp_path / d / f"rec_{i:04d}" / f for d in "ab")
+            assert a.read_bytes() == b.read_bytes()
     assert m1.read_text() == m2.read_text()
     model = load_model("arm")
     truths = [read_angles_csv(tmp_path / "a" / f"rec_{i:04d}" / "truth.csv", model).q_rad for i in range(3)]

@@ -6,13 +6,13 @@ restart) -> the summary table (CSV + Parquet).  ``simulate_study`` writes N reco
 and a manifest.  See ``docs/batch.md``.
 """
 
-from .engine import BatchResult, SchedulerError, dask_client, default_workers, run_batch
+from .engine import BatchError, BatchResult, SchedulerError, dask_client, default_workers, run_batch
 from .jobs import MANIFEST_COLUMNS, Job, discover_jobs, jobs_from_folder, jobs_from_manifest
 from .study import simulate_study
 from .summary import read_summary_parquet, summary_columns, write_summary
 from .worker import MARKER_NAME, is_complete, job_fingerprint, process_job
 
-__all__ = ["BatchResult", "SchedulerError", "dask_client", "default_workers", "run_batch", "MANIFEST_COLUMNS",
+__all__ = ["BatchError", "BatchResult", "SchedulerError", "dask_client", "default_workers", "run_batch", "MANIFEST_COLUMNS",
            "Job", "discover_jobs", "jobs_from_folder", "jobs_from_manifest", "simulate_study",
            "read_summary_parquet", "summary_columns", "write_summary", "MARKER_NAME", "is_complete",
            "job_fingerprint", "process_job"]

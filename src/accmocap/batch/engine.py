@@ -2,8 +2,9 @@
 
 One Dask task per recording (:func:`accmocap.batch.worker.process_job`).  A local cluster has one
 worker process per core, one thread each (Dask's nanny also pins OpenMP/BLAS to one thread per
-worker; see :func:`_local_worker_config` for the two settings changed from Dask's defaults).  ``scheduler="tcp://HOST:PORT"`` sends the same tasks to an existing cluster instead; its
-workers need accmocap installed and the input and output paths visible under the same names.
+worker; see :func:`_local_worker_config` for the two settings changed from Dask's defaults).
+``scheduler="tcp://HOST:PORT"`` sends the same tasks to an existing cluster instead; its workers need
+accmocap installed and the input and output paths visible under the same names.
 """
 
 from __future__ import annotations
@@ -22,11 +23,15 @@ from .jobs import Job
 from .summary import write_summary
 from .worker import failed_row, process_job
 
-__all__ = ["BatchResult", "SchedulerError", "run_batch", "dask_client", "default_workers"]
+__all__ = ["BatchResult", "BatchError", "SchedulerError", "run_batch", "dask_client", "default_workers"]
 
 
 class SchedulerError(AccmocapError, ConnectionError):
     """The Dask scheduler given with ``--scheduler`` cannot be reached."""
+
+
+class BatchError(AccmocapError, ValueError):
+    """A batch run was asked for something impossible (no workers, two jobs with one output name)."""
 
 
 @dataclass
@@ -110,7 +115,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
         return
     n = default_workers() if workers is None else int(workers)
     if n < 1:
-        raise AccmocapError(f"--workers must be at least 1, got {n}")
+        raise BatchError(f"--workers must be at least 1, got {n}")
     dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787
     with dask.config.set(_local_worker_config()), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
@@ -144,7 +149,8 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, workers: int | None = Non
     out.mkdir(parents=True, exist_ok=True)
     names = [j.name for j in jobs]
     if len(set(names)) != len(names):
-        raise AccmocapError("two jobs share an output name; give each recording its own name")
+        dup = sorted({x for x in names if names.count(x) > 1})
+        raise BatchError(f"jobs share output name(s) {', '.join(dup)}; give each recording its own name")
     rows: list[dict | None] = [None] * len(jobs)
     with (contextlib.nullcontext(client) if client is not None
           else dask_client(workers, scheduler, echo)) as cl:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import AccmocapError
+from .engine import BatchError
 from ..model.load import PRESETS, load_model
 from ..simulate import REALISTIC, ErrorModel, SinusoidMotion, make_motion, simulate
 
@@ -55,9 +55,9 @@ def simulate_study(model: str, n: int, out_dir: str | Path, *, motions=("swing",
     amp_scale, freq_scale`` (``batch`` uses the first four and carries the rest into its summary).
     """
     if n < 1:
-        raise AccmocapError(f"--n must be at least 1, got {n}")
+        raise BatchError(f"--n must be at least 1, got {n}")
     if not motions:
-        raise AccmocapError("give at least one motion")
+        raise BatchError("give at least one motion")
     m = load_model(model)
     base = {spec: make_motion(spec, m) for spec in motions}   # validates every motion before writing
     out = Path(out_dir)

@@ -19,7 +19,7 @@ from . import cli
 @click.option("--calibration", "calibrations", multiple=True, type=click.Path(),
               help="calibration file(s) for recordings without their own; repeat to combine")
 @click.option("--method", default="auto", show_default=True, help="capture method for rows without their own")
-@click.option("--workers", type=int, default=None, help="local cluster size (default: one worker per core)")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="local cluster size (default: one worker per core)")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="use the existing Dask cluster at ADDRESS (tcp://HOST:PORT) instead of a local one")
 @click.option("--progress/--no-progress", default=None, help="progress bar (default: when stderr is a terminal)")
@@ -33,10 +33,9 @@ def batch(ctx, input_path, model, out_dir, calibrations, method, workers, schedu
     2 bad usage or input.
     """
     from ..batch import discover_jobs, run_batch
-    from ..errors import AccmocapError
     from ..model.load import load_model
     if scheduler and workers is not None:
-        raise AccmocapError("--workers sizes a local cluster; with --scheduler the cluster's own workers are used "
+        raise click.UsageError("--workers sizes a local cluster; with --scheduler the cluster's own workers are used "
                             "(leave one of them out)")
     if model is not None:
         load_model(model)   # a bad --model is bad usage (exit 2), not a failure of every row

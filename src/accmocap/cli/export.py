@@ -21,12 +21,11 @@ _LENGTH = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
               help="BVH: only each joint's own rotation channels (default: always three, unused ones 0)")
 def export(angles, model, fmt, out_path, length_unit, bvh_minimal):
     """Export ANGLES (an angles CSV or Parquet file, as `capture` writes it) for other tools."""
-    from ..errors import AccmocapError
     from ..export import export_angles, format_from_suffix, read_angles
     from ..model.load import load_model
     fmt = fmt or format_from_suffix(out_path)
     if fmt is None:
-        raise AccmocapError(f"cannot tell the format from '{out_path}': pass --format bvh|mot|sto|csv|parquet")
+        raise click.UsageError(f"cannot tell the format from '{out_path}': pass --format bvh|mot|sto|csv|parquet")
     m = load_model(model)
     table = read_angles(angles, m)
     opts = {"length_scale": _LENGTH[length_unit], "pad": not bvh_minimal} if fmt == "bvh" else {}

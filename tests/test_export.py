@@ -5,6 +5,7 @@ values (and a real OpenSim file read by our reader); CSV and Parquet round trips
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -17,7 +18,20 @@ from accmocap.export import (export_angles, read_angles_parquet, read_opensim, r
                              write_opensim)
 from accmocap.kinematics import unit_world_poses
 
-bvh = pytest.importorskip("bvh", reason="the independent BVH parser: pip install bvh (in the 'test' extra)")
+try:
+    import bvh   # the independent BVH parser (PyPI 'bvh', in the 'test' extra)
+except ImportError:   # pragma: no cover - CI installs it
+    bvh = None
+
+
+@pytest.fixture
+def bvh_parser():
+    """The PyPI ``bvh`` module; BVH read-back tests skip without it, except in CI (CI=true), where they fail."""
+    if bvh is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail("CI=true but the 'bvh' package (test extra) is not installed")
+        pytest.skip("the independent BVH parser is missing: pip install bvh")
+    return bvh
 
 TWO_ROOTS = """
 name = "two_roots"
@@ -108,7 +122,7 @@ def _positions_from_parsed_bvh(path, scale=1.0):
 
 @pytest.mark.parametrize("model_spec, pad, scale", [("arm", True, 1.0), ("two_roots", True, 100.0),
                                                      ("two_roots", False, 1.0)])
-def test_bvh_joint_positions_match_forward_kinematics(tmp_path, model_spec, pad, scale):
+def test_bvh_joint_positions_match_forward_kinematics(tmp_path, bvh_parser, model_spec, pad, scale):
     model = load_model("arm") if model_spec == "arm" else model_from_toml(TWO_ROOTS, "two_roots.toml")
     table = _angles(model)
     path = write_bvh(tmp_path / "x.bvh", table, model, length_scale=scale, pad=pad)
@@ -134,7 +148,7 @@ def test_bvh_joint_positions_match_forward_kinematics(tmp_path, model_spec, pad,
         assert doc.get_joints_names()[0] == "world"
 
 
-def test_bvh_nan_dofs_become_zero_with_a_warning(tmp_path):
+def test_bvh_nan_dofs_become_zero_with_a_warning(tmp_path, bvh_parser):
     model = load_model("arm")
     table = _angles(model, n=5)
     table.q_rad[:, 1] = np.nan

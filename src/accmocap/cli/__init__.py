@@ -37,6 +37,8 @@ from . import estimate  # noqa: E402,F401
 from . import fusion  # noqa: E402,F401
 from . import separate  # noqa: E402,F401
 from . import stream  # noqa: E402,F401
+from . import batch  # noqa: E402,F401
+from . import export  # noqa: E402,F401
 
 
 def main(argv=None) -> int:

@@ -37,7 +37,7 @@ rotation = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
 
 
 def test_presets_load_with_expected_structure():
-    assert set(PRESETS) == {"pendulum", "link2dof", "arm"}
+    assert set(PRESETS) == {"pendulum", "link2dof", "arm", "fullbody"}   # fullbody: tests/test_stream.py
     p = load_model("pendulum")
     assert [j.axes for j in p.joints] == ["z"] and len(p.units) == 2
     # seed Fig. 9: both units on one line through the joint
@@ -171,7 +171,7 @@ def test_malformed_toml_names_the_file_and_line(tmp_path):
 
 
 def test_unknown_preset_and_missing_file(tmp_path):
-    with pytest.raises(ModelError, match=r"unknown model 'armm': not a preset \(pendulum, link2dof, arm\)"):
+    with pytest.raises(ModelError, match=r"unknown model 'armm': not a preset \(pendulum, link2dof, arm, fullbody\)"):
         load_model("armm")
     with pytest.raises(InputFileError, match=r"model file '.*nope.toml' does not exist"):
         load_model(tmp_path / "nope.toml")

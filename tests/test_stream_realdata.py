@@ -96,7 +96,7 @@ def test_qmt_arm_through_a_pipe_equals_batch(shared_data):
     rec = am.Recording(vals[:, 0], vals[:, 1:].reshape(len(vals), 3, 3), model.unit_names)
     # with the same noise covariance as the stream used (a batch capture would estimate its own from the
     # recording's static stretches, which a stream cannot see ahead of time)
-    ref = am.capture(model, rec, method="gravity", noise_cov_g2=pipe.method.noise_cov_g2_units).angles
+    ref = am.capture(model, rec, method="gravity", noise_cov_g2=dict(zip(model.unit_names, pipe.method.noise_cov_g2_units))).angles
     q = np.concatenate([tb.q_rad for tb in tables])
     assert np.array_equal(np.isnan(q), np.isnan(ref.q_rad))
     assert np.nanmax(np.abs(q - ref.q_rad)) <= 1e-12

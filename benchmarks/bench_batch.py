@@ -43,6 +43,9 @@ def main():
     ap.add_argument("--workers", default="1,2", help="worker counts to run, comma-separated (default 1,2)")
     ap.add_argument("--repeat", type=int, default=1, help="runs of each engine; the fastest counts (default 1)")
     ap.add_argument("--study", default=None, help="reuse (or create) the study in this folder")
+    ap.add_argument("--method", default="dual",
+                    help="capture method for every recording (default dual, the closed-form chain method; "
+                         "'auto' picks the model-based filter, about 50x slower per recording)")
     args = ap.parse_args()
 
     from accmocap.batch import dask_client, discover_jobs, run_batch, simulate_study
@@ -58,10 +61,11 @@ def main():
                        rate_hz=args.rate, seed=0)
     t_sim = time.perf_counter() - t0
     jobs, _ = discover_jobs(study / "manifest.csv", model="arm")
-    jobs = jobs[:args.n]
+    from dataclasses import replace
+    jobs = [replace(j, method=args.method) for j in jobs[:args.n]]
     n = len(jobs)
     frames = n * int(round(args.duration * args.rate))
-    print(f"study: {n} recordings of 'arm' (arm-swing, swing), {args.duration:g} s at {args.rate:g} Hz, "
+    print(f"study: {n} recordings of 'arm' (arm-swing, swing), method {args.method}, {args.duration:g} s at {args.rate:g} Hz, "
           f"{frames} frames in all; simulated in {t_sim:.1f} s")
 
     j = jobs[0]   # warm-up (imports, page cache), not timed

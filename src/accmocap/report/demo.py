@@ -90,7 +90,9 @@ def run_demo(out: Path, seed: int = 0, echo=print, duration_s: float = 10.0) -> 
     plot_angles(out / "angles.png", shown, sim.truth,
                 title="arm swing (seed Fig. 12), calibrated units: estimate (+-1.96 sd) vs truth")
     est = estimates[best]
-    plot_stick_figures(out / "stick.png", model, est.time_s, est.q_rad, sim.truth.q_rad, [0.5, 1.5, 2.5, 3.5])
+    plot_stick_figures(out / "stick.png", model, est.time_s, est.q_rad, sim.truth.q_rad, [0.05, 0.55, 1.05, 1.45],
+                       others={"gravity only": estimates["gravity"].q_rad} if "gravity" in estimates else None,
+                       label=best)
     report = {"model": "arm", "motion": "arm-swing", "duration_s": duration_s, "rate_hz": 100.0, "seed": seed,
               "errors": "realistic: 5 mg noise, +-20 mg bias, +-2 % scale, +-1 deg misalignment, +-5 g 12-bit, "
                         "+-3 deg mounting, +-3 mm position",

@@ -21,7 +21,8 @@ __all__ = ["cli", "main"]
 def cli():
     """accmocap: joint angles, with uncertainty, from body-worn accelerometer units.
 
-    Start with `accmocap demo`.  Models: a preset (pendulum, link2dof, arm) or a TOML file.
+    Start with `accmocap demo`.  Models: a preset (pendulum, link2dof, arm, fullbody) or a TOML file.
+    Conventions: docs/conventions.md; file formats: docs/formats.md.
     """
 
 

@@ -173,7 +173,7 @@ from .experiment import experiment  # noqa: E402
               help="psi: the seed's six angles; full: K and b")
 @click.option("--seed", type=int, default=0, show_default=True)
 def fig6(out_dir, misalign_deg, bias_mg, scale_pct, params, seed):
-    """Seed Fig. 6: the joint angle at alpha = 30 deg before and after calibration (writes fig6.png)."""
+    """Joint angle at alpha = 30 deg before and after calibration (seed Fig 6; writes fig6.png)."""
     from ..experiments.fig6 import run_fig6
     s = run_fig6(out_dir, misalign_deg=misalign_deg, bias_mg=bias_mg, scale_pct=scale_pct, params=params, seed=seed)
     click.echo(f"link at alpha = {s['alpha_deg']:g} deg, misalignment up to +-{misalign_deg:g} deg, {params} calibration "

@@ -73,6 +73,10 @@ def capture(model, recording, out_dir, method, calibrations, truth, range_g):
 @click.option("--out", "out_dir", default="accmocap-demo", show_default=True, type=click.Path(file_okay=False))
 @click.option("--seed", type=int, default=0, show_default=True)
 def demo(out_dir, seed):
-    """Simulate the arm swing of the seed's Fig. 12 with realistic errors, capture it, write a report."""
+    """Run the whole pipeline on the arm swing of the seed (Fig 12) and write a report.
+
+    Units with realistic errors are calibrated on a bench fixture and on the body, the arm swing is
+    simulated and captured with every applicable method, and OUT gets index.html, metrics.json, plots.
+    """
     from ..report.demo import run_demo
     run_demo(Path(out_dir), seed=seed, echo=click.echo)

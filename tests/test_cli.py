@@ -125,3 +125,24 @@ def test_subprocess_python_m_accmocap(tmp_path):
                           "--out", str(tmp_path / "c")], capture_output=True, text=True, env=env)
     assert bad.returncode == 2
     assert bad.stderr.startswith("error: recording") and "Traceback" not in bad.stderr
+
+
+def test_capture_fusion_option(tmp_path, capsys):
+    """--fusion picks the gravity method's fusion level; both agree with the truth on static poses, and a
+    method without that option is refused with exit status 2."""
+    rc, _, err = run(capsys, "simulate", "link2dof", "--motion", "static:20,10", "--out", str(tmp_path / "s"),
+                     "--duration", "2", "--bias-mg", "0", "--scale-pct", "0", "--misalign-deg", "0")
+    assert rc == 0, err
+    rec = str(tmp_path / "s" / "recording.csv")
+    m = load_model("link2dof")
+    means = {}
+    for mode in ("measurement", "information"):
+        rc, _, err = run(capsys, "capture", "link2dof", rec, "--out", str(tmp_path / mode), "--method", "gravity",
+                         "--fusion", mode)
+        assert rc == 0, err
+        means[mode] = np.degrees(read_angles_csv(tmp_path / mode / "angles.csv", m).q_rad).mean(axis=0)
+        np.testing.assert_allclose(means[mode], [20, 10], atol=0.05)
+    assert not np.array_equal(means["measurement"], means["information"])   # two different estimators
+    rc, _, err = run(capsys, "capture", "link2dof", rec, "--out", str(tmp_path / "d"), "--method", "dual",
+                     "--fusion", "information")
+    assert rc == 2 and "method 'dual' has no option 'fusion'" in err and "Traceback" not in err

@@ -39,7 +39,7 @@ def _run_default(pipeline: CapturePipeline, recording) -> CaptureResult:
 
 def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | Path, *, method: str = "auto",
                   calibrations: Sequence[str | Path] = (), truth: str | Path | None = None,
-                  range_g: float | None = None, runner: Callable[[CapturePipeline, object], CaptureResult] | None = None) -> CaptureFilesResult:
+                  range_g: float | None = None, method_options: dict | None = None, runner: Callable[[CapturePipeline, object], CaptureResult] | None = None) -> CaptureFilesResult:
     """Read a recording CSV, capture its joint angles, write ``OUT/angles.csv`` and ``OUT/summary.json``.
 
     Parameters
@@ -50,6 +50,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
         renamed, so a file with the final name is always complete.
     method : capture method name (``auto`` picks the best the units allow).
     calibrations : calibration files, combined in order (see ``accmocap.calibrate``).
+    method_options : extra keyword options for the method (e.g. ``{"fusion": "information"}``).
     range_g : the units' range, +-g (readings at it count as saturated); default from the calibration.
     truth : optional true-angles CSV: ``summary["errors_deg"]`` then holds RMSE/max/mean per DOF.
     runner : ``runner(pipeline, recording) -> CaptureResult``; default ``pipeline.run`` in chunks of
@@ -61,7 +62,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     if calibrations:
         from ..calibrate import load_calibrations
         cal = load_calibrations(list(calibrations), m)
-    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g)
+    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, **(method_options or {}))
     result = (runner or _run_default)(pipeline, rec)
     summary = dict(result.summary)
     summary["method"] = pipeline.method.name

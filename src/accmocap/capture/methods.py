@@ -39,7 +39,13 @@ def make_method(name: str, model: BodyModel, **options):
     factory, _, applies, _ = METHODS[name]
     if not applies(model):
         raise MethodError(f"method '{name}' cannot run on model '{model.name}' (its units do not allow it)")
-    return factory(model, **options)
+    try:
+        return factory(model, **options)
+    except TypeError as exc:
+        if "unexpected keyword argument" in str(exc):
+            bad = str(exc).split("argument")[-1].strip(" '")
+            raise MethodError(f"method '{name}' has no option '{bad}'") from None
+        raise
 
 
 def _register_builtin():

@@ -60,11 +60,15 @@ def simulate(model, motion, out_dir, duration, rate, seed, ideal, **sizes):
 @click.option("--truth", type=click.Path(), default=None, help="true angles CSV: also report RMSE per DOF")
 @click.option("--range-g", type=click.FloatRange(min=0, min_open=True), default=None,
               help="the units' range, +-g: readings at the range count as saturated and are left out")
-def capture(model, recording, out_dir, method, calibrations, truth, range_g):
+@click.option("--fusion", type=click.Choice(["measurement", "information"]), default=None,
+              help="how the gravity method fuses a segment's units: combine readings, then solve (measurement, "
+                   "the default) or solve each unit and combine angles (information, seed eq. 18-19)")
+def capture(model, recording, out_dir, method, calibrations, truth, range_g, fusion):
     """Estimate joint angles of MODEL from RECORDING; writes OUT/angles.csv and OUT/summary.json."""
     m = _model(model)
     done = capture_files(m, recording, out_dir, method=method, calibrations=calibrations, truth=truth,
-                         range_g=range_g, runner=run_with_progress)
+                         range_g=range_g, method_options={"fusion": fusion} if fusion else None,
+                         runner=run_with_progress)
     click.echo(format_summary(done.summary, m))
     click.echo(f"wrote {done.paths['angles']}")
 

@@ -61,7 +61,7 @@ def main(argv=None):
         test = simulate(m, PiecewiseStaticMotion(np.radians(poses), 10.0), rate_hz=a.rate, errors=body_units,
                         seed=3000 + seed)
         for store, c in ((ang_before, None), (ang_after, cal)):
-            q = np.degrees(capture(m, test.recording, calibration=c).angles.q_rad)
+            q = np.degrees(capture(m, test.recording, method="gravity", calibration=c).angles.q_rad)
             idx = (test.recording.time_s // 10.0).astype(int)
             for i in range(len(poses)):
                 sel = (idx == i)

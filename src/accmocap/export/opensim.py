@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import AccmocapWarning, InputFileError, RecordingFormatError, warn
+from ..errors import AccmocapWarning, RecordingFormatError, warn
+from ..io.mot import read_mot
 from ..io.tables import AnglesTable
 
 __all__ = ["write_opensim", "read_opensim", "read_opensim_angles"]
@@ -60,35 +61,14 @@ def read_opensim(path: str | Path) -> tuple[dict[str, str], list[str], np.ndarra
     """Read an OpenSim ``.mot``/``.sto`` (version 1, or the older SIMM header): ``(header, columns, data)``.
 
     ``header`` maps ``key -> value`` for the ``key=value`` lines before ``endheader`` (the first
-    line, the file's name, is ``header["name"]``).  Checks ``nRows``/``nColumns`` where given.
+    line, the file's name, is ``header["name"]``); ``columns`` starts with ``time``; ``data`` (N, C)
+    holds the values as written.  The parsing and its checks (``nRows``/``nColumns``, numeric rows,
+    increasing time) are :func:`accmocap.io.mot.read_mot`'s.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise InputFileError(f"OpenSim file '{p}' does not exist")
-    lines = p.read_text().splitlines()
-    try:
-        end = next(i for i, ln in enumerate(lines) if ln.strip().lower() == "endheader")
-    except StopIteration:
-        raise RecordingFormatError("no 'endheader' line: not an OpenSim .mot/.sto file", path=str(p)) from None
-    header = {"name": lines[0].strip()} if lines and "=" not in lines[0] else {}
-    for ln in lines[:end]:
-        if "=" in ln:
-            k, _, v = ln.partition("=")
-            header[k.strip()] = v.strip()
-    cols = lines[end + 1].split("\t") if end + 1 < len(lines) else []
-    cols = [c.strip() for c in cols]
-    body = [ln for ln in lines[end + 2:] if ln.strip()]
-    try:
-        data = np.array([[float(x) for x in ln.split()] for ln in body], float).reshape(len(body), -1)
-    except ValueError as exc:
-        raise RecordingFormatError(f"a data row is not numeric: {exc}", path=str(p)) from None
-    if data.shape[1] != len(cols) and len(body):
-        raise RecordingFormatError(f"rows have {data.shape[1]} values, the column line {len(cols)}",
-                                   path=str(p), row=end + 3)
-    for key, got in (("nRows", data.shape[0]), ("nColumns", len(cols))):
-        if key in header and int(header[key]) != got:
-            raise RecordingFormatError(f"header says {key}={header[key]} but the file has {got}", path=str(p))
-    return header, cols, data
+    # in_degrees=True only stops read_mot's degrees/radians detection (and its warning): the values
+    # come back as written, and read_opensim_angles decides the unit from the header
+    mot = read_mot(path, in_degrees=True)
+    return dict(mot.header), ["time"] + list(mot.columns), np.column_stack([mot.time_s, mot.values])
 
 
 def read_opensim_angles(path: str | Path, dof_names: list[str] | None = None) -> AnglesTable:
@@ -96,9 +76,7 @@ def read_opensim_angles(path: str | Path, dof_names: list[str] | None = None) ->
 
     ``dof_names``: the columns to take (default: every column except ``time`` and ``*_sd``).
     """
-    header, cols, data = read_opensim(path)
-    if not cols or cols[0] != "time":
-        raise RecordingFormatError(f"first column is '{cols[0] if cols else ''}'; expected 'time'", path=str(path))
+    header, cols, data = read_opensim(path)        # read_mot checks that the first column is time
     names = dof_names or [c for c in cols[1:] if not c.endswith("_sd")]
     missing = [d for d in names if d not in cols]
     if missing:

@@ -39,7 +39,7 @@ class MotTable:
 
     time_s (N,); columns: names after ``time``; values (N, C) as written in the file;
     in_degrees: whether rotational columns are degrees; in_degrees_source: "header", "detected"
-    or "argument"; header: the ``key=value`` pairs.
+    or "argument"; header: the ``key=value`` pairs (and ``name``, the first line, where it is not one).
     """
 
     time_s: np.ndarray
@@ -84,6 +84,8 @@ def read_mot(path: str | Path, in_degrees: bool | None = None) -> MotTable:
 def parse_mot(text: str, source: str = "<string>", in_degrees: bool | None = None) -> MotTable:
     lines = text.splitlines()
     header: dict[str, str] = {}
+    if lines and "=" not in lines[0] and lines[0].strip().lower() != "endheader":
+        header["name"] = lines[0].strip()         # OpenSim's first header line: the table's name
     end = None
     for i, line in enumerate(lines):
         s = line.strip()

@@ -106,6 +106,29 @@ class _LineMixin:
             lines = [ln for ln in lines if len(ln) <= self.max_line]
         return lines, rest
 
+    def counts(self) -> dict:
+        return self.parser.counts()
+
+    def _batches(self, lines, batch: int, pace=None):
+        """Frames of up to ``batch`` parsed lines each (the rest at the end); a line the parser
+        rejects is skipped (the parser counts it).  ``pace(p)``, if given, runs before each parsed
+        line is taken (real-time replay waits there)."""
+        parsed, arrival = [], []
+        parse = self.parser.parse
+        for line in lines:
+            p = parse(line)
+            if p is None:
+                continue
+            if pace is not None:
+                pace(p)
+            parsed.append(p)
+            arrival.append(time.perf_counter())
+            if len(parsed) >= batch:
+                yield self._frames(parsed, arrival)
+                parsed, arrival = [], []
+        if parsed:
+            yield self._frames(parsed, arrival)
+
     def _frames(self, parsed: list, arrival: list) -> Frames:
         n, k = len(parsed), self.k
         t = np.fromiter((p.time_s for p in parsed), float, n)
@@ -132,22 +155,7 @@ class LineSource(_LineMixin, Source):
         self.parser = LineParser(model, name)
 
     def __iter__(self):
-        parsed, arrival = [], []
-        parse = self.parser.parse
-        for line in self.lines:
-            p = parse(line)
-            if p is None:
-                continue
-            parsed.append(p)
-            arrival.append(time.perf_counter())
-            if len(parsed) >= self.batch:
-                yield self._frames(parsed, arrival)
-                parsed, arrival = [], []
-        if parsed:
-            yield self._frames(parsed, arrival)
-
-    def counts(self) -> dict:
-        return self.parser.counts()
+        yield from self._batches(self.lines, self.batch)
 
 
 class PipeSource(_LineMixin, Source):
@@ -182,9 +190,6 @@ class PipeSource(_LineMixin, Source):
             parsed = [p for p in map(parse, lines) if p is not None]
             if parsed:
                 yield self._frames(parsed, [now] * len(parsed))
-
-    def counts(self) -> dict:
-        return self.parser.counts()
 
 
 class SerialSource(_LineMixin, Source):
@@ -226,9 +231,6 @@ class SerialSource(_LineMixin, Source):
 
     def close(self) -> None:
         self.port.close()
-
-    def counts(self) -> dict:
-        return self.parser.counts()
 
 
 class UDPSource(_LineMixin, Source):
@@ -299,30 +301,18 @@ class FileSource(_LineMixin, Source):
         self.speed = float(speed)
 
     def __iter__(self):
-        parse = self.parser.parse
-        t_wall0 = t_data0 = None
-        parsed, arrival = [], []
-        with open(self.path, "rb") as fh:
-            for line in fh:
-                p = parse(line)
-                if p is None:
-                    continue
-                if self.realtime:
-                    if t_wall0 is None:
-                        t_wall0, t_data0 = time.perf_counter(), p.time_s
-                    wait = t_wall0 + (p.time_s - t_data0) / self.speed - time.perf_counter()
-                    if wait > 0:
-                        time.sleep(wait)
-                parsed.append(p)
-                arrival.append(time.perf_counter())
-                if len(parsed) >= self.batch:
-                    yield self._frames(parsed, arrival)
-                    parsed, arrival = [], []
-        if parsed:
-            yield self._frames(parsed, arrival)
+        start = []          # (wall clock, data time) of the first line, when replaying in real time
 
-    def counts(self) -> dict:
-        return self.parser.counts()
+        def pace(p):
+            if not start:
+                start.append((time.perf_counter(), p.time_s))
+            (t_wall0, t_data0), = start
+            wait = t_wall0 + (p.time_s - t_data0) / self.speed - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+
+        with open(self.path, "rb") as fh:
+            yield from self._batches(fh, self.batch, pace if self.realtime else None)
 
 
 class SimSource(Source):

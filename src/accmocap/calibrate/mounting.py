@@ -34,6 +34,7 @@ from ..kinematics.forward import forward_kinematics, joint_rotation
 from ..model.body import WORLD, BodyModel
 from .reference import ideal_static_readings, reference_stretches
 from .result import CalibrationResult, utc_now
+from .static import true_runs
 from .unit import UnitCalibration
 
 __all__ = ["calibrate_mounting", "functional_stretches", "fit_rotation_axis"]
@@ -70,9 +71,8 @@ def functional_stretches(model: BodyModel, q: np.ndarray, moving: np.ndarray, *,
                          still_deg: float = 0.5, min_samples: int = 20):
     """Runs of samples in which exactly one DOF moves (range >= min_range_deg) and the others stay within
     ``still_deg``.  ``moving`` (N,) marks samples outside static stretches.  Returns (start, stop, dof) list."""
-    edges = np.flatnonzero(np.diff(np.r_[0, moving.astype(np.int8), 0]))
     out = []
-    for a, b in zip(edges[::2], edges[1::2]):
+    for a, b in true_runs(moving):
         if b - a < min_samples:
             continue
         rng = np.degrees(q[a:b].max(axis=0) - q[a:b].min(axis=0))

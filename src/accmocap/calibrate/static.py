@@ -1,4 +1,18 @@
-"""Finding the static stretches of a recording (the unit held still), vectorised over time."""
+"""Finding the static stretches of a recording (the unit held still), vectorised over time.
+
+Two detectors exist on purpose, built on the primitives here (:func:`moving_mean_var`,
+:func:`true_runs`):
+
+* :func:`find_static_stretches` (this module, for calibration): all units still *together*, a
+  threshold on the moving standard deviation relative to the quietest part of the recording, no
+  test on ``|f|`` (uncalibrated units read 1 g only up to their scale error), optional pose labels
+  that a stretch may not span, a shortest length; it returns stretches with their means.
+* :func:`accmocap.fuse.noise.find_static` (for the noise model): a per-unit (N, K) mask, a
+  chi-square bound on each axis' window variance against that unit's white-noise level measured
+  from second differences, ``|mean f|`` near 1 g, and invalid samples excluded.  It is the
+  stricter test, but it assumes calibrated readings and would change every calibration result;
+  so calibration keeps its own rule.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +23,7 @@ from scipy.ndimage import uniform_filter1d
 
 from ..errors import CalibrationError
 
-__all__ = ["Stretch", "find_static_stretches", "moving_std_g", "distinct_directions"]
+__all__ = ["Stretch", "find_static_stretches", "moving_std_g", "moving_mean_var", "true_runs", "distinct_directions"]
 
 
 @dataclass(frozen=True)
@@ -30,12 +44,25 @@ class Stretch:
         return self.stop - self.start
 
 
+def moving_mean_var(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and (population, ``ddof=0``) variance of ``x`` along time (axis 0) in a centred window of
+    ``window`` samples; the ends repeat the first/last sample.  Same shape as ``x``, same units
+    (variance squared).  The variance is not clipped: rounding can leave it slightly below 0."""
+    m = uniform_filter1d(x, window, axis=0, mode="nearest")
+    m2 = uniform_filter1d(x * x, window, axis=0, mode="nearest")
+    return m, m2 - m * m
+
+
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, stop)`` (stop exclusive) of each run of True in a 1-D bool array, in order."""
+    edges = np.flatnonzero(np.diff(np.r_[0, np.asarray(mask).astype(np.int8), 0]))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
 def moving_std_g(f_g: np.ndarray, window: int) -> np.ndarray:
     """(N,) the largest per-axis standard deviation over all units in a centred window of samples."""
-    f = np.asarray(f_g, float).reshape(len(f_g), -1)
-    m = uniform_filter1d(f, window, axis=0, mode="nearest")
-    m2 = uniform_filter1d(f * f, window, axis=0, mode="nearest")
-    return np.sqrt(np.clip(m2 - m * m, 0.0, None)).max(axis=1)
+    _m, var = moving_mean_var(np.asarray(f_g, float).reshape(len(f_g), -1), window)
+    return np.sqrt(np.clip(var, 0.0, None)).max(axis=1)
 
 
 def find_static_stretches(f_g: np.ndarray, rate_hz: float, *, window_s: float = 0.5, min_s: float = 1.0,
@@ -66,13 +93,12 @@ def find_static_stretches(f_g: np.ndarray, rate_hz: float, *, window_s: float = 
         # a window that contains a label change is not still: mark w//2 samples on each side
         near = uniform_filter1d(change.astype(float), w, mode="constant") > 0
         still &= ~near
-    edges = np.flatnonzero(np.diff(np.r_[0, still.astype(np.int8), 0]))
     out = []
     min_n = max(2, int(round(min_s * rate_hz)))
-    for a, b in zip(edges[::2], edges[1::2]):
+    for a, b in true_runs(still):
         if b - a >= min_n:
             seg = f[a:b]
-            out.append(Stretch(int(a), int(b), seg.mean(axis=0), seg.std(axis=0, ddof=1)))
+            out.append(Stretch(a, b, seg.mean(axis=0), seg.std(axis=0, ddof=1)))
     return out
 
 

@@ -12,6 +12,10 @@ Static stretches are found automatically or given as time intervals:
 * ``Q_i`` is the pooled within-stretch covariance: each contiguous static stretch has its own mean
   removed (so several poses can be pooled), divided by ``sum(n_stretch - 1)``.
 
+This detector differs on purpose from calibration's :func:`accmocap.calibrate.find_static_stretches`
+(all units together, no 1 g test: readings there are not calibrated yet); both share the moving
+window and run primitives of :mod:`accmocap.calibrate.static`.
+
 Too few static samples (``min_samples``) -> the documented default :data:`DEFAULT_NOISE_SD_MG`
 (isotropic), and the estimate says so.  Eigenvalues are floored at ``(0.05 mg)^2`` so that ``Q_i``
 can always be inverted (a quantised axis that never changes would otherwise give 0).
@@ -25,6 +29,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.stats import chi2
 
+from ..calibrate.static import moving_mean_var, true_runs
 from ..errors import AccmocapError, AccmocapWarning, warn
 
 __all__ = ["DEFAULT_NOISE_SD_MG", "NoiseModelError", "NoiseEstimate", "default_noise_cov_g2", "find_static",
@@ -71,13 +76,6 @@ def _overall(source: dict[str, str]) -> str:
     return kinds.pop() if len(kinds) == 1 else "mixed"
 
 
-def _runs(mask: np.ndarray):
-    """(start, stop) of the True runs of a 1-D bool array."""
-    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    d = np.diff(m)
-    return list(zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]))
-
-
 def _floor_psd(Q: np.ndarray) -> np.ndarray:
     w, U = np.linalg.eigh(0.5 * (Q + Q.T))
     return (U * np.maximum(w, _FLOOR_G2)) @ U.T
@@ -101,9 +99,8 @@ def find_static(time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray | None = 
         ok &= np.asarray(valid, bool)
     x = np.where(ok[..., None], f, 0.0)
     bad_in_window = uniform_filter1d((~ok).astype(float), w, axis=0, mode="constant", cval=1.0) > 1e-9
-    mean = uniform_filter1d(x, w, axis=0, mode="nearest")
-    var = uniform_filter1d(x * x, w, axis=0, mode="nearest") - mean ** 2
-    var *= w / (w - 1.0)
+    mean, var = moving_mean_var(x, w)
+    var *= w / (w - 1.0)                                # sample variance (ddof=1)
     out = np.zeros((n, k), bool)
     ratio = chi2.ppf(quantile, w - 1) / (w - 1)
     for u in range(k):
@@ -157,7 +154,7 @@ def estimate_noise_cov(time_s: np.ndarray, f_g: np.ndarray, unit_names: list[str
         S = np.zeros((3, 3))
         dof = 0
         used = 0
-        for a, b in _runs(mask[:, u]):
+        for a, b in true_runs(mask[:, u]):
             if b - a < 2:
                 continue
             seg = f[a:b, u]

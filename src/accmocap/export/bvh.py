@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import AccmocapWarning, RecordingFormatError, warn
 from ..io.tables import AnglesTable
+from ..io.textfiles import write_text_table
 from ..model.body import WORLD, BodyModel
 
 __all__ = ["write_bvh", "bvh_end_site_m"]
@@ -113,14 +114,7 @@ def write_bvh(path: str | Path, table: AnglesTable, model: BodyModel, *, length_
         lines.append("}")
     lines += ["MOTION", f"Frames: {n}", f"Frame Time: {dt:.9f}"]
     data = np.column_stack(columns)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".part")
-    with open(tmp, "w", newline="\n") as fh:
-        fh.write("\n".join(lines) + "\n")
-        np.savetxt(fh, data, fmt=f"%.{decimals}f", delimiter=" ")
-    tmp.replace(p)
-    return p
+    return write_text_table(path, "\n".join(lines) + "\n", data, f"%.{decimals}f", " ")
 
 
 def _frame_time(t: np.ndarray) -> float:

@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import AccmocapWarning, RecordingFormatError, warn
 from ..io.mot import read_mot
 from ..io.tables import AnglesTable
+from ..io.textfiles import write_text_table
 
 __all__ = ["write_opensim", "read_opensim", "read_opensim_angles"]
 
@@ -48,13 +49,7 @@ def write_opensim(path: str | Path, table: AnglesTable, *, kind: str | None = No
              AccmocapWarning)
     header = [name or p.stem, "version=1", f"nRows={data.shape[0]}", f"nColumns={data.shape[1]}",
               "inDegrees=yes", "endheader", "\t".join(cols)]
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".part")
-    with open(tmp, "w", newline="\n") as fh:
-        fh.write("\n".join(header) + "\n")
-        np.savetxt(fh, data, fmt=f"%.{decimals}f", delimiter="\t")
-    tmp.replace(p)
-    return p
+    return write_text_table(p, "\n".join(header) + "\n", data, f"%.{decimals}f", "\t")
 
 
 def read_opensim(path: str | Path) -> tuple[dict[str, str], list[str], np.ndarray]:

@@ -31,8 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import AccmocapError, InputFileError
+from ..errors import AccmocapError
 from ..kinematics.rotations import axis_rotation
+from .textfiles import read_text_file
 
 __all__ = ["MotionFileError", "BvhJoint", "BvhData", "read_bvh", "parse_bvh"]
 
@@ -141,14 +142,7 @@ class BvhData:
 
 def read_bvh(path: str | Path, length_unit_m: float = 1.0) -> BvhData:
     """Read a BVH file (see the module docstring for conventions)."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise InputFileError(f"BVH file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"cannot read BVH file {p}: {exc}") from None
-    return parse_bvh(text, source=str(p), length_unit_m=length_unit_m)
+    return parse_bvh(read_text_file(path, "BVH file"), source=str(path), length_unit_m=length_unit_m)
 
 
 def _floats(tokens, src, line, what):

@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import AccmocapWarning, InputFileError, warn
+from ..errors import AccmocapWarning, warn
 from .bvh import MotionFileError
+from .textfiles import read_text_file
 
 __all__ = ["MotTable", "read_mot", "parse_mot", "is_translation"]
 
@@ -71,14 +72,7 @@ class MotTable:
 
 def read_mot(path: str | Path, in_degrees: bool | None = None) -> MotTable:
     """Read an OpenSim .mot file; ``in_degrees`` overrides the header and the detection."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise InputFileError(f".mot file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"cannot read .mot file {p}: {exc}") from None
-    return parse_mot(text, source=str(p), in_degrees=in_degrees)
+    return parse_mot(read_text_file(path, ".mot file"), source=str(path), in_degrees=in_degrees)
 
 
 def parse_mot(text: str, source: str = "<string>", in_degrees: bool | None = None) -> MotTable:

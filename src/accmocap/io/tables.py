@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError, RecordingFormatError
+from ..errors import RecordingFormatError
 from ..model.body import BodyModel
+from .textfiles import read_text_file, write_text_table
 
 __all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv",
            "read_angles_csv", "write_angles_csv", "read_numeric_csv"]
@@ -96,12 +97,7 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
     of the header).  Errors name the line and column of the first bad cell.
     """
     p = Path(path)
-    if not p.exists():
-        raise InputFileError(f"{what} '{p}' does not exist")
-    try:
-        text = p.read_text(encoding="utf-8-sig")   # a spreadsheet's byte-order mark is not part of "time"
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"cannot read {what} '{p}': {exc}") from None
+    text = read_text_file(p, what, encoding="utf-8-sig")   # a spreadsheet's byte-order mark is not part of "time"
     first_line, _, body = text.partition("\n")
     if not first_line.strip():
         raise RecordingFormatError(f"{what} is empty; expected a header row and data rows", path=str(p))
@@ -249,10 +245,4 @@ def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
 
 
 def _write(path, cols, data, fmts):
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".part")
-    with open(tmp, "w", newline="") as fh:
-        fh.write(",".join(cols) + "\n")
-        np.savetxt(fh, data, delimiter=",", fmt=fmts)
-    tmp.replace(p)
+    write_text_table(path, ",".join(cols) + "\n", data, fmts, ",")

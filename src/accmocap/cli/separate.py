@@ -40,22 +40,29 @@ def inspect(model, mode, noise_mg, rate_dps, accel_dps2, length_error_mm, as_jso
     click.echo("capture methods that apply: " + ", ".join(n for n, ok in rep["methods"].items() if ok))
 
 
-@experiment.command("fig10", short_help="pendulum (seed Fig. 8/10): single-unit angles vs dual separation")
-@click.option("--out", "out_dir", default="accmocap-fig10", show_default=True, type=click.Path(file_okay=False))
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--noise-mg", type=float, default=5.0, show_default=True, help="white noise per axis, mg")
-@click.option("--duration", type=float, default=5.0, show_default=True, help="seconds")
+def _simulated_experiment(name: str, short_help: str, duration_s: float):
+    """``experiment NAME`` with the options every simulated figure takes: --out (default
+    ``accmocap-NAME``), --seed, --noise-mg and --duration (default ``duration_s``)."""
+    def decorate(fn):
+        for option in reversed([
+                click.option("--out", "out_dir", default=f"accmocap-{name}", show_default=True,
+                             type=click.Path(file_okay=False)),
+                click.option("--seed", type=int, default=0, show_default=True),
+                click.option("--noise-mg", type=float, default=5.0, show_default=True, help="white noise per axis, mg"),
+                click.option("--duration", type=float, default=duration_s, show_default=True, help="seconds")]):
+            fn = option(fn)
+        return experiment.command(name, short_help=short_help)(fn)
+    return decorate
+
+
+@_simulated_experiment("fig10", "pendulum (seed Fig. 8/10): single-unit angles vs dual separation", 5.0)
 def fig10(out_dir, seed, noise_mg, duration):
     """Seed Fig. 8/10: pendulum; raw single-unit angles against the dual-unit separation (eq. 32)."""
     from ..experiments.fig10 import run_fig10
     run_fig10(Path(out_dir), seed=seed, noise_mg=noise_mg, duration_s=duration, echo=click.echo)
 
 
-@experiment.command("fig12", short_help="arm swing (seed Fig. 12): gravity only vs the dual-unit chain")
-@click.option("--out", "out_dir", default="accmocap-fig12", show_default=True, type=click.Path(file_okay=False))
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--noise-mg", type=float, default=5.0, show_default=True, help="white noise per axis, mg")
-@click.option("--duration", type=float, default=10.0, show_default=True, help="seconds")
+@_simulated_experiment("fig12", "arm swing (seed Fig. 12): gravity only vs the dual-unit chain", 10.0)
 def fig12(out_dir, seed, noise_mg, duration):
     """Seed Fig. 12: arm swing with calibrated units, gravity only against the dual-unit chain."""
     from ..experiments.fig12 import run_fig12

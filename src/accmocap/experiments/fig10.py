@@ -31,9 +31,7 @@ def _rmse_deg(q, truth):
 def run_fig10(out: Path, seed: int = 0, noise_mg: float = 5.0, duration_s: float = 5.0, rate_hz: float = 100.0,
               echo=print) -> dict:
     """Simulate the pendulum (``pendulum`` preset, ``pendulum`` motion) and compare the angles."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..report.plots import plt       # pyplot on the Agg backend (set once, in report.plots)
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

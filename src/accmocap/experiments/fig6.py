@@ -31,9 +31,7 @@ def run_fig6(out_dir: str | Path, *, misalign_deg: float = 3.0, bias_mg: float =
              hold_s: float = 10.0, alpha_deg: float = 30.0) -> dict:
     """Run the experiment; write ``fig6.png``, ``fig6.json`` and the two simulated sessions
     (``bench/`` and ``test/``: recording.csv, truth.csv, errors.json) in ``out_dir``; return the summary."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ..report.plots import plt       # pyplot on the Agg backend (set once, in report.plots)
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

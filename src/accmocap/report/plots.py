@@ -1,4 +1,8 @@
-"""Plots (matplotlib, Agg): angle traces against truth, and 3-D stick figures."""
+"""Plots (matplotlib, Agg): angle traces against truth, and 3-D stick figures.
+
+The one place the Agg backend is chosen: other modules that draw take ``plt`` from here
+(``from ..report.plots import plt``), inside the function that draws, so that importing them
+does not import matplotlib."""
 
 from __future__ import annotations
 

@@ -16,6 +16,7 @@ import numpy as np
 from accmocap.angles.gravity import GravityMethod
 from accmocap.kinematics import sensor_model
 from accmocap.model.body import BodyModel
+from accmocap.report.metrics import angle_error_rad
 
 ROTS = [np.eye(3), [[0, -1, 0], [1, 0, 0], [0, 0, 1]], [[1, 0, 0], [0, 0, -1], [0, 1, 0]],
         [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]]
@@ -43,7 +44,7 @@ def scenario(name, model, covs, pose_deg, n, rng):
     for mode in ("measurement", "information"):
         m = GravityMethod(model, noise_cov_g2=covs, fusion=mode)
         out, _ = m.step(m.init_state(), np.arange(n) * 0.01, f, np.ones((n, len(covs)), bool))
-        err = (out.q_rad - q + np.pi) % (2 * np.pi) - np.pi
+        err = angle_error_rad(out.q_rad, q)
         res[mode] = (np.var(np.degrees(err), axis=0), np.mean(np.abs(err) <= 1.96 * out.sd_rad, axis=0),
                      np.mean(np.degrees(err), axis=0))
     for d, dof in enumerate(("alpha", "beta")):
@@ -69,7 +70,7 @@ def coverage_table(n, rng):
             f[:, i] += rng.standard_normal((len(q), 3)) @ np.linalg.cholesky(covs[u]).T
         m = GravityMethod(model, noise_cov_g2=covs)
         out, _ = m.step(m.init_state(), np.arange(len(q)) * 0.01, f, np.ones((len(q), k), bool))
-        inside = np.abs((out.q_rad - q + np.pi) % (2 * np.pi) - np.pi) <= 1.96 * out.sd_rad
+        inside = np.abs(angle_error_rad(out.q_rad, q)) <= 1.96 * out.sd_rad
         cells = []
         for p in range(len(poses)):
             c = 100 * inside[p * n:(p + 1) * n].mean(axis=0)

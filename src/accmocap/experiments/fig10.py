@@ -16,16 +16,12 @@ import numpy as np
 from ..angles.solve import solve_joint
 from ..capture.pipeline import CapturePipeline
 from ..model.load import load_model
+from ..report.metrics import angle_error_rad, error_stats_deg
 from ..simulate.errors import IDEAL
 from ..simulate.motions import make_motion
 from ..simulate.simulator import simulate
 
 __all__ = ["run_fig10"]
-
-
-def _rmse_deg(q, truth):
-    e = np.degrees(q - truth)
-    return float(np.sqrt(np.mean(e ** 2))), float(np.max(np.abs(e)))
 
 
 def run_fig10(out: Path, seed: int = 0, noise_mg: float = 5.0, duration_s: float = 5.0, rate_hz: float = 100.0,
@@ -55,8 +51,8 @@ def run_fig10(out: Path, seed: int = 0, noise_mg: float = 5.0, duration_s: float
         if res.sd_rad is not None:
             sds[label] = float(np.degrees(np.sqrt(np.mean(res.sd_rad[:, 0] ** 2))))
     for label, q in angles.items():
-        rm, mx = _rmse_deg(q, truth)
-        table[label] = {"rmse_deg": rm, "max_deg": mx, **({"predicted_sd_deg": sds[label]} if label in sds else {})}
+        e = error_stats_deg(np.degrees(angle_error_rad(q, truth)))
+        table[label] = {"rmse_deg": e["rmse"], "max_deg": e["max"], **({"predicted_sd_deg": sds[label]} if label in sds else {})}
 
     fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     for u in model.units:

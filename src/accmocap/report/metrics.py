@@ -7,7 +7,7 @@ import numpy as np
 from ..io.tables import AnglesTable
 from ..model.body import BodyModel
 
-__all__ = ["angle_errors", "format_summary", "resample_truth"]
+__all__ = ["angle_errors", "angle_error_rad", "error_stats_deg", "format_summary", "resample_truth"]
 
 
 def resample_truth(estimate: AnglesTable, truth: AnglesTable) -> np.ndarray:
@@ -17,21 +17,27 @@ def resample_truth(estimate: AnglesTable, truth: AnglesTable) -> np.ndarray:
     return np.column_stack([np.interp(estimate.time_s, truth.time_s, q[:, k]) for k in range(len(idx))])
 
 
+def angle_error_rad(estimate_rad: np.ndarray, true_rad: np.ndarray) -> np.ndarray:
+    """``estimate - truth`` wrapped into [-pi, pi) rad (an angle and the same angle + 2 pi are the
+    same pose); any shape, NaN stays NaN."""
+    return (np.asarray(estimate_rad) - true_rad + np.pi) % (2 * np.pi) - np.pi
+
+
+def error_stats_deg(err_deg: np.ndarray) -> dict:
+    """RMSE, maximum absolute error and mean error of one DOF's errors (N,), degrees; NaN samples
+    are skipped and counted (``skipped``); with no finite sample the statistics are None."""
+    e = np.asarray(err_deg, float)
+    ok = np.isfinite(e)
+    if not ok.any():
+        return {"rmse": None, "max": None, "mean": None, "samples": 0, "skipped": int((~ok).sum())}
+    return {"rmse": float(np.sqrt(np.mean(e[ok] ** 2))), "max": float(np.max(np.abs(e[ok]))),
+            "mean": float(np.mean(e[ok])), "samples": int(ok.sum()), "skipped": int((~ok).sum())}
+
+
 def angle_errors(estimate: AnglesTable, truth: AnglesTable) -> dict:
     """Per DOF: RMSE, maximum absolute error and mean error, degrees (NaN estimates skipped and counted)."""
-    true = resample_truth(estimate, truth)
-    # wrapped into (-180, 180] deg: an angle and the same angle + 360 deg are the same pose
-    err = np.degrees((estimate.q_rad - true + np.pi) % (2 * np.pi) - np.pi)
-    out = {}
-    for k, name in enumerate(estimate.dof_names):
-        e = err[:, k]
-        ok = np.isfinite(e)
-        if not ok.any():
-            out[name] = {"rmse": None, "max": None, "mean": None, "samples": 0, "skipped": int((~ok).sum())}
-            continue
-        out[name] = {"rmse": float(np.sqrt(np.mean(e[ok] ** 2))), "max": float(np.max(np.abs(e[ok]))),
-                     "mean": float(np.mean(e[ok])), "samples": int(ok.sum()), "skipped": int((~ok).sum())}
-    return out
+    err = np.degrees(angle_error_rad(estimate.q_rad, resample_truth(estimate, truth)))
+    return {name: error_stats_deg(err[:, k]) for k, name in enumerate(estimate.dof_names)}
 
 
 def format_summary(summary: dict, model: BodyModel) -> str:

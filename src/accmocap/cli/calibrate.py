@@ -142,14 +142,8 @@ def check(ctx, model, recording, pose, tol_deg, as_json):
     rec = read_recording_csv(recording, m)
     pose_rad = None
     if pose:
-        try:
-            vals = [float(x) for x in pose.split(",")]
-        except ValueError:
-            raise CalibrationError(f"--pose '{pose}': give degrees separated by commas, e.g. 0,0,90") from None
-        if len(vals) != m.ndof:
-            raise CalibrationError(f"--pose gives {len(vals)} angles; model '{m.name}' has {m.ndof} DOF "
-                                   f"({', '.join(m.dof_names)})")
-        pose_rad = np.radians(vals)
+        pose_rad = np.radians(m.parse_pose_deg(pose, what=f"--pose '{pose}'", example="0,0,90",
+                                               error=CalibrationError))
     findings = check_recording(m, rec, pose_rad, tol_deg=tol_deg)
     if as_json:
         click.echo(json.dumps([f.__dict__ for f in findings], indent=1))

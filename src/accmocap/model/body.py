@@ -336,6 +336,21 @@ class BodyModel:
         d = self.to_dict()
         return BodyModel.build(self.name, d["joints"], units, d["gravity"], self.source, self.description)
 
+    def parse_pose_deg(self, text: str, *, what: str, example: str, error: type = ModelError) -> np.ndarray:
+        """(ndof,) angles in degrees from ``text``, one per DOF separated by commas (``"20,0"``).
+
+        ``what`` names the input in messages (``"--pose '1,2'"``), ``example`` is a valid input to
+        show, ``error`` the :class:`AccmocapError` subclass raised for text that is not numbers or
+        has the wrong count."""
+        try:
+            vals = [float(x) for x in str(text).split(",")]
+        except ValueError:
+            raise error(f"{what}: pose must be comma-separated degrees, e.g. {example}") from None
+        if len(vals) != self.ndof:
+            raise error(f"{what} gives {len(vals)} angles; model '{self.name}' has {self.ndof} DOF "
+                        f"({', '.join(self.dof_names)})")
+        return np.array(vals)
+
     def to_toml(self) -> str:
         """The model as TOML text that :func:`accmocap.model_from_toml` reads back to an equal model."""
         d = self.to_dict()

@@ -235,13 +235,7 @@ def make_motion(spec: str, model: BodyModel) -> Motion:
     name, _, arg = str(spec).partition(":")
     if name == "static":
         if arg:
-            try:
-                pose = [float(x) for x in arg.split(",")]
-            except ValueError:
-                raise MotionError(f"motion '{spec}': pose must be comma-separated degrees, e.g. static:20,0") from None
-            if len(pose) != model.ndof:
-                raise MotionError(f"motion '{spec}' gives {len(pose)} angles; model '{model.name}' has "
-                                  f"{model.ndof} DOF ({', '.join(model.dof_names)})")
+            pose = model.parse_pose_deg(arg, what=f"motion '{spec}'", example="static:20,0", error=MotionError)
             return StaticMotion(_deg(pose))
         return StaticMotion(np.zeros(model.ndof))
     builders = {"swing": _swing, "pendulum": _pendulum, "table1": _table1, "arm-swing": _arm_swing}

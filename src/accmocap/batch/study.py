@@ -11,13 +11,13 @@ Static and table motions are used as they are.  The same arguments give the same
 from __future__ import annotations
 
 import csv
-import os
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from .engine import BatchError
+from ..io.files import replacing
 from ..model.load import PRESETS, load_model
 from ..simulate import REALISTIC, ErrorModel, SinusoidMotion, make_motion, simulate
 
@@ -80,10 +80,8 @@ def simulate_study(model: str, n: int, out_dir: str | Path, *, motions=("swing",
         if progress is not None:
             progress(1)
     path = out / "manifest.csv"
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", newline="") as fh:
+    with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, path)
     return path

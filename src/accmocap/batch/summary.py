@@ -5,8 +5,9 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 from pathlib import Path
+
+from ..io.files import replacing
 
 __all__ = ["SUMMARY_COLUMNS", "summary_columns", "flatten_rows", "write_summary", "read_summary_parquet",
            "SUMMARY_UNITS"]
@@ -98,13 +99,11 @@ def write_summary(rows: list[dict], out_dir: str | Path, stem: str = "batch_summ
             return format(float(v), ".9g")
         return str(v).lower() if isinstance(v, bool) else str(v)
 
-    tmp = paths["csv"].with_name(paths["csv"].name + ".part")
-    with open(tmp, "w", newline="") as fh:
+    with replacing(paths["csv"]) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         for r in flat:
             w.writerow([cell(c, r[c]) for c in cols])
-    os.replace(tmp, paths["csv"])
 
     fields, arrays = [], []
     for c in cols:
@@ -123,9 +122,8 @@ def write_summary(rows: list[dict], out_dir: str | Path, stem: str = "batch_summ
         arrays.append(pa.array(vals, type=typ))
     schema = pa.schema(fields, metadata={"accmocap.format": "batch-summary", "accmocap.version": "1",
                                          "units": json.dumps({c: _unit(c) for c in cols if _unit(c)})})
-    tmp = paths["parquet"].with_name(paths["parquet"].name + ".part")
-    pq.write_table(pa.Table.from_arrays(arrays, schema=schema), tmp)
-    os.replace(tmp, paths["parquet"])
+    with replacing(paths["parquet"]) as tmp:
+        pq.write_table(pa.Table.from_arrays(arrays, schema=schema), tmp)
     return paths
 
 

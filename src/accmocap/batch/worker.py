@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 import traceback
 import warnings
@@ -22,6 +21,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import AccmocapError, InputFileError
+from ..io.files import replacing
 from .jobs import Job
 
 __all__ = ["MARKER_NAME", "process_job", "job_fingerprint", "is_complete", "failed_row"]
@@ -111,9 +111,8 @@ def _row_from_summary(job: Job, summary: dict, angles, method: str, elapsed_s: f
 def _write_marker(out_dir: Path, fingerprint: str, row: dict) -> None:
     data = {"format": "accmocap-batch-complete", "version": 1, "fingerprint": fingerprint,
             "outputs": {n: _sha256(out_dir / n) for n in OUTPUT_FILES}, "row": row}
-    tmp = out_dir / (MARKER_NAME + ".part")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, out_dir / MARKER_NAME)
+    with replacing(out_dir / MARKER_NAME) as tmp:
+        tmp.write_text(json.dumps(data, indent=2))
 
 
 def process_job(job: Job, out_root: str) -> dict:

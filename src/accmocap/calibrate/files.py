@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CalibrationError, InputFileError
+from ..io.files import replacing
 from ..model.body import BodyModel
 from .result import CalibrationResult
 from .unit import UnitCalibration, check_matrix
@@ -63,12 +64,9 @@ def write_calibration(path: str | Path, result: CalibrationResult | dict[str, Un
                                    report=result.report)
     else:
         data = calibration_to_dict(result, method="combined", model=model, source=source)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".part")
-    tmp.write_text(json.dumps(data, indent=1, allow_nan=False))
-    tmp.replace(p)
-    return p
+    with replacing(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=1, allow_nan=False))
+    return Path(path)
 
 
 def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:

@@ -7,12 +7,12 @@ gives the same ``angles.csv`` and ``summary.json`` whichever command ran it.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
 from ..io.tables import read_angles_csv, read_recording_csv, write_angles_csv
+from ..io.files import replacing
 from ..model.body import BodyModel
 from ..model.load import load_model
 from .pipeline import CapturePipeline, CaptureResult
@@ -72,7 +72,6 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     out.mkdir(parents=True, exist_ok=True)
     paths = {"angles": out / "angles.csv", "summary": out / "summary.json"}
     write_angles_csv(paths["angles"], result.angles)
-    tmp = paths["summary"].with_name(paths["summary"].name + ".part")
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, paths["summary"])
+    with replacing(paths["summary"]) as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
     return CaptureFilesResult(result, summary, paths)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import AccmocapWarning, RecordingFormatError, warn
 from ..io.tables import AnglesTable
-from ..io.textfiles import write_text_table
+from ..io.files import write_text_table
 from ..model.body import WORLD, BodyModel
 
 __all__ = ["write_bvh", "bvh_end_site_m"]

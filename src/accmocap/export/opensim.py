@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import AccmocapWarning, RecordingFormatError, warn
 from ..io.mot import read_mot
 from ..io.tables import AnglesTable
-from ..io.textfiles import write_text_table
+from ..io.files import write_text_table
 
 __all__ = ["write_opensim", "read_opensim", "read_opensim_angles"]
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import InputFileError, RecordingFormatError
 from ..io.tables import AnglesTable
+from ..io.files import replacing
 
 __all__ = ["write_angles_parquet", "read_angles_parquet"]
 
@@ -58,12 +59,9 @@ def write_angles_parquet(path: str | Path, table: AnglesTable, *, model_name: st
             "dof_names": json.dumps(list(table.dof_names))}
     if model_name:
         meta["model"] = model_name
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".part")
-    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta)), tmp)
-    tmp.replace(p)
-    return p
+    with replacing(path) as tmp:
+        pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta)), tmp)
+    return Path(path)
 
 
 def read_angles_parquet(path: str | Path) -> AnglesTable:

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import AccmocapError
 from ..kinematics.rotations import axis_rotation
-from .textfiles import read_text_file
+from .files import read_text_file
 
 __all__ = ["MotionFileError", "BvhJoint", "BvhData", "read_bvh", "parse_bvh"]
 

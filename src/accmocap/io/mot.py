@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import AccmocapWarning, warn
 from .bvh import MotionFileError
-from .textfiles import read_text_file
+from .files import read_text_file
 
 __all__ = ["MotTable", "read_mot", "parse_mot", "is_translation"]
 

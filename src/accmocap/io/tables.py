@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import RecordingFormatError
 from ..model.body import BodyModel
-from .textfiles import read_text_file, write_text_table
+from .files import read_text_file, write_text_table
 
 __all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv",
            "read_angles_csv", "write_angles_csv", "read_numeric_csv"]

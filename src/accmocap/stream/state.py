@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AccmocapError, InputFileError
+from ..io.files import replacing
 
 __all__ = ["save_state", "load_state", "StateError", "STATE_VERSION"]
 
@@ -90,13 +91,9 @@ def save_state(pipeline, state: dict, path: str | Path) -> Path:
     arrays: dict[str, np.ndarray] = {}
     tree = _encode(state, arrays, "state")
     manifest = dict(format=_FORMAT, version=STATE_VERSION, **_identity(pipeline), tree=tree)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".part")
-    with open(tmp, "wb") as fh:
+    with replacing(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, __manifest__=np.array(json.dumps(manifest)), **arrays)
-    tmp.replace(p)
-    return p
+    return Path(path)
 
 
 def load_state(pipeline, path: str | Path) -> dict:

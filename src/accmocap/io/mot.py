@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AccmocapWarning, warn
-from .bvh import MotionFileError
+from .bvh import MotionFileError, _isfloat   # the two motion-file readers share their error and token test
 from .files import read_text_file
 
 __all__ = ["MotTable", "read_mot", "parse_mot", "is_translation"]
@@ -153,10 +153,3 @@ def parse_mot(text: str, source: str = "<string>", in_degrees: bool | None = Non
                  AccmocapWarning)
     return MotTable(t, cols, values, deg, src, header, source)
 
-
-def _isfloat(x):
-    try:
-        float(x)
-        return True
-    except ValueError:
-        return False

@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import AccmocapWarning, InputFileError, warn
-from .bvh import MotionFileError
+from ..errors import AccmocapWarning, warn
+from .bvh import MotionFileError, _isfloat   # the two motion-file readers share their error and token test
+from .files import read_text_file
 
 __all__ = ["MotTable", "read_mot", "parse_mot", "is_translation"]
 
@@ -39,7 +40,7 @@ class MotTable:
 
     time_s (N,); columns: names after ``time``; values (N, C) as written in the file;
     in_degrees: whether rotational columns are degrees; in_degrees_source: "header", "detected"
-    or "argument"; header: the ``key=value`` pairs.
+    or "argument"; header: the ``key=value`` pairs (and ``name``, the first line, where it is not one).
     """
 
     time_s: np.ndarray
@@ -71,19 +72,14 @@ class MotTable:
 
 def read_mot(path: str | Path, in_degrees: bool | None = None) -> MotTable:
     """Read an OpenSim .mot file; ``in_degrees`` overrides the header and the detection."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise InputFileError(f".mot file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"cannot read .mot file {p}: {exc}") from None
-    return parse_mot(text, source=str(p), in_degrees=in_degrees)
+    return parse_mot(read_text_file(path, ".mot file"), source=str(path), in_degrees=in_degrees)
 
 
 def parse_mot(text: str, source: str = "<string>", in_degrees: bool | None = None) -> MotTable:
     lines = text.splitlines()
     header: dict[str, str] = {}
+    if lines and "=" not in lines[0] and lines[0].strip().lower() != "endheader":
+        header["name"] = lines[0].strip()         # OpenSim's first header line: the table's name
     end = None
     for i, line in enumerate(lines):
         s = line.strip()
@@ -157,10 +153,3 @@ def parse_mot(text: str, source: str = "<string>", in_degrees: bool | None = Non
                  AccmocapWarning)
     return MotTable(t, cols, values, deg, src, header, source)
 
-
-def _isfloat(x):
-    try:
-        float(x)
-        return True
-    except ValueError:
-        return False

@@ -57,12 +57,17 @@ import numpy as np
 
 from ..angles.gravity import GravityMethod, MethodOutput
 from ..angles.observability import unobservable_dofs
-from ..angles.solve import (FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
+from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
+                           FLAG_UNIT_EXCLUDED)
 from ..errors import AccmocapError, ObservabilityWarning, warn
 from ..model.body import BodyModel
 from .fastmodel import SpecificForceModel
 
 __all__ = ["ModelBasedMethod", "EstimatorError"]
+
+
+SLOPE_SPREAD = 1.0
+"""Spread of the first frame's linearisation points, in prior sds (1: the cubature points)."""
 
 
 class EstimatorError(AccmocapError, ValueError):
@@ -99,7 +104,9 @@ class ModelBasedMethod:
                  unobservable_sd_cap_deg: float = 180.0, startup_frames: int = 25,
                  startup_rate_degps: float = 150.0, nis_gate: float = 3.0, nis_memory: float = 0.9,
                  max_inflate: float = 1.5, estimate_bias: bool = False, init_bias_sd_mg: float = 20.0,
-                 bias_psd_g2ps: float = 1e-8, warn_unobservable: bool = True):
+                 bias_psd_g2ps: float = 1e-8, warn_unobservable: bool = True, recover_frames: int = 5,
+                 recover_p: float = 1e-6, gap_frames: float = 5.0, static_startup: bool = True,
+                 honest_sd: bool = True):
         if not model.units:
             raise EstimatorError(f"model '{model.name}' has no units; the model-based estimator needs at least one")
         self.model = model
@@ -141,6 +148,24 @@ class ModelBasedMethod:
         self._startup_rate = np.radians(float(startup_rate_degps))
         self._FQ_cache: dict = {}
         self._rows_cache: dict = {}
+        if int(recover_frames) < 0 or not 0.0 < float(recover_p) < 1.0:
+            raise EstimatorError(f"recover_frames must be >= 0 (0: off) and recover_p in (0, 1), got "
+                                 f"{recover_frames!r}, {recover_p!r}")
+        if not float(gap_frames) >= 0.0:
+            raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {gap_frames!r}")
+        self._recover_frames = int(recover_frames)
+        self._recover_p = float(recover_p)
+        self._gap_frames = float(gap_frames)
+        self._static_startup = bool(static_startup)
+        self._honest_sd = bool(honest_sd)
+        self._chi2_cache: dict = {}
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self._grav = GravityMethod(model, warn_unobservable=False,
+                                           noise_cov_g2={u: self.R_unit[i] for i, u in enumerate(model.unit_names)})
+        except (ValueError, AccmocapError):
+            self._grav = None           # a segment without units: no closed-form solution
 
     # ------------------------------------------------------------------ set-up
     def _noise(self, noise_cov_g2) -> np.ndarray:
@@ -205,18 +230,35 @@ class ModelBasedMethod:
             self._rows_cache[key] = hit
         return hit
 
-    def _initial(self, f0: np.ndarray, valid0: np.ndarray):
-        """Prior mean and covariance at the first frame, from the gravity method's solution."""
-        d = self.ndof
-        x = np.zeros(self.n)
+    def _closed_form(self, f: np.ndarray, vrow: np.ndarray, prev_q: np.ndarray | None):
+        """The gravity method's solution of one frame (angles and sd, (D,) each, NaN where it cannot
+        observe), the branch nearest ``prev_q``; None where it has no solution (no units on a segment)."""
+        if self._grav is None:
+            return None
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                g = GravityMethod(self.model, warn_unobservable=False)
-                out, _ = g.step(g.init_state(), np.zeros(1), f0[None], valid0[None])
-            q0 = np.nan_to_num(out.q_rad[0])
-            sd_q = self._init_sd[0]
+                out, _ = self._grav.step({"prev_q": None if prev_q is None else np.asarray(prev_q, float)},
+                                         np.zeros(1), f[None], vrow[None])
         except (ValueError, AccmocapError):
+            return None
+        return out.q_rad[0], out.sd_rad[0]
+
+    def _initial(self, f0: np.ndarray, valid0: np.ndarray, prev_q: np.ndarray | None = None):
+        """Prior mean and covariance at the first frame (or a restart), from the gravity method's
+        solution (the branch nearest ``prev_q``, if given)."""
+        d = self.ndof
+        x = np.zeros(self.n)
+        cf = self._closed_form(f0, valid0, prev_q) if valid0.any() else None
+        if cf is not None:
+            q0 = np.nan_to_num(cf[0])
+            if prev_q is not None and len(self._unobs):
+                q0[self._unobs] = prev_q[self._unobs]
+            sd_q = self._init_sd[0]
+        elif prev_q is not None or not valid0.any():
+            q0 = np.zeros(d) if prev_q is None else np.array(prev_q, float)
+            sd_q = self._init_sd[0]
+        else:
             # a segment without units: the gravity method cannot start; search a grid of poses
             q0, sd_q = self._grid_pose(f0, valid0)
         x[:d] = q0
@@ -257,26 +299,29 @@ class ModelBasedMethod:
             Z = Z + X[:, self._b0:].reshape(len(X), -1, 3)
         return Z
 
-    def _iterated_update(self, x0, P0, f, vrow, iterations: int = 8):
-        """First-frame update, iterated (posterior linearisation): the prior is broad and the
-        model nonlinear, so the cubature points are re-centred on the current estimate each time,
-        with the prior covariance, and the prior mean kept as the anchor."""
+    def _iterated_update(self, x0, P0, f, vrow, iterations: int = 8, spread: float = SLOPE_SPREAD):
+        """First-frame update, iterated: the prior is broad and the model nonlinear, so the update
+        is a Gauss-Newton iteration on the MAP cost with the prior mean as the anchor (an iterated
+        Kalman update).  The slope is the cubature points' statistical linearisation over
+        ``spread`` times the prior sd, and the residual is taken at the estimate itself: the mean
+        reading of points spread over the whole broad prior would carry its curvature and
+        centripetal terms (about 0.3 g on the arm), which the update would explain by a tilt
+        (2.7 deg off on the arm held still)."""
         d, n = self.ndof, self.n
         idx, R = self._rows(vrow)
         z = f[idx].reshape(-1)
-        root = self.moving_root
-        L = np.linalg.cholesky(P0) * np.sqrt(n)
-        P0_inv = np.linalg.inv(P0)
+        L = np.linalg.cholesky(P0) * (np.sqrt(n) * spread)
         x = x0.copy()
         for _ in range(iterations):
-            X = np.concatenate([x + L.T, x - L.T])
+            X = np.concatenate([x + L.T, x - L.T, x[None]])
             Z = self._predict_readings(X)
-            Z = Z[:, idx].reshape(2 * n, -1)
-            z_mean = Z.mean(axis=0)
-            H = ((Z - z_mean).T @ (X - x) / (2 * n)) @ P0_inv        # statistical linearisation
+            Z = Z[:, idx].reshape(2 * n + 1, -1)
+            z_x, Z = Z[-1], Z[:-1]
+            # statistical linearisation: H = Pzx Pxx^-1 over the points (Pxx = spread^2 P0)
+            H = (np.linalg.solve(L, (Z[:n] - Z[n:])) / 2.0).T
             S = H @ P0 @ H.T + R
             K = np.linalg.solve(S, H @ P0).T
-            x_new = x0 + K @ (z - z_mean - H @ (x0 - x))
+            x_new = x0 + K @ (z - z_x - H @ (x0 - x))
             done = np.max(np.abs(x_new - x)) < 1e-10
             x = x_new
             if done:
@@ -319,13 +364,72 @@ class ModelBasedMethod:
     # ------------------------------------------------------------------ the method interface
     def init_state(self) -> dict:
         """``x`` (H, n) and ``P`` (H, n, n): H = 1 after the start-up bank has collapsed;
-        ``loglik`` (H,); ``t`` the last frame's time; ``k`` frames seen."""
-        return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0}
+        ``loglik`` (H,); ``t`` the last frame's time; ``k`` frames seen; ``nis`` the running mean of
+        the normalised innovation squared; ``k0`` the frame count at the last (re)start; ``dt`` the
+        last regular frame interval (s); ``bad`` consecutive frames with inconsistent innovations;
+        ``q_good`` the angles at the last consistent frame; ``restart`` whether the next frame
+        restarts; ``restarts`` restarts so far."""
+        return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0, "k0": 0, "dt": None,
+                "bad": 0, "q_good": None, "restart": False, "restarts": 0}
 
-    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record: list | None = None):
+    def _chi2(self, m: int, p: float) -> float:
+        """Upper ``p`` quantile of the chi-square distribution with ``m`` degrees of freedom (cached)."""
+        key = (m, p)
+        v = self._chi2_cache.get(key)
+        if v is None:
+            from scipy.stats import chi2
+            v = self._chi2_cache[key] = float(chi2.isf(p, m))
+        return v
+
+    def _static_output(self, f, vrow, x_best, sd_best=None):
+        """The closed-form (gravity) angles and sd of this frame if the frame is consistent with the
+        chain at rest in that pose (its rest readings within the assumed noise, chi-square test at
+        1e-3) and, where ``sd_best`` is given, with the filter's estimate (every observable angle
+        within 2 sd of it); else None."""
+        d = self.ndof
+        cf = self._closed_form(f, vrow, x_best[:d])
+        if cf is None or not vrow.any():
+            return None
+        q_cf, sd_cf = cf
+        q = np.where(np.isfinite(q_cf), q_cf, x_best[:d])
+        X = np.zeros((1, self.n))
+        X[0, :d] = q
+        if self.estimate_bias:
+            X[0, self._b0:] = x_best[self._b0:]
+        if sd_best is not None:
+            ok = np.isfinite(q_cf)
+            if np.any(np.abs(q_cf[ok] - x_best[:d][ok]) > 2.0 * sd_best[ok]):
+                return None
+        idx, R = self._rows(vrow)
+        r = (f[idx] - self._predict_readings(X)[0, idx]).reshape(-1)
+        if float(r @ np.linalg.solve(R, r)) > self._chi2(len(r), 1e-3):
+            return None
+        return q, sd_cf
+
+    def _should_restart(self, gap, pending, P_pred, f, vrow, prev_q) -> bool:
+        """Restart the filter at this frame?  At a time gap where the prediction knows less about an
+        observable angle than the start-up prior; or after ``recover_frames`` frames of inconsistent
+        innovations, at a frame the closed-form solution explains as the chain at rest (where it is
+        exact; during fast motion it is not, and the filter keeps going, flagged)."""
+        if gap:
+            obs = np.setdiff1d(np.arange(self.ndof), self._unobs)
+            var = np.diagonal(P_pred, axis1=1, axis2=2)[:, obs]
+            if len(obs) and float(np.sqrt(var.max())) > self._init_sd[0]:
+                return True
+        if pending and vrow.any():
+            x = np.zeros(self.n)
+            x[:self.ndof] = prev_q
+            return self._static_output(f, vrow, x) is not None
+        return False
+
+    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record: list | None = None,
+             diagnostics: list | None = None):
         """One chunk.  ``record``: a list that receives, per frame, ``(prediction, x, P)`` of the
-        output hypothesis (``prediction = (F, x_pred, P_pred)``, or None during the start-up
-        bank), for :meth:`smooth`."""
+        output hypothesis (``prediction = (F, x_pred, P_pred)``, or None during a start-up bank),
+        for :meth:`smooth`.  ``diagnostics``: a list that receives, per frame, a dict with
+        ``nis_m`` (this frame's normalised innovation squared per measurement, NaN in a bank or
+        without data), ``nis`` (its running mean), ``bank`` (hypotheses), ``restart`` (bool),
+        ``closed_form`` (bool: the output is the closed-form solution)."""
         n_frames = len(time_s)
         d, n = self.ndof, self.n
         q_out = np.empty((n_frames, d))
@@ -333,25 +437,28 @@ class ModelBasedMethod:
         flags = np.zeros((n_frames, len(self.model.joints)), dtype=np.int64)
         x, P, ll, t_prev, k = state["x"], state["P"], state["loglik"], state["t"], int(state["k"])
         nis = float(state["nis"])
+        k0, dt_reg, bad = int(state.get("k0", 0)), state.get("dt"), int(state.get("bad", 0))
+        q_good = state.get("q_good")
+        q_good = None if q_good is None else np.array(q_good, float)
+        restart = bool(state.get("restart", False))
+        restarts = int(state.get("restarts", 0))
         x = None if x is None else np.array(x, float)
         P = None if P is None else np.array(P, float)
         ll = None if ll is None else np.array(ll, float)
-        h = self.h
-        root = self.moving_root
         unobs = self._unobs
         sqrt_n = np.sqrt(n)
         w = 1.0 / (2 * n)
         for i in range(n_frames):
             t = float(time_s[i])
             vrow = np.asarray(valid[i], bool)
-            first = x is None
             pred = None
-            if first:
-                x0, P0 = self._initial(f_g[i], vrow)
-                x, P = self._hypotheses(x0, P0)
-                ll = np.zeros(len(x))
-            else:
-                F, Q = self._FQ(t - t_prev)
+            restarted = False
+            if x is not None:
+                dt = t - t_prev
+                gap = self._gap_frames > 0 and dt_reg is not None and dt > self._gap_frames * dt_reg
+                if not gap and dt > 0:
+                    dt_reg = dt
+                F, Q = self._FQ(dt)
                 x = x @ F.T
                 P = F @ P @ F.T + Q
                 if self._nis_gate > 0 and nis > self._nis_gate:
@@ -363,10 +470,22 @@ class ModelBasedMethod:
                         sc = np.ones((len(x), n))
                         sc[:, unobs] = np.where(big, np.sqrt(self._cap_var / np.maximum(v, 1e-300)), 1.0)
                         P = P * sc[:, :, None] * sc[:, None, :]
-                if record is not None and len(x) == 1:
+                prev = q_good if q_good is not None else x[int(np.argmax(ll)) if len(x) > 1 else 0, :d]
+                if self._should_restart(gap, restart, P, f_g[i], vrow, prev):
+                    restarted = True
+                    restarts += 1
+                    x = None
+                elif record is not None and len(x) == 1:
                     pred = (F, x[0].copy(), P[0].copy())
+            first = x is None
+            if first:
+                x0, P0 = self._initial(f_g[i], vrow, prev if restarted else None)
+                x, P = self._hypotheses(x0, P0)
+                ll = np.zeros(len(x))
+                k0, bad, nis, restart = k, 0, 1.0, False
             t_prev = t
             H = len(x)
+            nis_m = np.nan
             if first and vrow.any():
                 for b in range(H):
                     x[b], P[b] = self._iterated_update(x[b], P[b], f_g[i], vrow)
@@ -391,26 +510,61 @@ class ModelBasedMethod:
                 P = 0.5 * (P + np.swapaxes(P, 1, 2))
                 y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
                 eps = np.einsum("hm,hm->h", y, y)
+                m = innov.shape[1]
                 if H > 1:
                     ll = ll - 0.5 * eps - np.log(np.diagonal(c, axis1=1, axis2=2)).sum(axis=1)
-                elif self._nis_gate > 0:
-                    nis = self._nis_memory * nis + (1.0 - self._nis_memory) * float(eps[0]) / len(innov[0])
+                else:
+                    nis_m = float(eps[0]) / m
+                    if self._nis_gate > 0:
+                        nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
+                    if self._recover_frames > 0:
+                        bad = bad + 1 if float(eps[0]) > self._chi2(m, self._recover_p) else 0
+                        restart = bad >= self._recover_frames
             else:
                 flags[i] |= FLAG_NO_DATA
             k += 1
             best = int(np.argmax(ll)) if H > 1 else 0
-            if H > 1 and k >= self._startup_frames:
+            q_out[i] = x[best, :d]
+            if H > 1:
+                # the bank's mixture about the output hypothesis: its own variance plus the
+                # likelihood-weighted spread of the others (one frame cannot tell them apart)
+                wts = np.exp(ll - ll.max())
+                wts /= wts.sum()
+                var = np.diagonal(P, axis1=1, axis2=2)[:, :d] + (x[:, :d] - x[best, :d]) ** 2
+                sd_out[i] = np.sqrt(np.maximum(wts @ var, 0.0))
+            else:
+                sd_out[i] = np.sqrt(np.maximum(np.diagonal(P[best])[:d], 0.0))
+            closed = False
+            if H > 1 and self._static_startup:
+                st = self._static_output(f_g[i], vrow, x[best], sd_out[i])
+                if st is not None:
+                    closed = True
+                    q_out[i] = st[0]
+                    sd_out[i] = np.where(np.isfinite(st[1]), st[1], sd_out[i])
+            if H > 1 and k - k0 >= self._startup_frames:
                 x, P, ll = x[best:best + 1], P[best:best + 1], ll[best:best + 1]
                 best = 0
-            q_out[i] = x[best, :d]
-            sd_out[i] = np.sqrt(np.maximum(np.diagonal(P[best])[:d], 0.0))
+            if H == 1 and self._honest_sd:
+                # innovations larger than the filter expects: its covariance is too small by about
+                # that factor (the running mean, or this frame's value if larger)
+                scale = max(nis, nis_m) if np.isfinite(nis_m) else nis
+                if scale > 1.0:
+                    sd_out[i] *= np.sqrt(scale)
+            if k0 > 0 and H > 1:
+                flags[i] |= FLAG_AMBIGUOUS          # a restarted bank: the branch was chosen by continuity
+            if bad == 0:
+                q_good = q_out[i].copy()
             if record is not None:
                 record.append((pred, x[best].copy(), P[best].copy()))
+            if diagnostics is not None:
+                diagnostics.append({"nis_m": nis_m, "nis": nis, "bank": H, "restart": restarted, "closed_form": closed})
         flags = self._flags(flags, q_out, sd_out, valid)
         if len(unobs):
             q_out[:, unobs] = np.nan
         new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
-                     "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis}
+                     "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis, "k0": k0,
+                     "dt": dt_reg, "bad": bad, "q_good": None if q_good is None else q_good.copy(),
+                     "restart": restart, "restarts": restarts}
         return MethodOutput(q_out, sd_out, flags), new_state
 
     def _flags(self, flags, q_out, sd_out, valid):
@@ -446,15 +600,15 @@ class ModelBasedMethod:
         Ps = np.array([r[2] for r in rec])
         for i in range(len(rec) - 2, -1, -1):
             pred = rec[i + 1][0]
-            if pred is None:
-                break
+            if pred is None:           # frame i ends a segment (the next one is in a start-up bank)
+                continue
             F, xp, Pp = pred
             G = np.linalg.solve(Pp, F @ rec[i][2]).T              # P_f F^T P_pred^-1
             xs[i] = rec[i][1] + G @ (xs[i + 1] - xp)
             Ps[i] = rec[i][2] + G @ (Ps[i + 1] - Pp) @ G.T
         q = xs[:, :d].copy()
         sd = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, :d], 0.0))
-        flags = out.joint_flags & (FLAG_NO_DATA | FLAG_UNIT_EXCLUDED)
+        flags = out.joint_flags & (FLAG_NO_DATA | FLAG_UNIT_EXCLUDED | FLAG_AMBIGUOUS)
         flags = self._flags(flags, q, sd, valid)
         if len(self._unobs):
             q[:, self._unobs] = np.nan

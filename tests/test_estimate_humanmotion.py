@@ -150,3 +150,33 @@ def test_running_with_pelvis_as_moving_root(shared_data):
     assert ((res.angles.extra["shoulder_flags"] & 1) > 0).mean() > 0.75   # measured 0.84
     with pytest.raises(MotionError, match="with_root is available for OpenSim .mot"):
         human_motion("cmu:131_01", data_dir=shared_data, with_root=True)
+
+
+def test_model_estimator_flags_its_large_errors_near_the_shoulder_singularity(shared_data):
+    """cmu:131_01, right arm, the methods table's "realistic" condition: the arm passes through
+    shoulder_2 = -90 deg (shoulder_1 spins about the upper arm) and the filter loses 5-160 deg for a
+    few tenths of a second.  Every such frame must be flagged singular or covered by the sd."""
+    from accmocap.angles import FLAG_SINGULAR
+    from accmocap.experiments.methods_table import CONDITIONS, _options
+    from accmocap.experiments.softtissue import simulate_with_wobble
+
+    motion = human_motion("cmu:131_01", ARM, data_dir=shared_data, side="right")
+    joint_of_dof = np.concatenate([[ji] * j.ndof for ji, j in enumerate(ARM.joints)])
+    flagged_frac = {}
+    for cond in ("realistic", "noise"):
+        em, wobble = CONDITIONS[cond]
+        sim = simulate_with_wobble(ARM, motion, 10.0, 100.0, em, wobble, seed=0)
+        res = CapturePipeline(ARM, method="model", **_options(cond, "model", ARM)).run(sim.recording).angles
+        err = np.abs((np.degrees(res.q_rad - sim.truth.q_rad) + 180) % 360 - 180)
+        sd = np.degrees(res.sd_rad)
+        flags = np.stack([res.extra[f"{j.name}_flags"] for j in ARM.joints], axis=1)
+        singular = (flags[:, joint_of_dof] & FLAG_SINGULAR) != 0            # (N, D)
+        flagged_frac[cond] = singular.any(axis=1).mean()
+        big = err > 5.0
+        if cond == "realistic":
+            assert big.sum() > 50                       # the case is still hard (measured 133 frame-DOFs)
+            honest = singular | (err < 3 * sd)
+            assert (big & honest).sum() >= 0.95 * big.sum(), (big.sum(), (big & honest).sum())  # 133 of 133; before: 0
+        else:
+            assert not big.any()
+    assert flagged_frac["noise"] < 0.01 and flagged_frac["realistic"] < 0.3, flagged_frac   # 0.0 and 0.13

@@ -428,8 +428,10 @@ class ModelBasedMethod:
         output hypothesis (``prediction = (F, x_pred, P_pred)``, or None during a start-up bank),
         for :meth:`smooth`.  ``diagnostics``: a list that receives, per frame, a dict with
         ``nis_m`` (this frame's normalised innovation squared per measurement, NaN in a bank or
-        without data), ``nis`` (its running mean), ``bank`` (hypotheses), ``restart`` (bool),
-        ``closed_form`` (bool: the output is the closed-form solution)."""
+        without data), ``nis`` (its running mean), ``bank`` (hypotheses), ``restart`` (bool: the
+        filter restarted at this frame), ``inconsistent`` (bool: the innovation exceeded its
+        chi-square level at ``recover_p``), ``closed_form`` (bool: the output is the closed-form
+        solution)."""
         n_frames = len(time_s)
         d, n = self.ndof, self.n
         q_out = np.empty((n_frames, d))
@@ -486,6 +488,7 @@ class ModelBasedMethod:
             t_prev = t
             H = len(x)
             nis_m = np.nan
+            inconsistent = False
             if first and vrow.any():
                 for b in range(H):
                     x[b], P[b] = self._iterated_update(x[b], P[b], f_g[i], vrow)
@@ -518,7 +521,8 @@ class ModelBasedMethod:
                     if self._nis_gate > 0:
                         nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
                     if self._recover_frames > 0:
-                        bad = bad + 1 if float(eps[0]) > self._chi2(m, self._recover_p) else 0
+                        inconsistent = float(eps[0]) > self._chi2(m, self._recover_p)
+                        bad = bad + 1 if inconsistent else 0
                         restart = bad >= self._recover_frames
             else:
                 flags[i] |= FLAG_NO_DATA
@@ -557,7 +561,8 @@ class ModelBasedMethod:
             if record is not None:
                 record.append((pred, x[best].copy(), P[best].copy()))
             if diagnostics is not None:
-                diagnostics.append({"nis_m": nis_m, "nis": nis, "bank": H, "restart": restarted, "closed_form": closed})
+                diagnostics.append({"nis_m": nis_m, "nis": nis, "bank": H, "restart": restarted,
+                                    "inconsistent": inconsistent, "closed_form": closed})
         flags = self._flags(flags, q_out, sd_out, valid)
         if len(unobs):
             q_out[:, unobs] = np.nan
@@ -594,13 +599,22 @@ class ModelBasedMethod:
         f_g = np.asarray(f_g, float)
         valid = np.ones(f_g.shape[:2], bool) if valid is None else np.asarray(valid, bool)
         rec: list = []
-        out, _ = self.step(self.init_state(), time_s, f_g, valid, record=rec)
+        diag: list = []
+        out, _ = self.step(self.init_state(), time_s, f_g, valid, record=rec, diagnostics=diag)
         d = self.ndof
         xs = np.array([r[1] for r in rec])
         Ps = np.array([r[2] for r in rec])
+        # a restart ends a segment at the last consistent frame: the inconsistent frames before it
+        # keep their filtered values and are not smoothed into the frames before them
+        cut = np.zeros(len(rec) + 1, bool)
+        for r_i in [i for i, g in enumerate(diag) if g["restart"]]:
+            j = r_i - 1
+            while j > 0 and diag[j]["inconsistent"]:
+                cut[j] = True
+                j -= 1
         for i in range(len(rec) - 2, -1, -1):
             pred = rec[i + 1][0]
-            if pred is None:           # frame i ends a segment (the next one is in a start-up bank)
+            if pred is None or cut[i + 1]:    # frame i ends a segment (a start-up bank or a restart follows)
                 continue
             F, xp, Pp = pred
             G = np.linalg.solve(Pp, F @ rec[i][2]).T              # P_f F^T P_pred^-1

@@ -66,10 +66,6 @@ from .fastmodel import SpecificForceModel
 __all__ = ["ModelBasedMethod", "EstimatorError"]
 
 
-SLOPE_SPREAD = 1.0
-"""Spread of the first frame's linearisation points, in prior sds (1: the cubature points)."""
-
-
 class EstimatorError(AccmocapError, ValueError):
     """An option of the model-based estimator is invalid."""
 
@@ -299,29 +295,26 @@ class ModelBasedMethod:
             Z = Z + X[:, self._b0:].reshape(len(X), -1, 3)
         return Z
 
-    def _iterated_update(self, x0, P0, f, vrow, iterations: int = 8, spread: float = SLOPE_SPREAD):
-        """First-frame update, iterated: the prior is broad and the model nonlinear, so the update
-        is a Gauss-Newton iteration on the MAP cost with the prior mean as the anchor (an iterated
-        Kalman update).  The slope is the cubature points' statistical linearisation over
-        ``spread`` times the prior sd, and the residual is taken at the estimate itself: the mean
-        reading of points spread over the whole broad prior would carry its curvature and
-        centripetal terms (about 0.3 g on the arm), which the update would explain by a tilt
-        (2.7 deg off on the arm held still)."""
+    def _iterated_update(self, x0, P0, f, vrow, iterations: int = 8):
+        """First-frame update, iterated (posterior linearisation): the prior is broad and the
+        model nonlinear, so the cubature points are re-centred on the current estimate each time,
+        with the prior covariance, and the prior mean kept as the anchor."""
         d, n = self.ndof, self.n
         idx, R = self._rows(vrow)
         z = f[idx].reshape(-1)
-        L = np.linalg.cholesky(P0) * (np.sqrt(n) * spread)
+        root = self.moving_root
+        L = np.linalg.cholesky(P0) * np.sqrt(n)
+        P0_inv = np.linalg.inv(P0)
         x = x0.copy()
         for _ in range(iterations):
-            X = np.concatenate([x + L.T, x - L.T, x[None]])
+            X = np.concatenate([x + L.T, x - L.T])
             Z = self._predict_readings(X)
-            Z = Z[:, idx].reshape(2 * n + 1, -1)
-            z_x, Z = Z[-1], Z[:-1]
-            # statistical linearisation: H = Pzx Pxx^-1 over the points (Pxx = spread^2 P0)
-            H = (np.linalg.solve(L, (Z[:n] - Z[n:])) / 2.0).T
+            Z = Z[:, idx].reshape(2 * n, -1)
+            z_mean = Z.mean(axis=0)
+            H = ((Z - z_mean).T @ (X - x) / (2 * n)) @ P0_inv        # statistical linearisation
             S = H @ P0 @ H.T + R
             K = np.linalg.solve(S, H @ P0).T
-            x_new = x0 + K @ (z - z_x - H @ (x0 - x))
+            x_new = x0 + K @ (z - z_mean - H @ (x0 - x))
             done = np.max(np.abs(x_new - x)) < 1e-10
             x = x_new
             if done:
@@ -385,7 +378,8 @@ class ModelBasedMethod:
         """The closed-form (gravity) angles and sd of this frame if the frame is consistent with the
         chain at rest in that pose (its rest readings within the assumed noise, chi-square test at
         1e-3) and, where ``sd_best`` is given, with the filter's estimate (every observable angle
-        within 2 sd of it); else None."""
+        within 1.5 sd of it; not asked on a bank's first frame, whose estimate comes from that
+        frame alone); else None."""
         d = self.ndof
         cf = self._closed_form(f, vrow, x_best[:d])
         if cf is None or not vrow.any():
@@ -398,7 +392,7 @@ class ModelBasedMethod:
             X[0, self._b0:] = x_best[self._b0:]
         if sd_best is not None:
             ok = np.isfinite(q_cf)
-            if np.any(np.abs(q_cf[ok] - x_best[:d][ok]) > 2.0 * sd_best[ok]):
+            if np.any(np.abs(q_cf[ok] - x_best[:d][ok]) > 1.5 * sd_best[ok]):
                 return None
         idx, R = self._rows(vrow)
         r = (f[idx] - self._predict_readings(X)[0, idx]).reshape(-1)
@@ -540,7 +534,7 @@ class ModelBasedMethod:
                 sd_out[i] = np.sqrt(np.maximum(np.diagonal(P[best])[:d], 0.0))
             closed = False
             if H > 1 and self._static_startup:
-                st = self._static_output(f_g[i], vrow, x[best], sd_out[i])
+                st = self._static_output(f_g[i], vrow, x[best], None if first else sd_out[i])
                 if st is not None:
                     closed = True
                     q_out[i] = st[0]

@@ -87,7 +87,7 @@ def test_sd_is_consistent_with_errors(arm_swing):
     res = CapturePipeline(model, method="model").run(sim.recording)
     err = np.abs(res.angles.q_rad - sim.truth.q_rad)
     inside = (err < 2 * res.angles.sd_rad).mean(axis=0)
-    assert np.all(inside > 0.85) and np.all(inside <= 1.0), inside   # Gaussian: 95 %; measured 0.96-0.97
+    assert np.all(inside > 0.85) and np.all(inside <= 1.0), inside   # Gaussian: 95 %; measured 0.91-0.99
 
 
 def test_chunked_equals_batch(arm_swing):

@@ -29,8 +29,19 @@ stays positive definite.
 Start-up: the first frame is initialised from the gravity method's solution (or a grid search
 where a segment has no unit) with an iterated update; the first ``startup_frames`` run a bank of
 filters over joint-rate hypotheses (one frame cannot tell the sign of a rate), which collapses to
-the most likely one.  Afterwards a running mean of the normalised innovation squared inflates the
-predicted covariance while the innovations are larger than the filter expects (``nis_gate``).
+the most likely one.  During the bank the output is the most likely hypothesis, with the sd of the
+likelihood-weighted mixture, or (``static_startup``) the closed-form solution of the frame where
+that frame is consistent with the chain at rest and with the bank (it is exact at rest).
+Afterwards a running mean of the normalised innovation squared inflates the predicted covariance
+while the innovations are larger than the filter expects (``nis_gate``), and the reported sd is
+scaled by that factor (``honest_sd``).
+
+Recovery: after ``recover_frames`` consecutive frames whose innovation exceeds its chi-square
+level at ``recover_p`` (e.g. after an instant pose jump), at the first such frame that the
+closed-form solution explains as the chain at rest, or at a time gap (more than ``gap_frames``
+sample periods) over which the prediction knows less than the start-up prior, the filter restarts
+as at start-up (closed form, the branch nearest the last consistent angles, the rate bank); the
+frames of a restarted bank carry ``FLAG_AMBIGUOUS``.
 
 Observability: DOFs gravity cannot observe (:func:`accmocap.angles.unobservable_dofs`, e.g. a
 rotation about the vertical at the root) stay in the state; their rates are seen through the
@@ -38,13 +49,15 @@ centripetal and tangential accelerations they cause, but their angle is not: its
 (capped at ``unobservable_sd_cap_deg`` to stay finite) and the angle is reported as NaN with that
 standard deviation and ``FLAG_SINGULAR``.
 
-Output per frame: the filtered angles (causal, streams), ``sd_rad`` from the filter covariance,
-and joint flags (``FLAG_UNIT_EXCLUDED`` where a unit on the joint's segment was invalid,
-``FLAG_NO_DATA`` for a prediction-only frame, ``FLAG_SINGULAR`` where a DOF's sd exceeds
-``singular_sd_deg``, ``FLAG_OUT_OF_LIMITS`` outside the joint limits).  :meth:`ModelBasedMethod.smooth`
+Output per frame: the filtered angles (causal, streams), ``sd_rad`` from the filter covariance
+(scaled as above), and joint flags (``FLAG_UNIT_EXCLUDED`` where a unit on the joint's segment
+was invalid, ``FLAG_NO_DATA`` for a prediction-only frame, ``FLAG_SINGULAR`` where a DOF's sd
+exceeds ``singular_sd_deg``, ``FLAG_OUT_OF_LIMITS`` outside the joint limits, ``FLAG_AMBIGUOUS``
+in a restarted bank).  :meth:`ModelBasedMethod.smooth`
 adds an offline Rauch-Tung-Striebel pass.
 
-The state is a plain dict of numpy arrays (``x``, ``P``, ``loglik``, ``t``, ``k``, ``nis``); a run
+The state is a plain dict of numpy arrays and numbers (``x``, ``P``, ``loglik``, ``t``, ``k``,
+``nis``, ``k0``, ``dt``, ``bad``, ``q_good``, ``restart``, ``restarts``); a run
 split into chunks with the state carried over equals the unsplit run (the same operations in the
 same order; tested to 1e-12).
 """
@@ -89,6 +102,15 @@ class ModelBasedMethod:
     startup_frames, startup_rate_degps : length of the start-up bank and its rate hypotheses.
     nis_gate, nis_memory, max_inflate : innovation-consistency inflation (``nis_gate=0``: off).
     estimate_bias, init_bias_sd_mg, bias_psd_g2ps : per-unit accelerometer bias states.
+    recover_frames, recover_p : restart after this many consecutive frames whose innovation
+        exceeds its chi-square level at ``recover_p``, at a frame the chain is at rest
+        (``recover_frames=0``: off).
+    gap_frames : a time step longer than this many sample periods is a gap; the filter restarts
+        there if the prediction knows less than the start-up prior (0: off).
+    static_startup : output the closed-form solution during a start-up bank where the frame is
+        consistent with rest and with the bank.
+    honest_sd : scale the reported sd by the square root of the normalised innovation squared
+        (running mean, or the frame's own value if larger) where it exceeds 1.
     """
 
     name = "model"
@@ -587,7 +609,9 @@ class ModelBasedMethod:
         """Offline: the filter forward, then a Rauch-Tung-Striebel pass backward (fixed interval).
 
         Uses every frame for every estimate, so it is not a streaming method (not registered as
-        one).  Frames of the start-up bank keep their filtered values.  Returns a
+        one).  Frames of a start-up bank keep their filtered values; a restart ends a segment at
+        the last consistent frame (the inconsistent frames before it keep their filtered values).
+        The sd is the smoothed covariance's, not scaled by the innovations.  Returns a
         :class:`MethodOutput` like :meth:`step`.
         """
         f_g = np.asarray(f_g, float)

@@ -145,3 +145,13 @@ def test_recovery_off_keeps_the_old_behaviour():
     assert state["restarts"] == 0
     assert not np.any(out.joint_flags & FLAG_AMBIGUOUS)
     assert np.any(out.joint_flags & FLAG_SINGULAR)            # the jumps still show as large sd
+
+
+def test_checks_script_reports_the_start_at_rest(capsys):
+    from accmocap.estimate import checks
+    checks.static_start()
+    lines = capsys.readouterr().out.splitlines()
+    off = [ln for ln in lines if " off:" in ln][0]
+    on = [ln for ln in lines if " on :" in ln][0]
+    assert "first 25 frames 0.0000 deg" in on
+    assert float(off.split("first 25 frames ")[1].split(" deg")[0]) > 1.0     # 2.75 with the features off

@@ -73,16 +73,47 @@ def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
 
 
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
-    """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits."""
+    """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits.
+
+    Each angle is scored for the shifts -2 pi, 0, +2 pi (``1e3 *`` distance outside the limits, plus
+    the distance to ``prev``, or ``1e-6 *`` the size of the shift) and the lowest score wins (the first
+    on a tie).  Done per shift on (N, D) arrays, without an (N, D, 3) candidate array."""
     q = np.asarray(q, float)
-    cands = q[..., None] + _SHIFTS                                        # (N, D, 3)
-    lo, hi = limits[:, 0, None], limits[:, 1, None]                       # (D, 1), broadcast
-    outside = np.maximum(lo - cands, 0) + np.maximum(cands - hi, 0)       # 0 inside
-    if prev is not None:
-        score = outside * 1e3 + np.abs(cands - prev[..., None])
-    else:
-        score = outside * 1e3 + np.abs(cands - q[..., None]) * 1e-6
-    return q + 2 * np.pi * (np.argmin(score, axis=-1) - 1.0)   # = the chosen candidate, without take_along_axis
+    lo, hi = limits[:, 0], limits[:, 1]                                   # (D,), broadcast
+    if prev is None and q.ndim == 2:
+        # an angle already inside the limits scores exactly 0 unshifted (> 0 shifted): only the
+        # rows with an angle outside need the scores
+        out = ~((q >= lo) & (q <= hi)).all(axis=1)
+        if not out.any():
+            return q + 0.0
+        if out.mean() < 0.5:
+            res = q + 0.0
+            res[out] = _wrap_scored(q[out], lo, hi, None)
+            return res
+    return _wrap_scored(q, lo, hi, prev)
+
+
+def _wrap_scored(q, lo, hi, prev):
+    """The scored choice of :func:`wrap_into_limits` for every angle of q."""
+    ref = q if prev is None else np.asarray(prev, float)
+    scores = []
+    for shift in _SHIFTS:
+        c = q + shift
+        sc = np.maximum(lo - c, 0)
+        sc += np.maximum(c - hi, 0)
+        sc *= 1e3
+        d = np.abs(c - ref)
+        if prev is None:
+            d *= 1e-6
+        sc += d
+        scores.append(sc)
+    s0, s1, s2 = scores
+    # argmin over (s0, s1, s2) with the first index on ties: 0 -> -2 pi, 1 -> 0, 2 -> +2 pi
+    k = np.where((s0 <= s1) & (s0 <= s2), -1.0, np.where(s1 <= s2, 0.0, 1.0))
+    nan = np.isnan(s0) | np.isnan(s1) | np.isnan(s2)
+    if nan.any():   # np.argmin returns the first NaN
+        k = np.where(nan, np.where(np.isnan(s0), -1.0, np.where(np.isnan(s1), 0.0, 1.0)), k)
+    return q + 2 * np.pi * k
 
 
 def _dist_to_limits(q, limits):
@@ -119,19 +150,35 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     if len(sub) == 1:
         q1, mag = _angle_about(AXIS_INDEX[sub[0]], uS, uP)
         flags |= np.where(mag < sing_sin ** 2, FLAG_SINGULAR, 0)
+        if h is None:
+            # one angle, both 'branches' the same: wrap once; no choice, no ambiguity
+            q = wrap_into_limits(q1[:, None], lim)
+            d = _dist_to_limits(q, lim)
+            flags |= np.where(~(d <= 1e-12), FLAG_OUT_OF_LIMITS, 0)
+            return q, flags, np.repeat(q[:, None, :], 2, axis=1)
         cands = q1[:, None, None] * np.ones((1, 2, 1))
     else:
-        a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
-        a3 = _E[3 - AXIS_INDEX[sub[0]] - AXIS_INDEX[sub[1]]] * _PERM_SIGN[(sub[0], sub[1])]   # a1 x a2
-        c1 = uP @ a1
-        c2 = uS @ a2
+        i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
+        i3 = 3 - i1 - i2
+        ps = _PERM_SIGN[(sub[0], sub[1])]                     # a3 = a1 x a2 = ps e_i3
+        c1 = uP[:, i1]
+        c2 = uS[:, i2]
         c3 = np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0))
-        # both branches at once: w is (N, 2 branches, 3)
-        w = (c1[:, None, None] * a1 + c2[:, None, None] * a2
-             + (_BRANCH_SIGN[None, :] * c3[:, None])[:, :, None] * a3)
+        # both branches at once: w = c1 a1 + c2 a2 +- c3 a3, per component (N, 2 branches), with the
+        # same sums as the vector form (the zero terms kept, so even the signs of zeros agree)
+        bc3 = c3[:, None] * _BRANCH_SIGN
+        z3 = bc3 * 0.0
+        w = [None, None, None]
+        w[i1] = (c1 + c2 * 0.0)[:, None] + z3
+        w[i2] = (c1 * 0.0 + c2)[:, None] + z3
+        w[i3] = (c1 * 0.0 + c2 * 0.0)[:, None] + bc3 * ps
         cands = np.empty((n, 2, 2))
-        cands[:, :, 0], _ = _angle_about(AXIS_INDEX[sub[0]], w, uP[:, None, :])
-        cands[:, :, 1], _ = _angle_about(AXIS_INDEX[sub[1]], uS[:, None, :], w)
+        j, k = _NEXT[i1]                                        # q1: about a1 from w to u_P
+        tj, tk = uP[:, j, None], uP[:, k, None]
+        cands[:, :, 0] = np.arctan2(w[j] * tk - w[k] * tj, w[j] * tj + w[k] * tk)
+        j, k = _NEXT[i2]                                        # q2: about a2 from u_S to w
+        fj, fk = uS[:, j, None], uS[:, k, None]
+        cands[:, :, 1] = np.arctan2(fj * w[k] - fk * w[j], fj * w[j] + fk * w[k])
         # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2, and both where the two
         # branches meet (w in the a1-a2 plane, c3 -> 0: d c3 / d c = -c / c3 grows without bound).  For a
         # root joint with u_P = up, c1 = 0 and c3 = sin2, so for zx all three say cos(alpha) -> 0.
@@ -147,12 +194,15 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     cands = wrap_into_limits(cands.reshape(2 * n, joint.ndof), lim).reshape(n, 2, joint.ndof)
     d = _dist_to_limits(cands, lim)   # (N, 2)
     in_lim = d <= 1e-12
+    in0, in1 = in_lim[:, 0], in_lim[:, 1]
     same = np.max(np.abs(cands[:, 0] - cands[:, 1]), axis=1) < 1e-9
-    choice = np.where(in_lim[:, 0], 0, np.where(in_lim[:, 1], 1, np.argmin(d, axis=1)))
-    flags |= np.where(~in_lim.any(axis=1), FLAG_OUT_OF_LIMITS, 0)
-    ambiguous = in_lim.all(axis=1) & ~same
+    flags |= np.where(~(in0 | in1), FLAG_OUT_OF_LIMITS, 0)
+    ambiguous = in0 & in1 & ~same
     flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
-    q = cands[np.arange(n), choice]
+    # the first branch inside the limits, else the one nearer to them (the first on a tie)
+    d0, d1 = d[:, 0], d[:, 1]
+    second = np.where(in0, False, np.where(in1, True, (d1 < d0) | (np.isnan(d1) & ~np.isnan(d0))))
+    q = np.where(second[:, None], cands[:, 1], cands[:, 0])
     if ambiguous.any():
         # continuity with the previous frame: sequential over the ambiguous samples only
         for i in np.nonzero(ambiguous)[0]:

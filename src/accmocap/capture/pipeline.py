@@ -89,21 +89,37 @@ class CapturePipeline:
 
     def unit_status(self, f_g: np.ndarray, bad: np.ndarray | None = None) -> np.ndarray:
         """(N, K) status bits for raw readings (N, K, 3) and an optional (N, K) bad mask."""
-        status = np.where(np.isnan(f_g).any(axis=2), STATUS_MISSING, 0)
-        sat = (np.abs(f_g) >= self.range_g[None, :, None] * 0.999).any(axis=2)
-        status |= np.where(sat, STATUS_SATURATED, 0)
+        f = np.asarray(f_g)
+        # the sum of the three axes is finite unless an axis is NaN or infinite: only those few rows are
+        # looked at axis by axis (missing: NaN; saturated with no range given: infinite)
+        nonfinite = ~np.isfinite(f.sum(axis=2))
+        status = np.zeros(f.shape[:2], dtype=np.int64)
+        lim = self.range_g * 0.999
+        some = nonfinite.any()
+        if some:
+            rows = np.nonzero(nonfinite)
+            status[rows] = np.where(np.isnan(f[rows]).any(axis=1), STATUS_MISSING, 0)
+        if not np.isinf(lim).all():
+            a = np.abs(f)
+            status |= (a[..., 0] >= lim) | (a[..., 1] >= lim) | (a[..., 2] >= lim)    # STATUS_SATURATED = 1
+        elif some:
+            status[rows] |= np.isinf(f[rows]).any(axis=1)
         if bad is not None:
             status |= np.where(bad, STATUS_FLAGGED, 0)
-        return status.astype(np.int64)
+        return status
 
     def step(self, state: dict, chunk: Recording, bad: np.ndarray | None = None):
         """Process one chunk; return ``(AnglesTable, next_state)``.  ``state`` is not modified."""
+        return self._step(state, chunk, bad, None)
+
+    def _step(self, state: dict, chunk: Recording, bad, status):
         t = chunk.time_s
         if len(t) and t[0] <= state["last_time"]:
             raise AccmocapError(f"chunk starts at t={t[0]} s, not after the previous chunk's last time "
                                 f"{state['last_time']} s")
         f = chunk.f_g
-        status = self.unit_status(f, bad)
+        if status is None:
+            status = self.unit_status(f, bad)
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, chunk.unit_names)
         valid = status == 0
@@ -130,13 +146,15 @@ class CapturePipeline:
     def run(self, recording: Recording, chunk_size: int | None = None, progress=None) -> CaptureResult:
         """Batch: the whole recording (optionally in chunks, same result)."""
         recording.check_against(self.nominal_model)
-        pipeline, noise = self._with_noise_estimate(recording)
+        status = self.unit_status(recording.f_g)
+        pipeline, noise = self._with_noise_estimate(recording, status)
         state = pipeline.init_state()
         n = len(recording)
         size = n if not chunk_size else int(chunk_size)
         tables = []
         for start in range(0, n, max(size, 1)):
-            tab, state = pipeline.step(state, recording.slice(start, start + size))
+            tab, state = pipeline._step(state, recording.slice(start, start + size), None,
+                                        status[start:start + size])
             tables.append(tab)
             if progress is not None:
                 progress(len(tab))
@@ -145,7 +163,7 @@ class CapturePipeline:
         summary["noise"] = noise
         return CaptureResult(angles, summary)
 
-    def _with_noise_estimate(self, recording: Recording):
+    def _with_noise_estimate(self, recording: Recording, status: np.ndarray | None = None):
         """``(pipeline, noise summary)``: self when the noise is fixed, else a copy whose method uses
         the noise covariance estimated from the recording's static stretches (``accmocap.fuse``)."""
         from ..fuse.noise import NoiseEstimate, estimate_noise_cov
@@ -158,7 +176,7 @@ class CapturePipeline:
         if not isinstance(method, str):
             return self, {"source": "set by the method object", "units": {}, "notes": []}
         f = recording.f_g
-        valid = self.unit_status(f) == 0
+        valid = (self.unit_status(f) if status is None else status) == 0
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, recording.unit_names)
         est = estimate_noise_cov(recording.time_s, f, names, valid)

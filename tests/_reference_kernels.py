@@ -8,7 +8,10 @@ import math
 
 import numpy as np
 
-from accmocap.angles.solve import FLAG_AMBIGUOUS, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR
+from accmocap.angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
+                                   FLAG_UNIT_EXCLUDED)
+from accmocap.angles.jacobian import reference_jacobian
+from accmocap.fuse.fusion import VAR_CAP_RAD2, SegmentFusion, check_mode, DEFAULT_MODE
 from accmocap.kinematics.rotations import AXIS_INDEX
 
 _E = np.eye(3)
@@ -263,3 +266,241 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
         gP[:, idx[1]] = d1 / c3sq
         gS[:, idx[1]] = (1.0 + k2) / d2
     return gP / n2P[:, None], gS / n2S[:, None]
+
+
+# ---- accmocap/fuse/fusion.py
+def inv_small(A: np.ndarray) -> np.ndarray:
+    """Inverse of (..., d, d) matrices for d = 1, 2, 3 by closed forms (vectorised, no LAPACK loop)."""
+    d = A.shape[-1]
+    if d == 1:
+        return 1.0 / A
+    if d == 2:
+        a, b, c, e = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+        det = a * e - b * c
+        out = np.empty_like(A)
+        out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = e, -b, -c, a
+        return out / det[..., None, None]
+    if d == 3:
+        C = np.empty_like(A)
+        C[..., 0, 0] = A[..., 1, 1] * A[..., 2, 2] - A[..., 1, 2] * A[..., 2, 1]
+        C[..., 0, 1] = A[..., 0, 2] * A[..., 2, 1] - A[..., 0, 1] * A[..., 2, 2]
+        C[..., 0, 2] = A[..., 0, 1] * A[..., 1, 2] - A[..., 0, 2] * A[..., 1, 1]
+        C[..., 1, 0] = A[..., 1, 2] * A[..., 2, 0] - A[..., 1, 0] * A[..., 2, 2]
+        C[..., 1, 1] = A[..., 0, 0] * A[..., 2, 2] - A[..., 0, 2] * A[..., 2, 0]
+        C[..., 1, 2] = A[..., 0, 2] * A[..., 1, 0] - A[..., 0, 0] * A[..., 1, 2]
+        C[..., 2, 0] = A[..., 1, 0] * A[..., 2, 1] - A[..., 1, 1] * A[..., 2, 0]
+        C[..., 2, 1] = A[..., 0, 1] * A[..., 2, 0] - A[..., 0, 0] * A[..., 2, 1]
+        C[..., 2, 2] = A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] * A[..., 1, 0]
+        det = A[..., 0, 0] * C[..., 0, 0] + A[..., 0, 1] * C[..., 1, 0] + A[..., 0, 2] * C[..., 2, 0]
+        return C / det[..., None, None]
+    return np.linalg.inv(A)
+
+
+def _sandwich(J, Q):
+    """``J Q J^T`` for J (N, a, b) and a symmetric Q (b, b) or (N, b, b), by explicit sums over the
+    small axes (several times faster than einsum or stacked matmul for b <= 3, and no BLAS threads)."""
+    b = J.shape[-1]
+    cols = [J[:, :, i] for i in range(b)]
+    Qc = (lambda i, j: Q[i, j]) if Q.ndim == 2 else (lambda i, j: Q[:, i, j][:, None])
+    V = 0.0
+    for j in range(b):
+        JQj = cols[0] * Qc(0, j)
+        for i in range(1, b):
+            JQj = JQj + cols[i] * Qc(i, j)
+        V = V + JQj[:, :, None] * cols[j][:, None, :]
+    return V
+
+
+def _fuse_readings(v_seg, Q_seg, valid):
+    """fuse_readings plus the smallest eigenvalue (N,) of the fused covariance."""
+    n, k, _ = v_seg.shape
+    valid = np.asarray(valid, bool)
+    Qinv = inv_small(Q_seg)
+    lam = np.zeros(n)
+    count = valid.sum(axis=1)
+    v = np.zeros((n, 3))
+    Q = np.zeros((n, 3, 3))
+    if valid.all():
+        patterns, inverse = np.ones((1, k), bool), None
+    else:
+        codes = valid.astype(np.int64) @ (1 << np.arange(k, dtype=np.int64))
+        ucodes, inverse = np.unique(codes, return_inverse=True)
+        patterns = ((ucodes[:, None] >> np.arange(k)) & 1).astype(bool)
+    for p, pat in enumerate(patterns):
+        if not pat.any():
+            continue
+        Qf = inv_small(Qinv[pat].sum(axis=0))
+        sel = slice(None) if inverse is None else (inverse == p)
+        acc = 0.0
+        for u in np.nonzero(pat)[0]:
+            W = Qf @ Qinv[u]
+            x = v_seg[sel, u]
+            acc = acc + x[:, 0:1] * W[:, 0] + x[:, 1:2] * W[:, 1] + x[:, 2:3] * W[:, 2]
+        v[sel] = acc
+        Q[sel] = Qf
+        lam[sel] = np.linalg.eigvalsh(Qf)[0]
+    return v, Q, count, lam
+
+
+def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
+    """The seed's eq. 18-19 for K estimates of the same d angles.
+
+    x : (N, K, d) each unit's angles (already on one branch, unwrapped to one another), radians;
+    V : (N, K, d, d) their covariances, rad^2; valid : (N, K) bool (False: weight zero; at least one
+    True per sample).  Returns ``(x_fused (N, d), V_fused (N, d, d), W (N, K, d, d))`` with
+    ``W_i = (sum_j V_j^-1)^-1 V_i^-1``.
+    """
+    d = x.shape[-1]
+    scale = np.trace(V, axis1=-2, axis2=-1)[..., None, None] / d
+    Vinv = inv_small(V + (1e-12 * scale + 1e-300) * np.eye(d))
+    ok = np.asarray(valid, bool) & np.isfinite(Vinv).all(axis=(-2, -1))
+    Vinv = np.where(ok[..., None, None], Vinv, 0.0)
+    Vf = inv_small(Vinv.sum(axis=1))
+    W = np.einsum("nij,nkjl->nkil", Vf, Vinv)
+    xf = np.einsum("nkij,nkj->ni", W, x)
+    return xf, Vf, W
+
+
+def _fold_flags(joint, uP, v, hold, singular_deg):
+    """FLAG_SINGULAR where a 2-DOF solution is near the fold (c3 small: the two branches merge)."""
+    sub, _ = _sub_axes(joint, hold)
+    if len(sub) < 2:
+        return 0
+    a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
+    P = uP / np.linalg.norm(uP, axis=1, keepdims=True)
+    S = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)
+    c3sq = 1.0 - P[:, AXIS_INDEX[sub[0]]] ** 2 - S[:, AXIS_INDEX[sub[1]]] ** 2
+    return np.where(c3sq < np.sin(np.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
+
+
+def _cap(V):
+    """Scale rows/columns so that no variance exceeds VAR_CAP_RAD2 (correlations kept)."""
+    dg = np.diagonal(V, axis1=-2, axis2=-1)
+    if np.all(dg <= VAR_CAP_RAD2) and np.isfinite(V).all():
+        return V
+    V = np.where(np.isfinite(V), V, VAR_CAP_RAD2)
+    dg = np.diagonal(V, axis1=-2, axis2=-1)
+    s = np.sqrt(np.minimum(1.0, VAR_CAP_RAD2 / np.maximum(dg, 1e-300)))
+    return V * s[..., :, None] * s[..., None, :]
+
+
+def _floor_and_cap(V, floor, fix):
+    """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap."""
+    floor = floor.copy()
+    floor[:, fix] = 0.0
+    dg = np.diagonal(V, axis1=1, axis2=2)
+    V = V + np.eye(V.shape[-1]) * np.maximum(floor - dg, 0.0)[:, None, :]
+    return _cap(V)
+
+
+def _hold_previous(q, missing, prev):
+    """Rows flagged missing take the last good row before them (or ``prev``, or zeros); vectorised."""
+    n = len(q)
+    last_good = np.maximum.accumulate(np.where(missing, -1, np.arange(n)))
+    start = np.zeros(q.shape[1]) if prev is None else np.asarray(prev, float)
+    return np.where(missing[:, None], np.where(last_good[:, None] >= 0, q[np.maximum(last_good, 0)], start), q)
+
+
+def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray,
+                 prev_q: np.ndarray | None = None, *, cov_u_parent: np.ndarray | None = None,
+                 mode: str = DEFAULT_MODE, hold: int | None = None, singular_deg: float = 10.0,
+                 fixed_dofs=(), need_reference: bool = True) -> SegmentFusion:
+    """Fuse a segment's units and solve its joint, with the angles' covariance.
+
+    Parameters
+    ----------
+    joint : the joint that moves the segment.
+    u_parent : (N, 3) the reference vector ("up", or gravity minus joint acceleration) in the parent frame.
+    v_seg : (N, K, 3) the K units' readings rotated into the segment frame, g (NaN allowed where invalid).
+    Q_seg : (K, 3, 3) the units' reading covariances in the segment frame, g^2.
+    valid : (N, K) bool; a unit with False is left out of that sample.
+    prev_q : (ndof,) the previous frame's angles (branch continuity), or None.
+    cov_u_parent : (N, 3, 3) covariance of ``u_parent`` (from the parent's estimate), or None (exact).
+    mode : ``"measurement"`` or ``"information"`` (see the module docstring).
+    hold : held DOF of a 3-DOF joint; fixed_dofs : DOF indices (within the joint) that the reference
+        vector cannot observe: their Jacobian rows are zeroed (reported elsewhere as NaN).
+    need_reference : False for a segment without children: ``u_seg`` and ``cov_u_seg`` are then None.
+    """
+    check_mode(mode)
+    v_seg = np.asarray(v_seg, float)
+    n, k, _ = v_seg.shape
+    d = joint.ndof
+    valid = np.asarray(valid, bool) & np.isfinite(v_seg).all(axis=2)
+    count = valid.sum(axis=1)
+    none = count == 0
+    use = valid.copy()
+    use[none, 0] = True                       # defined arithmetic where nothing is valid; overwritten below
+    vv = np.where(use[..., None], v_seg, 0.0)
+    if none.any():
+        vv[none, 0] = u_parent[none]
+    uP = np.asarray(u_parent, float)
+    uP = uP / np.linalg.norm(uP, axis=1, keepdims=True)
+    v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
+    free = [i for i in range(d) if i not in set(fixed_dofs) and not (d == 3 and i == (0 if hold is None else hold))]
+    fix = [i for i in range(d) if i not in free]
+    lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
+    if mode == "measurement":
+        q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold)
+        JP, JS = angle_jacobian(joint, uP, v, q, hold)
+        JP[:, fix] = 0.0
+        JS[:, fix] = 0.0
+        V_own = _sandwich(JS, Qf)
+    else:
+        sols = []
+        for u in range(k):
+            vk = np.where(use[:, u, None], vv[:, u], v)
+            sols.append((vk,) + solve_joint(joint, uP, vk, prev_q, singular_deg=singular_deg, hold=hold))
+        first = np.argmax(use, axis=1)
+        ref = np.stack([s[1] for s in sols], axis=1)[np.arange(n), first]            # (N, d)
+        ref_flags = np.stack([s[2] for s in sols], axis=1)[np.arange(n), first]
+        xs = np.empty((n, k, d))
+        Vs = np.empty((n, k, len(free), len(free)))
+        JPs = np.empty((n, k, d, 3))
+        Qsk = Q_seg
+        lam_k = np.linalg.eigvalsh(Q_seg)[:, 0]
+        for u, (vk, _, _, cands) in enumerate(sols):
+            dist = np.abs(_wrap_pi(cands - ref[:, None])).sum(axis=2)
+            xk = cands[np.arange(n), np.argmin(dist, axis=1)]
+            xk = ref + _wrap_pi(xk - ref)
+            JPk, JSk = angle_jacobian(joint, uP, vk, xk, hold)
+            JPk[:, fix] = 0.0
+            xs[:, u] = xk
+            JPs[:, u] = JPk
+            Vk = _floor_and_cap(_sandwich(JSk, Qsk[u]), lam_k[u] * angle_gain2(joint, uP, vk, xk, hold)[1], fix)
+            Vs[:, u] = Vk[:, free][:, :, free]
+        xf, Vf, W = fuse_information(xs[:, :, free], Vs, use)
+        x = ref.copy()
+        x[:, free] = xf
+        q = wrap_into_limits(x, lim, prev=None)
+        dl = (np.maximum(lim[:, 0] - q, 0) + np.maximum(q - lim[:, 1], 0)).sum(axis=1)
+        flags = (ref_flags & (FLAG_AMBIGUOUS | FLAG_SINGULAR)) | np.where(dl > 1e-12, FLAG_OUT_OF_LIMITS, 0)
+        V_own = np.zeros((n, d, d))
+        V_own[:, np.ix_(free, free)[0], np.ix_(free, free)[1]] = Vf
+        JP = np.zeros((n, d, 3))
+        JP[:, free] = np.einsum("nkij,nkjl->nil", W, JPs[:, :, free])
+    flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
+    # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
+    # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
+    V_own = _floor_and_cap(V_own, lam[:, None] * angle_gain2(joint, uP, v, q, hold)[1], fix)
+    if cov_u_parent is not None:
+        V = _cap(V_own + _sandwich(JP, cov_u_parent))
+    else:
+        V = V_own
+    flags = flags | np.where(count < k, FLAG_UNIT_EXCLUDED, 0)
+    if none.any():
+        q = _hold_previous(q, none, prev_q)
+        V = V.copy()
+        V[none] = np.eye(d) * VAR_CAP_RAD2
+        V_own = V_own.copy()
+        V_own[none] = np.eye(d) * VAR_CAP_RAD2
+        flags = np.where(none, flags | FLAG_NO_DATA, flags)
+    norm_g = np.sqrt(np.einsum("ni,ni->n", v, v))
+    if not need_reference:
+        return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, None, None)
+    u_seg, M_P, M_q = reference_jacobian(joint, uP, q)
+    M_q[:, :, fix] = 0.0
+    cov_u = _sandwich(M_q, V_own)
+    if cov_u_parent is not None:
+        B = M_P + np.einsum("nik,nkj->nij", M_q, JP)
+        cov_u = cov_u + _sandwich(B, cov_u_parent)
+    return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, u_seg, cov_u)

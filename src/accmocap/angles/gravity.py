@@ -24,7 +24,23 @@ from ..model.body import WORLD, BodyModel
 from .observability import unobservable_dofs
 from .solve import FLAG_MOTION, held_dof
 
-__all__ = ["GravityMethod", "MethodOutput"]
+__all__ = ["GravityMethod", "MethodOutput", "rotate_units"]
+
+
+def rotate_units(R: np.ndarray, f: np.ndarray, identity: bool | None = None) -> np.ndarray:
+    """``R_k f_k`` for every unit: R (K, 3, 3), f (N, K, 3) -> (N, K, 3).  Written out per component
+    (an einsum over such small axes is several times slower); ``identity``: every R_k is the identity
+    (units mounted square to their segment), the readings are returned as they are."""
+    f = np.asarray(f, float)
+    if identity is None:
+        identity = bool(np.array_equal(R, np.broadcast_to(np.eye(3), R.shape)))
+    if identity:
+        return f
+    f0, f1, f2 = f[..., 0], f[..., 1], f[..., 2]
+    out = np.empty(f.shape)
+    for i in range(3):
+        out[..., i] = R[:, i, 0] * f0 + R[:, i, 1] * f1 + R[:, i, 2] * f2
+    return out
 
 
 class MethodOutput:
@@ -59,6 +75,7 @@ class GravityMethod:
         self._unobs_idx = [model.dof_names.index(d) for d in self.unobservable]
         self._units_by_seg = {s: [u.index for u in model.units_on(s)] for s in model.segments}
         self._R_su = np.stack([u.R_segment_unit for u in model.units]) if model.units else np.zeros((0, 3, 3))
+        self._R_identity = bool(np.array_equal(self._R_su, np.broadcast_to(np.eye(3), self._R_su.shape)))
         self.noise_cov_g2_units, self.noise_defaulted = resolve_noise_cov(model.unit_names, noise_cov_g2)
         self._Q_seg = segment_noise_cov(self._R_su, self.noise_cov_g2_units) if model.units else np.zeros((0, 3, 3))
         up = model.up_world
@@ -80,7 +97,7 @@ class GravityMethod:
         q = np.zeros((n, model.ndof))
         sd = np.zeros((n, model.ndof))
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
-        f_seg = np.einsum("kij,nkj->nki", self._R_su, f_g)       # each unit's reading in its segment frame
+        f_seg = rotate_units(self._R_su, f_g, self._R_identity)   # each unit's reading in its segment frame
         up_seg: dict[str, tuple] = {}
         up = model.up_world
         for ji, j in enumerate(model.joints):

@@ -155,6 +155,27 @@ def _fuse_readings(v_seg, Q_seg, valid):
     return v, Q, count, lam
 
 
+_ALL_VALID_CACHE: dict = {}
+
+
+def _all_valid_fusion(Q_seg):
+    """Constants of the measurement-level fusion when every unit is valid, for covariances (K, 3, 3):
+    ``(M (3K, 3), Qf (3, 3), lam_min)`` with ``v = v_seg.reshape(N, 3K) @ M`` the weighted mean
+    (``M`` stacks the ``W_u^T = (Qf Q_u^-1)^T``).  The same ``Qf`` and ``W_u`` as the per-pattern loop
+    of :func:`_fuse_readings`; cached per covariance (they are per-model constants)."""
+    key = (Q_seg.shape, Q_seg.tobytes())
+    hit = _ALL_VALID_CACHE.get(key)
+    if hit is None:
+        Qinv = inv_small(Q_seg)
+        Qf = inv_small(Qinv.sum(axis=0))
+        M = np.concatenate([(Qf @ Qinv[u]).T for u in range(len(Q_seg))], axis=0)
+        hit = (np.ascontiguousarray(M), Qf, float(np.linalg.eigvalsh(Qf)[0]))
+        if len(_ALL_VALID_CACHE) > 256:
+            _ALL_VALID_CACHE.clear()
+        _ALL_VALID_CACHE[key] = hit
+    return hit
+
+
 def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
     """The seed's eq. 18-19 for K estimates of the same d angles.
 
@@ -266,17 +287,27 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     v_seg = np.asarray(v_seg, float)
     n, k, _ = v_seg.shape
     d = joint.ndof
-    valid = np.asarray(valid, bool) & np.isfinite(v_seg).all(axis=2)
-    count = valid.sum(axis=1)
-    none = count == 0
-    use = valid.copy()
-    use[none, 0] = True                       # defined arithmetic where nothing is valid; overwritten below
-    vv = np.where(use[..., None], v_seg, 0.0)
-    if none.any():
-        vv[none, 0] = u_parent[none]
+    valid = np.asarray(valid, bool)
     uP = np.asarray(u_parent, float)
     uP = uP / np.linalg.norm(uP, axis=1, keepdims=True)
-    v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
+    if k and valid.all() and np.isfinite(v_seg).all():
+        # every unit valid in every sample (the common case): constant weights, one matrix product
+        M, Qf, lam = _all_valid_fusion(Q_seg)
+        v = v_seg.reshape(n, 3 * k) @ M
+        count = np.full(n, k)
+        none = np.zeros(n, bool)
+        use, vv = valid, v_seg
+    else:
+        valid = valid & np.isfinite(v_seg).all(axis=2)
+        count = valid.sum(axis=1)
+        none = count == 0
+        use = valid.copy()
+        use[none, 0] = True                       # defined arithmetic where nothing is valid; overwritten below
+        vv = np.where(use[..., None], v_seg, 0.0)
+        if none.any():
+            vv[none, 0] = u_parent[none]
+        v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
+        lam = lam[:, None]
     free = [i for i in range(d) if i not in set(fixed_dofs) and not (d == 3 and i == (0 if hold is None else hold))]
     fix = [i for i in range(d) if i not in free]
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
@@ -322,7 +353,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
     # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
     # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
-    V_own = _floor_and_cap(V_own, lam[:, None] * angle_gain2(joint, uP, v, q, hold)[1], fix)
+    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold)[1], fix)
     if cov_u_parent is not None:
         V = _cap(V_own + _sandwich(JP, cov_u_parent))
     else:

@@ -98,41 +98,55 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     nS = np.sqrt(np.maximum(np.einsum("ni,ni->n", uS, uS), 1e-300))
     P = uP / nP[:, None]
     S = uS / nS[:, None]
+    Pc = [P[:, 0], P[:, 1], P[:, 2]]
+    Sc = [S[:, 0], S[:, 1], S[:, 2]]
     sub, idx = _sub_axes(joint, hold)
-    m = len(sub)
-    JP = np.zeros((n, m, 3))
-    JS = np.zeros((n, m, 3))
-    if m == 1:
+    # each Jacobian row as its three components, (N,) arrays or None for an exact zero: the same
+    # numbers as the (N, m, 3) array form, with fewer and smaller temporaries
+    if len(sub) == 1:
         i = AXIS_INDEX[sub[0]]
-        cP, cS = P[:, i], S[:, i]
-        JP[:, 0] = _cross_axis(i, P) / (1.0 - cP ** 2 + reg)[:, None]
-        JS[:, 0] = -_cross_axis(i, S) / (1.0 - cS ** 2 + reg)[:, None]
+        j, k = (i + 1) % 3, (i + 2) % 3
+        dP = 1.0 - Pc[i] ** 2 + reg
+        dS = 1.0 - Sc[i] ** 2 + reg
+        rowP, rowS = [None] * 3, [None] * 3
+        rowP[j], rowP[k] = -Pc[k] / dP, Pc[j] / dP            # (a x P) / |P_perp|^2
+        rowS[j], rowS[k] = Sc[k] / dS, -Sc[j] / dS            # -(a x S) / |S_perp|^2
+        rowsP, rowsS = [rowP], [rowS]
     else:
         i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
         a3 = np.cross(_E[i1], _E[i2])
         i3 = int(np.argmax(np.abs(a3)))
-        c1, c2 = P[:, i1], S[:, i2]
+        c1, c2 = Pc[i1], Sc[i2]
         w3 = _rot_t(i1, q[:, idx[0]], P)[:, i3] * a3[i3]                      # (R_a1(q1)^T P) . a3
         sign = np.where(w3 >= 0, 1.0, -1.0)
         c3 = sign * np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg)
         d1 = 1.0 - c1 ** 2 + reg
         d2 = 1.0 - c2 ** 2 + reg
-        k = c1 * c2 / c3
-        JP[:, 0] = _cross_axis(i1, P) / d1[:, None]
-        JP[:, 0, i1] += k / d1
-        JS[:, 0, i2] = 1.0 / c3
-        JP[:, 1, i1] = 1.0 / c3
-        JS[:, 1] = -_cross_axis(i2, S) / d2[:, None]
-        JS[:, 1, i2] += k / d2
+        kk = c1 * c2 / c3
+        inv_c3 = 1.0 / c3
+        j1, k1 = (i1 + 1) % 3, (i1 + 2) % 3
+        j2, k2 = (i2 + 1) % 3, (i2 + 2) % 3
+        r0P, r0S, r1P, r1S = [None] * 3, [None] * 3, [None] * 3, [None] * 3
+        r0P[j1], r0P[k1] = -Pc[k1] / d1, Pc[j1] / d1
+        r0P[i1] = kk / d1
+        r0S[i2] = inv_c3
+        r1P[i1] = inv_c3
+        r1S[j2], r1S[k2] = Sc[k2] / d2, -Sc[j2] / d2
+        r1S[i2] = kk / d2
+        rowsP, rowsS = [r0P, r1P], [r0S, r1S]
     # through the normalisation: J_raw = J_hat (I - u u^T) / |u|
-    JP = _project_rows(JP, P, nP)
-    JS = _project_rows(JS, S, nS)
-    if m == joint.ndof:
-        return JP, JS
     J_P = np.zeros((n, joint.ndof, 3))
     J_S = np.zeros((n, joint.ndof, 3))
-    J_P[:, idx] = JP
-    J_S[:, idx] = JS
+    for J, rows, u, norm in ((J_P, rowsP, Pc, nP), (J_S, rowsS, Sc, nS)):
+        inv = 1.0 / norm
+        for r, row in zip(idx, rows):
+            Ju = None
+            for c in range(3):
+                if row[c] is not None:
+                    Ju = row[c] * u[c] if Ju is None else Ju + row[c] * u[c]
+            for c in range(3):
+                Jc = -(Ju * u[c]) if row[c] is None else row[c] - Ju * u[c]
+                np.multiply(Jc, inv, out=J[:, r, c])
     return J_P, J_S
 
 

@@ -80,15 +80,16 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
     on a tie).  Done per shift on (N, D) arrays, without an (N, D, 3) candidate array."""
     q = np.asarray(q, float)
     lo, hi = limits[:, 0], limits[:, 1]                                   # (D,), broadcast
-    if prev is None and q.ndim == 2:
-        # an angle already inside the limits scores exactly 0 unshifted (> 0 shifted): only the
-        # rows with an angle outside need the scores
-        out = ~((q >= lo) & (q <= hi)).all(axis=1)
+    if prev is None:
+        # each angle is scored on its own, and one already inside the limits scores exactly 0 unshifted
+        # (> 0 shifted): only the angles outside need the scores
+        out = ~((q >= lo) & (q <= hi))
         if not out.any():
             return q + 0.0
-        if out.mean() < 0.5:
+        if np.count_nonzero(out) < 0.5 * out.size:
             res = q + 0.0
-            res[out] = _wrap_scored(q[out], lo, hi, None)
+            res[out] = _wrap_scored(q[out], np.broadcast_to(lo, q.shape)[out], np.broadcast_to(hi, q.shape)[out],
+                                    None)
             return res
     return _wrap_scored(q, lo, hi, prev)
 

@@ -144,12 +144,8 @@ def _fuse_readings(v_seg, Q_seg, valid):
             continue
         Qf = inv_small(Qinv[pat].sum(axis=0))
         sel = slice(None) if inverse is None else (inverse == p)
-        acc = 0.0
-        for u in np.nonzero(pat)[0]:
-            W = Qf @ Qinv[u]
-            x = v_seg[sel, u]
-            acc = acc + x[:, 0:1] * W[:, 0] + x[:, 1:2] * W[:, 1] + x[:, 2:3] * W[:, 2]
-        v[sel] = acc
+        units = np.nonzero(pat)[0]
+        v[sel] = _weighted_sum(v_seg[sel], {u: Qf @ Qinv[u] for u in units}, units)
         Q[sel] = Qf
         lam[sel] = np.linalg.eigvalsh(Qf)[0]
     return v, Q, count, lam
@@ -160,20 +156,35 @@ _ALL_VALID_CACHE: dict = {}
 
 def _all_valid_fusion(Q_seg):
     """Constants of the measurement-level fusion when every unit is valid, for covariances (K, 3, 3):
-    ``(M (3K, 3), Qf (3, 3), lam_min)`` with ``v = v_seg.reshape(N, 3K) @ M`` the weighted mean
-    (``M`` stacks the ``W_u^T = (Qf Q_u^-1)^T``).  The same ``Qf`` and ``W_u`` as the per-pattern loop
-    of :func:`_fuse_readings`; cached per covariance (they are per-model constants)."""
+    ``(W (K, 3, 3), Qf (3, 3), lam_min)``, the weights ``W_u = Qf Q_u^-1`` of the weighted mean, the
+    fused covariance and its smallest eigenvalue: the same numbers as the per-pattern loop of
+    :func:`_fuse_readings`, cached per covariance (they are per-model constants)."""
     key = (Q_seg.shape, Q_seg.tobytes())
     hit = _ALL_VALID_CACHE.get(key)
     if hit is None:
         Qinv = inv_small(Q_seg)
         Qf = inv_small(Qinv.sum(axis=0))
-        M = np.concatenate([(Qf @ Qinv[u]).T for u in range(len(Q_seg))], axis=0)
-        hit = (np.ascontiguousarray(M), Qf, float(np.linalg.eigvalsh(Qf)[0]))
+        W = np.stack([Qf @ Qinv[u] for u in range(len(Q_seg))])
+        hit = (W, Qf, float(np.linalg.eigvalsh(Qf)[0]))
         if len(_ALL_VALID_CACHE) > 256:
             _ALL_VALID_CACHE.clear()
         _ALL_VALID_CACHE[key] = hit
     return hit
+
+
+def _weighted_sum(v_seg, W, units):
+    """``sum_u W_u v_u`` (N, 3) over the given units, component by component on (N,) arrays; each
+    component is summed in the same order for any N (no BLAS), so a chunk gives the same numbers as
+    the whole recording."""
+    out = np.empty((v_seg.shape[0], 3))
+    x = [[v_seg[:, u, c] for c in range(3)] for u in units]
+    for i in range(3):
+        acc = None
+        for xu, u in zip(x, units):
+            t = xu[0] * W[u][i, 0] + xu[1] * W[u][i, 1] + xu[2] * W[u][i, 2]
+            acc = t if acc is None else acc + t
+        out[:, i] = acc
+    return out
 
 
 def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
@@ -292,8 +303,8 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     uP = uP / np.linalg.norm(uP, axis=1, keepdims=True)
     if k and valid.all() and np.isfinite(v_seg).all():
         # every unit valid in every sample (the common case): constant weights, one matrix product
-        M, Qf, lam = _all_valid_fusion(Q_seg)
-        v = v_seg.reshape(n, 3 * k) @ M
+        W, Qf, lam = _all_valid_fusion(Q_seg)
+        v = _weighted_sum(v_seg, W, range(k))
         count = np.full(n, k)
         none = np.zeros(n, bool)
         use, vv = valid, v_seg

@@ -41,6 +41,7 @@ from .solve import solve_joint
 __all__ = ["angle_jacobian", "angle_gain2", "angle_jacobian_numeric", "propagate_cov", "reference_jacobian"]
 
 _E = np.eye(3)
+_A3 = {(i, j): np.cross(_E[i], _E[j]) for i in range(3) for j in range(3)}   # a1 x a2 for coordinate axes
 
 
 def _sub_axes(joint: Joint, hold: int | None):
@@ -114,12 +115,12 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         rowsP, rowsS = [rowP], [rowS]
     else:
         i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
-        a3 = np.cross(_E[i1], _E[i2])
+        a3 = _A3[(i1, i2)]
         i3 = int(np.argmax(np.abs(a3)))
         c1, c2 = Pc[i1], Sc[i2]
         w3 = _rot_t(i1, q[:, idx[0]], P)[:, i3] * a3[i3]                      # (R_a1(q1)^T P) . a3
         sign = np.where(w3 >= 0, 1.0, -1.0)
-        c3 = sign * np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg)
+        c3 = sign * np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0) + reg)
         d1 = 1.0 - c1 ** 2 + reg
         d2 = 1.0 - c2 ** 2 + reg
         kk = c1 * c2 / c3
@@ -178,7 +179,7 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
         gS[:, idx[0]] = 1.0 / (1.0 - S[:, i] ** 2 + reg)
     else:
         c1, c2 = P[:, AXIS_INDEX[sub[0]]], S[:, AXIS_INDEX[sub[1]]]
-        c3sq = np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg
+        c3sq = np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0) + reg
         d1 = 1.0 - c1 ** 2 + reg
         d2 = 1.0 - c2 ** 2 + reg
         k2 = c1 ** 2 * c2 ** 2 / c3sq

@@ -80,7 +80,7 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
     on a tie).  Done per shift on (N, D) arrays, without an (N, D, 3) candidate array."""
     q = np.asarray(q, float)
     lo, hi = limits[:, 0], limits[:, 1]                                   # (D,), broadcast
-    if prev is None:
+    if prev is None and q.size > 64:   # (a few angles: scoring them all costs less than selecting)
         # each angle is scored on its own, and one already inside the limits scores exactly 0 unshifted
         # (> 0 shifted): only the angles outside need the scores
         out = ~((q >= lo) & (q <= hi))

@@ -230,14 +230,20 @@ class SegmentFusion:
         return np.sqrt(np.diagonal(self.cov_rad2, axis1=1, axis2=2))
 
 
+def _row_norm(x):
+    """``np.linalg.norm(x, axis=1, keepdims=True)`` for x (N, 3), the same sum written out (less overhead)."""
+    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)[:, None]
+
+
 def _fold_flags(joint, uP, v, hold, singular_deg):
     """FLAG_SINGULAR where a 2-DOF solution is near the fold (c3 small: the two branches merge)."""
     sub, _ = _sub_axes(joint, hold)
     if len(sub) < 2:
         return 0
     a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
-    P = uP / np.linalg.norm(uP, axis=1, keepdims=True)
-    S = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)
+    P = uP / _row_norm(uP)
+    S = v / np.maximum(_row_norm(v), 1e-300)
     c3sq = 1.0 - P[:, AXIS_INDEX[sub[0]]] ** 2 - S[:, AXIS_INDEX[sub[1]]] ** 2
     return np.where(c3sq < np.sin(np.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
 
@@ -300,7 +306,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     d = joint.ndof
     valid = np.asarray(valid, bool)
     uP = np.asarray(u_parent, float)
-    uP = uP / np.linalg.norm(uP, axis=1, keepdims=True)
+    uP = uP / _row_norm(uP)
     if k and valid.all() and np.isfinite(v_seg).all():
         # every unit valid in every sample (the common case): constant weights, one matrix product
         W, Qf, lam = _all_valid_fusion(Q_seg)

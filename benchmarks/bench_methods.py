@@ -4,7 +4,9 @@ method in the same run, and the factor over real time at 100 Hz.
     PYTHONPATH=src python benchmarks/bench_methods.py [--frames 200000] [--repeat 3]
 
 Batch: the whole recording as one chunk (time vectorised).  Methods that do not apply to the arm are
-listed and skipped.  The closed-form methods (gravity, dual) also run without their uncertainty output
+listed and skipped.  The closed-form methods (gravity, dual, rigid) also run with the noise covariance given (``noise
+given``: no noise estimate from the recording's static stretches, which ``run`` otherwise does first;
+``noise estimate alone`` is that estimate's own cost), without their uncertainty output
 (``with_sd=False``) and, for dual, without tracking, to show what each part costs.
 """
 
@@ -66,11 +68,16 @@ def _bench_model(model, args):
                    errors=replace(IDEAL, noise_mg=5.0), seed=0)
     rec = sim.recording
     runs = []
+    noise = {u: np.eye(3) * 0.005 ** 2 for u in model.unit_names}
     for name, (_f, _d, applies, _r) in METHODS.items():
         if not applies(model):
             print(f"skip {name}: does not apply to this model")
             continue
         runs.append((name, name, {}))
+        if name in ("gravity", "dual", "rigid"):
+            # the method alone: run() first estimates the noise from the static stretches (fuse.noise),
+            # which a given covariance skips
+            runs.append((f"{name} (noise given)", name, {"noise_cov_g2": noise}))
         if name in ("dual", "rigid"):
             runs.append((f"{name} (no sd)", name, {"with_sd": False}))
             runs.append((f"{name} (no sd, per sample)", name, {"with_sd": False, "track_jerk_g_ps3": None}))
@@ -84,6 +91,10 @@ def _bench_model(model, args):
         r = rec if 1000 / t_probe > 2e4 else rec.slice(0, min(args.slow_frames, len(rec)))
         wall, cpu = best_time(lambda: pipe.run(r), args.repeat)
         results[label] = (len(r), len(r) / wall, len(r) / cpu)
+    from accmocap.fuse.noise import estimate_noise_cov
+    valid = np.isfinite(rec.f_g).all(axis=2)
+    _, t_noise = best_time(lambda: estimate_noise_cov(rec.time_s, rec.f_g, rec.unit_names, valid), args.repeat)
+    results["noise estimate alone"] = (len(rec), np.nan, len(rec) / t_noise)
     base = results.get("gravity")
     print(f"{model.name}: {len(model.units)} units, batch, best of {args.repeat}; numpy {np.__version__}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")

@@ -92,7 +92,8 @@ class CapturePipeline:
         f = np.asarray(f_g)
         # the sum of the three axes is finite unless an axis is NaN or infinite: only those few rows are
         # looked at axis by axis (missing: NaN; saturated with no range given: infinite)
-        nonfinite = ~np.isfinite(f.sum(axis=2))
+        with np.errstate(invalid="ignore"):                 # inf + -inf
+            nonfinite = ~np.isfinite(f.sum(axis=2))
         status = np.zeros(f.shape[:2], dtype=np.int64)
         lim = self.range_g * 0.999
         some = nonfinite.any()

@@ -118,7 +118,10 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         a3 = _A3[(i1, i2)]
         i3 = int(np.argmax(np.abs(a3)))
         c1, c2 = Pc[i1], Sc[i2]
-        w3 = _rot_t(i1, q[:, idx[0]], P)[:, i3] * a3[i3]                      # (R_a1(q1)^T P) . a3
+        ja, ka = (i1 + 1) % 3, (i1 + 2) % 3                                  # (R_a1(q1)^T P) . a3, one component
+        q1 = q[:, idx[0]]
+        cq, sq = np.cos(q1), np.sin(q1)
+        w3 = (cq * Pc[ja] + sq * Pc[ka] if i3 == ja else -sq * Pc[ja] + cq * Pc[ka]) * a3[i3]
         sign = np.where(w3 >= 0, 1.0, -1.0)
         c3 = sign * np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0) + reg)
         d1 = 1.0 - c1 ** 2 + reg

@@ -118,7 +118,13 @@ def _wrap_scored(q, lo, hi, prev):
 
 
 def _dist_to_limits(q, limits):
-    return (np.maximum(limits[:, 0] - q, 0) + np.maximum(q - limits[:, 1], 0)).sum(axis=-1)
+    """Summed distance (..., ) of the angles (..., D) outside their limits (D, 2)."""
+    e = np.maximum(limits[:, 0] - q, 0)
+    e += np.maximum(q - limits[:, 1], 0)
+    out = e[..., 0]
+    for i in range(1, e.shape[-1]):     # the sum over D written out: the same order as np.sum for D <= 3
+        out = out + e[..., i]
+    return out
 
 
 def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_q: np.ndarray | None,
@@ -196,7 +202,8 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     d = _dist_to_limits(cands, lim)   # (N, 2)
     in_lim = d <= 1e-12
     in0, in1 = in_lim[:, 0], in_lim[:, 1]
-    same = np.max(np.abs(cands[:, 0] - cands[:, 1]), axis=1) < 1e-9
+    diff = np.abs(cands[:, 0] - cands[:, 1])
+    same = (np.maximum(diff[:, 0], diff[:, 1]) if joint.ndof == 2 else np.max(diff, axis=1)) < 1e-9
     flags |= np.where(~(in0 | in1), FLAG_OUT_OF_LIMITS, 0)
     ambiguous = in0 & in1 & ~same
     flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)

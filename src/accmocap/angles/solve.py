@@ -111,8 +111,8 @@ def _wrap_scored(q, lo, hi, prev):
     s0, s1, s2 = scores
     # argmin over (s0, s1, s2) with the first index on ties: 0 -> -2 pi, 1 -> 0, 2 -> +2 pi
     k = np.where((s0 <= s1) & (s0 <= s2), -1.0, np.where(s1 <= s2, 0.0, 1.0))
-    nan = np.isnan(s0) | np.isnan(s1) | np.isnan(s2)
-    if nan.any():   # np.argmin returns the first NaN
+    if not np.isfinite(q).all():   # only a NaN or infinite angle gives a NaN score; np.argmin returns the first NaN
+        nan = np.isnan(s0) | np.isnan(s1) | np.isnan(s2)
         k = np.where(nan, np.where(np.isnan(s0), -1.0, np.where(np.isnan(s1), 0.0, 1.0)), k)
     return q + 2 * np.pi * k
 

@@ -52,6 +52,7 @@ VAR_CAP_RAD2 = np.pi ** 2 / 3.0
 """Largest reported angle variance, rad^2: an angle uniform on the circle (sd = 104 deg)."""
 
 _E = np.eye(3)
+_EYES = {d: np.eye(d) for d in (1, 2, 3)}
 
 
 class FusionError(AccmocapError, ValueError):
@@ -261,10 +262,11 @@ def _cap(V):
 
 def _floor_and_cap(V, floor, fix):
     """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap."""
-    floor = floor.copy()
-    floor[:, fix] = 0.0
+    if fix:
+        floor = floor.copy()
+        floor[:, fix] = 0.0
     dg = np.diagonal(V, axis1=1, axis2=2)
-    V = V + np.eye(V.shape[-1]) * np.maximum(floor - dg, 0.0)[:, None, :]
+    V = V + _EYES[V.shape[-1]] * np.maximum(floor - dg, 0.0)[:, None, :]
     return _cap(V)
 
 
@@ -331,8 +333,9 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     if mode == "measurement":
         q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold)
         JP, JS = angle_jacobian(joint, uP, v, q, hold)
-        JP[:, fix] = 0.0
-        JS[:, fix] = 0.0
+        if fix:
+            JP[:, fix] = 0.0
+            JS[:, fix] = 0.0
         V_own = _sandwich(JS, Qf)
     else:
         sols = []
@@ -387,7 +390,8 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     if not need_reference:
         return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, None, None)
     u_seg, M_P, M_q = reference_jacobian(joint, uP, q)
-    M_q[:, :, fix] = 0.0
+    if fix:
+        M_q[:, :, fix] = 0.0
     cov_u = _sandwich(M_q, V_own)
     if cov_u_parent is not None:
         B = M_P + np.einsum("nik,nkj->nij", M_q, JP)

@@ -78,6 +78,10 @@ class GravityMethod:
         self._R_identity = bool(np.array_equal(self._R_su, np.broadcast_to(np.eye(3), self._R_su.shape)))
         self.noise_cov_g2_units, self.noise_defaulted = resolve_noise_cov(model.unit_names, noise_cov_g2)
         self._Q_seg = segment_noise_cov(self._R_su, self.noise_cov_g2_units) if model.units else np.zeros((0, 3, 3))
+        # per segment: its units as a slice where they are consecutive (a view, no copy), and their covariances
+        self._unit_sel = {s: (slice(ix[0], ix[-1] + 1) if ix and ix == list(range(ix[0], ix[-1] + 1)) else ix)
+                          for s, ix in self._units_by_seg.items()}
+        self._Q_by_seg = {s: np.ascontiguousarray(self._Q_seg[ix]) for s, ix in self._units_by_seg.items()}
         up = model.up_world
         self._hold = {j.name: held_dof(j, up) for j in model.joints}
         self._has_children = {j.name: bool(model.children(j)) for j in model.joints}
@@ -105,9 +109,9 @@ class GravityMethod:
                 u_P, C_P = np.broadcast_to(up, (n, 3)).copy(), None
             else:
                 u_P, C_P = up_seg[j.parent]
-            idx = self._units_by_seg[j.segment]
+            idx = self._unit_sel[j.segment]
             prev_j = None if prev is None else prev[j.dof_slice]
-            res = fuse_segment(j, u_P, f_seg[:, idx], self._Q_seg[idx], valid[:, idx], prev_j, cov_u_parent=C_P,
+            res = fuse_segment(j, u_P, f_seg[:, idx], self._Q_by_seg[j.segment], valid[:, idx], prev_j, cov_u_parent=C_P,
                                mode=self.fusion, hold=self._hold[j.name], singular_deg=self.singular_deg,
                                fixed_dofs=self._fixed[j.name], need_reference=self._has_children[j.name])
             fj = res.flags | np.where(np.abs(res.norm_g - 1.0) > self.motion_tol_g, FLAG_MOTION, 0)

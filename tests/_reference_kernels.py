@@ -10,7 +10,6 @@ import numpy as np
 
 from accmocap.angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
                                    FLAG_UNIT_EXCLUDED)
-from accmocap.angles.jacobian import reference_jacobian
 from accmocap.fuse.fusion import VAR_CAP_RAD2, SegmentFusion, check_mode, DEFAULT_MODE
 from accmocap.kinematics.rotations import AXIS_INDEX
 
@@ -504,3 +503,37 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         B = M_P + np.einsum("nik,nkj->nij", M_q, JP)
         cov_u = cov_u + _sandwich(B, cov_u_parent)
     return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, u_seg, cov_u)
+
+
+def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):
+    """``u_seg = R_parent_segment(q)^T u_P`` (N, 3) and its derivatives.
+
+    Returns ``(u_seg, M_P, M_q)``: ``M_P = R^T`` (N, 3, 3) = d u_seg / d u_P and ``M_q`` (N, 3, ndof)
+    = d u_seg / d q, with ``d/dq_k = -(R_{k+1} .. R_m)^T (a_k x (R_1 .. R_k)^T u_P)``.  Used to carry a
+    segment's reference vector (and its covariance) to its children.
+    """
+    q = np.asarray(q, float)
+    n = len(q)
+    ax = [AXIS_INDEX[a] for a in joint.axes]
+    cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(joint.ndof)]
+    x = np.asarray(u_parent, float)
+    M_q = np.zeros((n, 3, joint.ndof))
+    cols = []
+    for k, i in enumerate(ax):
+        x = _rot_t(i, None, x, cs[k])
+        cols.append(-_cross_axis(i, x))
+    for k in range(joint.ndof):
+        c = cols[k]
+        for r in range(k + 1, joint.ndof):
+            c = _rot_t(ax[r], None, c, cs[r])
+        M_q[:, :, k] = c
+    # M_P = R^T = R_am^T ... R_a1^T: rotate the three columns of the identity at once
+    M_P = np.broadcast_to(np.eye(3), (n, 3, 3))
+    for k, i in enumerate(ax):
+        j2, k2 = (i + 1) % 3, (i + 2) % 3
+        c, s = cs[k][0][:, None], cs[k][1][:, None]
+        new = M_P.copy()
+        new[:, j2] = c * M_P[:, j2] + s * M_P[:, k2]
+        new[:, k2] = -s * M_P[:, j2] + c * M_P[:, k2]
+        M_P = new
+    return x, M_P, M_q

@@ -71,6 +71,18 @@ def test_solve_and_jacobian_equal_reference(name, joint, hold):
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("name", PRESETS)
+def test_reference_jacobian_equals_reference(name):
+    rng = np.random.default_rng(6)
+    for j in am.load_model(name).joints:
+        for n in (1, 300):
+            uP = rng.normal(size=(n, 3))
+            q = rng.uniform(-3, 3, (n, j.ndof))
+            for a, b in zip(jac.reference_jacobian(j, uP, q), ref.reference_jacobian(j, uP, q)):
+                assert a.shape == b.shape
+                np.testing.assert_array_equal(a, b)
+
+
 def _fusion_case(rng, k, n=2000, rotated=True):
     R = np.stack([rotation_from_rpy_deg(rng.uniform(-40, 40, 3)) if rotated else np.eye(3) for _ in range(k)])
     Q_unit = np.stack([np.diag(rng.uniform(2e-3, 6e-3, 3) ** 2) for _ in range(k)])

@@ -199,32 +199,54 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):
     Returns ``(u_seg, M_P, M_q)``: ``M_P = R^T`` (N, 3, 3) = d u_seg / d u_P and ``M_q`` (N, 3, ndof)
     = d u_seg / d q, with ``d/dq_k = -(R_{k+1} .. R_m)^T (a_k x (R_1 .. R_k)^T u_P)``.  Used to carry a
     segment's reference vector (and its covariance) to its children.
+
+    Computed on (N,) components (scalars where a component is still a constant 0 or 1), with the same
+    products and sums as the matrix form.
     """
     q = np.asarray(q, float)
     n = len(q)
     ax = [AXIS_INDEX[a] for a in joint.axes]
     cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(joint.ndof)]
-    x = np.asarray(u_parent, float)
-    M_q = np.zeros((n, 3, joint.ndof))
+    up = np.asarray(u_parent, float)
+
+    def rot_t(i, v, c, s):                      # R_ei^T v on components
+        j, k = (i + 1) % 3, (i + 2) % 3
+        out = list(v)
+        out[j] = c * v[j] + s * v[k]
+        out[k] = -s * v[j] + c * v[k]
+        return out
+
+    x = [up[:, 0], up[:, 1], up[:, 2]]
     cols = []
     for k, i in enumerate(ax):
-        x = _rot_t(i, None, x, cs[k])
-        cols.append(-_cross_axis(i, x))
+        x = rot_t(i, x, *cs[k])
+        j, kk = (i + 1) % 3, (i + 2) % 3
+        col = [-0.0, -0.0, -0.0]                # -(e_i x x)
+        col[j], col[kk] = -(-x[kk]), -x[j]
+        cols.append(col)
+    M_q = np.empty((n, 3, joint.ndof))
     for k in range(joint.ndof):
         c = cols[k]
         for r in range(k + 1, joint.ndof):
-            c = _rot_t(ax[r], None, c, cs[r])
-        M_q[:, :, k] = c
-    # M_P = R^T = R_am^T ... R_a1^T: rotate the three columns of the identity at once
-    M_P = np.broadcast_to(np.eye(3), (n, 3, 3))
+            c = rot_t(ax[r], c, *cs[r])
+        for r in range(3):
+            M_q[:, r, k] = c[r]
+    # M_P = R^T = R_am^T ... R_a1^T: rotate the three rows of the identity at once
+    rows = [[1.0 if r == c else 0.0 for c in range(3)] for r in range(3)]
     for k, i in enumerate(ax):
         j2, k2 = (i + 1) % 3, (i + 2) % 3
-        c, s = cs[k][0][:, None], cs[k][1][:, None]
-        new = M_P.copy()
-        new[:, j2] = c * M_P[:, j2] + s * M_P[:, k2]
-        new[:, k2] = -s * M_P[:, j2] + c * M_P[:, k2]
-        M_P = new
-    return x, M_P, M_q
+        c, s = cs[k]
+        rj, rk = rows[j2], rows[k2]
+        rows[j2] = [c * rj[m] + s * rk[m] for m in range(3)]
+        rows[k2] = [-s * rj[m] + c * rk[m] for m in range(3)]
+    M_P = np.empty((n, 3, 3))
+    for r in range(3):
+        for m in range(3):
+            M_P[:, r, m] = rows[r][m]
+    u_seg = np.empty((n, 3))
+    for r in range(3):
+        u_seg[:, r] = x[r]
+    return u_seg, M_P, M_q
 
 
 def propagate_cov(J: np.ndarray, Q: np.ndarray) -> np.ndarray:

@@ -135,6 +135,16 @@ def test_all_valid_fast_path_equals_pattern_path():
     np.testing.assert_array_equal(fast.flags[:-1], slow.flags[:-1])
 
 
+def test_sandwich_equals_reference():
+    rng = np.random.default_rng(7)
+    for a in (1, 2, 3):
+        for b in (1, 2, 3):
+            for n in (1, 200):
+                J = rng.normal(size=(n, a, b))
+                for Q in (rng.normal(size=(b, b)), rng.normal(size=(n, b, b))):
+                    np.testing.assert_array_equal(fusion._sandwich(J, Q), ref._sandwich(J, Q))
+
+
 def test_rotate_units_and_quad_match_einsum():
     rng = np.random.default_rng(4)
     R = np.stack([rotation_from_rpy_deg(rng.uniform(-90, 90, 3)) for _ in range(5)])

@@ -139,7 +139,7 @@ def test_sandwich_equals_reference():
     rng = np.random.default_rng(7)
     for a in (1, 2, 3):
         for b in (1, 2, 3):
-            for n in (1, 200):
+            for n in (1, 32, 33, 200):                 # both ways of summing
                 J = rng.normal(size=(n, a, b))
                 for Q in (rng.normal(size=(b, b)), rng.normal(size=(n, b, b))):
                     np.testing.assert_array_equal(fusion._sandwich(J, Q), ref._sandwich(J, Q))

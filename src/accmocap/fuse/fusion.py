@@ -97,15 +97,27 @@ def _sandwich(J, Q):
     """``J Q J^T`` for J (N, a, b) and a symmetric Q (b, b) or (N, b, b), by explicit sums over the
     small axes (several times faster than einsum or stacked matmul for b <= 3, and no BLAS threads):
     ``(J Q)[:, :, j] = sum_i J[:, :, i] Q[i, j]``, ``V[:, r, c] = sum_j (J Q)[:, r, j] J[:, c, j]``, each
-    sum in index order, for all entries at once."""
+    sum in index order.  Few samples: all entries at once (fewer numpy calls); many: column by column
+    (contiguous temporaries).  The two give identical numbers."""
     b = J.shape[-1]
-    row = (lambda i: Q[i]) if Q.ndim == 2 else (lambda i: Q[:, None, i, :])
-    JQ = J[:, :, 0, None] * row(0)
-    for i in range(1, b):
-        JQ = JQ + J[:, :, i, None] * row(i)
-    V = JQ[:, :, 0, None] * J[:, None, :, 0]
-    for j in range(1, b):
-        V = V + JQ[:, :, j, None] * J[:, None, :, j]
+    if len(J) <= 32:
+        row = (lambda i: Q[i]) if Q.ndim == 2 else (lambda i: Q[:, None, i, :])
+        JQ = J[:, :, 0, None] * row(0)
+        for i in range(1, b):
+            JQ = JQ + J[:, :, i, None] * row(i)
+        V = JQ[:, :, 0, None] * J[:, None, :, 0]
+        for j in range(1, b):
+            V = V + JQ[:, :, j, None] * J[:, None, :, j]
+        return V
+    cols = [J[:, :, i] for i in range(b)]
+    Qc = (lambda i, j: Q[i, j]) if Q.ndim == 2 else (lambda i, j: Q[:, i, j][:, None])
+    V = None
+    for j in range(b):
+        JQj = cols[0] * Qc(0, j)
+        for i in range(1, b):
+            JQj = JQj + cols[i] * Qc(i, j)
+        t = JQj[:, :, None] * cols[j][:, None, :]
+        V = t if V is None else V + t
     return V
 
 

@@ -133,6 +133,9 @@ def test_all_valid_fast_path_equals_pattern_path():
     for field in ("q_rad", "cov_rad2", "norm_g", "u_seg", "cov_u_seg"):
         np.testing.assert_array_equal(getattr(fast, field)[:-1], getattr(slow, field)[:-1], err_msg=field)
     np.testing.assert_array_equal(fast.flags[:-1], slow.flags[:-1])
+    small = fusion.fuse_segment(j, up[:5], v[:5], Q, np.ones((5, 3), bool))     # few samples: other sums
+    for field in ("q_rad", "cov_rad2", "norm_g", "u_seg", "cov_u_seg"):
+        np.testing.assert_array_equal(getattr(small, field), getattr(fast, field)[:5], err_msg=field)
 
 
 def test_sandwich_equals_reference():

@@ -80,13 +80,13 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
     on a tie).  Done per shift on (N, D) arrays, without an (N, D, 3) candidate array."""
     q = np.asarray(q, float)
     lo, hi = limits[:, 0], limits[:, 1]                                   # (D,), broadcast
-    if prev is None and q.size > 64:   # (a few angles: scoring them all costs less than selecting)
+    if prev is None:
         # each angle is scored on its own, and one already inside the limits scores exactly 0 unshifted
         # (> 0 shifted): only the angles outside need the scores
         out = ~((q >= lo) & (q <= hi))
         if not out.any():
             return q + 0.0
-        if np.count_nonzero(out) < 0.5 * out.size:
+        if q.size > 64 and np.count_nonzero(out) < 0.5 * out.size:   # (a few: scoring all costs less)
             res = q + 0.0
             res[out] = _wrap_scored(q[out], np.broadcast_to(lo, q.shape)[out], np.broadcast_to(hi, q.shape)[out],
                                     None)

@@ -190,6 +190,13 @@ def _weighted_sum(v_seg, W, units):
     """``sum_u W_u v_u`` (N, 3) over the given units, component by component on (N,) arrays; each
     component is summed in the same order for any N (no BLAS), so a chunk gives the same numbers as
     the whole recording."""
+    if v_seg.shape[0] <= 32:   # few samples: per unit on (N, 3) rows (fewer numpy calls), the same sums
+        acc = None
+        for u in units:
+            x, Wu = v_seg[:, u], W[u]
+            t = x[:, 0:1] * Wu[:, 0] + x[:, 1:2] * Wu[:, 1] + x[:, 2:3] * Wu[:, 2]
+            acc = t if acc is None else acc + t
+        return acc
     out = np.empty((v_seg.shape[0], 3))
     x = [[v_seg[:, u, c] for c in range(3)] for u in units]
     for i in range(3):

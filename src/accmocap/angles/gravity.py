@@ -24,7 +24,23 @@ from ..model.body import WORLD, BodyModel
 from .observability import unobservable_dofs
 from .solve import FLAG_MOTION, held_dof
 
-__all__ = ["GravityMethod", "MethodOutput"]
+__all__ = ["GravityMethod", "MethodOutput", "rotate_units"]
+
+
+def rotate_units(R: np.ndarray, f: np.ndarray, identity: bool | None = None) -> np.ndarray:
+    """``R_k f_k`` for every unit: R (K, 3, 3), f (N, K, 3) -> (N, K, 3).  Written out per component
+    (an einsum over such small axes is several times slower); ``identity``: every R_k is the identity
+    (units mounted square to their segment), the readings are returned as they are."""
+    f = np.asarray(f, float)
+    if identity is None:
+        identity = bool(np.array_equal(R, np.broadcast_to(np.eye(3), R.shape)))
+    if identity:
+        return f
+    f0, f1, f2 = f[..., 0], f[..., 1], f[..., 2]
+    out = np.empty(f.shape)
+    for i in range(3):
+        out[..., i] = R[:, i, 0] * f0 + R[:, i, 1] * f1 + R[:, i, 2] * f2
+    return out
 
 
 class MethodOutput:
@@ -59,8 +75,13 @@ class GravityMethod:
         self._unobs_idx = [model.dof_names.index(d) for d in self.unobservable]
         self._units_by_seg = {s: [u.index for u in model.units_on(s)] for s in model.segments}
         self._R_su = np.stack([u.R_segment_unit for u in model.units]) if model.units else np.zeros((0, 3, 3))
+        self._R_identity = bool(np.array_equal(self._R_su, np.broadcast_to(np.eye(3), self._R_su.shape)))
         self.noise_cov_g2_units, self.noise_defaulted = resolve_noise_cov(model.unit_names, noise_cov_g2)
         self._Q_seg = segment_noise_cov(self._R_su, self.noise_cov_g2_units) if model.units else np.zeros((0, 3, 3))
+        # per segment: its units as a slice where they are consecutive (a view, no copy), and their covariances
+        self._unit_sel = {s: (slice(ix[0], ix[-1] + 1) if ix and ix == list(range(ix[0], ix[-1] + 1)) else ix)
+                          for s, ix in self._units_by_seg.items()}
+        self._Q_by_seg = {s: np.ascontiguousarray(self._Q_seg[ix]) for s, ix in self._units_by_seg.items()}
         up = model.up_world
         self._hold = {j.name: held_dof(j, up) for j in model.joints}
         self._has_children = {j.name: bool(model.children(j)) for j in model.joints}
@@ -80,7 +101,7 @@ class GravityMethod:
         q = np.zeros((n, model.ndof))
         sd = np.zeros((n, model.ndof))
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
-        f_seg = np.einsum("kij,nkj->nki", self._R_su, f_g)       # each unit's reading in its segment frame
+        f_seg = rotate_units(self._R_su, f_g, self._R_identity)   # each unit's reading in its segment frame
         up_seg: dict[str, tuple] = {}
         up = model.up_world
         for ji, j in enumerate(model.joints):
@@ -88,9 +109,9 @@ class GravityMethod:
                 u_P, C_P = np.broadcast_to(up, (n, 3)).copy(), None
             else:
                 u_P, C_P = up_seg[j.parent]
-            idx = self._units_by_seg[j.segment]
+            idx = self._unit_sel[j.segment]
             prev_j = None if prev is None else prev[j.dof_slice]
-            res = fuse_segment(j, u_P, f_seg[:, idx], self._Q_seg[idx], valid[:, idx], prev_j, cov_u_parent=C_P,
+            res = fuse_segment(j, u_P, f_seg[:, idx], self._Q_by_seg[j.segment], valid[:, idx], prev_j, cov_u_parent=C_P,
                                mode=self.fusion, hold=self._hold[j.name], singular_deg=self.singular_deg,
                                fixed_dofs=self._fixed[j.name], need_reference=self._has_children[j.name])
             fj = res.flags | np.where(np.abs(res.norm_g - 1.0) > self.motion_tol_g, FLAG_MOTION, 0)

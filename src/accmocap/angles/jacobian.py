@@ -41,6 +41,7 @@ from .solve import solve_joint
 __all__ = ["angle_jacobian", "angle_gain2", "angle_jacobian_numeric", "propagate_cov", "reference_jacobian"]
 
 _E = np.eye(3)
+_A3 = {(i, j): np.cross(_E[i], _E[j]) for i in range(3) for j in range(3)}   # a1 x a2 for coordinate axes
 
 
 def _sub_axes(joint: Joint, hold: int | None):
@@ -98,41 +99,58 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     nS = np.sqrt(np.maximum(np.einsum("ni,ni->n", uS, uS), 1e-300))
     P = uP / nP[:, None]
     S = uS / nS[:, None]
+    Pc = [P[:, 0], P[:, 1], P[:, 2]]
+    Sc = [S[:, 0], S[:, 1], S[:, 2]]
     sub, idx = _sub_axes(joint, hold)
-    m = len(sub)
-    JP = np.zeros((n, m, 3))
-    JS = np.zeros((n, m, 3))
-    if m == 1:
+    # each Jacobian row as its three components, (N,) arrays or None for an exact zero: the same
+    # numbers as the (N, m, 3) array form, with fewer and smaller temporaries
+    if len(sub) == 1:
         i = AXIS_INDEX[sub[0]]
-        cP, cS = P[:, i], S[:, i]
-        JP[:, 0] = _cross_axis(i, P) / (1.0 - cP ** 2 + reg)[:, None]
-        JS[:, 0] = -_cross_axis(i, S) / (1.0 - cS ** 2 + reg)[:, None]
+        j, k = (i + 1) % 3, (i + 2) % 3
+        dP = 1.0 - Pc[i] ** 2 + reg
+        dS = 1.0 - Sc[i] ** 2 + reg
+        rowP, rowS = [None] * 3, [None] * 3
+        rowP[j], rowP[k] = -Pc[k] / dP, Pc[j] / dP            # (a x P) / |P_perp|^2
+        rowS[j], rowS[k] = Sc[k] / dS, -Sc[j] / dS            # -(a x S) / |S_perp|^2
+        rowsP, rowsS = [rowP], [rowS]
     else:
         i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
-        a3 = np.cross(_E[i1], _E[i2])
+        a3 = _A3[(i1, i2)]
         i3 = int(np.argmax(np.abs(a3)))
-        c1, c2 = P[:, i1], S[:, i2]
-        w3 = _rot_t(i1, q[:, idx[0]], P)[:, i3] * a3[i3]                      # (R_a1(q1)^T P) . a3
+        c1, c2 = Pc[i1], Sc[i2]
+        ja, ka = (i1 + 1) % 3, (i1 + 2) % 3                                  # (R_a1(q1)^T P) . a3, one component
+        q1 = q[:, idx[0]]
+        cq, sq = np.cos(q1), np.sin(q1)
+        w3 = (cq * Pc[ja] + sq * Pc[ka] if i3 == ja else -sq * Pc[ja] + cq * Pc[ka]) * a3[i3]
         sign = np.where(w3 >= 0, 1.0, -1.0)
-        c3 = sign * np.sqrt(np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg)
+        c3 = sign * np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0) + reg)
         d1 = 1.0 - c1 ** 2 + reg
         d2 = 1.0 - c2 ** 2 + reg
-        k = c1 * c2 / c3
-        JP[:, 0] = _cross_axis(i1, P) / d1[:, None]
-        JP[:, 0, i1] += k / d1
-        JS[:, 0, i2] = 1.0 / c3
-        JP[:, 1, i1] = 1.0 / c3
-        JS[:, 1] = -_cross_axis(i2, S) / d2[:, None]
-        JS[:, 1, i2] += k / d2
+        kk = c1 * c2 / c3
+        inv_c3 = 1.0 / c3
+        j1, k1 = (i1 + 1) % 3, (i1 + 2) % 3
+        j2, k2 = (i2 + 1) % 3, (i2 + 2) % 3
+        r0P, r0S, r1P, r1S = [None] * 3, [None] * 3, [None] * 3, [None] * 3
+        r0P[j1], r0P[k1] = -Pc[k1] / d1, Pc[j1] / d1
+        r0P[i1] = kk / d1
+        r0S[i2] = inv_c3
+        r1P[i1] = inv_c3
+        r1S[j2], r1S[k2] = Sc[k2] / d2, -Sc[j2] / d2
+        r1S[i2] = kk / d2
+        rowsP, rowsS = [r0P, r1P], [r0S, r1S]
     # through the normalisation: J_raw = J_hat (I - u u^T) / |u|
-    JP = _project_rows(JP, P, nP)
-    JS = _project_rows(JS, S, nS)
-    if m == joint.ndof:
-        return JP, JS
     J_P = np.zeros((n, joint.ndof, 3))
     J_S = np.zeros((n, joint.ndof, 3))
-    J_P[:, idx] = JP
-    J_S[:, idx] = JS
+    for J, rows, u, norm in ((J_P, rowsP, Pc, nP), (J_S, rowsS, Sc, nS)):
+        inv = 1.0 / norm
+        for r, row in zip(idx, rows):
+            Ju = None
+            for c in range(3):
+                if row[c] is not None:
+                    Ju = row[c] * u[c] if Ju is None else Ju + row[c] * u[c]
+            for c in range(3):
+                Jc = -(Ju * u[c]) if row[c] is None else row[c] - Ju * u[c]
+                np.multiply(Jc, inv, out=J[:, r, c])
     return J_P, J_S
 
 
@@ -164,7 +182,7 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
         gS[:, idx[0]] = 1.0 / (1.0 - S[:, i] ** 2 + reg)
     else:
         c1, c2 = P[:, AXIS_INDEX[sub[0]]], S[:, AXIS_INDEX[sub[1]]]
-        c3sq = np.clip(1.0 - c1 ** 2 - c2 ** 2, 0.0, None) + reg
+        c3sq = np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0) + reg
         d1 = 1.0 - c1 ** 2 + reg
         d2 = 1.0 - c2 ** 2 + reg
         k2 = c1 ** 2 * c2 ** 2 / c3sq
@@ -181,32 +199,54 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):
     Returns ``(u_seg, M_P, M_q)``: ``M_P = R^T`` (N, 3, 3) = d u_seg / d u_P and ``M_q`` (N, 3, ndof)
     = d u_seg / d q, with ``d/dq_k = -(R_{k+1} .. R_m)^T (a_k x (R_1 .. R_k)^T u_P)``.  Used to carry a
     segment's reference vector (and its covariance) to its children.
+
+    Computed on (N,) components (scalars where a component is still a constant 0 or 1), with the same
+    products and sums as the matrix form.
     """
     q = np.asarray(q, float)
     n = len(q)
     ax = [AXIS_INDEX[a] for a in joint.axes]
     cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(joint.ndof)]
-    x = np.asarray(u_parent, float)
-    M_q = np.zeros((n, 3, joint.ndof))
+    up = np.asarray(u_parent, float)
+
+    def rot_t(i, v, c, s):                      # R_ei^T v on components
+        j, k = (i + 1) % 3, (i + 2) % 3
+        out = list(v)
+        out[j] = c * v[j] + s * v[k]
+        out[k] = -s * v[j] + c * v[k]
+        return out
+
+    x = [up[:, 0], up[:, 1], up[:, 2]]
     cols = []
     for k, i in enumerate(ax):
-        x = _rot_t(i, None, x, cs[k])
-        cols.append(-_cross_axis(i, x))
+        x = rot_t(i, x, *cs[k])
+        j, kk = (i + 1) % 3, (i + 2) % 3
+        col = [-0.0, -0.0, -0.0]                # -(e_i x x)
+        col[j], col[kk] = -(-x[kk]), -x[j]
+        cols.append(col)
+    M_q = np.empty((n, 3, joint.ndof))
     for k in range(joint.ndof):
         c = cols[k]
         for r in range(k + 1, joint.ndof):
-            c = _rot_t(ax[r], None, c, cs[r])
-        M_q[:, :, k] = c
-    # M_P = R^T = R_am^T ... R_a1^T: rotate the three columns of the identity at once
-    M_P = np.broadcast_to(np.eye(3), (n, 3, 3))
+            c = rot_t(ax[r], c, *cs[r])
+        for r in range(3):
+            M_q[:, r, k] = c[r]
+    # M_P = R^T = R_am^T ... R_a1^T: rotate the three rows of the identity at once
+    rows = [[1.0 if r == c else 0.0 for c in range(3)] for r in range(3)]
     for k, i in enumerate(ax):
         j2, k2 = (i + 1) % 3, (i + 2) % 3
-        c, s = cs[k][0][:, None], cs[k][1][:, None]
-        new = M_P.copy()
-        new[:, j2] = c * M_P[:, j2] + s * M_P[:, k2]
-        new[:, k2] = -s * M_P[:, j2] + c * M_P[:, k2]
-        M_P = new
-    return x, M_P, M_q
+        c, s = cs[k]
+        rj, rk = rows[j2], rows[k2]
+        rows[j2] = [c * rj[m] + s * rk[m] for m in range(3)]
+        rows[k2] = [-s * rj[m] + c * rk[m] for m in range(3)]
+    M_P = np.empty((n, 3, 3))
+    for r in range(3):
+        for m in range(3):
+            M_P[:, r, m] = rows[r][m]
+    u_seg = np.empty((n, 3))
+    for r in range(3):
+        u_seg[:, r] = x[r]
+    return u_seg, M_P, M_q
 
 
 def propagate_cov(J: np.ndarray, Q: np.ndarray) -> np.ndarray:

@@ -52,6 +52,7 @@ VAR_CAP_RAD2 = np.pi ** 2 / 3.0
 """Largest reported angle variance, rad^2: an angle uniform on the circle (sd = 104 deg)."""
 
 _E = np.eye(3)
+_EYES = {d: np.eye(d) for d in (1, 2, 3)}
 
 
 class FusionError(AccmocapError, ValueError):
@@ -94,16 +95,29 @@ def inv_small(A: np.ndarray) -> np.ndarray:
 
 def _sandwich(J, Q):
     """``J Q J^T`` for J (N, a, b) and a symmetric Q (b, b) or (N, b, b), by explicit sums over the
-    small axes (several times faster than einsum or stacked matmul for b <= 3, and no BLAS threads)."""
+    small axes (several times faster than einsum or stacked matmul for b <= 3, and no BLAS threads):
+    ``(J Q)[:, :, j] = sum_i J[:, :, i] Q[i, j]``, ``V[:, r, c] = sum_j (J Q)[:, r, j] J[:, c, j]``, each
+    sum in index order.  Few samples: all entries at once (fewer numpy calls); many: column by column
+    (contiguous temporaries).  The two give identical numbers."""
     b = J.shape[-1]
+    if len(J) <= 32:
+        row = (lambda i: Q[i]) if Q.ndim == 2 else (lambda i: Q[:, None, i, :])
+        JQ = J[:, :, 0, None] * row(0)
+        for i in range(1, b):
+            JQ = JQ + J[:, :, i, None] * row(i)
+        V = JQ[:, :, 0, None] * J[:, None, :, 0]
+        for j in range(1, b):
+            V = V + JQ[:, :, j, None] * J[:, None, :, j]
+        return V
     cols = [J[:, :, i] for i in range(b)]
     Qc = (lambda i, j: Q[i, j]) if Q.ndim == 2 else (lambda i, j: Q[:, i, j][:, None])
-    V = 0.0
+    V = None
     for j in range(b):
         JQj = cols[0] * Qc(0, j)
         for i in range(1, b):
             JQj = JQj + cols[i] * Qc(i, j)
-        V = V + JQj[:, :, None] * cols[j][:, None, :]
+        t = JQj[:, :, None] * cols[j][:, None, :]
+        V = t if V is None else V + t
     return V
 
 
@@ -144,15 +158,54 @@ def _fuse_readings(v_seg, Q_seg, valid):
             continue
         Qf = inv_small(Qinv[pat].sum(axis=0))
         sel = slice(None) if inverse is None else (inverse == p)
-        acc = 0.0
-        for u in np.nonzero(pat)[0]:
-            W = Qf @ Qinv[u]
-            x = v_seg[sel, u]
-            acc = acc + x[:, 0:1] * W[:, 0] + x[:, 1:2] * W[:, 1] + x[:, 2:3] * W[:, 2]
-        v[sel] = acc
+        units = np.nonzero(pat)[0]
+        v[sel] = _weighted_sum(v_seg[sel], {u: Qf @ Qinv[u] for u in units}, units)
         Q[sel] = Qf
         lam[sel] = np.linalg.eigvalsh(Qf)[0]
     return v, Q, count, lam
+
+
+_ALL_VALID_CACHE: dict = {}
+
+
+def _all_valid_fusion(Q_seg):
+    """Constants of the measurement-level fusion when every unit is valid, for covariances (K, 3, 3):
+    ``(W (K, 3, 3), Qf (3, 3), lam_min)``, the weights ``W_u = Qf Q_u^-1`` of the weighted mean, the
+    fused covariance and its smallest eigenvalue: the same numbers as the per-pattern loop of
+    :func:`_fuse_readings`, cached per covariance (they are per-model constants)."""
+    key = (Q_seg.shape, Q_seg.tobytes())
+    hit = _ALL_VALID_CACHE.get(key)
+    if hit is None:
+        Qinv = inv_small(Q_seg)
+        Qf = inv_small(Qinv.sum(axis=0))
+        W = np.stack([Qf @ Qinv[u] for u in range(len(Q_seg))])
+        hit = (W, Qf, float(np.linalg.eigvalsh(Qf)[0]))
+        if len(_ALL_VALID_CACHE) > 256:
+            _ALL_VALID_CACHE.clear()
+        _ALL_VALID_CACHE[key] = hit
+    return hit
+
+
+def _weighted_sum(v_seg, W, units):
+    """``sum_u W_u v_u`` (N, 3) over the given units, component by component on (N,) arrays; each
+    component is summed in the same order for any N (no BLAS), so a chunk gives the same numbers as
+    the whole recording."""
+    if v_seg.shape[0] <= 32:   # few samples: per unit on (N, 3) rows (fewer numpy calls), the same sums
+        acc = None
+        for u in units:
+            x, Wu = v_seg[:, u], W[u]
+            t = x[:, 0:1] * Wu[:, 0] + x[:, 1:2] * Wu[:, 1] + x[:, 2:3] * Wu[:, 2]
+            acc = t if acc is None else acc + t
+        return acc
+    out = np.empty((v_seg.shape[0], 3))
+    x = [[v_seg[:, u, c] for c in range(3)] for u in units]
+    for i in range(3):
+        acc = None
+        for xu, u in zip(x, units):
+            t = xu[0] * W[u][i, 0] + xu[1] * W[u][i, 1] + xu[2] * W[u][i, 2]
+            acc = t if acc is None else acc + t
+        out[:, i] = acc
+    return out
 
 
 def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
@@ -198,14 +251,20 @@ class SegmentFusion:
         return np.sqrt(np.diagonal(self.cov_rad2, axis1=1, axis2=2))
 
 
+def _row_norm(x):
+    """``np.linalg.norm(x, axis=1, keepdims=True)`` for x (N, 3), the same sum written out (less overhead)."""
+    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)[:, None]
+
+
 def _fold_flags(joint, uP, v, hold, singular_deg):
     """FLAG_SINGULAR where a 2-DOF solution is near the fold (c3 small: the two branches merge)."""
     sub, _ = _sub_axes(joint, hold)
     if len(sub) < 2:
         return 0
     a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
-    P = uP / np.linalg.norm(uP, axis=1, keepdims=True)
-    S = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)
+    P = uP / _row_norm(uP)
+    S = v / np.maximum(_row_norm(v), 1e-300)
     c3sq = 1.0 - P[:, AXIS_INDEX[sub[0]]] ** 2 - S[:, AXIS_INDEX[sub[1]]] ** 2
     return np.where(c3sq < np.sin(np.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
 
@@ -223,10 +282,11 @@ def _cap(V):
 
 def _floor_and_cap(V, floor, fix):
     """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap."""
-    floor = floor.copy()
-    floor[:, fix] = 0.0
+    if fix:
+        floor = floor.copy()
+        floor[:, fix] = 0.0
     dg = np.diagonal(V, axis1=1, axis2=2)
-    V = V + np.eye(V.shape[-1]) * np.maximum(floor - dg, 0.0)[:, None, :]
+    V = V + _EYES[V.shape[-1]] * np.maximum(floor - dg, 0.0)[:, None, :]
     return _cap(V)
 
 
@@ -266,25 +326,36 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     v_seg = np.asarray(v_seg, float)
     n, k, _ = v_seg.shape
     d = joint.ndof
-    valid = np.asarray(valid, bool) & np.isfinite(v_seg).all(axis=2)
-    count = valid.sum(axis=1)
-    none = count == 0
-    use = valid.copy()
-    use[none, 0] = True                       # defined arithmetic where nothing is valid; overwritten below
-    vv = np.where(use[..., None], v_seg, 0.0)
-    if none.any():
-        vv[none, 0] = u_parent[none]
+    valid = np.asarray(valid, bool)
     uP = np.asarray(u_parent, float)
-    uP = uP / np.linalg.norm(uP, axis=1, keepdims=True)
-    v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
+    uP = uP / _row_norm(uP)
+    if k and valid.all() and np.isfinite(v_seg).all():
+        # every unit valid in every sample (the common case): constant weights, one matrix product
+        W, Qf, lam = _all_valid_fusion(Q_seg)
+        v = _weighted_sum(v_seg, W, range(k))
+        count = np.full(n, k)
+        none = np.zeros(n, bool)
+        use, vv = valid, v_seg
+    else:
+        valid = valid & np.isfinite(v_seg).all(axis=2)
+        count = valid.sum(axis=1)
+        none = count == 0
+        use = valid.copy()
+        use[none, 0] = True                       # defined arithmetic where nothing is valid; overwritten below
+        vv = np.where(use[..., None], v_seg, 0.0)
+        if none.any():
+            vv[none, 0] = u_parent[none]
+        v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
+        lam = lam[:, None]
     free = [i for i in range(d) if i not in set(fixed_dofs) and not (d == 3 and i == (0 if hold is None else hold))]
     fix = [i for i in range(d) if i not in free]
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
     if mode == "measurement":
         q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold)
         JP, JS = angle_jacobian(joint, uP, v, q, hold)
-        JP[:, fix] = 0.0
-        JS[:, fix] = 0.0
+        if fix:
+            JP[:, fix] = 0.0
+            JS[:, fix] = 0.0
         V_own = _sandwich(JS, Qf)
     else:
         sols = []
@@ -322,7 +393,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
     # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
     # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
-    V_own = _floor_and_cap(V_own, lam[:, None] * angle_gain2(joint, uP, v, q, hold)[1], fix)
+    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold)[1], fix)
     if cov_u_parent is not None:
         V = _cap(V_own + _sandwich(JP, cov_u_parent))
     else:
@@ -339,7 +410,8 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     if not need_reference:
         return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, None, None)
     u_seg, M_P, M_q = reference_jacobian(joint, uP, q)
-    M_q[:, :, fix] = 0.0
+    if fix:
+        M_q[:, :, fix] = 0.0
     cov_u = _sandwich(M_q, V_own)
     if cov_u_parent is not None:
         B = M_P + np.einsum("nik,nkj->nij", M_q, JP)

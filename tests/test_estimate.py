@@ -220,3 +220,14 @@ def test_rts_smoother_improves_offline_and_ends_on_the_filter(arm_swing):
     rf = np.sqrt(np.mean((filt.q_rad - sim.truth.q_rad) ** 2, axis=0))
     rs = np.sqrt(np.mean((smooth.q_rad - sim.truth.q_rad) ** 2, axis=0))
     assert np.all(rs < rf) and np.all(smooth.sd_rad[100:-1] < filt.sd_rad[100:-1])
+
+
+def test_auto_leaves_large_models_to_the_closed_form_methods():
+    """The model-based filter's cost grows with the cube of its state: beyond MODEL_MAX_DOF `auto` picks the
+    closed-form chain method, and asking for `model` says why it is refused."""
+    from accmocap.capture.methods import MODEL_MAX_DOF, MethodError, default_method, make_method
+    body = load_model("fullbody")
+    assert body.ndof > MODEL_MAX_DOF and default_method(body) == "dual"
+    assert default_method(load_model("arm")) == "model"
+    with pytest.raises(MethodError, match=r"cannot run on model 'fullbody' \(27 DOF, 30 units\).*up to 12 DOF"):
+        make_method("model", body)

@@ -12,6 +12,10 @@ __all__ = ["METHODS", "register_method", "make_method", "default_method"]
 
 METHODS: dict[str, tuple] = {}  # name -> (factory, description, applies, rank)
 
+MODEL_MAX_DOF = 12
+"""Largest model (DOF) the model-based estimator takes: on the 27-DOF fullbody preset it runs at about
+16 frames/s and does not converge, where the closed-form chain methods work (measured 2026-12-13)."""
+
 
 class MethodError(AccmocapError, ValueError):
     pass
@@ -38,7 +42,8 @@ def make_method(name: str, model: BodyModel, **options):
         raise MethodError(f"unknown method '{name}'; choose one of: auto, {', '.join(METHODS)}")
     factory, _, applies, _ = METHODS[name]
     if not applies(model):
-        raise MethodError(f"method '{name}' cannot run on model '{model.name}' (its units do not allow it)")
+        raise MethodError(f"method '{name}' cannot run on model '{model.name}' ({model.ndof} DOF, "
+                          f"{len(model.units)} units): {METHODS[name][1]}")
     try:
         return factory(model, **options)
     except TypeError as exc:
@@ -53,8 +58,10 @@ def _register_builtin():
     register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
     from ..estimate import ModelBasedMethod
-    register_method("model", ModelBasedMethod, "cubature Kalman filter over the whole chain (all units at once)",
-                    applies=lambda m: bool(m.units), rank=20)
+    register_method("model", ModelBasedMethod,
+                    f"cubature Kalman filter over the whole chain (all units at once); models of up to "
+                    f"{MODEL_MAX_DOF} DOF (its cost grows with the cube of the state)",
+                    applies=lambda m: bool(m.units) and m.ndof <= MODEL_MAX_DOF, rank=20)
     from ..separate.method import SeparationMethod, rigid_applies, separation_applies
     register_method("dual", SeparationMethod, "dual-unit gravity/motion separation along the chain (seed eq. 29-51)", applies=separation_applies, rank=10)
     register_method("rigid", lambda m, **o: SeparationMethod(m, mode="rigid", **o), "rigid-body affine separation with every unit of a segment, f(p) = f0 + K p", applies=rigid_applies, rank=11)

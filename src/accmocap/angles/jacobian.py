@@ -36,7 +36,7 @@ import numpy as np
 
 from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
-from .solve import solve_joint
+from .solve import solve_joint, wrap_pi
 
 __all__ = ["angle_jacobian", "angle_gain2", "angle_jacobian_numeric", "propagate_cov", "reference_jacobian"]
 
@@ -270,12 +270,9 @@ def angle_jacobian_numeric(joint: Joint, u_parent: np.ndarray, u_segment: np.nda
                 uP = u_parent + sgn * d if which == 0 else u_parent
                 uS = u_segment + sgn * d if which == 1 else u_segment
                 _, _, cands = solve_joint(joint, uP, uS, None, hold=hold)
-                dist = np.abs(_wrap(cands - q[:, None, :])).sum(axis=2)
+                dist = np.abs(wrap_pi(cands - q[:, None, :])).sum(axis=2)
                 b = np.argmin(dist, axis=1)
                 out.append(cands[np.arange(n), b])
-            J[:, :, c] = _wrap(out[0] - out[1]) / (2 * step)
+            J[:, :, c] = wrap_pi(out[0] - out[1]) / (2 * step)
     return J_P, J_S
 
-
-def _wrap(x):
-    return (x + np.pi) % (2 * np.pi) - np.pi

@@ -27,7 +27,7 @@ from ..model.body import Joint
 from ..kinematics.rotations import AXIS_INDEX
 
 __all__ = ["FLAG_SINGULAR", "FLAG_AMBIGUOUS", "FLAG_OUT_OF_LIMITS", "FLAG_UNIT_EXCLUDED", "FLAG_NO_DATA",
-           "FLAG_MOTION", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "held_dof"]
+           "FLAG_MOTION", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "wrap_pi", "held_dof"]
 
 FLAG_SINGULAR = 1       # near a singular pose: an angle is poorly determined
 FLAG_AMBIGUOUS = 2      # two solutions within the limits; chosen by continuity
@@ -217,10 +217,11 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
             p = q[i - 1] if i > 0 else (None if prev_q is None else np.asarray(prev_q, float))
             if p is None:
                 continue  # very first frame: keep the '+' branch
-            dd = np.abs(_wrap_pi(cands[i] - p)).sum(axis=1)
+            dd = np.abs(wrap_pi(cands[i] - p)).sum(axis=1)
             q[i] = cands[i, int(np.argmin(dd))]
     return q, flags, cands
 
 
-def _wrap_pi(x):
+def wrap_pi(x):
+    """Angles (any shape, radians) wrapped into [-pi, pi); NaN stays NaN."""
     return (x + np.pi) % (2 * np.pi) - np.pi

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..angles.jacobian import _sub_axes, angle_gain2, angle_jacobian, reference_jacobian
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
-                            solve_joint, wrap_into_limits)
+                            solve_joint, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
 from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
@@ -298,10 +298,6 @@ def _hold_previous(q, missing, prev):
     return np.where(missing[:, None], np.where(last_good[:, None] >= 0, q[np.maximum(last_good, 0)], start), q)
 
 
-def _wrap_pi(x):
-    return (x + np.pi) % (2 * np.pi) - np.pi
-
-
 def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray,
                  prev_q: np.ndarray | None = None, *, cov_u_parent: np.ndarray | None = None,
                  mode: str = DEFAULT_MODE, hold: int | None = None, singular_deg: float = 10.0,
@@ -371,9 +367,9 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         Qsk = Q_seg
         lam_k = np.linalg.eigvalsh(Q_seg)[:, 0]
         for u, (vk, _, _, cands) in enumerate(sols):
-            dist = np.abs(_wrap_pi(cands - ref[:, None])).sum(axis=2)
+            dist = np.abs(wrap_pi(cands - ref[:, None])).sum(axis=2)
             xk = cands[np.arange(n), np.argmin(dist, axis=1)]
-            xk = ref + _wrap_pi(xk - ref)
+            xk = ref + wrap_pi(xk - ref)
             JPk, JSk = angle_jacobian(joint, uP, vk, xk, hold)
             JPk[:, fix] = 0.0
             xs[:, u] = xk

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..angles.solve import wrap_pi
 from ..io.tables import AnglesTable
 from ..model.body import BodyModel
 
@@ -20,7 +21,7 @@ def resample_truth(estimate: AnglesTable, truth: AnglesTable) -> np.ndarray:
 def angle_error_rad(estimate_rad: np.ndarray, true_rad: np.ndarray) -> np.ndarray:
     """``estimate - truth`` wrapped into [-pi, pi) rad (an angle and the same angle + 2 pi are the
     same pose); any shape, NaN stays NaN."""
-    return (np.asarray(estimate_rad) - true_rad + np.pi) % (2 * np.pi) - np.pi
+    return wrap_pi(np.asarray(estimate_rad) - true_rad)
 
 
 def error_stats_deg(err_deg: np.ndarray) -> dict:

@@ -38,7 +38,7 @@ from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
 from .solve import solve_joint, wrap_pi
 
-__all__ = ["angle_jacobian", "angle_gain2", "angle_jacobian_numeric", "propagate_cov", "reference_jacobian"]
+__all__ = ["angle_jacobian", "angle_gain2", "propagate_cov", "reference_jacobian"]
 
 _E = np.eye(3)
 _A3 = {(i, j): np.cross(_E[i], _E[j]) for i in range(3) for j in range(3)}   # a1 x a2 for coordinate axes
@@ -253,26 +253,3 @@ def propagate_cov(J: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """``V = J Q J^T``: J (N, d, 3), Q (3, 3) or (N, 3, 3) -> V (N, d, d)."""
     JQ = J @ Q
     return JQ @ np.swapaxes(J, -1, -2)
-
-
-def angle_jacobian_numeric(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
-                           hold: int | None = None, step: float = 1e-6):
-    """Central finite differences of ``solve_joint`` on the branch nearest ``q`` (a slow reference)."""
-    n = len(u_parent)
-    J_P = np.zeros((n, joint.ndof, 3))
-    J_S = np.zeros((n, joint.ndof, 3))
-    for which, J in ((0, J_P), (1, J_S)):
-        for c in range(3):
-            d = np.zeros(3)
-            d[c] = step
-            out = []
-            for sgn in (1.0, -1.0):
-                uP = u_parent + sgn * d if which == 0 else u_parent
-                uS = u_segment + sgn * d if which == 1 else u_segment
-                _, _, cands = solve_joint(joint, uP, uS, None, hold=hold)
-                dist = np.abs(wrap_pi(cands - q[:, None, :])).sum(axis=2)
-                b = np.argmin(dist, axis=1)
-                out.append(cands[np.arange(n), b])
-            J[:, :, c] = wrap_pi(out[0] - out[1]) / (2 * step)
-    return J_P, J_S
-

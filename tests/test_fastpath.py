@@ -69,6 +69,16 @@ def test_solve_and_jacobian_equal_reference(name, joint, hold):
     q = new[0]
     for a, b in zip(jac.angle_jacobian(joint, uP, uS, q, hold), ref.angle_jacobian(joint, uP, uS, q, hold)):
         np.testing.assert_array_equal(a, b)
+    gains = jac.angle_gain2(joint, uP, uS, q, hold)
+    for a, b in zip(gains, ref.angle_gain2(joint, uP, uS, q, hold)):
+        np.testing.assert_array_equal(a, b)
+    # parent=False: no parent part, the segment part unchanged
+    JP, JS = jac.angle_jacobian(joint, uP, uS, q, hold, parent=False)
+    assert JP is None
+    np.testing.assert_array_equal(JS, ref.angle_jacobian(joint, uP, uS, q, hold)[1])
+    gP, gS = jac.angle_gain2(joint, uP, uS, q, hold, parent=False)
+    assert gP is None
+    np.testing.assert_array_equal(gS, gains[1])
 
 
 @pytest.mark.parametrize("name", PRESETS)

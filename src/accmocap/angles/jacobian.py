@@ -81,7 +81,7 @@ def _project_rows(J, u, norm):
 
 
 def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
-                   hold: int | None = None, *, reg: float = 1e-12):
+                   hold: int | None = None, *, reg: float = 1e-12, parent: bool = True):
     """Analytic ``(J_P, J_S)``, each (N, ndof, 3), radians per unit of the input vectors.
 
     Parameters
@@ -90,6 +90,8 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     q : (N, ndof) the solved angles (radians); only used to know the branch of a 2-DOF solution.
     hold : the held DOF of a 3-DOF joint (as given to ``solve_joint``).
     reg : regularisation added to each squared denominator (dimensionless).
+    parent : False: ``J_P`` is not computed (returned as None), e.g. for a root joint whose parent
+        vector is exact; ``J_S`` is the same.
     """
     uP = np.asarray(u_parent, float)
     uS = np.asarray(u_segment, float)
@@ -139,9 +141,11 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         r1S[i2] = kk / d2
         rowsP, rowsS = [r0P, r1P], [r0S, r1S]
     # through the normalisation: J_raw = J_hat (I - u u^T) / |u|
-    J_P = np.zeros((n, joint.ndof, 3))
+    J_P = np.zeros((n, joint.ndof, 3)) if parent else None
     J_S = np.zeros((n, joint.ndof, 3))
     for J, rows, u, norm in ((J_P, rowsP, Pc, nP), (J_S, rowsS, Sc, nS)):
+        if J is None:
+            continue
         inv = 1.0 / norm
         for r, row in zip(idx, rows):
             Ju = None
@@ -155,7 +159,7 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
 
 
 def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
-                hold: int | None = None, *, reg: float = 1e-12):
+                hold: int | None = None, *, reg: float = 1e-12, parent: bool = True):
     """Squared row norms of ``(J_P, J_S)``, (N, ndof) each, from closed forms that stay large at a
     singularity (where the projected Jacobian itself can collapse to 0 because the direction of
     the sensitivity is undefined).  Away from singularities they equal ``(J**2).sum(-1)``.
@@ -165,32 +169,37 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     ``|dq1/dP|^2 = (1 + k2)/(1 - c1^2)``, ``|dq1/dS|^2 = (1 - c2^2)/c3^2``,
     ``|dq2/dP|^2 = (1 - c1^2)/c3^2``, ``|dq2/dS|^2 = (1 + k2)/(1 - c2^2)``.
     Used to floor propagated variances: ``var_k >= lambda_min(Q) |J_k|^2`` (see :mod:`accmocap.fuse`).
+    ``parent=False``: the parent's gains are not computed (None is returned for them).
     """
     uP = np.asarray(u_parent, float)
     uS = np.asarray(u_segment, float)
     n2P = np.maximum(np.einsum("ni,ni->n", uP, uP), 1e-300)
     n2S = np.maximum(np.einsum("ni,ni->n", uS, uS), 1e-300)
-    P = uP / np.sqrt(n2P)[:, None]
-    S = uS / np.sqrt(n2S)[:, None]
     sub, idx = _sub_axes(joint, hold)
     n = len(uP)
-    gP = np.zeros((n, joint.ndof))
+    gP = np.zeros((n, joint.ndof)) if parent else None
     gS = np.zeros((n, joint.ndof))
+    # only the components used, each computed as in the normalised vectors P = uP / |uP|, S = uS / |uS|
     if len(sub) == 1:
         i = AXIS_INDEX[sub[0]]
-        gP[:, idx[0]] = 1.0 / (1.0 - P[:, i] ** 2 + reg)
-        gS[:, idx[0]] = 1.0 / (1.0 - S[:, i] ** 2 + reg)
+        Si = uS[:, i] / np.sqrt(n2S)
+        gS[:, idx[0]] = 1.0 / (1.0 - Si ** 2 + reg)
+        if parent:
+            Pi = uP[:, i] / np.sqrt(n2P)
+            gP[:, idx[0]] = 1.0 / (1.0 - Pi ** 2 + reg)
     else:
-        c1, c2 = P[:, AXIS_INDEX[sub[0]]], S[:, AXIS_INDEX[sub[1]]]
+        c1 = uP[:, AXIS_INDEX[sub[0]]] / np.sqrt(n2P)
+        c2 = uS[:, AXIS_INDEX[sub[1]]] / np.sqrt(n2S)
         c3sq = np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0) + reg
         d1 = 1.0 - c1 ** 2 + reg
         d2 = 1.0 - c2 ** 2 + reg
         k2 = c1 ** 2 * c2 ** 2 / c3sq
-        gP[:, idx[0]] = (1.0 + k2) / d1
         gS[:, idx[0]] = d2 / c3sq
-        gP[:, idx[1]] = d1 / c3sq
         gS[:, idx[1]] = (1.0 + k2) / d2
-    return gP / n2P[:, None], gS / n2S[:, None]
+        if parent:
+            gP[:, idx[0]] = (1.0 + k2) / d1
+            gP[:, idx[1]] = d1 / c3sq
+    return (gP / n2P[:, None] if parent else None), gS / n2S[:, None]
 
 
 def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):

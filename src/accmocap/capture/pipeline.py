@@ -25,6 +25,11 @@ from .methods import make_method
 __all__ = ["CapturePipeline", "CaptureResult", "capture", "SD_MAX_RAD", "STATUS_OK", "STATUS_SATURATED",
            "STATUS_MISSING", "STATUS_FLAGGED"]
 
+BLOCK_FRAMES = 16_384
+"""Frames per internal step of :meth:`CapturePipeline.run` when no chunk size is given: the method's
+temporaries then stay in the CPU cache (about 1.5-2x faster than one step over a long recording;
+``benchmarks/bench_methods.py``).  Any split gives the same output, so this changes no number."""
+
 SD_MAX_RAD = float(np.pi / np.sqrt(3.0))
 """Largest standard deviation reported (104 deg, that of an angle uniform on the circle): an sd at this
 cap means the angle is not determined at all (e.g. at a singular pose)."""
@@ -92,8 +97,8 @@ class CapturePipeline:
         f = np.asarray(f_g)
         # the sum of the three axes is finite unless an axis is NaN or infinite: only those few rows are
         # looked at axis by axis (missing: NaN; saturated with no range given: infinite)
-        with np.errstate(invalid="ignore"):                 # inf + -inf
-            nonfinite = ~np.isfinite(f.sum(axis=2))
+        with np.errstate(invalid="ignore", over="ignore"):   # inf + -inf; an overflow only looks closer
+            nonfinite = ~np.isfinite(f[..., 0] + f[..., 1] + f[..., 2])
         status = np.zeros(f.shape[:2], dtype=np.int64)
         lim = self.range_g * 0.999
         some = nonfinite.any()
@@ -145,13 +150,14 @@ class CapturePipeline:
         return load_state(self, path)
 
     def run(self, recording: Recording, chunk_size: int | None = None, progress=None) -> CaptureResult:
-        """Batch: the whole recording (optionally in chunks, same result)."""
+        """Batch: the whole recording, in steps of ``chunk_size`` frames (default :data:`BLOCK_FRAMES`;
+        the output does not depend on it).  ``progress(frames_done_in_this_step)`` after each step."""
         recording.check_against(self.nominal_model)
         status = self.unit_status(recording.f_g)
         pipeline, noise = self._with_noise_estimate(recording, status)
         state = pipeline.init_state()
         n = len(recording)
-        size = n if not chunk_size else int(chunk_size)
+        size = BLOCK_FRAMES if not chunk_size else int(chunk_size)
         tables = []
         for start in range(0, n, max(size, 1)):
             tab, state = pipeline._step(state, recording.slice(start, start + size), None,
@@ -204,16 +210,29 @@ def summarise(angles: AnglesTable, model: BodyModel, frames_in: int) -> dict:
         s = angles.extra.get(f"{u}_status")
         if s is None:
             continue
-        units[u] = {"saturated": int(((s & STATUS_SATURATED) > 0).sum()),
-                    "missing": int(((s & STATUS_MISSING) > 0).sum()),
-                    "flagged": int(((s & STATUS_FLAGGED) > 0).sum())}
+        c = _bit_counts(s, (STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED))
+        units[u] = {"saturated": c[0], "missing": c[1], "flagged": c[2]}
     joints = {}
     for j in model.joints:
         fl = angles.extra.get(f"{j.name}_flags")
         if fl is None:
             continue
-        joints[j.name] = {name: int(((fl & bit) > 0).sum()) for bit, name in FLAG_NAMES.items()}
+        joints[j.name] = dict(zip(FLAG_NAMES.values(), _bit_counts(fl, tuple(FLAG_NAMES))))
     return {"frames_in": int(frames_in), "frames_out": len(angles), "units_excluded": units, "joint_flags": joints}
+
+
+def _bit_counts(x: np.ndarray, bits: tuple[int, ...]) -> list[int]:
+    """How many entries of the non-negative int array x have each bit set (one pass: a histogram of the
+    values, which are small bit fields)."""
+    x = np.asarray(x)
+    if x.size == 0:
+        return [0] * len(bits)
+    mask = 0
+    for b in bits:
+        mask |= b
+    hist = np.bincount((x & mask).ravel())
+    values = np.arange(len(hist))
+    return [int(hist[(values & b) > 0].sum()) for b in bits]
 
 
 def capture(model: BodyModel, recording: Recording, method="auto", calibration=None, **options) -> CaptureResult:

@@ -97,8 +97,8 @@ def _sandwich(J, Q):
     """``J Q J^T`` for J (N, a, b) and a symmetric Q (b, b) or (N, b, b), by explicit sums over the
     small axes (several times faster than einsum or stacked matmul for b <= 3, and no BLAS threads):
     ``(J Q)[:, :, j] = sum_i J[:, :, i] Q[i, j]``, ``V[:, r, c] = sum_j (J Q)[:, r, j] J[:, c, j]``, each
-    sum in index order.  Few samples: all entries at once (fewer numpy calls); many: column by column
-    (contiguous temporaries).  The two give identical numbers."""
+    sum in index order.  Few samples: all entries at once (fewer numpy calls); many: entry by entry on
+    contiguous (N,) arrays (2-3x faster than (N, a) column slices).  The two give identical numbers."""
     b = J.shape[-1]
     if len(J) <= 32:
         row = (lambda i: Q[i]) if Q.ndim == 2 else (lambda i: Q[:, None, i, :])
@@ -109,15 +109,25 @@ def _sandwich(J, Q):
         for j in range(1, b):
             V = V + JQ[:, :, j, None] * J[:, None, :, j]
         return V
-    cols = [J[:, :, i] for i in range(b)]
-    Qc = (lambda i, j: Q[i, j]) if Q.ndim == 2 else (lambda i, j: Q[:, i, j][:, None])
-    V = None
-    for j in range(b):
-        JQj = cols[0] * Qc(0, j)
-        for i in range(1, b):
-            JQj = JQj + cols[i] * Qc(i, j)
-        t = JQj[:, :, None] * cols[j][:, None, :]
-        V = t if V is None else V + t
+    n, a = J.shape[:2]
+    Jc = [[J[:, r, i].copy() for i in range(b)] for r in range(a)]          # contiguous (N,) entries
+    Qc = (lambda i, j: Q[i, j]) if Q.ndim == 2 else (lambda i, j: Q[:, i, j])
+    JQ = []
+    for r in range(a):
+        row = []
+        for j in range(b):
+            x = Jc[r][0] * Qc(0, j)
+            for i in range(1, b):
+                x = x + Jc[r][i] * Qc(i, j)
+            row.append(x)
+        JQ.append(row)
+    V = np.empty((n, a, a))
+    for r in range(a):
+        for c in range(a):      # the full matrix, not a mirrored triangle: V[r, c] and V[c, r] round alike
+            x = JQ[r][0] * Jc[c][0]
+            for j in range(1, b):
+                x = x + JQ[r][j] * Jc[c][j]
+            V[:, r, c] = x
     return V
 
 
@@ -198,7 +208,7 @@ def _weighted_sum(v_seg, W, units):
             acc = t if acc is None else acc + t
         return acc
     out = np.empty((v_seg.shape[0], 3))
-    x = [[v_seg[:, u, c] for c in range(3)] for u in units]
+    x = [[v_seg[:, u, c].copy() for c in range(3)] for u in units]     # contiguous: faster sums
     for i in range(3):
         acc = None
         for xu, u in zip(x, units):
@@ -325,7 +335,8 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     valid = np.asarray(valid, bool)
     uP = np.asarray(u_parent, float)
     uP = uP / _row_norm(uP)
-    if k and valid.all() and np.isfinite(v_seg).all():
+    # (a finite sum means every reading is finite; an overflow to inf only sends us down the general path)
+    if k and valid.all() and np.isfinite(v_seg.sum()):
         # every unit valid in every sample (the common case): constant weights, one matrix product
         W, Qf, lam = _all_valid_fusion(Q_seg)
         v = _weighted_sum(v_seg, W, range(k))
@@ -348,9 +359,11 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
     if mode == "measurement":
         q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold)
-        JP, JS = angle_jacobian(joint, uP, v, q, hold)
+        # J_P only where the parent vector is uncertain (it enters V and the children's covariance)
+        JP, JS = angle_jacobian(joint, uP, v, q, hold, parent=cov_u_parent is not None)
         if fix:
-            JP[:, fix] = 0.0
+            if JP is not None:
+                JP[:, fix] = 0.0
             JS[:, fix] = 0.0
         V_own = _sandwich(JS, Qf)
     else:
@@ -374,7 +387,8 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
             JPk[:, fix] = 0.0
             xs[:, u] = xk
             JPs[:, u] = JPk
-            Vk = _floor_and_cap(_sandwich(JSk, Qsk[u]), lam_k[u] * angle_gain2(joint, uP, vk, xk, hold)[1], fix)
+            Vk = _floor_and_cap(_sandwich(JSk, Qsk[u]), lam_k[u] * angle_gain2(joint, uP, vk, xk, hold, parent=False)[1],
+                                 fix)
             Vs[:, u] = Vk[:, free][:, :, free]
         xf, Vf, W = fuse_information(xs[:, :, free], Vs, use)
         x = ref.copy()
@@ -389,7 +403,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
     # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
     # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
-    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold)[1], fix)
+    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False)[1], fix)
     if cov_u_parent is not None:
         V = _cap(V_own + _sandwich(JP, cov_u_parent))
     else:

@@ -266,7 +266,7 @@ class SeparationMethod:
             fj |= np.where(lostS | lostP, FLAG_MOTION, 0)
             none = noneS | noneP
             if sd is not None:
-                J_P, J_S = angle_jacobian(j, uP, uS, qj, hold=hold)
+                J_P, J_S = angle_jacobian(j, uP, uS, qj, hold=hold, parent=CP is not None)
                 var = _quad(J_S, CS) * _col(1.0 if scale is None else scale[(j.segment, "origin")])
                 if CP is not None:
                     var = var + _quad(J_P, CP) * _col(1.0 if scale is None else scale[(j.parent, j.name)])

@@ -99,10 +99,8 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     n = len(uP)
     nP = np.sqrt(np.maximum(np.einsum("ni,ni->n", uP, uP), 1e-300))
     nS = np.sqrt(np.maximum(np.einsum("ni,ni->n", uS, uS), 1e-300))
-    P = uP / nP[:, None]
-    S = uS / nS[:, None]
-    Pc = [P[:, 0], P[:, 1], P[:, 2]]
-    Sc = [S[:, 0], S[:, 1], S[:, 2]]
+    Pc = [uP[:, c] / nP for c in range(3)]       # P = uP / |uP| and S, as contiguous components
+    Sc = [uS[:, c] / nS for c in range(3)]
     sub, idx = _sub_axes(joint, hold)
     # each Jacobian row as its three components, (N,) arrays or None for an exact zero: the same
     # numbers as the (N, m, 3) array form, with fewer and smaller temporaries

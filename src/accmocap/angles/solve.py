@@ -86,11 +86,15 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
         out = ~((q >= lo) & (q <= hi))
         if not out.any():
             return q + 0.0
-        if q.size > 64 and np.count_nonzero(out) < 0.5 * out.size:   # (a few: scoring all costs less)
-            res = q + 0.0
-            res[out] = _wrap_scored(q[out], np.broadcast_to(lo, q.shape)[out], np.broadcast_to(hi, q.shape)[out],
-                                    None)
-            return res
+        if q.size > 64 and q.ndim == 2:
+            idx = np.flatnonzero(out)                  # flat positions of the angles outside
+            if len(idx) < 0.5 * q.size:                # (a few: scoring all costs less)
+                res = q + 0.0
+                d = q.shape[1]
+                col = idx % d if d > 1 else 0
+                flat = res.reshape(-1)
+                flat[idx] = _wrap_scored(q.reshape(-1)[idx], lo[col], hi[col], None)
+                return res
     return _wrap_scored(q, lo, hi, prev)
 
 

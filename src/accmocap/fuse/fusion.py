@@ -296,7 +296,13 @@ def _floor_and_cap(V, floor, fix):
         floor = floor.copy()
         floor[:, fix] = 0.0
     dg = np.diagonal(V, axis1=1, axis2=2)
-    V = V + _EYES[V.shape[-1]] * np.maximum(floor - dg, 0.0)[:, None, :]
+    inc = np.maximum(floor - dg, 0.0)
+    if np.isfinite(inc.sum()):          # only the diagonal changes (what + I * inc gives, up to the sign of zeros)
+        V = V.copy()
+        for i in range(V.shape[-1]):
+            V[:, i, i] += inc[:, i]
+    else:                               # NaN / inf: the full expression, which spreads them as before
+        V = V + _EYES[V.shape[-1]] * inc[:, None, :]
     return _cap(V)
 
 

@@ -9,6 +9,8 @@ no lag for signals quadratic in time; ``noise_gain`` is its white-noise sd ratio
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.signal import lfilter, lfilter_zi, ss2tf
@@ -17,7 +19,8 @@ __all__ = ["ca_tracker"]
 
 
 def ca_tracker(dt_s: float, sd_g: float, jerk_g_ps3: float):
-    """``(b, a, zi_unit, var_factor)`` of the steady-state constant-acceleration filter.
+    """``(b, a, zi_unit, var_factor)`` of the steady-state constant-acceleration filter (read-only
+    arrays, cached: every capture run builds its method anew, and the Riccati solution costs ~7 ms).
 
     ``zi_unit`` (order,) times a first sample gives the filter state of a signal that has been
     constant at that value (so the output starts without a transient).  ``var_factor`` (L,): the
@@ -25,6 +28,11 @@ def ca_tracker(dt_s: float, sd_g: float, jerk_g_ps3: float):
     ``sum_{j<k} h_j^2 + (1 - sum_{j<k} h_j)^2`` (the start weighs the first sample by the rest of the
     step response); its last value is the steady state ``sum h^2`` and holds for every later sample.
     """
+    return _ca_tracker(float(dt_s), float(sd_g), float(jerk_g_ps3))
+
+
+@lru_cache(maxsize=256)
+def _ca_tracker(dt_s, sd_g, jerk_g_ps3):
     F = np.array([[1.0, dt_s, dt_s ** 2 / 2], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
     G = np.array([[dt_s ** 3 / 6], [dt_s ** 2 / 2], [dt_s]])
     Qn = G @ G.T * jerk_g_ps3 ** 2
@@ -42,4 +50,7 @@ def ca_tracker(dt_s: float, sd_g: float, jerk_g_ps3: float):
     v = c2 + (1.0 - c1) ** 2
     settled = np.nonzero(np.abs(v - v[-1]) > 1e-12 * v[-1])[0]
     stop = int(settled[-1]) + 2 if len(settled) else 1
-    return b, a, zi, v[:stop].copy()
+    out = (b, a, zi, v[:stop].copy())
+    for x in out:
+        x.setflags(write=False)
+    return out

@@ -91,6 +91,10 @@ def test_reference_jacobian_equals_reference(name):
             for a, b in zip(jac.reference_jacobian(j, uP, q), ref.reference_jacobian(j, uP, q)):
                 assert a.shape == b.shape
                 np.testing.assert_array_equal(a, b)
+            u, M_P, M_q = jac.reference_jacobian(j, uP, q, parent=False)
+            assert M_P is None
+            np.testing.assert_array_equal(u, ref.reference_jacobian(j, uP, q)[0])
+            np.testing.assert_array_equal(M_q, ref.reference_jacobian(j, uP, q)[2])
 
 
 def _fusion_case(rng, k, n=2000, rotated=True):

@@ -175,3 +175,26 @@ def test_accelerating_base_is_flagged():
     fixed = capture(m, simulate(m, base, duration_s=2.0, rate_hz=100.0, errors=replace(IDEAL, noise_mg=5.0)).recording,
                     method="dual").angles
     assert not np.any(fixed.extra["shoulder_flags"] & FLAG_MOTION)
+
+
+@pytest.mark.parametrize("method", ["gravity", "dual"])
+def test_run_blocks_equal_one_step_over_everything(method):
+    """``run`` steps through a long recording in blocks of BLOCK_FRAMES (for the CPU cache); the result
+    is the one a single step over the whole recording gives, with gaps and saturation inside."""
+    from accmocap.capture.pipeline import BLOCK_FRAMES
+    arm = load_model("arm")
+    n = 2 * BLOCK_FRAMES + 123
+    rec = simulate(arm, make_motion("arm-swing", arm), duration_s=n / 100.0, rate_hz=100.0,
+                   errors=replace(IDEAL, noise_mg=5.0), seed=3).recording
+    assert len(rec) == n
+    rec.f_g[BLOCK_FRAMES - 5:BLOCK_FRAMES + 5, 1] = np.nan        # a gap across a block boundary
+    noise = {u: np.eye(3) * 0.005 ** 2 for u in arm.unit_names}
+    pipe = CapturePipeline(arm, method=method, noise_cov_g2=noise, range_g=2.0)
+    blocked = pipe.run(rec).angles
+    status = pipe.unit_status(rec.f_g)
+    one, _ = pipe._step(pipe.init_state(), rec, None, status)
+    np.testing.assert_allclose(blocked.q_rad, one.q_rad, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(blocked.sd_rad, one.sd_rad, rtol=0, atol=1e-12)
+    for k, col in one.extra.items():
+        np.testing.assert_array_equal(blocked.extra[k], col, err_msg=k)
+    assert (blocked.extra["ua_far_status"][BLOCK_FRAMES - 5:BLOCK_FRAMES + 5] > 0).all()

@@ -37,6 +37,7 @@ import numpy as np
 from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
 from .solve import solve_joint, wrap_pi
+from .solve import sq_norms as _sq_norms
 
 __all__ = ["angle_jacobian", "angle_gain2", "propagate_cov", "reference_jacobian"]
 
@@ -81,7 +82,7 @@ def _project_rows(J, u, norm):
 
 
 def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
-                   hold: int | None = None, *, reg: float = 1e-12, parent: bool = True):
+                   hold: int | None = None, *, reg: float = 1e-12, parent: bool = True, sq_norms=(None, None)):
     """Analytic ``(J_P, J_S)``, each (N, ndof, 3), radians per unit of the input vectors.
 
     Parameters
@@ -92,13 +93,16 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     reg : regularisation added to each squared denominator (dimensionless).
     parent : False: ``J_P`` is not computed (returned as None), e.g. for a root joint whose parent
         vector is exact; ``J_S`` is the same.
+    sq_norms : ``(|u_parent|^2, |u_segment|^2)`` (N,) each (:func:`accmocap.angles.solve.sq_norms`), if known.
     """
     uP = np.asarray(u_parent, float)
     uS = np.asarray(u_segment, float)
     q = np.asarray(q, float)
     n = len(uP)
-    nP = np.sqrt(np.maximum(np.einsum("ni,ni->n", uP, uP), 1e-300))
-    nS = np.sqrt(np.maximum(np.einsum("ni,ni->n", uS, uS), 1e-300))
+    n2P = _sq_norms(uP) if sq_norms[0] is None else sq_norms[0]
+    n2S = _sq_norms(uS) if sq_norms[1] is None else sq_norms[1]
+    nP = np.sqrt(np.maximum(n2P, 1e-300))
+    nS = np.sqrt(np.maximum(n2S, 1e-300))
     Pc = [uP[:, c] / nP for c in range(3)]       # P = uP / |uP| and S, as contiguous components
     Sc = [uS[:, c] / nS for c in range(3)]
     sub, idx = _sub_axes(joint, hold)
@@ -157,7 +161,7 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
 
 
 def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
-                hold: int | None = None, *, reg: float = 1e-12, parent: bool = True):
+                hold: int | None = None, *, reg: float = 1e-12, parent: bool = True, sq_norms=(None, None)):
     """Squared row norms of ``(J_P, J_S)``, (N, ndof) each, from closed forms that stay large at a
     singularity (where the projected Jacobian itself can collapse to 0 because the direction of
     the sensitivity is undefined).  Away from singularities they equal ``(J**2).sum(-1)``.
@@ -167,12 +171,13 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     ``|dq1/dP|^2 = (1 + k2)/(1 - c1^2)``, ``|dq1/dS|^2 = (1 - c2^2)/c3^2``,
     ``|dq2/dP|^2 = (1 - c1^2)/c3^2``, ``|dq2/dS|^2 = (1 + k2)/(1 - c2^2)``.
     Used to floor propagated variances: ``var_k >= lambda_min(Q) |J_k|^2`` (see :mod:`accmocap.fuse`).
-    ``parent=False``: the parent's gains are not computed (None is returned for them).
+    ``parent=False``: the parent's gains are not computed (None is returned for them); ``sq_norms``:
+    as for :func:`angle_jacobian`.
     """
     uP = np.asarray(u_parent, float)
     uS = np.asarray(u_segment, float)
-    n2P = np.maximum(np.einsum("ni,ni->n", uP, uP), 1e-300)
-    n2S = np.maximum(np.einsum("ni,ni->n", uS, uS), 1e-300)
+    n2P = np.maximum(_sq_norms(uP) if sq_norms[0] is None else sq_norms[0], 1e-300)
+    n2S = np.maximum(_sq_norms(uS) if sq_norms[1] is None else sq_norms[1], 1e-300)
     sub, idx = _sub_axes(joint, hold)
     n = len(uP)
     gP = np.zeros((n, joint.ndof)) if parent else None
@@ -200,12 +205,14 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     return (gP / n2P[:, None] if parent else None), gS / n2S[:, None]
 
 
-def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):
+def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent: bool = True):
     """``u_seg = R_parent_segment(q)^T u_P`` (N, 3) and its derivatives.
 
     Returns ``(u_seg, M_P, M_q)``: ``M_P = R^T`` (N, 3, 3) = d u_seg / d u_P and ``M_q`` (N, 3, ndof)
     = d u_seg / d q, with ``d/dq_k = -(R_{k+1} .. R_m)^T (a_k x (R_1 .. R_k)^T u_P)``.  Used to carry a
     segment's reference vector (and its covariance) to its children.
+
+    ``parent=False``: ``M_P`` is not computed (None), e.g. where ``u_P`` is exact.
 
     Computed on (N,) components (scalars where a component is still a constant 0 or 1), with the same
     products and sums as the matrix form.
@@ -238,6 +245,11 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):
             c = rot_t(ax[r], c, *cs[r])
         for r in range(3):
             M_q[:, r, k] = c[r]
+    u_seg = np.empty((n, 3))
+    for r in range(3):
+        u_seg[:, r] = x[r]
+    if not parent:
+        return u_seg, None, M_q
     # M_P = R^T = R_am^T ... R_a1^T: rotate the three rows of the identity at once
     rows = [[1.0 if r == c else 0.0 for c in range(3)] for r in range(3)]
     for k, i in enumerate(ax):
@@ -250,9 +262,6 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray):
     for r in range(3):
         for m in range(3):
             M_P[:, r, m] = rows[r][m]
-    u_seg = np.empty((n, 3))
-    for r in range(3):
-        u_seg[:, r] = x[r]
     return u_seg, M_P, M_q
 
 

@@ -59,9 +59,15 @@ def _angle_about(i, v_from, v_to):
     return np.arctan2(s, c), np.sqrt((fj * fj + fk * fk) * (tj * tj + tk * tk))
 
 
-def _unit_rows(v):
-    """Rows of v (N, 3) scaled to unit length (zero rows stay zero)."""
-    return v / np.maximum(np.sqrt(np.einsum("ni,ni->n", v, v)), 1e-300)[:, None]
+def sq_norms(v):
+    """``|v|^2`` (N,) of rows of v (N, 3): the one sum every kernel here uses (pass it on, via
+    ``sq_norms=``, to compute it once per vector)."""
+    return np.einsum("ni,ni->n", v, v)
+
+
+def _unit_rows(v, n2=None):
+    """Rows of v (N, 3) scaled to unit length (zero rows stay zero); n2: their squared norms, if known."""
+    return v / np.maximum(np.sqrt(sq_norms(v) if n2 is None else n2), 1e-300)[:, None]
 
 
 def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
@@ -132,7 +138,7 @@ def _dist_to_limits(q, limits):
 
 
 def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_q: np.ndarray | None,
-                *, singular_deg: float = 10.0, hold: int | None = None):
+                *, singular_deg: float = 10.0, hold: int | None = None, sq_norms=(None, None)):
     """Solve one joint's angles from a reference vector in both frames.
 
     Parameters
@@ -141,14 +147,15 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         only the direction is used).
     prev_q : (ndof,) angles of the previous frame (radians) for continuity, or None.
     hold : for 3-DOF joints, the DOF held at zero (see :func:`held_dof`).
+    sq_norms : ``(|u_parent|^2, |u_segment|^2)`` (N,) each from :func:`sq_norms`, where already known.
 
     Returns
     -------
     q : (N, ndof) radians; flags : (N,) int bit field (``FLAG_*``); branch : (N, 2, ndof) both candidates.
     """
     n = len(u_parent)
-    uP = _unit_rows(u_parent)
-    uS = _unit_rows(u_segment)
+    uP = _unit_rows(u_parent, sq_norms[0])
+    uS = _unit_rows(u_segment, sq_norms[1])
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (joint.ndof, 1))
     sing_sin = math.sin(math.radians(singular_deg))
     flags = np.zeros(n, dtype=np.int64)

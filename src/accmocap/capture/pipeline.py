@@ -97,11 +97,13 @@ class CapturePipeline:
         f = np.asarray(f_g)
         # the sum of the three axes is finite unless an axis is NaN or infinite: only those few rows are
         # looked at axis by axis (missing: NaN; saturated with no range given: infinite)
-        with np.errstate(invalid="ignore", over="ignore"):   # inf + -inf; an overflow only looks closer
-            nonfinite = ~np.isfinite(f[..., 0] + f[..., 1] + f[..., 2])
         status = np.zeros(f.shape[:2], dtype=np.int64)
         lim = self.range_g * 0.999
-        some = nonfinite.any()
+        with np.errstate(invalid="ignore", over="ignore"):   # inf + -inf; an overflow only looks closer
+            some = not np.isfinite(f.sum())                   # (one pass: nothing to look at in most recordings)
+            if some:
+                nonfinite = ~np.isfinite(f[..., 0] + f[..., 1] + f[..., 2])
+                some = nonfinite.any()
         if some:
             rows = np.nonzero(nonfinite)
             status[rows] = np.where(np.isnan(f[rows]).any(axis=1), STATUS_MISSING, 0)

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..angles.jacobian import _sub_axes, angle_gain2, angle_jacobian, reference_jacobian
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
-                            solve_joint, wrap_into_limits, wrap_pi)
+                            solve_joint, sq_norms, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
 from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
@@ -98,7 +98,9 @@ def _sandwich(J, Q):
     small axes (several times faster than einsum or stacked matmul for b <= 3, and no BLAS threads):
     ``(J Q)[:, :, j] = sum_i J[:, :, i] Q[i, j]``, ``V[:, r, c] = sum_j (J Q)[:, r, j] J[:, c, j]``, each
     sum in index order.  Few samples: all entries at once (fewer numpy calls); many: entry by entry on
-    contiguous (N,) arrays (2-3x faster than (N, a) column slices).  The two give identical numbers."""
+    contiguous (N,) arrays (2-3x faster than (N, a) column slices), leaving out the products with an
+    exact zero of a constant Q where J is finite.  The two give the same numbers (up to the sign of an
+    exact zero)."""
     b = J.shape[-1]
     if len(J) <= 32:
         row = (lambda i: Q[i]) if Q.ndim == 2 else (lambda i: Q[:, None, i, :])
@@ -112,12 +114,18 @@ def _sandwich(J, Q):
     n, a = J.shape[:2]
     Jc = [[J[:, r, i].copy() for i in range(b)] for r in range(a)]          # contiguous (N,) entries
     Qc = (lambda i, j: Q[i, j]) if Q.ndim == 2 else (lambda i, j: Q[:, i, j])
+    # a constant Q's exact zeros (a diagonal Q: six of nine) add only zeros where J is finite: skipped
+    skip = Q.ndim == 2 and (Q == 0).any() and np.isfinite(J.sum())
     JQ = []
     for r in range(a):
         row = []
         for j in range(b):
-            x = Jc[r][0] * Qc(0, j)
-            for i in range(1, b):
+            terms = [i for i in range(b) if not (skip and Q[i, j] == 0)]
+            if not terms:
+                row.append(np.zeros(n))
+                continue
+            x = Jc[r][terms[0]] * Qc(terms[0], j)
+            for i in terms[1:]:
                 x = x + Jc[r][i] * Qc(i, j)
             row.append(x)
         JQ.append(row)
@@ -197,9 +205,9 @@ def _all_valid_fusion(Q_seg):
 
 
 def _weighted_sum(v_seg, W, units):
-    """``sum_u W_u v_u`` (N, 3) over the given units, component by component on (N,) arrays; each
-    component is summed in the same order for any N (no BLAS), so a chunk gives the same numbers as
-    the whole recording."""
+    """``sum_u W_u v_u`` (N, 3) over the given units (finite readings), component by component on (N,)
+    arrays; each component is summed in the same order for any N (no BLAS), so a chunk gives the same
+    numbers as the whole recording (few or many samples: the same up to the sign of an exact zero)."""
     if v_seg.shape[0] <= 32:   # few samples: per unit on (N, 3) rows (fewer numpy calls), the same sums
         acc = None
         for u in units:
@@ -212,9 +220,16 @@ def _weighted_sum(v_seg, W, units):
     for i in range(3):
         acc = None
         for xu, u in zip(x, units):
-            t = xu[0] * W[u][i, 0] + xu[1] * W[u][i, 1] + xu[2] * W[u][i, 2]
+            # exact zero weights (units square to their segment with diagonal noise: six of nine) are
+            # left out: the readings here are finite, so they add only zeros
+            cs = [c for c in range(3) if W[u][i, c] != 0]
+            if not cs:
+                continue
+            t = xu[cs[0]] * W[u][i, cs[0]]
+            for c in cs[1:]:
+                t = t + xu[c] * W[u][i, c]
             acc = t if acc is None else acc + t
-        out[:, i] = acc
+        out[:, i] = 0.0 if acc is None else acc
     return out
 
 
@@ -272,10 +287,10 @@ def _fold_flags(joint, uP, v, hold, singular_deg):
     sub, _ = _sub_axes(joint, hold)
     if len(sub) < 2:
         return 0
-    a1, a2 = _E[AXIS_INDEX[sub[0]]], _E[AXIS_INDEX[sub[1]]]
-    P = uP / _row_norm(uP)
-    S = v / np.maximum(_row_norm(v), 1e-300)
-    c3sq = 1.0 - P[:, AXIS_INDEX[sub[0]]] ** 2 - S[:, AXIS_INDEX[sub[1]]] ** 2
+    i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
+    c1 = uP[:, i1] / _row_norm(uP)[:, 0]                       # the used components of P and S only
+    c2 = v[:, i2] / np.maximum(_row_norm(v)[:, 0], 1e-300)
+    c3sq = 1.0 - c1 ** 2 - c2 ** 2
     return np.where(c3sq < np.sin(np.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
 
 
@@ -363,10 +378,11 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     free = [i for i in range(d) if i not in set(fixed_dofs) and not (d == 3 and i == (0 if hold is None else hold))]
     fix = [i for i in range(d) if i not in free]
     lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
+    n2 = (sq_norms(uP), sq_norms(v))                  # |u_P|^2, |v|^2: computed once for every kernel below
     if mode == "measurement":
-        q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold)
+        q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold, sq_norms=n2)
         # J_P only where the parent vector is uncertain (it enters V and the children's covariance)
-        JP, JS = angle_jacobian(joint, uP, v, q, hold, parent=cov_u_parent is not None)
+        JP, JS = angle_jacobian(joint, uP, v, q, hold, parent=cov_u_parent is not None, sq_norms=n2)
         if fix:
             if JP is not None:
                 JP[:, fix] = 0.0
@@ -409,7 +425,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
     # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
     # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
-    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False)[1], fix)
+    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False, sq_norms=n2)[1], fix)
     if cov_u_parent is not None:
         V = _cap(V_own + _sandwich(JP, cov_u_parent))
     else:
@@ -422,10 +438,10 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         V_own = V_own.copy()
         V_own[none] = np.eye(d) * VAR_CAP_RAD2
         flags = np.where(none, flags | FLAG_NO_DATA, flags)
-    norm_g = np.sqrt(np.einsum("ni,ni->n", v, v))
+    norm_g = np.sqrt(n2[1])
     if not need_reference:
         return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, None, None)
-    u_seg, M_P, M_q = reference_jacobian(joint, uP, q)
+    u_seg, M_P, M_q = reference_jacobian(joint, uP, q, parent=cov_u_parent is not None)
     if fix:
         M_q[:, :, fix] = 0.0
     cov_u = _sandwich(M_q, V_own)

@@ -27,7 +27,7 @@ import numpy as np
 from ..angles.gravity import MethodOutput
 from ..angles.jacobian import angle_jacobian
 from ..angles.observability import unobservable_dofs
-from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, solve_joint
+from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, solve_joint, sq_norms
 from ..errors import AccmocapWarning, ObservabilityWarning, warn
 from ..model.body import WORLD, BodyModel
 from .geometry import (TYPICAL_ACCEL_RADPS2, TYPICAL_RATE_RADPS, SeparationError, offset_bias_g,
@@ -256,17 +256,20 @@ class SeparationMethod:
                 uP, CP = np.broadcast_to(up, (n, 3)), None
                 exP = noneP = np.zeros(n, dtype=bool)
                 # a fixed base sees gravity alone at the root joint: |f0| = 1 g; otherwise the base accelerates
-                lostP = np.abs(np.sqrt(np.einsum("ni,ni->n", uS, uS)) - 1.0) > self.root_tol_g
+                n2S = sq_norms(uS)
+                lostP = np.abs(np.sqrt(n2S) - 1.0) > self.root_tol_g
             else:
                 uP, CP, exP, lostP, noneP = est[(j.parent, j.name)]
+                n2S = sq_norms(uS)
+            n2 = (sq_norms(uP), n2S)                     # computed once for the solver and the Jacobian
             prev_j = None if prev is None else prev[j.dof_slice]
             hold = self._hold[j.name]
-            qj, fj, _ = solve_joint(j, uP, uS, prev_j, singular_deg=self.singular_deg, hold=hold)
+            qj, fj, _ = solve_joint(j, uP, uS, prev_j, singular_deg=self.singular_deg, hold=hold, sq_norms=n2)
             fj |= np.where(exS | exP, FLAG_UNIT_EXCLUDED, 0)
             fj |= np.where(lostS | lostP, FLAG_MOTION, 0)
             none = noneS | noneP
             if sd is not None:
-                J_P, J_S = angle_jacobian(j, uP, uS, qj, hold=hold, parent=CP is not None)
+                J_P, J_S = angle_jacobian(j, uP, uS, qj, hold=hold, parent=CP is not None, sq_norms=n2)
                 var = _quad(J_S, CS) * _col(1.0 if scale is None else scale[(j.segment, "origin")])
                 if CP is not None:
                     var = var + _quad(J_P, CP) * _col(1.0 if scale is None else scale[(j.parent, j.name)])

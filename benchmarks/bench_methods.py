@@ -103,6 +103,12 @@ def _bench_model(model, args):
     for label, (nf, fw, fc) in results.items():
         rel = f"{fc / base[2]:17.2f}" if base else f"{'n/a':>17s}"
         print(f"{label:30s} {nf:7d} {fw:14.4g} {fc:13.4g} {fc / 100.0:18.4g} {rel}")
+    # the targets of issue 5, on each method as a user runs it (noise estimated from the recording)
+    for name, target in (("gravity", 1e4), ("dual", 1e4), ("rigid", 1e4), ("model", 20.0)):
+        if name in results:
+            x = results[name][2] / 100.0
+            print(f"target {name}: >= {target:g}x real time at 100 Hz (CPU): {x:.4g}x "
+                  f"{'met' if x >= target else 'NOT MET'}")
 
 
 if __name__ == "__main__":

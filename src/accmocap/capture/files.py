@@ -15,12 +15,13 @@ from ..io.tables import read_angles_csv, read_recording_csv, write_angles_csv
 from ..io.files import replacing
 from ..model.body import BodyModel
 from ..model.load import load_model
-from .pipeline import CapturePipeline, CaptureResult
+from .pipeline import BLOCK_FRAMES, CapturePipeline, CaptureResult
 
 __all__ = ["CaptureFilesResult", "capture_files", "CHUNK_FRAMES"]
 
-CHUNK_FRAMES = 20000
-"""Frames per pipeline step when capturing a file (the result does not depend on it)."""
+CHUNK_FRAMES = BLOCK_FRAMES
+"""Frames per pipeline step when capturing a file: the pipeline's own block (the result does not
+depend on it)."""
 
 
 @dataclass

@@ -2,8 +2,8 @@
 
 A :class:`CapturePipeline` holds no per-run data.  ``init_state()`` gives the state before the
 first frame; ``step(state, chunk)`` processes a chunk of N frames (vectorised over N) and returns
-its angles and the next state.  Batch is one big chunk (:func:`capture`); streaming is many small
-ones.  Splitting a run anywhere, with the state carried over, gives the same output.
+its angles and the next state.  Batch is a few big chunks (:func:`capture`, :data:`BLOCK_FRAMES` each);
+streaming is many small ones.  Splitting a run anywhere, with the state carried over, gives the same output.
 
 Before the method runs, each sample of each unit gets a status (``STATUS_*``): missing (NaN),
 saturated (an axis at the unit's range) or flagged bad by the source.  Units with a non-zero

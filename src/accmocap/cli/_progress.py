@@ -6,8 +6,10 @@ import sys
 
 from tqdm import tqdm
 
+from ..capture.pipeline import BLOCK_FRAMES
 
-def run_with_progress(pipeline, recording, chunk_frames: int = 20000):
+
+def run_with_progress(pipeline, recording, chunk_frames: int = BLOCK_FRAMES):
     """``pipeline.run`` in chunks (same result) with a progress bar when stderr is a terminal."""
     n = len(recording)
     with tqdm(total=n, unit="frame", desc="capture", disable=not sys.stderr.isatty() or n < 50000,

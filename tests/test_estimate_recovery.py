@@ -154,4 +154,6 @@ def test_checks_script_reports_the_start_at_rest(capsys):
     off = [ln for ln in lines if " off:" in ln][0]
     on = [ln for ln in lines if " on :" in ln][0]
     assert "first 25 frames 0.0000 deg" in on
-    assert float(off.split("first 25 frames ")[1].split(" deg")[0]) > 1.0     # 2.75 with the features off
+    # with the features off it was 2.75 deg until the first frame became a MAP update and the
+    # cubature innovation was taken about h(x) (tests/test_estimate_lownoise.py): exact now too
+    assert float(off.split("first 25 frames ")[1].split(" deg")[0]) < 1e-3

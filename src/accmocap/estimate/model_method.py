@@ -79,6 +79,24 @@ from .fastmodel import SpecificForceModel
 __all__ = ["ModelBasedMethod", "EstimatorError"]
 
 
+def _cholesky_psd(P: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factors of a stack of covariances (..., n, n) that should be positive definite.
+
+    The update keeps them so (a sum of Gram matrices); should rounding still leave one with a
+    non-positive pivot (eigenvalues near ``eps`` times the largest), that matrix is rebuilt from
+    its eigen-decomposition with the eigenvalues floored at ``1e-12`` times the largest, a
+    relative change far below any variance the filter can resolve, instead of raising."""
+    try:
+        return np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        pass
+    P = 0.5 * (P + np.swapaxes(P, -1, -2))
+    lam, V = np.linalg.eigh(P)
+    floor = 1e-12 * np.maximum(lam[..., -1:], 1e-300)
+    lam = np.maximum(lam, floor)
+    return np.linalg.cholesky((V * lam[..., None, :]) @ np.swapaxes(V, -1, -2))
+
+
 class EstimatorError(AccmocapError, ValueError):
     """An option of the model-based estimator is invalid."""
 
@@ -235,8 +253,9 @@ class ModelBasedMethod:
         self._FQ_cache[key] = (F, Q)
         return F, Q
 
-    def _rows(self, valid_row: np.ndarray):
-        """Measurement selector and noise for one frame's valid units (cached by pattern)."""
+    def _rows(self, valid_row: np.ndarray, chol: bool = False):
+        """Measurement selector and noise for one frame's valid units (cached by pattern); with
+        ``chol``, also ``Lr^T`` where ``Lr Lr^T = R``."""
         key = valid_row.tobytes()
         hit = self._rows_cache.get(key)
         if hit is None:
@@ -244,9 +263,9 @@ class ModelBasedMethod:
             R = np.zeros((3 * len(idx), 3 * len(idx)))
             for i, k in enumerate(idx):
                 R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = self.R_unit[k]
-            hit = (idx, R)
+            hit = (idx, R, np.linalg.cholesky(R).T)
             self._rows_cache[key] = hit
-        return hit
+        return hit if chol else hit[:2]
 
     def _closed_form(self, f: np.ndarray, vrow: np.ndarray, prev_q: np.ndarray | None):
         """The gravity method's solution of one frame (angles and sd, (D,) each, NaN where it cannot
@@ -317,39 +336,85 @@ class ModelBasedMethod:
             Z = Z + X[:, self._b0:].reshape(len(X), -1, 3)
         return Z
 
-    def _iterated_update(self, x0, P0, f, vrow, iterations: int = 8):
-        """First-frame update, iterated (posterior linearisation): the prior is broad and the
-        model nonlinear, so the cubature points are re-centred on the current estimate each time,
-        with the prior covariance, and the prior mean kept as the anchor."""
+    def _first_update(self, X0, P0, f, vrow, iterations: int = 12):
+        """First-frame update of every hypothesis of the bank at once: the maximum a posteriori state
+        of this frame under each prior ``(X0[h], P0[h])`` (Gauss-Newton, i.e. the iterated extended Kalman filter, with a
+        central-difference Jacobian; one vectorised sensor-model call per iteration for all the
+        hypotheses, halving steps that would raise the cost).  Returns ``(X, P, loglik)``,
+        ``loglik`` (H,) the frame's Laplace log-likelihood ``-J/2 - log det(S)/2`` (J the MAP cost) for the start-up bank.
+
+        Not a sigma-point update: the prior is broad (20 deg, 60 deg/s), and a cubature rule spread
+        over it fits the *expected* reading over the prior, which differs from the reading at the
+        state by the prior's centripetal term (quadratic in the rates) and the curvature of the
+        gravity terms.  That offset does not shrink with the measurement noise, so the smaller the
+        assumed noise, the more sd the first frame was off (1.4 deg, 11 sd, on an exact rest
+        recording at 1 mg), and the bank started from there.  The MAP is exact where the data
+        are (zero residual and zero prior deviation at the true state at rest).
+
+        One frame cannot tell the sign of a rate (centripetal terms are quadratic in it; at zero
+        rate the Jacobian has no rate column), so the rates keep the MAP value but their prior
+        variance, uncorrelated with the rest: the next frames decide them.  The covariance is the
+        Joseph form, a sum of two positive semi-definite terms, which rounding cannot make
+        indefinite however small R is (``P0 - K S K^T`` cancels to ~ eps cond(S) and did)."""
         d, n = self.ndof, self.n
+        Hn = len(X0)
         idx, R = self._rows(vrow)
         z = f[idx].reshape(-1)
-        root = self.moving_root
-        L = np.linalg.cholesky(P0) * np.sqrt(n)
+        m = len(z)
+        R_inv = np.linalg.inv(R)
         P0_inv = np.linalg.inv(P0)
-        x = x0.copy()
+        step = 1e-6                          # rad, rad/s, rad/s^2, m/s^2, g: all well scaled
+        offsets = np.concatenate([np.eye(n) * step, -np.eye(n) * step, np.zeros((1, n))])   # (2n+1, n)
+
+        def evaluate(X):
+            """Readings at X (H, m) and their Jacobian (H, m, n), from one call."""
+            pts = (X[:, None, :] + offsets[None]).reshape(-1, n)
+            Z = self._predict_readings(pts)[:, idx].reshape(Hn, 2 * n + 1, m)
+            return Z[:, 2 * n], np.swapaxes(Z[:, :n] - Z[:, n:2 * n], 1, 2) / (2 * step)
+
+        def cost(X, h):
+            e, dx = z[None] - h, X - X0
+            return np.einsum("hm,mk,hk->h", e, R_inv, e) + np.einsum("hn,hnk,hk->h", dx, P0_inv, dx)
+
+        def gain(Jac):
+            S = Jac @ P0 @ np.swapaxes(Jac, 1, 2) + R
+            return S, np.swapaxes(np.linalg.solve(S, Jac @ P0), 1, 2)            # K (H, n, m)
+
+        x = np.array(X0, float)
+        h, Jac = evaluate(x)
+        J = cost(x, h)
+        active = np.ones(Hn, bool)
         for _ in range(iterations):
-            X = np.concatenate([x + L.T, x - L.T])
-            Z = self._predict_readings(X)
-            Z = Z[:, idx].reshape(2 * n, -1)
-            z_mean = Z.mean(axis=0)
-            H = ((Z - z_mean).T @ (X - x) / (2 * n)) @ P0_inv        # statistical linearisation
-            S = H @ P0 @ H.T + R
-            K = np.linalg.solve(S, H @ P0).T
-            x_new = x0 + K @ (z - z_mean - H @ (x0 - x))
-            done = np.max(np.abs(x_new - x)) < 1e-10
-            x = x_new
-            if done:
+            _, K = gain(Jac)
+            dx = X0 + np.einsum("hnm,hm->hn", K, z[None] - h - np.einsum("hmn,hn->hm", Jac, X0 - x)) - x
+            dx[~active] = 0.0
+            pending = active.copy()
+            moved = np.zeros(Hn, bool)
+            for _half in range(20):          # the Gauss-Newton step, halved where the cost would rise
+                xt = x + dx
+                ht, Jt = evaluate(xt)
+                Jt_cost = cost(xt, ht)
+                ok = pending & (Jt_cost <= J)
+                conv = ok & (np.abs(xt - x).max(axis=1) < 1e-10)
+                x[ok], h[ok], Jac[ok], J[ok] = xt[ok], ht[ok], Jt[ok], Jt_cost[ok]
+                moved |= ok
+                active &= ~conv
+                pending &= ~ok
+                if not pending.any():
+                    break
+                dx[pending] *= 0.5
+            active &= moved                  # no step lowers the cost: that one is at its minimum
+            if not active.any():
                 break
-        P = P0 - K @ S @ K.T
-        # one frame cannot tell the sign of a rate (centripetal terms are quadratic in it): the
-        # rates keep their prior, uncorrelated with the rest, and the next frames decide them
+        S, K = gain(Jac)
+        A = np.eye(n)[None] - K @ Jac
+        P = A @ P0 @ np.swapaxes(A, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)          # Joseph form
+        ll = -0.5 * J - np.log(np.diagonal(np.linalg.cholesky(S), axis1=1, axis2=2)).sum(axis=1)
         r = slice(d, 2 * d)
-        x[r] = x0[r]
-        P[r, :] = 0.0
-        P[:, r] = 0.0
-        P[r, r] = P0[r, r]
-        return x, 0.5 * (P + P.T)
+        P[:, r, :] = 0.0
+        P[:, :, r] = 0.0
+        P[:, r, r] = P0[:, r, r]
+        return x, 0.5 * (P + np.swapaxes(P, 1, 2)), ll
 
     def _hypotheses(self, x0, P0):
         """Start-up bank: the first frame's prior replicated with different joint rates.
@@ -506,26 +571,38 @@ class ModelBasedMethod:
             nis_m = np.nan
             inconsistent = False
             if first and vrow.any():
-                for b in range(H):
-                    x[b], P[b] = self._iterated_update(x[b], P[b], f_g[i], vrow)
+                x, P, ll = self._first_update(x, P, f_g[i], vrow)
             elif vrow.any():
-                idx, R = self._rows(vrow)
-                L = np.linalg.cholesky(P) * sqrt_n                                  # (H, n, n)
+                idx, R, Lr_t = self._rows(vrow, chol=True)
+                L = _cholesky_psd(P) * sqrt_n                                      # (H, n, n)
                 Lt = np.swapaxes(L, 1, 2)
                 X = np.concatenate([x[:, None, :] + Lt, x[:, None, :] - Lt], axis=1)  # (H, 2n, n)
-                Xf = X.reshape(H * 2 * n, n)
-                Z = self._predict_readings(Xf)
-                Z = Z[:, idx].reshape(H, 2 * n, -1)
+                # the 2n points of every hypothesis, then each hypothesis' mean, in one call
+                Zall = self._predict_readings(np.concatenate([X.reshape(H * 2 * n, n), x]))[:, idx]
+                Z = Zall[:H * 2 * n].reshape(H, 2 * n, -1)
                 z_mean = Z.mean(axis=1)
                 dZ = Z - z_mean[:, None, :]
                 dX = X - x[:, None, :]
                 Pzz = w * (np.swapaxes(dZ, 1, 2) @ dZ) + R
                 Pxz = w * (np.swapaxes(dX, 1, 2) @ dZ)
-                innov = f_g[i, idx].reshape(-1)[None, :] - z_mean                    # (H, m)
+                # the innovation is taken about the reading at the mean, h(x), not the points'
+                # mean: that one differs from h(x) by the spread's second-order terms (the
+                # centripetal term of the rate variance, w^2 r ~ 2e-4 g at the steady 1.4 deg/s),
+                # a fixed offset that the filter fitted as if it were data, the more tightly the
+                # smaller R: 0.005-0.02 deg off on an exact rest recording, for good.  About h(x)
+                # the true state is a fixed point wherever the data are exact.
+                z_at_x = Zall[H * 2 * n:].reshape(H, -1)
+                innov = f_g[i, idx].reshape(-1)[None, :] - z_at_x                    # (H, m)
                 c = np.linalg.cholesky(Pzz)
                 Kt = np.linalg.solve(Pzz, np.swapaxes(Pxz, 1, 2))                    # (H, m, n) = K^T
                 x = x + np.einsum("hmn,hm->hn", Kt, innov)
-                P = P - np.swapaxes(Kt, 1, 2) @ Pzz @ Kt
+                # P - K Pzz K^T written as the spread of the updated points plus the noise term,
+                # w sum_i (dX_i - K dZ_i)(dX_i - K dZ_i)^T + K R K^T (equal in exact arithmetic):
+                # a sum of Gram matrices, positive semi-definite however small R is.  The plain
+                # difference cancels to ~ eps cond(Pzz) and went indefinite below ~0.1 mg.
+                E = dX - dZ @ Kt                                                     # (H, 2n, n)
+                G = Lr_t @ Kt                                                        # (H, m, n)
+                P = w * (np.swapaxes(E, 1, 2) @ E) + np.swapaxes(G, 1, 2) @ G
                 P = 0.5 * (P + np.swapaxes(P, 1, 2))
                 y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
                 eps = np.einsum("hm,hm->h", y, y)

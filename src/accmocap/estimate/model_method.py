@@ -22,12 +22,17 @@ Measurement model: the specific force of every valid unit, ``h(x) = f_unit_g(q, 
 out of that frame's update; a frame without any valid unit is a prediction only.
 
 The update is the cubature rule (the unscented transform with alpha = 1, beta = 0, kappa = 0):
-``2n`` points ``x +- sqrt(n) L e_i`` (``L L^T = P``), weights ``1/(2n)``, all evaluated in ONE
-vectorised call of the sensor model per frame.  All weights are positive, so the covariance
-stays positive definite.
+``2n`` points ``x +- sqrt(n) L e_i`` (``L L^T = P``), weights ``1/(2n)``, evaluated with the
+mean ``x`` itself in ONE vectorised call of the sensor model per frame.  The innovation is taken
+about ``h(x)`` (not the points' mean, which carries the spread's second-order terms as a fixed
+offset), so the true state is a fixed point of exact data at any assumed noise.  The covariance
+update is written as a sum of Gram matrices (the sigma-point Joseph form), positive
+semi-definite however small the noise; a Cholesky factorisation that still fails from rounding
+is repaired with floored eigenvalues (:func:`_cholesky_psd`), never raised.
 
 Start-up: the first frame is initialised from the gravity method's solution (or a grid search
-where a segment has no unit) with an iterated update; the first ``startup_frames`` run a bank of
+where a segment has no unit) with a Gauss-Newton (MAP) update, and that frame's likelihood
+starts the bank; the first ``startup_frames`` run a bank of
 filters over joint-rate hypotheses (one frame cannot tell the sign of a rate), which collapses to
 the most likely one.  During the bank the output is the most likely hypothesis, with the sd of the
 likelihood-weighted mixture, or (``static_startup``) the closed-form solution of the frame where
@@ -337,11 +342,12 @@ class ModelBasedMethod:
         return Z
 
     def _first_update(self, X0, P0, f, vrow, iterations: int = 12):
-        """First-frame update of every hypothesis of the bank at once: the maximum a posteriori state
-        of this frame under each prior ``(X0[h], P0[h])`` (Gauss-Newton, i.e. the iterated extended Kalman filter, with a
-        central-difference Jacobian; one vectorised sensor-model call per iteration for all the
-        hypotheses, halving steps that would raise the cost).  Returns ``(X, P, loglik)``,
-        ``loglik`` (H,) the frame's Laplace log-likelihood ``-J/2 - log det(S)/2`` (J the MAP cost) for the start-up bank.
+        """First-frame update of every hypothesis of the bank at once: the maximum a posteriori
+        state of this frame under each prior ``(X0[h], P0[h])`` (Gauss-Newton, i.e. the iterated
+        extended Kalman filter, with a central-difference Jacobian; one vectorised sensor-model
+        call per iteration for all the hypotheses, halving steps that would raise the cost).
+        Returns ``(X, P, loglik)``, ``loglik`` (H,) the frame's Laplace log-likelihood
+        ``-J/2 - log det(S)/2`` (J the MAP cost), the bank's first term.
 
         Not a sigma-point update: the prior is broad (20 deg, 60 deg/s), and a cubature rule spread
         over it fits the *expected* reading over the prior, which differs from the reading at the

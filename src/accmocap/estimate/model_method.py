@@ -260,7 +260,8 @@ class ModelBasedMethod:
 
     def _rows(self, valid_row: np.ndarray, chol: bool = False):
         """Measurement selector and noise for one frame's valid units (cached by pattern); with
-        ``chol``, also ``Lr^T`` where ``Lr Lr^T = R``."""
+        ``chol``, also ``Lr^T / sqrt(w)`` where ``Lr Lr^T = R`` and ``w = 1/(2n)`` the cubature
+        weight (for the covariance update)."""
         key = valid_row.tobytes()
         hit = self._rows_cache.get(key)
         if hit is None:
@@ -268,7 +269,7 @@ class ModelBasedMethod:
             R = np.zeros((3 * len(idx), 3 * len(idx)))
             for i, k in enumerate(idx):
                 R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = self.R_unit[k]
-            hit = (idx, R, np.linalg.cholesky(R).T)
+            hit = (idx, R, np.linalg.cholesky(R).T * np.sqrt(2.0 * self.n))
             self._rows_cache[key] = hit
         return hit if chol else hit[:2]
 
@@ -579,16 +580,17 @@ class ModelBasedMethod:
             if first and vrow.any():
                 x, P, ll = self._first_update(x, P, f_g[i], vrow)
             elif vrow.any():
-                idx, R, Lr_t = self._rows(vrow, chol=True)
-                L = _cholesky_psd(P) * sqrt_n                                      # (H, n, n)
-                Lt = np.swapaxes(L, 1, 2)
-                X = np.concatenate([x[:, None, :] + Lt, x[:, None, :] - Lt], axis=1)  # (H, 2n, n)
-                # the 2n points of every hypothesis, then each hypothesis' mean, in one call
-                Zall = self._predict_readings(np.concatenate([X.reshape(H * 2 * n, n), x]))[:, idx]
-                Z = Zall[:H * 2 * n].reshape(H, 2 * n, -1)
+                idx, R, Lr_tw = self._rows(vrow, chol=True)
+                Lt = np.swapaxes(_cholesky_psd(P), 1, 2) * sqrt_n                # (H, n, n)
+                # the 2n points of every hypothesis and its mean, in one call
+                dX = np.concatenate([Lt, -Lt], axis=1)                              # (H, 2n, n)
+                pts = np.empty((H, 2 * n + 1, n))
+                np.add(dX, x[:, None, :], out=pts[:, :2 * n])
+                pts[:, 2 * n] = x
+                Zall = self._predict_readings(pts.reshape(-1, n))[:, idx].reshape(H, 2 * n + 1, -1)
+                Z = Zall[:, :2 * n]
                 z_mean = Z.mean(axis=1)
                 dZ = Z - z_mean[:, None, :]
-                dX = X - x[:, None, :]
                 Pzz = w * (np.swapaxes(dZ, 1, 2) @ dZ) + R
                 Pxz = w * (np.swapaxes(dX, 1, 2) @ dZ)
                 # the innovation is taken about the reading at the mean, h(x), not the points'
@@ -597,18 +599,16 @@ class ModelBasedMethod:
                 # a fixed offset that the filter fitted as if it were data, the more tightly the
                 # smaller R: 0.005-0.02 deg off on an exact rest recording, for good.  About h(x)
                 # the true state is a fixed point wherever the data are exact.
-                z_at_x = Zall[H * 2 * n:].reshape(H, -1)
-                innov = f_g[i, idx].reshape(-1)[None, :] - z_at_x                    # (H, m)
+                innov = f_g[i, idx].reshape(-1)[None, :] - Zall[:, 2 * n]           # (H, m)
                 c = np.linalg.cholesky(Pzz)
                 Kt = np.linalg.solve(Pzz, np.swapaxes(Pxz, 1, 2))                    # (H, m, n) = K^T
                 x = x + np.einsum("hmn,hm->hn", Kt, innov)
                 # P - K Pzz K^T written as the spread of the updated points plus the noise term,
-                # w sum_i (dX_i - K dZ_i)(dX_i - K dZ_i)^T + K R K^T (equal in exact arithmetic):
-                # a sum of Gram matrices, positive semi-definite however small R is.  The plain
-                # difference cancels to ~ eps cond(Pzz) and went indefinite below ~0.1 mg.
-                E = dX - dZ @ Kt                                                     # (H, 2n, n)
-                G = Lr_t @ Kt                                                        # (H, m, n)
-                P = w * (np.swapaxes(E, 1, 2) @ E) + np.swapaxes(G, 1, 2) @ G
+                # w [sum_i (dX_i - K dZ_i)(dX_i - K dZ_i)^T + K (R / w) K^T] (equal in exact
+                # arithmetic): one Gram matrix C^T C, positive semi-definite however small R is.
+                # The plain difference cancels to ~ eps cond(Pzz) and went indefinite below ~0.1 mg.
+                C = np.concatenate([dX - dZ @ Kt, Lr_tw @ Kt], axis=1)              # (H, 2n + m, n)
+                P = w * (np.swapaxes(C, 1, 2) @ C)
                 P = 0.5 * (P + np.swapaxes(P, 1, 2))
                 y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
                 eps = np.einsum("hm,hm->h", y, y)

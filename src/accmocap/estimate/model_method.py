@@ -595,7 +595,7 @@ class ModelBasedMethod:
                 Pxz = w * (np.swapaxes(dX, 1, 2) @ dZ)
                 # the innovation is taken about the reading at the mean, h(x), not the points'
                 # mean: that one differs from h(x) by the spread's second-order terms (the
-                # centripetal term of the rate variance, w^2 r ~ 2e-4 g at the steady 1.4 deg/s),
+                # centripetal term of the rate variance, sigma_qd^2 r: some 1e-5 g at a 1.4 deg/s sd),
                 # a fixed offset that the filter fitted as if it were data, the more tightly the
                 # smaller R: 0.005-0.02 deg off on an exact rest recording, for good.  About h(x)
                 # the true state is a fixed point wherever the data are exact.

@@ -71,32 +71,44 @@ def test_rest_is_exact_without_the_static_startup(arm, rest, sd_g):
     assert np.degrees(np.abs(state["x"][0, 3:6])).max() < 1e-3           # rates: at rest
 
 
-def test_rest_with_the_noise_the_pipeline_estimates(arm, rest):
-    # no noise given: the pipeline estimates it from the recording's static stretches (a
-    # noise-free recording gets the estimator's floor, the smallest noise it will assume)
-    pipe = CapturePipeline(arm, method="model")
-    res = pipe.run(rest.recording)
-    err_deg = np.degrees(np.abs(res.angles.q_rad - rest.truth.q_rad))
+def test_rest_with_the_noise_the_pipeline_estimates(arm):
+    # no noise given: the pipeline estimates it from the recording's static stretches; a
+    # noise-free recording long enough for that (1 s) gets the estimator's floor, 0.05 mg
+    sim = simulate(arm, StaticMotion(Q_REST_RAD), duration_s=1.0, rate_hz=100.0, errors=IDEAL, seed=0)
+    res = CapturePipeline(arm, method="model").run(sim.recording)
+    noise = res.summary["noise"]["units"]
+    assert all(u["source"] == "static" for u in noise.values())
+    assert np.allclose([u["sd_mg"] for u in noise.values()], 0.05, rtol=1e-6)
+    err_deg = np.degrees(np.abs(res.angles.q_rad - sim.truth.q_rad))
     assert err_deg.max() < 1e-3, err_deg.max(axis=0)
 
 
-@pytest.mark.parametrize("sd_g", (1e-3, 2e-4, 5e-5))
-def test_moving_smaller_noise_at_the_same_bandwidth_is_as_accurate(arm, sd_g):
-    # Units 5 mg -> sd_g (truly, and assumed), the process noise scaled by the same factor: a
-    # linear Kalman filter's gain would not change, its lag error would stay and its noise error
-    # shrink with the noise, so it cannot get worse.  The model is nonlinear and R shrinks up to
-    # 10^4-fold, so this checks that nothing but the noise level changed (start-up bank, gates,
-    # rounding).  The same seed draws the same unit-variance noise, scaled.
+@pytest.fixture(scope="module")
+def swing_same_bandwidth_rmse(arm):
+    """Worst-DOF RMSE (deg) of the arm swing, 5 s, units with sd (truly and assumed) for each sd of
+    ``NOISE_SD_G``, the jerk PSD scaled with sd^2 from the default 2000 at 5 mg."""
     motion = make_motion("arm-swing", arm)
-    sims = {sd: simulate(arm, motion, duration_s=5.0, rate_hz=100.0, errors=replace(IDEAL, noise_mg=sd * 1e3), seed=0)
-            for sd in (5e-3, sd_g)}
     rmse = {}
-    for sd, sim in sims.items():
-        jerk = 2.0e3 * (sd / 5e-3) ** 2
-        res = CapturePipeline(arm, method="model", noise_cov_g2=_cov(arm, sd), jerk_psd=jerk).run(sim.recording)
+    for sd in NOISE_SD_G:
+        sim = simulate(arm, motion, duration_s=5.0, rate_hz=100.0, errors=replace(IDEAL, noise_mg=sd * 1e3), seed=0)
+        res = CapturePipeline(arm, method="model", noise_cov_g2=_cov(arm, sd),
+                              jerk_psd=2.0e3 * (sd / 5e-3) ** 2).run(sim.recording)
         assert np.all(np.isfinite(res.angles.q_rad))
         rmse[sd] = _worst_rmse_deg(res.angles, sim.truth)
-    assert rmse[sd_g] <= rmse[5e-3], rmse
+    return rmse
+
+
+@pytest.mark.parametrize("k", range(1, len(NOISE_SD_G)))
+def test_moving_smaller_noise_at_the_same_bandwidth_is_as_accurate(swing_same_bandwidth_rmse, k):
+    # Units 5 -> 1 -> 0.2 -> 0.05 mg (truly, and assumed), the process noise scaled by the same
+    # factor: a linear Kalman filter's gain would not change, its lag error would stay and its
+    # noise error shrink with the noise, so it cannot get worse.  The model is nonlinear and R
+    # shrinks up to 10^4-fold, so this checks that nothing but the noise level changed (start-up
+    # bank, gates, rounding).  The same seed draws the same unit-variance noise, scaled.  Before
+    # the fix: 0.177, 0.035, 0.039 deg, LinAlgError.
+    rmse = swing_same_bandwidth_rmse
+    smaller, larger = NOISE_SD_G[k], NOISE_SD_G[k - 1]
+    assert rmse[smaller] <= rmse[larger], rmse
 
 
 def test_moving_with_the_true_noise_assumed(arm, swing_1mg):

@@ -83,6 +83,22 @@ def test_rest_with_the_noise_the_pipeline_estimates(arm):
     assert err_deg.max() < 1e-3, err_deg.max(axis=0)
 
 
+def test_quantised_unit_at_rest_with_the_estimated_floor(arm):
+    # 12 bits over +-8 g (3.9 mg steps), no noise: at rest the readings never change, the
+    # pipeline assumes the 0.05 mg floor, and the readings are off by up to half a step, which
+    # no filter can undo.  The closed form (gravity method) sees the same readings; the model
+    # method must stay as close (before the fix: 1.37 deg, against 0.07 deg for the closed form)
+    sim = simulate(arm, StaticMotion(Q_REST_RAD), duration_s=2.0, rate_hz=100.0,
+                   errors=replace(IDEAL, adc_bits=12, range_g=8.0), seed=0)
+    err = {}
+    for meth in ("gravity", "model"):
+        res = CapturePipeline(arm, method=meth).run(sim.recording)
+        assert np.allclose(res.summary["noise"]["units"]["ua_near"]["sd_mg"], 0.05, rtol=1e-6)
+        err[meth] = np.degrees(np.abs(res.angles.q_rad - sim.truth.q_rad)).max()
+    assert err["gravity"] < 0.1
+    assert err["model"] < 2.0 * err["gravity"], err
+
+
 @pytest.fixture(scope="module")
 def swing_same_bandwidth_rmse(arm):
     """Worst-DOF RMSE (deg) of the arm swing, 5 s, units with sd (truly and assumed) for each sd of

@@ -6,7 +6,10 @@ recovery features on and off (the figures of ``docs/model-based.md``, "Recovery"
 * gaps: the arm swing with frames dropped (5 mg noise, seed 1);
 * start-up at rest: the ``arm`` held still at [30, 20, 60] deg with ideal units;
 * the shoulder singularity: CMU right-arm takes under the methods table's "realistic" condition
-  (needs the shared data; skipped where it is absent).
+  (needs the shared data; skipped where it is absent);
+* small assumed noise (``docs/model-based.md``, "Small assumed noise"): the arm at rest with ideal
+  units at 5, 1, 0.2, 0.05 mg assumed; the arm swing with the noise truly as assumed, at the
+  default jerk PSD and at the PSD scaled with the noise^2.
 
 "off" is ``recover_frames=0, gap_frames=0, static_startup=False, honest_sd=False``.  Errors are
 wrapped to +-180 deg.
@@ -22,8 +25,9 @@ import numpy as np
 from ..angles import FLAG_SINGULAR
 from ..errors import AccmocapError
 from ..experiments.fig6 import FIXTURE_POSES_DEG
-from ..io.tables import Recording
+from ..io.tables import AnglesTable, Recording
 from ..model import load_model
+from ..report.metrics import angle_errors
 from ..simulate import IDEAL, PiecewiseStaticMotion, StaticMotion, make_motion, simulate
 from .model_method import ModelBasedMethod
 
@@ -111,11 +115,32 @@ def singularity(data_dir=None):
                       f"{100 * sing.any(axis=1).mean():.1f} %")
 
 
+def low_noise():
+    arm = load_model("arm")
+    q = np.radians([30.0, 20.0, 60.0])
+    rest = simulate(arm, StaticMotion(q), duration_s=0.5, rate_hz=100.0, errors=IDEAL, seed=0)
+    swing = make_motion("arm-swing", arm)
+    for sd_mg in (5.0, 1.0, 0.2, 0.05):
+        cov = {u: np.eye(3) * (sd_mg / 1e3) ** 2 for u in arm.unit_names}
+        out, _ = _run(arm, rest.recording, noise_cov_g2=cov)
+        line = f"low noise {sd_mg:4g} mg: rest, ideal arm: max error {np.degrees(np.abs(out.q_rad - q)).max():.4f} deg"
+        sim = simulate(arm, swing, duration_s=5.0, rate_hz=100.0, errors=replace(IDEAL, noise_mg=sd_mg), seed=0)
+        for label, jerk in (("default jerk PSD", 2.0e3), ("jerk PSD x noise^2", 2.0e3 * (sd_mg / 5.0) ** 2)):
+            meth = ModelBasedMethod(arm, warn_unobservable=False, noise_cov_g2=cov, jerk_psd=jerk)
+            rec = sim.recording
+            o, _ = meth.step(meth.init_state(), rec.time_s, rec.f_g, np.ones(rec.f_g.shape[:2], bool))
+            est = AnglesTable(rec.time_s, o.q_rad, arm.dof_names, o.sd_rad)
+            worst = max(e["rmse"] for e in angle_errors(est, sim.truth).values())
+            line += f"; swing, {label}: worst-DOF RMSE {worst:.4f} deg"
+        print(line)
+
+
 def main():
     warnings.simplefilter("ignore")
     pose_jumps()
     gaps()
     static_start()
+    low_noise()
     singularity()
 
 

@@ -458,3 +458,28 @@ def test_cli_capture_reports_the_noise_it_found(tmp_path, capsys):
         assert all(4.5 < x < 5.6 for x in sd)            # simulated: 5 mg white + 12-bit quantisation (0.7 mg)
     header = (tmp_path / "c" / "angles.csv").read_text().splitlines()[0]
     assert "joint_1_sd" in header and "joint_2_sd" in header
+
+
+@pytest.mark.parametrize("hold", [500, 512, 537])
+def test_instant_pose_changes_are_not_pooled_as_one_stretch(rng, hold):
+    """Rest poses joined by instant jumps (the table1 protocol): a jump inside, or exactly between, the
+    half windows of the detector must split the stretches; pooling across a jump would add the pose
+    change (tens of mg) to the noise estimate.  Truth: the simulated noise covariance; every sample
+    except those next to a jump is at rest, so nearly all are found."""
+    model = load_model("link2dof")
+    covs = {"A": np.diag([3e-3, 4e-3, 5e-3]) ** 2, "B": np.diag([5e-3, 2e-3, 3e-3]) ** 2}
+    poses = np.radians([[0, 0], [30, 20], [-40, 60], [10, -30], [60, 10]])
+    f, _ = _noisy_rest(model, poses, hold, covs, rng)
+    t = np.arange(len(f)) * 0.01
+    est = estimate_noise_cov(t, f, ["A", "B"])
+    for u in ("A", "B"):
+        assert est.source[u] == "static"
+        assert est.static_samples[u] > 0.85 * len(f)
+        np.testing.assert_allclose(np.sqrt(np.diag(est.cov_g2[u])), np.sqrt(np.diag(covs[u])), rtol=0.06)
+    from accmocap.fuse.noise import _find_static
+    mask, starts = _find_static(t, f)
+    np.testing.assert_array_equal(mask, find_static(t, f))
+    for k in range(1, len(poses)):   # at each jump: a sample next to it is not static, or a new stretch starts
+        j = k * hold
+        for u in range(2):
+            assert (~mask[j - 1:j + 1, u]).any() or starts[j, u], (j, u)

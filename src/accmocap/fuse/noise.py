@@ -5,10 +5,14 @@ Static stretches are found automatically or given as time intervals:
 
 * the white-noise level of each axis is first measured from second differences, which motion at
   human rates hardly touches: ``Var(x[n+1] - 2 x[n] + x[n-1]) = 6 sigma^2`` (robust: median of
-  absolute values times 1.4826);
-* a sample is static when, in the window of ``window_s`` centred on it, every axis' variance is
-  below the 99.9 % chi-square bound for that white-noise level, ``| |mean f| - 1 g |`` is below
-  ``norm_tol_g``, and no sample of the window is invalid (saturated / missing / flagged);
+  absolute values times 1.4826, over at most :data:`NOISE_LEVEL_SAMPLES` evenly spaced samples);
+* windows of ``window_s`` overlapping by half (from sums over half windows; the last window ends at
+  the last sample) are tested: a window is static when every axis' sample variance in it is below
+  the 99.9 % chi-square bound for that white-noise level, ``| |mean f| - 1 g |`` is below
+  ``norm_tol_g``, and none of its samples is invalid (saturated / missing / flagged, or not finite).
+  A sample is static when a static window covers it, so each has passed the test itself; the cost is
+  a few passes over the data (a window centred on every sample costs ten times more, for nearly the
+  same mask);
 * ``Q_i`` is the pooled within-stretch covariance: each contiguous static stretch has its own mean
   removed (so several poses can be pooled), divided by ``sum(n_stretch - 1)``.
 
@@ -26,10 +30,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 from scipy.stats import chi2
 
-from ..calibrate.static import moving_mean_var, true_runs
 from ..errors import AccmocapError, AccmocapWarning, warn
 
 __all__ = ["DEFAULT_NOISE_SD_MG", "NoiseModelError", "NoiseEstimate", "default_noise_cov_g2", "find_static",
@@ -40,6 +42,11 @@ DEFAULT_NOISE_SD_MG = 5.0
 level as the simulator's ``REALISTIC`` model.  Used when no covariance is given or found."""
 
 _FLOOR_G2 = (0.05e-3) ** 2
+
+NOISE_LEVEL_SAMPLES = 10_000
+"""Most samples per axis used for the white-noise level (the median of absolute second differences):
+its relative standard error is then about 1.2 % (the static test has a 99.9 % bound: a few % in
+the level moves it by little), and a long recording costs no more than a short one."""
 
 
 class NoiseModelError(AccmocapError, ValueError):
@@ -86,34 +93,114 @@ def find_static(time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray | None = 
     """(N, K) bool: True where unit k is at rest (see the module docstring).
 
     time_s : (N,) s; f_g : (N, K, 3) readings in g; valid : (N, K) bool or None (all valid).
+    window_s : window length, s (at least 6 samples); windows overlap by half.
     """
+    return _find_static(time_s, f_g, valid, window_s=window_s, norm_tol_g=norm_tol_g, quantile=quantile)[0]
+
+
+def _find_static(time_s, f_g, valid=None, *, window_s=0.5, norm_tol_g=0.1, quantile=0.999):
+    """``(mask (N, K), starts (N, K))``: the static mask and True at the first sample of each static
+    stretch (a run of overlapping static windows); two stretches can touch where one non-static window
+    lies between them (e.g. an instant pose change), so runs of the mask alone would join them."""
     f = np.asarray(f_g, float)
     n, k, _ = f.shape
-    if n < 5:
-        return np.zeros((n, k), bool)
-    dt = np.median(np.diff(time_s)) if n > 1 else 1.0
-    w = int(max(5, round(window_s / dt)))
-    w = min(w, n) | 1                                    # odd, centred
-    ok = np.isfinite(f).all(axis=2)
-    if valid is not None:
-        ok &= np.asarray(valid, bool)
-    x = np.where(ok[..., None], f, 0.0)
-    bad_in_window = uniform_filter1d((~ok).astype(float), w, axis=0, mode="constant", cval=1.0) > 1e-9
-    mean, var = moving_mean_var(x, w)
-    var *= w / (w - 1.0)                                # sample variance (ddof=1)
     out = np.zeros((n, k), bool)
+    starts = np.zeros((n, k), bool)
+    if n < 5:
+        return out, starts
+    dt = np.median(np.diff(time_s)) if n > 1 else 1.0
+    h = max(3, int(round(window_s / dt / 2)))                  # half window, samples
+    ok = np.ones((n, k), bool) if valid is None else np.asarray(valid, bool)
+    all_ok = bool(ok.all())
+    sig2 = _white_noise_var(f, ok, all_ok)                     # (K, 3) g^2, NaN: too few samples
+    nh = n // h
+    if nh < 2:                                                 # shorter than one window: one window of everything
+        out[:] = _still(f[None], ok[None], sig2, norm_tol_g, quantile)[0]
+        return out, starts
+    # sums over half windows; the variance from sums of squares loses ~1e-16 w / (w sigma^2 / 1 g^2)
+    # relative to itself, below 1e-7 even at the 0.05 mg floor: nothing next to the chi-square bound
+    x = f[:nh * h].reshape(nh, h, k * 3)
+    s1 = np.ones(h) @ x                                        # (nh, 3K)
+    s2 = np.einsum("bhc,bhc->bc", x, x)
+    w = 2 * h
+    S1 = (s1[:-1] + s1[1:]).reshape(-1, k, 3)                  # windows of two halves, hop h
+    S2 = (s2[:-1] + s2[1:]).reshape(-1, k, 3)
+    still = _decide(S1, S2, w, sig2, norm_tol_g, quantile)     # (nh - 1, K)
+    if not all_ok:
+        bad = (~ok[:nh * h]).reshape(nh, h, k).any(axis=1)     # (nh, K)
+        still &= ~(bad[:-1] | bad[1:])
+    half = np.zeros((nh, k), bool)
+    half[:-1] |= still
+    half[1:] |= still
+    out[:nh * h] = np.repeat(half, h, axis=0)
+    starts[h:(nh - 1) * h:h] = still[1:] & ~still[:-1]         # a run of static windows starts at half j
+    if n > nh * h:                                             # the last window ends at the last sample
+        # it overlaps the last two regular windows: joined to a static one without a jump between
+        out[n - w:] |= _still(f[None, n - w:], ok[None, n - w:], sig2, norm_tol_g, quantile)[0]
+    return out, starts
+
+
+def _still(fw, okw, sig2, norm_tol_g, quantile):
+    """Decision for whole windows fw (M, w, K, 3), okw (M, w, K): (M, K) bool."""
+    S1, S2 = fw.sum(axis=1), np.einsum("mwki,mwki->mki", fw, fw)
+    return _decide(S1, S2, fw.shape[1], sig2, norm_tol_g, quantile) & okw.all(axis=1)
+
+
+def _decide(S1, S2, w, sig2, norm_tol_g, quantile):
+    """Static test for windows of w samples from the sums (M, K, 3) of f and f^2."""
     ratio = chi2.ppf(quantile, w - 1) / (w - 1)
-    for u in range(k):
-        d2 = x[2:, u] - 2 * x[1:-1, u] + x[:-2, u]
-        good = ok[2:, u] & ok[1:-1, u] & ok[:-2, u]
-        if good.sum() < 3:
-            continue
-        sig2 = (1.4826 * np.median(np.abs(d2[good]), axis=0)) ** 2 / 6.0        # (3,) per axis, g^2
-        sig2 = np.maximum(sig2, _FLOOR_G2)
-        quiet = (var[:, u] <= ratio * sig2).all(axis=1)
-        near_1g = np.abs(np.linalg.norm(mean[:, u], axis=1) - 1.0) < norm_tol_g
-        out[:, u] = quiet & near_1g & ~bad_in_window[:, u] & ok[:, u]
-    return out
+    with np.errstate(invalid="ignore"):                        # NaN / inf readings: NaN sums -> not still
+        var = (S2 - S1 * S1 / w) / (w - 1.0)                   # sample variance (ddof=1)
+        still = (var <= ratio * sig2).all(axis=2)              # NaN noise level -> False
+        mean = S1 / w
+        norm = np.sqrt(np.einsum("mki,mki->mk", mean, mean))
+        return still & (np.abs(norm - 1.0) < norm_tol_g)
+
+
+def _white_noise_var(f, ok, all_ok=False):
+    """(K, 3) white-noise variance per unit and axis, g^2, from second differences (NaN: fewer than 3
+    valid triples), floored at (0.05 mg)^2.  At most NOISE_LEVEL_SAMPLES evenly spaced triples."""
+    n, k, _ = f.shape
+    step = max(1, -(-(n - 2) // NOISE_LEVEL_SAMPLES))
+    m = len(range(1, n - 1, step))
+    with np.errstate(invalid="ignore"):
+        d2 = np.abs(f[2::step][:m] - 2 * f[1:-1:step][:m] + f[:-2:step][:m])      # (M, K, 3)
+    sig2 = np.full((k, 3), np.nan)
+    if all_ok and np.isfinite(d2.sum()):
+        if m >= 3:
+            sig2 = (1.4826 * np.median(d2, axis=0)) ** 2 / 6.0
+    else:
+        good = ok[2::step][:m] & ok[1:-1:step][:m] & ok[:-2:step][:m]            # (M, K)
+        good &= np.isfinite(d2).all(axis=2)
+        for u in range(k):
+            g = good[:, u]
+            if g.sum() >= 3:
+                sig2[u] = (1.4826 * np.median(d2[g, u], axis=0)) ** 2 / 6.0
+    return np.maximum(sig2, _FLOOR_G2)
+
+
+def _pooled_cov(x: np.ndarray, mask: np.ndarray, starts: np.ndarray | None = None):
+    """Pooled within-stretch scatter of x (N, 3) over the runs of True in ``mask`` (N,) (split also
+    where ``starts`` is True), each run's own mean removed; runs shorter than 2 samples are left out.
+    Returns ``(S (3, 3), dof, samples used)``."""
+    idx = np.flatnonzero(mask)
+    if len(idx) < 2:
+        return np.zeros((3, 3)), 0, 0
+    first = np.r_[True, np.diff(idx) != 1]
+    if starts is not None:
+        first |= starts[idx]
+    run = np.cumsum(first) - 1                                        # run number of every static sample
+    length = np.bincount(run)
+    keep = length[run] >= 2
+    idx, run = idx[keep], run[keep]
+    if len(idx) == 0:
+        return np.zeros((3, 3)), 0, 0
+    _, run = np.unique(run, return_inverse=True)
+    length = np.bincount(run)
+    seg = x[idx]
+    means = np.stack([np.bincount(run, seg[:, c]) for c in range(3)], axis=1) / length[:, None]
+    d = seg - means[run]
+    return d.T @ d, int(len(idx) - len(length)), int(len(idx))
 
 
 def static_mask_from_intervals(time_s: np.ndarray, intervals_s, n_units: int) -> np.ndarray:
@@ -145,23 +232,14 @@ def estimate_noise_cov(time_s: np.ndarray, f_g: np.ndarray, unit_names: list[str
         mask = static_mask_from_intervals(time_s, intervals_s, k)
         ok = np.isfinite(f).all(axis=2) & (True if valid is None else np.asarray(valid, bool))
         mask &= ok
+        starts = np.zeros_like(mask)
         kind = "intervals"
     else:
-        mask = find_static(time_s, f, valid, **detect)
+        mask, starts = _find_static(time_s, f, valid, **detect)
         kind = "static"
     cov, count, source, notes = {}, {}, {}, []
     for u, name in enumerate(unit_names):
-        S = np.zeros((3, 3))
-        dof = 0
-        used = 0
-        for a, b in true_runs(mask[:, u]):
-            if b - a < 2:
-                continue
-            seg = f[a:b, u]
-            d = seg - seg.mean(axis=0)
-            S += d.T @ d
-            dof += b - a - 1
-            used += b - a
+        S, dof, used = _pooled_cov(f[:, u], mask[:, u], starts[:, u])
         count[name] = used
         if used < min_samples or dof < 1:
             cov[name] = default_noise_cov_g2()

@@ -19,6 +19,7 @@ frame (flag ``AMBIGUOUS``).  Each angle is wrapped by multiples of 2 pi into its
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -40,6 +41,8 @@ FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_O
 
 _E = np.eye(3)
 _BRANCH_SIGN = np.array([1.0, -1.0])
+_BRANCH_ZERO = _BRANCH_SIGN * 0.0        # [0, -0]: c3 (+-1) 0 for c3 >= 0
+_BRANCH_SIGN_PS = {1.0: _BRANCH_SIGN, -1.0: -_BRANCH_SIGN}
 _NEXT = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
 _SHIFTS = 2 * np.pi * np.array([-1.0, 0.0, 1.0])
 _PERM_SIGN = {("x", "y"): 1.0, ("y", "z"): 1.0, ("z", "x"): 1.0, ("y", "x"): -1.0, ("z", "y"): -1.0, ("x", "z"): -1.0}
@@ -78,6 +81,53 @@ def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
     return 0 if abs(a1 @ up_parent) > 0.99 else 2
 
 
+class JointPlan:
+    """The constants of one joint (and held DOF) that every kernel here needs: worked out once per
+    (joint, hold) by :func:`joint_plan`, not on every call (a streaming frame calls each kernel once
+    per joint, where this bookkeeping cost as much as the arithmetic).
+
+    ndof; lim (ndof, 2) limits (radians, +-inf where the joint has none), lo, hi its columns;
+    h: the held DOF (3 DOF) or None; sub: the axes really solved and idx their DOF indices;
+    ax: the coordinate index of every axis, ax_sub those of ``sub``; for two solved axes i1, i2, i3
+    (a3 = a1 x a2 = ps e_i3) and the cyclic successors next1, next2 of i1, i2.
+    """
+
+    __slots__ = ("ndof", "lim", "lo", "hi", "h", "sub", "idx", "ax", "ax_sub", "i1", "i2", "i3", "ps",
+                 "next1", "next2")
+
+    def __init__(self, joint: Joint, hold: int | None):
+        d = joint.ndof
+        self.ndof = d
+        lim = (np.array(joint.limits_rad, float) if joint.limits_rad is not None
+               else np.tile([-np.inf, np.inf], (d, 1)))
+        lim.setflags(write=False)
+        self.lim, self.lo, self.hi = lim, lim[:, 0], lim[:, 1]
+        axes = joint.axes
+        if d == 3:
+            self.h = 0 if hold is None else hold
+            self.sub, self.idx = (axes[1:], [1, 2]) if self.h == 0 else (axes[:2], [0, 1])
+        else:
+            self.h, self.sub, self.idx = None, axes, list(range(d))
+        self.ax = [AXIS_INDEX[a] for a in axes]
+        self.ax_sub = [AXIS_INDEX[a] for a in self.sub]
+        self.i1 = self.i2 = self.i3 = self.ps = self.next1 = self.next2 = None
+        if len(self.sub) == 2:
+            self.i1, self.i2 = self.ax_sub
+            self.i3 = 3 - self.i1 - self.i2
+            self.ps = _PERM_SIGN[(self.sub[0], self.sub[1])]
+            self.next1, self.next2 = _NEXT[self.i1], _NEXT[self.i2]
+
+
+@functools.lru_cache(maxsize=1024)
+def _plan(joint: Joint, hold: int | None) -> JointPlan:
+    return JointPlan(joint, hold)
+
+
+def joint_plan(joint: Joint, hold: int | None = None) -> JointPlan:
+    """The cached :class:`JointPlan` of a joint (joints are immutable and hashed by identity)."""
+    return _plan(joint, hold)
+
+
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
     """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits.
 
@@ -105,20 +155,18 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
 
 
 def _wrap_scored(q, lo, hi, prev):
-    """The scored choice of :func:`wrap_into_limits` for every angle of q."""
+    """The scored choice of :func:`wrap_into_limits` for every angle of q: the three shifts at once,
+    on a (3, ...) stack (the same numbers per element as one shift at a time, a third of the calls)."""
     ref = q if prev is None else np.asarray(prev, float)
-    scores = []
-    for shift in _SHIFTS:
-        c = q + shift
-        sc = np.maximum(lo - c, 0)
-        sc += np.maximum(c - hi, 0)
-        sc *= 1e3
-        d = np.abs(c - ref)
-        if prev is None:
-            d *= 1e-6
-        sc += d
-        scores.append(sc)
-    s0, s1, s2 = scores
+    c = q + _SHIFTS.reshape((3,) + (1,) * q.ndim)
+    sc = np.maximum(lo - c, 0)
+    sc += np.maximum(c - hi, 0)
+    sc *= 1e3
+    d = np.abs(c - ref)
+    if prev is None:
+        d *= 1e-6
+    sc += d
+    s0, s1, s2 = sc
     # argmin over (s0, s1, s2) with the first index on ties: 0 -> -2 pi, 1 -> 0, 2 -> +2 pi
     k = np.where((s0 <= s1) & (s0 <= s2), -1.0, np.where(s1 <= s2, 0.0, 1.0))
     if not np.isfinite(q).all():   # only a NaN or infinite angle gives a NaN score; np.argmin returns the first NaN
@@ -127,10 +175,10 @@ def _wrap_scored(q, lo, hi, prev):
     return q + 2 * np.pi * k
 
 
-def _dist_to_limits(q, limits):
-    """Summed distance (..., ) of the angles (..., D) outside their limits (D, 2)."""
-    e = np.maximum(limits[:, 0] - q, 0)
-    e += np.maximum(q - limits[:, 1], 0)
+def _dist_to_limits(q, limits, lo=None, hi=None):
+    """Summed distance (..., ) of the angles (..., D) outside their limits (D, 2) (lo, hi: its columns)."""
+    e = np.maximum((limits[:, 0] if lo is None else lo) - q, 0)
+    e += np.maximum(q - (limits[:, 1] if hi is None else hi), 0)
     out = e[..., 0]
     for i in range(1, e.shape[-1]):     # the sum over D written out: the same order as np.sum for D <= 3
         out = out + e[..., i]
@@ -154,72 +202,68 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     q : (N, ndof) radians; flags : (N,) int bit field (``FLAG_*``); branch : (N, 2, ndof) both candidates.
     """
     n = len(u_parent)
+    plan = _plan(joint, hold)
     uP = _unit_rows(u_parent, sq_norms[0])
     uS = _unit_rows(u_segment, sq_norms[1])
-    lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (joint.ndof, 1))
+    lim, lo, hi, d = plan.lim, plan.lo, plan.hi, plan.ndof
     sing_sin = math.sin(math.radians(singular_deg))
-    flags = np.zeros(n, dtype=np.int64)
-    axes = joint.axes
-    if joint.ndof == 3:
-        h = 0 if hold is None else hold
-        sub = axes[1:] if h == 0 else axes[:2]
-    else:
-        h, sub = None, axes
-    if len(sub) == 1:
-        q1, mag = _angle_about(AXIS_INDEX[sub[0]], uS, uP)
-        flags |= np.where(mag < sing_sin ** 2, FLAG_SINGULAR, 0)
+    h = plan.h
+    if len(plan.ax_sub) == 1:
+        q1, mag = _angle_about(plan.ax_sub[0], uS, uP)
+        flags = np.where(mag < sing_sin ** 2, FLAG_SINGULAR, 0)
         if h is None:
             # one angle, both 'branches' the same: wrap once; no choice, no ambiguity
             q = wrap_into_limits(q1[:, None], lim)
-            d = _dist_to_limits(q, lim)
-            flags |= np.where(~(d <= 1e-12), FLAG_OUT_OF_LIMITS, 0)
+            dl = _dist_to_limits(q, lim, lo, hi)
+            flags |= np.where(~(dl <= 1e-12), FLAG_OUT_OF_LIMITS, 0)
             return q, flags, np.repeat(q[:, None, :], 2, axis=1)
         cands = q1[:, None, None] * np.ones((1, 2, 1))
     else:
-        i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
-        i3 = 3 - i1 - i2
-        ps = _PERM_SIGN[(sub[0], sub[1])]                     # a3 = a1 x a2 = ps e_i3
+        i1, i2, i3 = plan.i1, plan.i2, plan.i3
         c1 = uP[:, i1]
         c2 = uS[:, i2]
-        c3 = np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0))
+        s1sq = 1.0 - c1 ** 2
+        s2sq = 1 - c2 ** 2
+        c3 = np.sqrt(np.maximum(s1sq - c2 ** 2, 0.0))
         # both branches at once: w = c1 a1 + c2 a2 +- c3 a3, per component (N, 2 branches), with the
-        # same sums as the vector form (the zero terms kept, so even the signs of zeros agree)
-        bc3 = c3[:, None] * _BRANCH_SIGN
-        z3 = bc3 * 0.0
+        # same sums as the vector form (the zero terms kept, so even the signs of zeros agree);
+        # c3 (+-1) (+-1) and c3 (+-1) 0 are exact, so the signs fold into constants
+        c3c = c3[:, None]
+        z3 = c3c * _BRANCH_ZERO
+        z1, z2 = c1 * 0.0, c2 * 0.0
         w = [None, None, None]
-        w[i1] = (c1 + c2 * 0.0)[:, None] + z3
-        w[i2] = (c1 * 0.0 + c2)[:, None] + z3
-        w[i3] = (c1 * 0.0 + c2 * 0.0)[:, None] + bc3 * ps
+        w[i1] = (c1 + z2)[:, None] + z3
+        w[i2] = (z1 + c2)[:, None] + z3
+        w[i3] = (z1 + z2)[:, None] + c3c * _BRANCH_SIGN_PS[plan.ps]
         cands = np.empty((n, 2, 2))
-        j, k = _NEXT[i1]                                        # q1: about a1 from w to u_P
+        j, k = plan.next1                                       # q1: about a1 from w to u_P
         tj, tk = uP[:, j, None], uP[:, k, None]
         cands[:, :, 0] = np.arctan2(w[j] * tk - w[k] * tj, w[j] * tj + w[k] * tk)
-        j, k = _NEXT[i2]                                        # q2: about a2 from u_S to w
+        j, k = plan.next2                                       # q2: about a2 from u_S to w
         fj, fk = uS[:, j, None], uS[:, k, None]
         cands[:, :, 1] = np.arctan2(fj * w[k] - fk * w[j], fj * w[j] + fk * w[k])
         # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2, and both where the two
         # branches meet (w in the a1-a2 plane, c3 -> 0: d c3 / d c = -c / c3 grows without bound).  For a
         # root joint with u_P = up, c1 = 0 and c3 = sin2, so for zx all three say cos(alpha) -> 0.
-        sin1 = np.sqrt(np.maximum(1 - c1 ** 2, 0))   # np.maximum: same values as np.clip, less overhead
-        sin2 = np.sqrt(np.maximum(1 - c2 ** 2, 0))
-        flags |= np.where((sin1 < sing_sin) | (sin2 < sing_sin) | (c3 < sing_sin), FLAG_SINGULAR, 0)
+        sin1 = np.sqrt(np.maximum(s1sq, 0))   # np.maximum: same values as np.clip, less overhead
+        sin2 = np.sqrt(np.maximum(s2sq, 0))
+        flags = np.where((sin1 < sing_sin) | (sin2 < sing_sin) | (c3 < sing_sin), FLAG_SINGULAR, 0)
     if h is not None:  # put the held DOF back at zero
         full = np.zeros((n, 2, 3))
-        idx = [1, 2] if h == 0 else [0, 1]
-        full[:, :, idx] = cands
+        full[:, :, plan.idx] = cands
         cands = full
     # wrap each candidate into the limits
-    cands = wrap_into_limits(cands.reshape(2 * n, joint.ndof), lim).reshape(n, 2, joint.ndof)
-    d = _dist_to_limits(cands, lim)   # (N, 2)
-    in_lim = d <= 1e-12
+    cands = wrap_into_limits(cands.reshape(2 * n, d), lim).reshape(n, 2, d)
+    dl = _dist_to_limits(cands, lim, lo, hi)   # (N, 2)
+    in_lim = dl <= 1e-12
     in0, in1 = in_lim[:, 0], in_lim[:, 1]
     diff = np.abs(cands[:, 0] - cands[:, 1])
-    same = (np.maximum(diff[:, 0], diff[:, 1]) if joint.ndof == 2 else np.max(diff, axis=1)) < 1e-9
+    same = (np.maximum(diff[:, 0], diff[:, 1]) if d == 2 else np.max(diff, axis=1)) < 1e-9
     flags |= np.where(~(in0 | in1), FLAG_OUT_OF_LIMITS, 0)
     ambiguous = in0 & in1 & ~same
     flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
     # the first branch inside the limits, else the one nearer to them (the first on a tie)
-    d0, d1 = d[:, 0], d[:, 1]
+    d0, d1 = dl[:, 0], dl[:, 1]
     second = np.where(in0, False, np.where(in1, True, (d1 < d0) | (np.isnan(d1) & ~np.isnan(d0))))
     q = np.where(second[:, None], cands[:, 1], cands[:, 0])
     if ambiguous.any():

@@ -17,6 +17,8 @@ Frames and units
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+
 import numpy as np
 
 from ..errors import ModelError
@@ -61,11 +63,13 @@ class Joint:
     limits_rad: np.ndarray | None
     dof_offset: int
 
-    @property
+    # derived from the frozen fields, so computed once (cached_property writes the instance __dict__
+    # directly, which a frozen dataclass allows); the streaming path reads them for every joint and frame
+    @cached_property
     def ndof(self) -> int:
         return len(self.axes)
 
-    @property
+    @cached_property
     def dof_slice(self) -> slice:
         return slice(self.dof_offset, self.dof_offset + self.ndof)
 
@@ -247,7 +251,7 @@ class BodyModel:
                    source=source, description=str(description))
 
     # ------------------------------------------------------------------ queries
-    @property
+    @cached_property
     def ndof(self) -> int:
         return sum(j.ndof for j in self.joints)
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
-from .solve import solve_joint, wrap_pi
+from .solve import _plan, solve_joint, wrap_pi
 from .solve import sq_norms as _sq_norms
 
 __all__ = ["angle_jacobian", "angle_gain2", "propagate_cov", "reference_jacobian"]
@@ -46,11 +46,9 @@ _A3 = {(i, j): np.cross(_E[i], _E[j]) for i in range(3) for j in range(3)}   # a
 
 
 def _sub_axes(joint: Joint, hold: int | None):
-    """The axes the solver really solves, and their DOF indices in the joint."""
-    if joint.ndof == 3:
-        h = 0 if hold is None else hold
-        return (joint.axes[1:], [1, 2]) if h == 0 else (joint.axes[:2], [0, 1])
-    return joint.axes, list(range(joint.ndof))
+    """The axes the solver really solves, and their DOF indices in the joint (from the cached plan)."""
+    plan = _plan(joint, hold)
+    return plan.sub, plan.idx
 
 
 def _cross_axis(i: int, v: np.ndarray) -> np.ndarray:
@@ -105,11 +103,12 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     nS = np.sqrt(np.maximum(n2S, 1e-300))
     Pc = [uP[:, c] / nP for c in range(3)]       # P = uP / |uP| and S, as contiguous components
     Sc = [uS[:, c] / nS for c in range(3)]
-    sub, idx = _sub_axes(joint, hold)
+    plan = _plan(joint, hold)
+    idx = plan.idx
     # each Jacobian row as its three components, (N,) arrays or None for an exact zero: the same
     # numbers as the (N, m, 3) array form, with fewer and smaller temporaries
-    if len(sub) == 1:
-        i = AXIS_INDEX[sub[0]]
+    if len(plan.ax_sub) == 1:
+        i = plan.ax_sub[0]
         j, k = (i + 1) % 3, (i + 2) % 3
         dP = 1.0 - Pc[i] ** 2 + reg
         dS = 1.0 - Sc[i] ** 2 + reg
@@ -118,22 +117,22 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         rowS[j], rowS[k] = Sc[k] / dS, -Sc[j] / dS            # -(a x S) / |S_perp|^2
         rowsP, rowsS = [rowP], [rowS]
     else:
-        i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
-        a3 = _A3[(i1, i2)]
-        i3 = int(np.argmax(np.abs(a3)))
+        i1, i2, i3 = plan.i1, plan.i2, plan.i3                            # a3 = a1 x a2 = ps e_i3
         c1, c2 = Pc[i1], Sc[i2]
-        ja, ka = (i1 + 1) % 3, (i1 + 2) % 3                                  # (R_a1(q1)^T P) . a3, one component
+        ja, ka = plan.next1                                               # (R_a1(q1)^T P) . a3, one component
         q1 = q[:, idx[0]]
         cq, sq = np.cos(q1), np.sin(q1)
-        w3 = (cq * Pc[ja] + sq * Pc[ka] if i3 == ja else -sq * Pc[ja] + cq * Pc[ka]) * a3[i3]
+        w3 = (cq * Pc[ja] + sq * Pc[ka] if i3 == ja else -sq * Pc[ja] + cq * Pc[ka]) * plan.ps
         sign = np.where(w3 >= 0, 1.0, -1.0)
-        c3 = sign * np.sqrt(np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0) + reg)
-        d1 = 1.0 - c1 ** 2 + reg
-        d2 = 1.0 - c2 ** 2 + reg
+        s1sq = 1.0 - c1 ** 2
+        c2sq = c2 ** 2
+        c3 = sign * np.sqrt(np.maximum(s1sq - c2sq, 0.0) + reg)
+        d1 = s1sq + reg
+        d2 = 1.0 - c2sq + reg
         kk = c1 * c2 / c3
         inv_c3 = 1.0 / c3
-        j1, k1 = (i1 + 1) % 3, (i1 + 2) % 3
-        j2, k2 = (i2 + 1) % 3, (i2 + 2) % 3
+        j1, k1 = ja, ka
+        j2, k2 = plan.next2
         r0P, r0S, r1P, r1S = [None] * 3, [None] * 3, [None] * 3, [None] * 3
         r0P[j1], r0P[k1] = -Pc[k1] / d1, Pc[j1] / d1
         r0P[i1] = kk / d1
@@ -143,8 +142,8 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         r1S[i2] = kk / d2
         rowsP, rowsS = [r0P, r1P], [r0S, r1S]
     # through the normalisation: J_raw = J_hat (I - u u^T) / |u|
-    J_P = np.zeros((n, joint.ndof, 3)) if parent else None
-    J_S = np.zeros((n, joint.ndof, 3))
+    J_P = np.zeros((n, plan.ndof, 3)) if parent else None
+    J_S = np.zeros((n, plan.ndof, 3))
     for J, rows, u, norm in ((J_P, rowsP, Pc, nP), (J_S, rowsS, Sc, nS)):
         if J is None:
             continue
@@ -178,28 +177,29 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     uS = np.asarray(u_segment, float)
     n2P = np.maximum(_sq_norms(uP) if sq_norms[0] is None else sq_norms[0], 1e-300)
     n2S = np.maximum(_sq_norms(uS) if sq_norms[1] is None else sq_norms[1], 1e-300)
-    sub, idx = _sub_axes(joint, hold)
+    plan = _plan(joint, hold)
+    idx = plan.idx
     n = len(uP)
-    gP = np.zeros((n, joint.ndof)) if parent else None
-    gS = np.zeros((n, joint.ndof))
+    gP = np.zeros((n, plan.ndof)) if parent else None
+    gS = np.zeros((n, plan.ndof))
     # only the components used, each computed as in the normalised vectors P = uP / |uP|, S = uS / |uS|
-    if len(sub) == 1:
-        i = AXIS_INDEX[sub[0]]
+    if len(plan.ax_sub) == 1:
+        i = plan.ax_sub[0]
         Si = uS[:, i] / np.sqrt(n2S)
         gS[:, idx[0]] = 1.0 / (1.0 - Si ** 2 + reg)
         if parent:
             Pi = uP[:, i] / np.sqrt(n2P)
             gP[:, idx[0]] = 1.0 / (1.0 - Pi ** 2 + reg)
     else:
-        c1 = uP[:, AXIS_INDEX[sub[0]]] / np.sqrt(n2P)
-        c2 = uS[:, AXIS_INDEX[sub[1]]] / np.sqrt(n2S)
-        c3sq = np.maximum(1.0 - c1 ** 2 - c2 ** 2, 0.0) + reg
-        d1 = 1.0 - c1 ** 2 + reg
-        d2 = 1.0 - c2 ** 2 + reg
-        k2 = c1 ** 2 * c2 ** 2 / c3sq
+        c1sq = (uP[:, plan.i1] / np.sqrt(n2P)) ** 2
+        c2sq = (uS[:, plan.i2] / np.sqrt(n2S)) ** 2
+        c3sq = np.maximum(1.0 - c1sq - c2sq, 0.0) + reg
+        d2 = 1.0 - c2sq + reg
+        k2 = c1sq * c2sq / c3sq
         gS[:, idx[0]] = d2 / c3sq
         gS[:, idx[1]] = (1.0 + k2) / d2
         if parent:
+            d1 = 1.0 - c1sq + reg
             gP[:, idx[0]] = (1.0 + k2) / d1
             gP[:, idx[1]] = d1 / c3sq
     return (gP / n2P[:, None] if parent else None), gS / n2S[:, None]
@@ -219,8 +219,9 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
     """
     q = np.asarray(q, float)
     n = len(q)
-    ax = [AXIS_INDEX[a] for a in joint.axes]
-    cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(joint.ndof)]
+    ax = _plan(joint, None).ax
+    ndof = len(ax)
+    cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(ndof)]
     up = np.asarray(u_parent, float)
 
     def rot_t(i, v, c, s):                      # R_ei^T v on components
@@ -238,10 +239,10 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
         col = [-0.0, -0.0, -0.0]                # -(e_i x x)
         col[j], col[kk] = -(-x[kk]), -x[j]
         cols.append(col)
-    M_q = np.empty((n, 3, joint.ndof))
-    for k in range(joint.ndof):
+    M_q = np.empty((n, 3, ndof))
+    for k in range(ndof):
         c = cols[k]
-        for r in range(k + 1, joint.ndof):
+        for r in range(k + 1, ndof):
             c = rot_t(ax[r], c, *cs[r])
         for r in range(3):
             M_q[:, r, k] = c[r]

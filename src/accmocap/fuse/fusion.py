@@ -29,11 +29,13 @@ and samples near a singular pose, or near the fold where the two 2-DOF branches 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..angles.jacobian import _sub_axes, angle_gain2, angle_jacobian, reference_jacobian
+from ..angles.jacobian import angle_gain2, angle_jacobian, reference_jacobian
+from ..angles.solve import _plan
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, sq_norms, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
@@ -278,26 +280,38 @@ class SegmentFusion:
 
 def _row_norm(x):
     """``np.linalg.norm(x, axis=1, keepdims=True)`` for x (N, 3), the same sum written out (less overhead)."""
+    return _row_norm1(x)[:, None]
+
+
+def _row_norm1(x):
+    """:func:`_row_norm` as (N,)."""
     x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
-    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)[:, None]
+    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+
+
+@functools.lru_cache(maxsize=64)
+def _sin2_deg(deg: float) -> float:
+    """``sin(deg)^2`` as numpy computes it (the fold threshold), once per angle."""
+    return np.sin(np.radians(deg)) ** 2
 
 
 def _fold_flags(joint, uP, v, hold, singular_deg):
     """FLAG_SINGULAR where a 2-DOF solution is near the fold (c3 small: the two branches merge)."""
-    sub, _ = _sub_axes(joint, hold)
-    if len(sub) < 2:
+    plan = _plan(joint, hold)
+    if plan.i1 is None:
         return 0
-    i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
-    c1 = uP[:, i1] / _row_norm(uP)[:, 0]                       # the used components of P and S only
-    c2 = v[:, i2] / np.maximum(_row_norm(v)[:, 0], 1e-300)
+    c1 = uP[:, plan.i1] / _row_norm1(uP)                       # the used components of P and S only
+    c2 = v[:, plan.i2] / np.maximum(_row_norm1(v), 1e-300)
     c3sq = 1.0 - c1 ** 2 - c2 ** 2
-    return np.where(c3sq < np.sin(np.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
+    return np.where(c3sq < _sin2_deg(singular_deg), FLAG_SINGULAR, 0)
 
 
 def _cap(V):
     """Scale rows/columns so that no variance exceeds VAR_CAP_RAD2 (correlations kept)."""
-    dg = np.diagonal(V, axis1=-2, axis2=-1)
-    if np.all(dg <= VAR_CAP_RAD2) and np.isfinite(V).all():
+    dg = V.diagonal(0, -2, -1)
+    # (a finite sum means every entry is finite; an overflow to inf only takes the general path, which
+    # then scales by exactly 1)
+    if (dg <= VAR_CAP_RAD2).all() and np.isfinite(V.sum()):
         return V
     V = np.where(np.isfinite(V), V, VAR_CAP_RAD2)
     dg = np.diagonal(V, axis1=-2, axis2=-1)
@@ -305,17 +319,18 @@ def _cap(V):
     return V * s[..., :, None] * s[..., None, :]
 
 
-def _floor_and_cap(V, floor, fix):
-    """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap."""
+def _floor_and_cap(V, floor, fix, floor_is_new=False):
+    """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap.
+    ``floor_is_new``: floor is the caller's own temporary (changed here instead of copied)."""
     if fix:
-        floor = floor.copy()
+        if not floor_is_new:
+            floor = floor.copy()
         floor[:, fix] = 0.0
-    dg = np.diagonal(V, axis1=1, axis2=2)
+    V = V.copy()
+    dg = np.einsum("nii->ni", V)        # a writeable view of the diagonals
     inc = np.maximum(floor - dg, 0.0)
     if np.isfinite(inc.sum()):          # only the diagonal changes (what + I * inc gives, up to the sign of zeros)
-        V = V.copy()
-        for i in range(V.shape[-1]):
-            V[:, i, i] += inc[:, i]
+        dg += inc
     else:                               # NaN / inf: the full expression, which spreads them as before
         V = V + _EYES[V.shape[-1]] * inc[:, None, :]
     return _cap(V)
@@ -352,17 +367,19 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     check_mode(mode)
     v_seg = np.asarray(v_seg, float)
     n, k, _ = v_seg.shape
-    d = joint.ndof
+    plan = _plan(joint, hold)
+    d = plan.ndof
     valid = np.asarray(valid, bool)
     uP = np.asarray(u_parent, float)
     uP = uP / _row_norm(uP)
     # (a finite sum means every reading is finite; an overflow to inf only sends us down the general path)
-    if k and valid.all() and np.isfinite(v_seg.sum()):
+    all_valid = bool(k and valid.all() and np.isfinite(v_seg.sum()))
+    if all_valid:
         # every unit valid in every sample (the common case): constant weights, one matrix product
         W, Qf, lam = _all_valid_fusion(Q_seg)
         v = _weighted_sum(v_seg, W, range(k))
         count = np.full(n, k)
-        none = np.zeros(n, bool)
+        none = None
         use, vv = valid, v_seg
     else:
         valid = valid & np.isfinite(v_seg).all(axis=2)
@@ -373,11 +390,12 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         vv = np.where(use[..., None], v_seg, 0.0)
         if none.any():
             vv[none, 0] = u_parent[none]
+        else:
+            none = None
         v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
         lam = lam[:, None]
-    free = [i for i in range(d) if i not in set(fixed_dofs) and not (d == 3 and i == (0 if hold is None else hold))]
-    fix = [i for i in range(d) if i not in free]
-    lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
+    free, fix = _free_fixed(d, plan.h, tuple(fixed_dofs))
+    lim = plan.lim
     n2 = (sq_norms(uP), sq_norms(v))                  # |u_P|^2, |v|^2: computed once for every kernel below
     if mode == "measurement":
         q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold, sq_norms=n2)
@@ -425,13 +443,15 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
     # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
     # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
-    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False, sq_norms=n2)[1], fix)
+    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False, sq_norms=n2)[1], fix,
+                           floor_is_new=True)
     if cov_u_parent is not None:
         V = _cap(V_own + _sandwich(JP, cov_u_parent))
     else:
         V = V_own
-    flags = flags | np.where(count < k, FLAG_UNIT_EXCLUDED, 0)
-    if none.any():
+    if not all_valid:
+        flags = flags | np.where(count < k, FLAG_UNIT_EXCLUDED, 0)
+    if none is not None:
         q = _hold_previous(q, none, prev_q)
         V = V.copy()
         V[none] = np.eye(d) * VAR_CAP_RAD2
@@ -440,7 +460,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         flags = np.where(none, flags | FLAG_NO_DATA, flags)
     norm_g = np.sqrt(n2[1])
     if not need_reference:
-        return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, None, None)
+        return SegmentFusion(q, V, flags.astype(np.int64, copy=False), count, norm_g, None, None)
     u_seg, M_P, M_q = reference_jacobian(joint, uP, q, parent=cov_u_parent is not None)
     if fix:
         M_q[:, :, fix] = 0.0
@@ -448,4 +468,11 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     if cov_u_parent is not None:
         B = M_P + np.einsum("nik,nkj->nij", M_q, JP)
         cov_u = cov_u + _sandwich(B, cov_u_parent)
-    return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, u_seg, cov_u)
+    return SegmentFusion(q, V, flags.astype(np.int64, copy=False), count, norm_g, u_seg, cov_u)
+
+
+@functools.lru_cache(maxsize=256)
+def _free_fixed(d: int, h: int | None, fixed: tuple) -> tuple[list, list]:
+    """The DOF indices a joint estimates (``free``) and those held or unobservable (``fix``)."""
+    free = [i for i in range(d) if i not in set(fixed) and not (d == 3 and i == h)]
+    return free, [i for i in range(d) if i not in free]

@@ -61,6 +61,7 @@ class GravityMethod:
     """Joint angles and their sd from gravity alone.  State: the previous frame's angles (branches)."""
 
     name = "gravity"
+    keeps_state = True      # step() never changes the state it is given (the pipeline need not copy it)
 
     def __init__(self, model: BodyModel, *, singular_deg: float = 10.0, motion_tol_g: float = 0.1,
                  warn_unobservable: bool = True, noise_cov_g2: dict | None = None, fusion: str = DEFAULT_MODE):
@@ -90,6 +91,11 @@ class GravityMethod:
             if not self._units_by_seg[j.segment]:
                 raise ValueError(f"segment '{j.segment}' has no units; the gravity method needs at least one "
                                  "unit per segment (use --method model)")
+        self._up = model.up_world
+        # per joint, in order: everything step() looks up, once
+        self._joint_steps = [(ji, j, j.parent == WORLD, j.parent, j.segment, j.dof_slice, self._unit_sel[j.segment],
+                       self._Q_by_seg[j.segment], self._hold[j.name], self._fixed[j.name], self._has_children[j.name])
+                      for ji, j in enumerate(model.joints)]
 
     def init_state(self) -> dict:
         return {"prev_q": None}
@@ -103,23 +109,21 @@ class GravityMethod:
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
         f_seg = rotate_units(self._R_su, f_g, self._R_identity)   # each unit's reading in its segment frame
         up_seg: dict[str, tuple] = {}
-        up = model.up_world
-        for ji, j in enumerate(model.joints):
-            if j.parent == WORLD:
+        up = self._up
+        mode, sing, tol = self.fusion, self.singular_deg, self.motion_tol_g
+        for ji, j, root, parent, seg, dsl, idx, Q, hold, fixed, children in self._joint_steps:
+            if root:
                 u_P, C_P = np.broadcast_to(up, (n, 3)).copy(), None
             else:
-                u_P, C_P = up_seg[j.parent]
-            idx = self._unit_sel[j.segment]
-            prev_j = None if prev is None else prev[j.dof_slice]
-            res = fuse_segment(j, u_P, f_seg[:, idx], self._Q_by_seg[j.segment], valid[:, idx], prev_j, cov_u_parent=C_P,
-                               mode=self.fusion, hold=self._hold[j.name], singular_deg=self.singular_deg,
-                               fixed_dofs=self._fixed[j.name], need_reference=self._has_children[j.name])
-            fj = res.flags | np.where(np.abs(res.norm_g - 1.0) > self.motion_tol_g, FLAG_MOTION, 0)
-            q[:, j.dof_slice] = res.q_rad
-            sd[:, j.dof_slice] = res.sd_rad
-            flags[:, ji] = fj
-            up_seg[j.segment] = (res.u_seg, res.cov_u_seg)
-        new_state = {"prev_q": q[-1].copy() if n else prev}
+                u_P, C_P = up_seg[parent]
+            res = fuse_segment(j, u_P, f_seg[:, idx], Q, valid[:, idx], None if prev is None else prev[dsl],
+                               cov_u_parent=C_P, mode=mode, hold=hold, singular_deg=sing, fixed_dofs=fixed,
+                               need_reference=children)
+            q[:, dsl] = res.q_rad
+            sd[:, dsl] = np.sqrt(res.cov_rad2.diagonal(0, 1, 2))      # res.sd_rad
+            flags[:, ji] = res.flags | np.where(np.abs(res.norm_g - 1.0) > tol, FLAG_MOTION, 0)
+            up_seg[seg] = (res.u_seg, res.cov_u_seg)
+        new_state = {"prev_q": q[-1].copy() if n else (None if prev is None else prev.copy())}
         if self._unobs_idx:
             q[:, self._unobs_idx] = np.nan
             sd[:, self._unobs_idx] = np.nan

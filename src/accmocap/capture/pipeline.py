@@ -78,6 +78,10 @@ class CapturePipeline:
             self.noise_source = None
         self._method_spec = (method, method_options)
         self.method = make_method(method, self.model, **method_options) if isinstance(method, str) else method
+        # the output's column names, once (a streaming step is often one frame)
+        self._flag_cols = [f"{j.name}_flags" for j in self.model.joints]
+        self._status_cols = [f"{u}_status" for u in self.model.unit_names]
+        self._dof_names = self.model.dof_names
         k = len(model.units)
         if range_g is None and calibration is not None and hasattr(calibration, "range_g"):
             range_g = calibration.range_g(model.unit_names)
@@ -131,12 +135,14 @@ class CapturePipeline:
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, chunk.unit_names)
         valid = status == 0
-        out, mstate = self.method.step(copy.deepcopy(state["method"]), t, f, valid)
-        model = self.model
-        extra = {f"{j.name}_flags": out.joint_flags[:, i] for i, j in enumerate(model.joints)}
-        extra.update({f"{u}_status": status[:, k] for k, u in enumerate(model.unit_names)})
+        # a method that declares it never changes the state it is given needs no defensive copy
+        mstate_in = state["method"] if getattr(self.method, "keeps_state", False) else copy.deepcopy(state["method"])
+        out, mstate = self.method.step(mstate_in, t, f, valid)
+        flags = out.joint_flags
+        extra = {c: flags[:, i] for i, c in enumerate(self._flag_cols)}
+        extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)   # NaN stays NaN
-        table = AnglesTable(t.copy(), out.q_rad, model.dof_names, sd, extra)
+        table = AnglesTable(t.copy(), out.q_rad, list(self._dof_names), sd, extra)
         new_state = {"method": mstate, "frames": state["frames"] + len(t),
                      "last_time": float(t[-1]) if len(t) else state["last_time"]}
         return table, new_state

@@ -251,18 +251,19 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
         u_seg[:, r] = x[r]
     if not parent:
         return u_seg, None, M_q
-    # M_P = R^T = R_am^T ... R_a1^T: rotate the three rows of the identity at once
-    rows = [[1.0 if r == c else 0.0 for c in range(3)] for r in range(3)]
+    # M_P = R^T = R_am^T ... R_a1^T: rotate the three rows of the identity at once, each row an (N, 3)
+    # array (a constant (3,) row of the identity until an axis turns it): the same products and sums
+    rows = [_E[0], _E[1], _E[2]]
     for k, i in enumerate(ax):
         j2, k2 = (i + 1) % 3, (i + 2) % 3
         c, s = cs[k]
+        c, s, ms = c[:, None], s[:, None], (-s)[:, None]
         rj, rk = rows[j2], rows[k2]
-        rows[j2] = [c * rj[m] + s * rk[m] for m in range(3)]
-        rows[k2] = [-s * rj[m] + c * rk[m] for m in range(3)]
+        rows[j2] = c * rj + s * rk
+        rows[k2] = ms * rj + c * rk
     M_P = np.empty((n, 3, 3))
     for r in range(3):
-        for m in range(3):
-            M_P[:, r, m] = rows[r][m]
+        M_P[:, r] = rows[r]
     return u_seg, M_P, M_q
 
 

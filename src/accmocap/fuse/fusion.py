@@ -105,13 +105,15 @@ def _sandwich(J, Q):
     exact zero)."""
     b = J.shape[-1]
     if len(J) <= 32:
-        row = (lambda i: Q[i]) if Q.ndim == 2 else (lambda i: Q[:, None, i, :])
-        JQ = J[:, :, 0, None] * row(0)
+        # all products of a sum in one broadcast multiply, then the sum over its last axis in index order
+        P = J[:, :, :, None] * (Q if Q.ndim == 2 else Q[:, None])      # (N, a, i, j): J[:, r, i] Q[i, j]
+        JQ = P[:, :, 0]
         for i in range(1, b):
-            JQ = JQ + J[:, :, i, None] * row(i)
-        V = JQ[:, :, 0, None] * J[:, None, :, 0]
+            JQ = JQ + P[:, :, i]
+        P = JQ[:, :, None, :] * J[:, None, :, :]                        # (N, r, c, j): JQ[:, r, j] J[:, c, j]
+        V = P[..., 0]
         for j in range(1, b):
-            V = V + JQ[:, :, j, None] * J[:, None, :, j]
+            V = V + P[..., j]
         return V
     n, a = J.shape[:2]
     Jc = [[J[:, r, i].copy() for i in range(b)] for r in range(a)]          # contiguous (N,) entries

@@ -42,6 +42,7 @@ from .solve import sq_norms as _sq_norms
 __all__ = ["angle_jacobian", "angle_gain2", "propagate_cov", "reference_jacobian"]
 
 _E = np.eye(3)
+_E_COLS = [_E[r][:, None] for r in range(3)]           # the rows of the identity as (3, 1)
 _A3 = {(i, j): np.cross(_E[i], _E[j]) for i in range(3) for j in range(3)}   # a1 x a2 for coordinate axes
 
 
@@ -251,19 +252,18 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
         u_seg[:, r] = x[r]
     if not parent:
         return u_seg, None, M_q
-    # M_P = R^T = R_am^T ... R_a1^T: rotate the three rows of the identity at once, each row an (N, 3)
-    # array (a constant (3,) row of the identity until an axis turns it): the same products and sums
-    rows = [_E[0], _E[1], _E[2]]
+    # M_P = R^T = R_am^T ... R_a1^T: rotate the three rows of the identity at once, each row a (3, N)
+    # array (a constant (3, 1) row of the identity until an axis turns it): the same products and sums
+    rows = [_E_COLS[0], _E_COLS[1], _E_COLS[2]]
     for k, i in enumerate(ax):
         j2, k2 = (i + 1) % 3, (i + 2) % 3
         c, s = cs[k]
-        c, s, ms = c[:, None], s[:, None], (-s)[:, None]
         rj, rk = rows[j2], rows[k2]
         rows[j2] = c * rj + s * rk
-        rows[k2] = ms * rj + c * rk
+        rows[k2] = -s * rj + c * rk
     M_P = np.empty((n, 3, 3))
     for r in range(3):
-        M_P[:, r] = rows[r]
+        M_P[:, r] = rows[r].T
     return u_seg, M_P, M_q
 
 

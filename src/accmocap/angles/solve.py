@@ -62,6 +62,16 @@ def _angle_about(i, v_from, v_to):
     return np.arctan2(s, c), np.sqrt((fj * fj + fk * fk) * (tj * tj + tk * tk))
 
 
+def _any(b):
+    """``b.any()`` for a bool array; a few elements through a list (a numpy reduction costs ~1 us)."""
+    return any(b.ravel().tolist()) if b.size <= 16 else bool(b.any())
+
+
+def _all(b):
+    """``b.all()`` for a bool array, as :func:`_any`."""
+    return all(b.ravel().tolist()) if b.size <= 16 else bool(b.all())
+
+
 def sq_norms(v):
     """``|v|^2`` (N,) of rows of v (N, 3): the one sum every kernel here uses (pass it on, via
     ``sq_norms=``, to compute it once per vector)."""
@@ -140,7 +150,7 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
         # each angle is scored on its own, and one already inside the limits scores exactly 0 unshifted
         # (> 0 shifted): only the angles outside need the scores
         out = ~((q >= lo) & (q <= hi))
-        if not out.any():
+        if not _any(out):
             return q + 0.0
         if q.size > 64 and q.ndim == 2:
             idx = np.flatnonzero(out)                  # flat positions of the angles outside
@@ -169,7 +179,7 @@ def _wrap_scored(q, lo, hi, prev):
     s0, s1, s2 = sc
     # argmin over (s0, s1, s2) with the first index on ties: 0 -> -2 pi, 1 -> 0, 2 -> +2 pi
     k = np.where((s0 <= s1) & (s0 <= s2), -1.0, np.where(s1 <= s2, 0.0, 1.0))
-    if not np.isfinite(q).all():   # only a NaN or infinite angle gives a NaN score; np.argmin returns the first NaN
+    if not _all(np.isfinite(q)):   # only a NaN or infinite angle gives a NaN score; np.argmin returns the first NaN
         nan = np.isnan(s0) | np.isnan(s1) | np.isnan(s2)
         k = np.where(nan, np.where(np.isnan(s0), -1.0, np.where(np.isnan(s1), 0.0, 1.0)), k)
     return q + 2 * np.pi * k
@@ -257,16 +267,24 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     dl = _dist_to_limits(cands, lim, lo, hi)   # (N, 2)
     in_lim = dl <= 1e-12
     in0, in1 = in_lim[:, 0], in_lim[:, 1]
-    diff = np.abs(cands[:, 0] - cands[:, 1])
-    same = (np.maximum(diff[:, 0], diff[:, 1]) if d == 2 else np.max(diff, axis=1)) < 1e-9
-    flags |= np.where(~(in0 | in1), FLAG_OUT_OF_LIMITS, 0)
-    ambiguous = in0 & in1 & ~same
-    flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
-    # the first branch inside the limits, else the one nearer to them (the first on a tie)
-    d0, d1 = dl[:, 0], dl[:, 1]
-    second = np.where(in0, False, np.where(in1, True, (d1 < d0) | (np.isnan(d1) & ~np.isnan(d0))))
-    q = np.where(second[:, None], cands[:, 1], cands[:, 0])
-    if ambiguous.any():
+    if _all(in0):
+        # the first branch inside the limits in every sample (the usual case): it is the one taken, and
+        # nothing is out of the limits
+        q = cands[:, 0].copy()
+        both = in1
+    else:
+        flags |= np.where(~(in0 | in1), FLAG_OUT_OF_LIMITS, 0)
+        # the first branch inside the limits, else the one nearer to them (the first on a tie)
+        d0, d1 = dl[:, 0], dl[:, 1]
+        second = np.where(in0, False, np.where(in1, True, (d1 < d0) | (np.isnan(d1) & ~np.isnan(d0))))
+        q = np.where(second[:, None], cands[:, 1], cands[:, 0])
+        both = in0 & in1
+    if _any(both):
+        # both branches inside the limits: ambiguous unless they are the same
+        diff = np.abs(cands[:, 0] - cands[:, 1])
+        same = (np.maximum(diff[:, 0], diff[:, 1]) if d == 2 else np.max(diff, axis=1)) < 1e-9
+        ambiguous = both & ~same
+        flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
         # continuity with the previous frame: sequential over the ambiguous samples only
         for i in np.nonzero(ambiguous)[0]:
             p = q[i - 1] if i > 0 else (None if prev_q is None else np.asarray(prev_q, float))

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..angles.jacobian import angle_gain2, angle_jacobian, reference_jacobian
-from ..angles.solve import _plan
+from ..angles.solve import _all, _plan
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, sq_norms, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
@@ -313,7 +313,7 @@ def _cap(V):
     dg = V.diagonal(0, -2, -1)
     # (a finite sum means every entry is finite; an overflow to inf only takes the general path, which
     # then scales by exactly 1)
-    if (dg <= VAR_CAP_RAD2).all() and np.isfinite(V.sum()):
+    if _all(dg <= VAR_CAP_RAD2) and np.isfinite(V.sum()):
         return V
     V = np.where(np.isfinite(V), V, VAR_CAP_RAD2)
     dg = np.diagonal(V, axis1=-2, axis2=-1)
@@ -375,7 +375,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     uP = np.asarray(u_parent, float)
     uP = uP / _row_norm(uP)
     # (a finite sum means every reading is finite; an overflow to inf only sends us down the general path)
-    all_valid = bool(k and valid.all() and np.isfinite(v_seg.sum()))
+    all_valid = bool(k and _all(valid) and np.isfinite(v_seg.sum()))
     if all_valid:
         # every unit valid in every sample (the common case): constant weights, one matrix product
         W, Qf, lam = _all_valid_fusion(Q_seg)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import collections
 import gc
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -49,8 +50,11 @@ class AnglesCsvWriter:
         self.rows = 0
 
     def write(self, table: AnglesTable) -> None:
+        # the columns are those of column_names(), which follow from these three (cheaper to compare)
+        key = (tuple(table.dof_names), table.sd_rad is not None, tuple(table.extra))
         if self._cols is None:
             self._cols = table.column_names()
+            self._key = key
             fmts = ["%.6f"] * (1 + table.q_rad.shape[1])
             if table.sd_rad is not None:
                 fmts += ["%.6g"] * table.sd_rad.shape[1]
@@ -59,17 +63,19 @@ class AnglesCsvWriter:
                 fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
             self._row = ",".join(fmts) + "\n"
             self.fh.write(",".join(self._cols) + "\n")
-        elif table.column_names() != self._cols:
+        elif key != self._key:
             raise ValueError("angles columns changed during the stream")
         n = len(table)
         if n:
             parts = [table.time_s[:, None], np.degrees(table.q_rad)]
             if table.sd_rad is not None:
                 parts.append(np.degrees(table.sd_rad))
-            parts.extend(np.asarray(v, float)[:, None] for v in table.extra.values())
-            data = np.hstack(parts).tolist()
+            head = np.hstack(parts).tolist()
+            # the extra columns as Python numbers, column by column (ints and bools print with %d as before)
+            cols = [np.asarray(v).tolist() for v in table.extra.values()]
+            extra = zip(*cols) if cols else itertools.repeat((), n)
             row = self._row
-            self.fh.write("".join([row % tuple(r) for r in data]))
+            self.fh.write("".join([row % (*h, *e) for h, e in zip(head, extra)]))
             self.rows += n
         self.fh.flush()
 

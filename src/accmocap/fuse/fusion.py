@@ -212,12 +212,17 @@ def _weighted_sum(v_seg, W, units):
     """``sum_u W_u v_u`` (N, 3) over the given units (finite readings), component by component on (N,)
     arrays; each component is summed in the same order for any N (no BLAS), so a chunk gives the same
     numbers as the whole recording (few or many samples: the same up to the sign of an exact zero)."""
-    if v_seg.shape[0] <= 32:   # few samples: per unit on (N, 3) rows (fewer numpy calls), the same sums
-        acc = None
-        for u in units:
-            x, Wu = v_seg[:, u], W[u]
-            t = x[:, 0:1] * Wu[:, 0] + x[:, 1:2] * Wu[:, 1] + x[:, 2:3] * Wu[:, 2]
-            acc = t if acc is None else acc + t
+    if v_seg.shape[0] <= 32:   # few samples: every product in one broadcast multiply, then the same sums
+        units = list(units)
+        if isinstance(W, np.ndarray) and units == list(range(v_seg.shape[1])) == list(range(len(W))):
+            x, Wu = v_seg, W                                     # every unit (the all-valid path)
+        else:
+            x, Wu = v_seg[:, units], np.stack([W[u] for u in units])
+        P = x[:, :, None, :] * Wu                                # (N, u, i, c): v_u[c] W_u[i, c]
+        T = P[..., 0] + P[..., 1] + P[..., 2]                    # (N, u, i), summed over c in order
+        acc = T[:, 0]
+        for m in range(1, len(units)):
+            acc = acc + T[:, m]
         return acc
     out = np.empty((v_seg.shape[0], 3))
     x = [[v_seg[:, u, c].copy() for c in range(3)] for u in units]     # contiguous: faster sums

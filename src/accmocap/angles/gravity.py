@@ -107,6 +107,7 @@ class GravityMethod:
         q = np.zeros((n, model.ndof))
         sd = np.zeros((n, model.ndof))
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
+        norm_g = np.empty((n, len(model.joints)))
         f_seg = rotate_units(self._R_su, f_g, self._R_identity)   # each unit's reading in its segment frame
         up_seg: dict[str, tuple] = {}
         up = self._up
@@ -120,9 +121,13 @@ class GravityMethod:
                                cov_u_parent=C_P, mode=mode, hold=hold, singular_deg=sing, fixed_dofs=fixed,
                                need_reference=children)
             q[:, dsl] = res.q_rad
-            sd[:, dsl] = np.sqrt(res.cov_rad2.diagonal(0, 1, 2))      # res.sd_rad
-            flags[:, ji] = res.flags | np.where(np.abs(res.norm_g - 1.0) > tol, FLAG_MOTION, 0)
+            sd[:, dsl] = res.cov_rad2.diagonal(0, 1, 2)        # variances; sd after the loop
+            flags[:, ji] = res.flags
+            norm_g[:, ji] = res.norm_g
             up_seg[seg] = (res.u_seg, res.cov_u_seg)
+        # for every joint at once: sd = res.sd_rad, and the motion flag from the fused readings' norms
+        sd = np.sqrt(sd)
+        flags |= np.where(np.abs(norm_g - 1.0) > tol, FLAG_MOTION, 0)
         new_state = {"prev_q": q[-1].copy() if n else (None if prev is None else prev.copy())}
         if self._unobs_idx:
             q[:, self._unobs_idx] = np.nan

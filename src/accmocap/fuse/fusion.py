@@ -333,8 +333,9 @@ def _floor_and_cap(V, floor, fix, floor_is_new=False):
         if not floor_is_new:
             floor = floor.copy()
         floor[:, fix] = 0.0
-    V = V.copy()
-    dg = np.einsum("nii->ni", V)        # a writeable view of the diagonals
+    V = V.copy()                        # (C-contiguous)
+    d = V.shape[-1]
+    dg = V.reshape(len(V), d * d)[:, ::d + 1]      # a writeable view of the diagonals
     inc = np.maximum(floor - dg, 0.0)
     if np.isfinite(inc.sum()):          # only the diagonal changes (what + I * inc gives, up to the sign of zeros)
         dg += inc
@@ -385,7 +386,8 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         # every unit valid in every sample (the common case): constant weights, one matrix product
         W, Qf, lam = _all_valid_fusion(Q_seg)
         v = _weighted_sum(v_seg, W, range(k))
-        count = np.full(n, k)
+        count = np.empty(n, np.int64)         # np.full(n, k), in fewer steps
+        count.fill(k)
         none = None
         use, vv = valid, v_seg
     else:

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
-from .solve import _plan, solve_joint, wrap_pi
+from .solve import _F0, _TINY, _plan, solve_joint, wrap_pi
 from .solve import sq_norms as _sq_norms
 
 __all__ = ["angle_jacobian", "angle_gain2", "propagate_cov", "reference_jacobian"]
@@ -100,8 +100,8 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     n = len(uP)
     n2P = _sq_norms(uP) if sq_norms[0] is None else sq_norms[0]
     n2S = _sq_norms(uS) if sq_norms[1] is None else sq_norms[1]
-    nP = np.sqrt(np.maximum(n2P, 1e-300))
-    nS = np.sqrt(np.maximum(n2S, 1e-300))
+    nP = np.sqrt(np.maximum(n2P, _TINY))
+    nS = np.sqrt(np.maximum(n2S, _TINY))
     Pc = [uP[:, c] / nP for c in range(3)]       # P = uP / |uP| and S, as contiguous components
     Sc = [uS[:, c] / nS for c in range(3)]
     plan = _plan(joint, hold)
@@ -127,7 +127,7 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         sign = np.where(w3 >= 0, 1.0, -1.0)
         s1sq = 1.0 - c1 ** 2
         c2sq = c2 ** 2
-        c3 = sign * np.sqrt(np.maximum(s1sq - c2sq, 0.0) + reg)
+        c3 = sign * np.sqrt(np.maximum(s1sq - c2sq, _F0) + reg)
         d1 = s1sq + reg
         d2 = 1.0 - c2sq + reg
         kk = c1 * c2 / c3
@@ -176,8 +176,8 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     """
     uP = np.asarray(u_parent, float)
     uS = np.asarray(u_segment, float)
-    n2P = np.maximum(_sq_norms(uP) if sq_norms[0] is None else sq_norms[0], 1e-300)
-    n2S = np.maximum(_sq_norms(uS) if sq_norms[1] is None else sq_norms[1], 1e-300)
+    n2P = np.maximum(_sq_norms(uP) if sq_norms[0] is None else sq_norms[0], _TINY)
+    n2S = np.maximum(_sq_norms(uS) if sq_norms[1] is None else sq_norms[1], _TINY)
     plan = _plan(joint, hold)
     idx = plan.idx
     n = len(uP)
@@ -194,7 +194,7 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     else:
         c1sq = (uP[:, plan.i1] / np.sqrt(n2P)) ** 2
         c2sq = (uS[:, plan.i2] / np.sqrt(n2S)) ** 2
-        c3sq = np.maximum(1.0 - c1sq - c2sq, 0.0) + reg
+        c3sq = np.maximum(1.0 - c1sq - c2sq, _F0) + reg
         d2 = 1.0 - c2sq + reg
         k2 = c1sq * c2sq / c3sq
         gS[:, idx[0]] = d2 / c3sq

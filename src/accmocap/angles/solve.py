@@ -41,6 +41,11 @@ FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_O
 
 _E = np.eye(3)
 _BRANCH_SIGN = np.array([1.0, -1.0])
+# numbers as 0-d arrays: an operand that is already an array saves numpy a conversion (~0.2 us a call,
+# which is most of a call's cost for one frame); the arithmetic is the same
+_F0, _TINY, _F1E3, _F1EM6, _F1EM12 = (np.array(x) for x in (0.0, 1e-300, 1e3, 1e-6, 1e-12))
+for _c in (_F0, _TINY, _F1E3, _F1EM6, _F1EM12):
+    _c.setflags(write=False)
 _BRANCH_ZERO = _BRANCH_SIGN * 0.0        # [0, -0]: c3 (+-1) 0 for c3 >= 0
 _BRANCH_SIGN_PS = {1.0: _BRANCH_SIGN, -1.0: -_BRANCH_SIGN}
 _NEXT = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
@@ -80,7 +85,7 @@ def sq_norms(v):
 
 def _unit_rows(v, n2=None):
     """Rows of v (N, 3) scaled to unit length (zero rows stay zero); n2: their squared norms, if known."""
-    return v / np.maximum(np.sqrt(sq_norms(v) if n2 is None else n2), 1e-300)[:, None]
+    return v / np.maximum(np.sqrt(sq_norms(v) if n2 is None else n2), _TINY)[:, None]
 
 
 def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
@@ -169,12 +174,12 @@ def _wrap_scored(q, lo, hi, prev):
     on a (3, ...) stack (the same numbers per element as one shift at a time, a third of the calls)."""
     ref = q if prev is None else np.asarray(prev, float)
     c = q + _SHIFTS.reshape((3,) + (1,) * q.ndim)
-    sc = np.maximum(lo - c, 0)
-    sc += np.maximum(c - hi, 0)
-    sc *= 1e3
+    sc = np.maximum(lo - c, _F0)
+    sc += np.maximum(c - hi, _F0)
+    sc *= _F1E3
     d = np.abs(c - ref)
     if prev is None:
-        d *= 1e-6
+        d *= _F1EM6
     sc += d
     s0, s1, s2 = sc
     # argmin over (s0, s1, s2) with the first index on ties: 0 -> -2 pi, 1 -> 0, 2 -> +2 pi
@@ -187,8 +192,8 @@ def _wrap_scored(q, lo, hi, prev):
 
 def _dist_to_limits(q, limits, lo=None, hi=None):
     """Summed distance (..., ) of the angles (..., D) outside their limits (D, 2) (lo, hi: its columns)."""
-    e = np.maximum((limits[:, 0] if lo is None else lo) - q, 0)
-    e += np.maximum(q - (limits[:, 1] if hi is None else hi), 0)
+    e = np.maximum((limits[:, 0] if lo is None else lo) - q, _F0)
+    e += np.maximum(q - (limits[:, 1] if hi is None else hi), _F0)
     out = e[..., 0]
     for i in range(1, e.shape[-1]):     # the sum over D written out: the same order as np.sum for D <= 3
         out = out + e[..., i]
@@ -234,13 +239,13 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         c2 = uS[:, i2]
         s1sq = 1.0 - c1 ** 2
         s2sq = 1 - c2 ** 2
-        c3 = np.sqrt(np.maximum(s1sq - c2 ** 2, 0.0))
+        c3 = np.sqrt(np.maximum(s1sq - c2 ** 2, _F0))
         # both branches at once: w = c1 a1 + c2 a2 +- c3 a3, per component (N, 2 branches), with the
         # same sums as the vector form (the zero terms kept, so even the signs of zeros agree);
         # c3 (+-1) (+-1) and c3 (+-1) 0 are exact, so the signs fold into constants
         c3c = c3[:, None]
         z3 = c3c * _BRANCH_ZERO
-        z1, z2 = c1 * 0.0, c2 * 0.0
+        z1, z2 = c1 * _F0, c2 * _F0
         w = [None, None, None]
         w[i1] = (c1 + z2)[:, None] + z3
         w[i2] = (z1 + c2)[:, None] + z3
@@ -255,8 +260,8 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2, and both where the two
         # branches meet (w in the a1-a2 plane, c3 -> 0: d c3 / d c = -c / c3 grows without bound).  For a
         # root joint with u_P = up, c1 = 0 and c3 = sin2, so for zx all three say cos(alpha) -> 0.
-        sin1 = np.sqrt(np.maximum(s1sq, 0))   # np.maximum: same values as np.clip, less overhead
-        sin2 = np.sqrt(np.maximum(s2sq, 0))
+        sin1 = np.sqrt(np.maximum(s1sq, _F0))   # np.maximum: same values as np.clip, less overhead
+        sin2 = np.sqrt(np.maximum(s2sq, _F0))
         flags = np.where((sin1 < sing_sin) | (sin2 < sing_sin) | (c3 < sing_sin), FLAG_SINGULAR, 0)
     if h is not None:  # put the held DOF back at zero
         full = np.zeros((n, 2, 3))
@@ -265,7 +270,7 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     # wrap each candidate into the limits
     cands = wrap_into_limits(cands.reshape(2 * n, d), lim).reshape(n, 2, d)
     dl = _dist_to_limits(cands, lim, lo, hi)   # (N, 2)
-    in_lim = dl <= 1e-12
+    in_lim = dl <= _F1EM12
     in0, in1 = in_lim[:, 0], in_lim[:, 1]
     if _all(in0):
         # the first branch inside the limits in every sample (the usual case): it is the one taken, and

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..angles.jacobian import angle_gain2, angle_jacobian, reference_jacobian
-from ..angles.solve import _all, _plan
+from ..angles.solve import _F0, _TINY, _all, _plan
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, sq_norms, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
@@ -52,6 +52,8 @@ away from singularities, better near them, and cheaper (one solve instead of K).
 
 VAR_CAP_RAD2 = np.pi ** 2 / 3.0
 """Largest reported angle variance, rad^2: an angle uniform on the circle (sd = 104 deg)."""
+_CAP0 = np.array(VAR_CAP_RAD2)      # as a 0-d array (a cheaper operand)
+_CAP0.setflags(write=False)
 
 _E = np.eye(3)
 _EYES = {d: np.eye(d) for d in (1, 2, 3)}
@@ -299,7 +301,9 @@ def _row_norm1(x):
 @functools.lru_cache(maxsize=64)
 def _sin2_deg(deg: float) -> float:
     """``sin(deg)^2`` as numpy computes it (the fold threshold), once per angle."""
-    return np.sin(np.radians(deg)) ** 2
+    out = np.array(np.sin(np.radians(deg)) ** 2)       # (0-d: a cheaper operand than a numpy scalar)
+    out.setflags(write=False)
+    return out
 
 
 def _fold_flags(joint, uP, v, hold, singular_deg):
@@ -308,7 +312,7 @@ def _fold_flags(joint, uP, v, hold, singular_deg):
     if plan.i1 is None:
         return 0
     c1 = uP[:, plan.i1] / _row_norm1(uP)                       # the used components of P and S only
-    c2 = v[:, plan.i2] / np.maximum(_row_norm1(v), 1e-300)
+    c2 = v[:, plan.i2] / np.maximum(_row_norm1(v), _TINY)
     c3sq = 1.0 - c1 ** 2 - c2 ** 2
     return np.where(c3sq < _sin2_deg(singular_deg), FLAG_SINGULAR, 0)
 
@@ -318,7 +322,7 @@ def _cap(V):
     dg = V.diagonal(0, -2, -1)
     # (a finite sum means every entry is finite; an overflow to inf only takes the general path, which
     # then scales by exactly 1)
-    if _all(dg <= VAR_CAP_RAD2) and np.isfinite(V.sum()):
+    if _all(dg <= _CAP0) and np.isfinite(V.sum()):
         return V
     V = np.where(np.isfinite(V), V, VAR_CAP_RAD2)
     dg = np.diagonal(V, axis1=-2, axis2=-1)
@@ -336,7 +340,7 @@ def _floor_and_cap(V, floor, fix, floor_is_new=False):
     V = V.copy()                        # (C-contiguous)
     d = V.shape[-1]
     dg = V.reshape(len(V), d * d)[:, ::d + 1]      # a writeable view of the diagonals
-    inc = np.maximum(floor - dg, 0.0)
+    inc = np.maximum(floor - dg, _F0)
     if np.isfinite(inc.sum()):          # only the diagonal changes (what + I * inc gives, up to the sign of zeros)
         dg += inc
     else:                               # NaN / inf: the full expression, which spreads them as before

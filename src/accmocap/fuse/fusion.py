@@ -29,11 +29,13 @@ and samples near a singular pose, or near the fold where the two 2-DOF branches 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..angles.jacobian import _sub_axes, angle_gain2, angle_jacobian, reference_jacobian
+from ..angles.jacobian import angle_gain2, angle_jacobian, reference_jacobian
+from ..angles.solve import _F0, _TINY, _all, _plan
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, sq_norms, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
@@ -50,6 +52,8 @@ away from singularities, better near them, and cheaper (one solve instead of K).
 
 VAR_CAP_RAD2 = np.pi ** 2 / 3.0
 """Largest reported angle variance, rad^2: an angle uniform on the circle (sd = 104 deg)."""
+_CAP0 = np.array(VAR_CAP_RAD2)      # as a 0-d array (a cheaper operand)
+_CAP0.setflags(write=False)
 
 _E = np.eye(3)
 _EYES = {d: np.eye(d) for d in (1, 2, 3)}
@@ -103,13 +107,15 @@ def _sandwich(J, Q):
     exact zero)."""
     b = J.shape[-1]
     if len(J) <= 32:
-        row = (lambda i: Q[i]) if Q.ndim == 2 else (lambda i: Q[:, None, i, :])
-        JQ = J[:, :, 0, None] * row(0)
+        # all products of a sum in one broadcast multiply, then the sum over its last axis in index order
+        P = J[:, :, :, None] * (Q if Q.ndim == 2 else Q[:, None])      # (N, a, i, j): J[:, r, i] Q[i, j]
+        JQ = P[:, :, 0]
         for i in range(1, b):
-            JQ = JQ + J[:, :, i, None] * row(i)
-        V = JQ[:, :, 0, None] * J[:, None, :, 0]
+            JQ = JQ + P[:, :, i]
+        P = JQ[:, :, None, :] * J[:, None, :, :]                        # (N, r, c, j): JQ[:, r, j] J[:, c, j]
+        V = P[..., 0]
         for j in range(1, b):
-            V = V + JQ[:, :, j, None] * J[:, None, :, j]
+            V = V + P[..., j]
         return V
     n, a = J.shape[:2]
     Jc = [[J[:, r, i].copy() for i in range(b)] for r in range(a)]          # contiguous (N,) entries
@@ -208,12 +214,17 @@ def _weighted_sum(v_seg, W, units):
     """``sum_u W_u v_u`` (N, 3) over the given units (finite readings), component by component on (N,)
     arrays; each component is summed in the same order for any N (no BLAS), so a chunk gives the same
     numbers as the whole recording (few or many samples: the same up to the sign of an exact zero)."""
-    if v_seg.shape[0] <= 32:   # few samples: per unit on (N, 3) rows (fewer numpy calls), the same sums
-        acc = None
-        for u in units:
-            x, Wu = v_seg[:, u], W[u]
-            t = x[:, 0:1] * Wu[:, 0] + x[:, 1:2] * Wu[:, 1] + x[:, 2:3] * Wu[:, 2]
-            acc = t if acc is None else acc + t
+    if v_seg.shape[0] <= 32:   # few samples: every product in one broadcast multiply, then the same sums
+        units = list(units)
+        if isinstance(W, np.ndarray) and units == list(range(v_seg.shape[1])) == list(range(len(W))):
+            x, Wu = v_seg, W                                     # every unit (the all-valid path)
+        else:
+            x, Wu = v_seg[:, units], np.stack([W[u] for u in units])
+        P = x[:, :, None, :] * Wu                                # (N, u, i, c): v_u[c] W_u[i, c]
+        T = P[..., 0] + P[..., 1] + P[..., 2]                    # (N, u, i), summed over c in order
+        acc = T[:, 0]
+        for m in range(1, len(units)):
+            acc = acc + T[:, m]
         return acc
     out = np.empty((v_seg.shape[0], 3))
     x = [[v_seg[:, u, c].copy() for c in range(3)] for u in units]     # contiguous: faster sums
@@ -278,26 +289,40 @@ class SegmentFusion:
 
 def _row_norm(x):
     """``np.linalg.norm(x, axis=1, keepdims=True)`` for x (N, 3), the same sum written out (less overhead)."""
+    return _row_norm1(x)[:, None]
+
+
+def _row_norm1(x):
+    """:func:`_row_norm` as (N,)."""
     x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
-    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)[:, None]
+    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+
+
+@functools.lru_cache(maxsize=64)
+def _sin2_deg(deg: float) -> float:
+    """``sin(deg)^2`` as numpy computes it (the fold threshold), once per angle."""
+    out = np.array(np.sin(np.radians(deg)) ** 2)       # (0-d: a cheaper operand than a numpy scalar)
+    out.setflags(write=False)
+    return out
 
 
 def _fold_flags(joint, uP, v, hold, singular_deg):
     """FLAG_SINGULAR where a 2-DOF solution is near the fold (c3 small: the two branches merge)."""
-    sub, _ = _sub_axes(joint, hold)
-    if len(sub) < 2:
+    plan = _plan(joint, hold)
+    if plan.i1 is None:
         return 0
-    i1, i2 = AXIS_INDEX[sub[0]], AXIS_INDEX[sub[1]]
-    c1 = uP[:, i1] / _row_norm(uP)[:, 0]                       # the used components of P and S only
-    c2 = v[:, i2] / np.maximum(_row_norm(v)[:, 0], 1e-300)
+    c1 = uP[:, plan.i1] / _row_norm1(uP)                       # the used components of P and S only
+    c2 = v[:, plan.i2] / np.maximum(_row_norm1(v), _TINY)
     c3sq = 1.0 - c1 ** 2 - c2 ** 2
-    return np.where(c3sq < np.sin(np.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
+    return np.where(c3sq < _sin2_deg(singular_deg), FLAG_SINGULAR, 0)
 
 
 def _cap(V):
     """Scale rows/columns so that no variance exceeds VAR_CAP_RAD2 (correlations kept)."""
-    dg = np.diagonal(V, axis1=-2, axis2=-1)
-    if np.all(dg <= VAR_CAP_RAD2) and np.isfinite(V).all():
+    dg = V.diagonal(0, -2, -1)
+    # (a finite sum means every entry is finite; an overflow to inf only takes the general path, which
+    # then scales by exactly 1)
+    if _all(dg <= _CAP0) and np.isfinite(V.sum()):
         return V
     V = np.where(np.isfinite(V), V, VAR_CAP_RAD2)
     dg = np.diagonal(V, axis1=-2, axis2=-1)
@@ -305,17 +330,19 @@ def _cap(V):
     return V * s[..., :, None] * s[..., None, :]
 
 
-def _floor_and_cap(V, floor, fix):
-    """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap."""
+def _floor_and_cap(V, floor, fix, floor_is_new=False):
+    """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap.
+    ``floor_is_new``: floor is the caller's own temporary (changed here instead of copied)."""
     if fix:
-        floor = floor.copy()
+        if not floor_is_new:
+            floor = floor.copy()
         floor[:, fix] = 0.0
-    dg = np.diagonal(V, axis1=1, axis2=2)
-    inc = np.maximum(floor - dg, 0.0)
+    V = V.copy()                        # (C-contiguous)
+    d = V.shape[-1]
+    dg = V.reshape(len(V), d * d)[:, ::d + 1]      # a writeable view of the diagonals
+    inc = np.maximum(floor - dg, _F0)
     if np.isfinite(inc.sum()):          # only the diagonal changes (what + I * inc gives, up to the sign of zeros)
-        V = V.copy()
-        for i in range(V.shape[-1]):
-            V[:, i, i] += inc[:, i]
+        dg += inc
     else:                               # NaN / inf: the full expression, which spreads them as before
         V = V + _EYES[V.shape[-1]] * inc[:, None, :]
     return _cap(V)
@@ -352,17 +379,20 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     check_mode(mode)
     v_seg = np.asarray(v_seg, float)
     n, k, _ = v_seg.shape
-    d = joint.ndof
+    plan = _plan(joint, hold)
+    d = plan.ndof
     valid = np.asarray(valid, bool)
     uP = np.asarray(u_parent, float)
     uP = uP / _row_norm(uP)
     # (a finite sum means every reading is finite; an overflow to inf only sends us down the general path)
-    if k and valid.all() and np.isfinite(v_seg.sum()):
+    all_valid = bool(k and _all(valid) and np.isfinite(v_seg.sum()))
+    if all_valid:
         # every unit valid in every sample (the common case): constant weights, one matrix product
         W, Qf, lam = _all_valid_fusion(Q_seg)
         v = _weighted_sum(v_seg, W, range(k))
-        count = np.full(n, k)
-        none = np.zeros(n, bool)
+        count = np.empty(n, np.int64)         # np.full(n, k), in fewer steps
+        count.fill(k)
+        none = None
         use, vv = valid, v_seg
     else:
         valid = valid & np.isfinite(v_seg).all(axis=2)
@@ -373,11 +403,12 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         vv = np.where(use[..., None], v_seg, 0.0)
         if none.any():
             vv[none, 0] = u_parent[none]
+        else:
+            none = None
         v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
         lam = lam[:, None]
-    free = [i for i in range(d) if i not in set(fixed_dofs) and not (d == 3 and i == (0 if hold is None else hold))]
-    fix = [i for i in range(d) if i not in free]
-    lim = joint.limits_rad if joint.limits_rad is not None else np.tile([-np.inf, np.inf], (d, 1))
+    free, fix = _free_fixed(d, plan.h, tuple(fixed_dofs))
+    lim = plan.lim
     n2 = (sq_norms(uP), sq_norms(v))                  # |u_P|^2, |v|^2: computed once for every kernel below
     if mode == "measurement":
         q, flags, _ = solve_joint(joint, uP, v, prev_q, singular_deg=singular_deg, hold=hold, sq_norms=n2)
@@ -425,13 +456,15 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
     # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
     # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
-    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False, sq_norms=n2)[1], fix)
+    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False, sq_norms=n2)[1], fix,
+                           floor_is_new=True)
     if cov_u_parent is not None:
         V = _cap(V_own + _sandwich(JP, cov_u_parent))
     else:
         V = V_own
-    flags = flags | np.where(count < k, FLAG_UNIT_EXCLUDED, 0)
-    if none.any():
+    if not all_valid:
+        flags = flags | np.where(count < k, FLAG_UNIT_EXCLUDED, 0)
+    if none is not None:
         q = _hold_previous(q, none, prev_q)
         V = V.copy()
         V[none] = np.eye(d) * VAR_CAP_RAD2
@@ -440,7 +473,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         flags = np.where(none, flags | FLAG_NO_DATA, flags)
     norm_g = np.sqrt(n2[1])
     if not need_reference:
-        return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, None, None)
+        return SegmentFusion(q, V, flags.astype(np.int64, copy=False), count, norm_g, None, None)
     u_seg, M_P, M_q = reference_jacobian(joint, uP, q, parent=cov_u_parent is not None)
     if fix:
         M_q[:, :, fix] = 0.0
@@ -448,4 +481,11 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     if cov_u_parent is not None:
         B = M_P + np.einsum("nik,nkj->nij", M_q, JP)
         cov_u = cov_u + _sandwich(B, cov_u_parent)
-    return SegmentFusion(q, V, flags.astype(np.int64), count, norm_g, u_seg, cov_u)
+    return SegmentFusion(q, V, flags.astype(np.int64, copy=False), count, norm_g, u_seg, cov_u)
+
+
+@functools.lru_cache(maxsize=256)
+def _free_fixed(d: int, h: int | None, fixed: tuple) -> tuple[list, list]:
+    """The DOF indices a joint estimates (``free``) and those held or unobservable (``fix``)."""
+    free = [i for i in range(d) if i not in set(fixed) and not (d == 3 and i == h)]
+    return free, [i for i in range(d) if i not in free]

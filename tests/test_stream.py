@@ -177,3 +177,23 @@ def test_fullbody_preset_is_a_15_segment_two_unit_model():
     segs = am.forward_kinematics(m, np.zeros(m.ndof))
     assert 1.4 < segs["head"].p_world_m[0, 1] < 1.7
     assert -0.05 < segs["foot_l"].p_world_m[0, 1] < 0.15
+
+
+def test_step_leaves_the_given_state_unchanged():
+    """``CapturePipeline.step`` must not change the state it is given (a caller may step twice from one
+    state, e.g. to retry a chunk); the pipeline copies it unless the method says it only reads it."""
+    import copy as _copy
+    import pickle
+
+    arm = am.load_model("arm")
+    sim = am.simulate(arm, am.make_motion("arm-swing", arm), duration_s=1.0, rate_hz=100.0, seed=0)
+    for name, (_f, _d, applies, _r) in METHODS.items():
+        if not applies(arm):
+            continue
+        pipe = CapturePipeline(arm, method=name)
+        _, state = pipe.step(pipe.init_state(), sim.recording.slice(0, 40))
+        before = pickle.dumps(_copy.deepcopy(state))
+        first, s1 = pipe.step(state, sim.recording.slice(40, 60))
+        assert pickle.dumps(state) == before, name
+        again, _ = pipe.step(state, sim.recording.slice(40, 60))       # the same state twice: the same output
+        np.testing.assert_array_equal(again.q_rad, first.q_rad, err_msg=name)

@@ -61,7 +61,7 @@ class GravityMethod:
     """Joint angles and their sd from gravity alone.  State: the previous frame's angles (branches)."""
 
     name = "gravity"
-    keeps_state = True      # step() never changes the state it is given (the pipeline need not copy it)
+    state_read_only = True   # step() never changes the state it is given (the pipeline need not copy it)
 
     def __init__(self, model: BodyModel, *, singular_deg: float = 10.0, motion_tol_g: float = 0.1,
                  warn_unobservable: bool = True, noise_cov_g2: dict | None = None, fusion: str = DEFAULT_MODE):

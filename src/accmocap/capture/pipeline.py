@@ -136,7 +136,7 @@ class CapturePipeline:
             f = self.calibration.apply_intrinsics(f, chunk.unit_names)
         valid = status == 0
         # a method that declares it never changes the state it is given needs no defensive copy
-        mstate_in = state["method"] if getattr(self.method, "keeps_state", False) else copy.deepcopy(state["method"])
+        mstate_in = state["method"] if getattr(self.method, "state_read_only", False) else copy.deepcopy(state["method"])
         out, mstate = self.method.step(mstate_in, t, f, valid)
         flags = out.joint_flags
         extra = {c: flags[:, i] for i, c in enumerate(self._flag_cols)}

@@ -43,7 +43,7 @@ def best_time(fn, repeat):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200_000, help="frames per run (100 Hz)")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5, help="runs per method; the best counts (a shared machine has blips)")
     ap.add_argument("--slow-frames", type=int, default=5_000,
                     help="frames for methods slower than 2e4 frames/s in a first 1000-frame probe")
     args = ap.parse_args(argv)

@@ -119,7 +119,13 @@ def _sandwich(J, Q):
         return V
     n, a = J.shape[:2]
     Jc = [[J[:, r, i].copy() for i in range(b)] for r in range(a)]          # contiguous (N,) entries
-    Qc = (lambda i, j: Q[i, j]) if Q.ndim == 2 else (lambda i, j: Q[:, i, j])
+    if Q.ndim == 2:
+        Qc = lambda i, j: Q[i, j]                                           # noqa: E731
+    elif a > 1:                                   # each entry of a per-sample Q is read a times: contiguous
+        Qe = [[Q[:, i, j].copy() for j in range(b)] for i in range(b)]
+        Qc = lambda i, j: Qe[i][j]                                          # noqa: E731
+    else:
+        Qc = lambda i, j: Q[:, i, j]                                        # noqa: E731
     # a constant Q's exact zeros (a diagonal Q: six of nine) add only zeros where J is finite: skipped
     skip = Q.ndim == 2 and (Q == 0).any() and np.isfinite(J.sum())
     JQ = []

@@ -286,8 +286,7 @@ def test_noise_covariance_estimated_from_static_stretches(rng):
     covs = {"A": _random_cov(rng), "B": _random_cov(rng, 3, 6)}
     # 20 s rest at 3 poses, separated by 4 s swings
     poses = np.radians([[0, 0], [30, 20], [-40, 60]])
-    fs, ts, static_truth = [], [], []
-    t0 = 0.0
+    fs, static_truth = [], []
     for i, p in enumerate(poses):
         f, _ = _noisy_rest(model, p[None], 2000, covs, rng)
         fs.append(f)

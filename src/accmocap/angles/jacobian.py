@@ -34,50 +34,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
-from .solve import _F0, _TINY, _plan, solve_joint, wrap_pi
+from .solve import _F0, _TINY, joint_plan
 from .solve import sq_norms as _sq_norms
 
 __all__ = ["angle_jacobian", "angle_gain2", "propagate_cov", "reference_jacobian"]
 
 _E = np.eye(3)
 _E_COLS = [_E[r][:, None] for r in range(3)]           # the rows of the identity as (3, 1)
-_A3 = {(i, j): np.cross(_E[i], _E[j]) for i in range(3) for j in range(3)}   # a1 x a2 for coordinate axes
-
-
-def _sub_axes(joint: Joint, hold: int | None):
-    """The axes the solver really solves, and their DOF indices in the joint (from the cached plan)."""
-    plan = _plan(joint, hold)
-    return plan.sub, plan.idx
-
-
-def _cross_axis(i: int, v: np.ndarray) -> np.ndarray:
-    """``e_i x v`` for a coordinate axis e_i and vectors v (N, 3), without a general cross product."""
-    j, k = (i + 1) % 3, (i + 2) % 3
-    out = np.zeros_like(v)
-    out[:, j] = -v[:, k]
-    out[:, k] = v[:, j]
-    return out
-
-
-def _rot_t(i: int, angle: np.ndarray, v: np.ndarray, cs=None) -> np.ndarray:
-    """``R_ei(angle)^T v`` (N, 3) for a coordinate axis e_i, without building matrices
-    (``cs``: precomputed ``(cos(angle), sin(angle))``)."""
-    j, k = (i + 1) % 3, (i + 2) % 3
-    c, s = (np.cos(angle), np.sin(angle)) if cs is None else cs
-    out = v.copy()
-    out[:, j] = c * v[:, j] + s * v[:, k]
-    out[:, k] = -s * v[:, j] + c * v[:, k]
-    return out
-
-
-def _project_rows(J, u, norm):
-    """J (N, m, 3) -> J (I - u u^T) / |u| for unit u (N, 3)."""
-    Ju = J[:, :, 0] * u[:, 0:1] + J[:, :, 1] * u[:, 1:2] + J[:, :, 2] * u[:, 2:3]
-    J = J - Ju[:, :, None] * u[:, None, :]
-    J *= (1.0 / norm)[:, None, None]
-    return J
 
 
 def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
@@ -104,7 +68,7 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     nS = np.sqrt(np.maximum(n2S, _TINY))
     Pc = [uP[:, c] / nP for c in range(3)]       # P = uP / |uP| and S, as contiguous components
     Sc = [uS[:, c] / nS for c in range(3)]
-    plan = _plan(joint, hold)
+    plan = joint_plan(joint, hold)
     idx = plan.idx
     # each Jacobian row as its three components, (N,) arrays or None for an exact zero: the same
     # numbers as the (N, m, 3) array form, with fewer and smaller temporaries
@@ -178,7 +142,7 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     uS = np.asarray(u_segment, float)
     n2P = np.maximum(_sq_norms(uP) if sq_norms[0] is None else sq_norms[0], _TINY)
     n2S = np.maximum(_sq_norms(uS) if sq_norms[1] is None else sq_norms[1], _TINY)
-    plan = _plan(joint, hold)
+    plan = joint_plan(joint, hold)
     idx = plan.idx
     n = len(uP)
     gP = np.zeros((n, plan.ndof)) if parent else None
@@ -220,7 +184,7 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
     """
     q = np.asarray(q, float)
     n = len(q)
-    ax = _plan(joint, None).ax
+    ax = joint_plan(joint, None).ax
     ndof = len(ax)
     cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(ndof)]
     up = np.asarray(u_parent, float)

@@ -134,13 +134,9 @@ class JointPlan:
 
 
 @functools.lru_cache(maxsize=1024)
-def _plan(joint: Joint, hold: int | None) -> JointPlan:
-    return JointPlan(joint, hold)
-
-
 def joint_plan(joint: Joint, hold: int | None = None) -> JointPlan:
     """The cached :class:`JointPlan` of a joint (joints are immutable and hashed by identity)."""
-    return _plan(joint, hold)
+    return JointPlan(joint, hold)
 
 
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
@@ -217,7 +213,7 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     q : (N, ndof) radians; flags : (N,) int bit field (``FLAG_*``); branch : (N, 2, ndof) both candidates.
     """
     n = len(u_parent)
-    plan = _plan(joint, hold)
+    plan = joint_plan(joint, hold)
     uP = _unit_rows(u_parent, sq_norms[0])
     uS = _unit_rows(u_segment, sq_norms[1])
     lim, lo, hi, d = plan.lim, plan.lo, plan.hi, plan.ndof

@@ -1,15 +1,14 @@
 """Finding the static stretches of a recording (the unit held still), vectorised over time.
 
-Two detectors exist on purpose, built on the primitives here (:func:`moving_mean_var`,
-:func:`true_runs`):
+Two detectors exist on purpose:
 
 * :func:`find_static_stretches` (this module, for calibration): all units still *together*, a
   threshold on the moving standard deviation relative to the quietest part of the recording, no
   test on ``|f|`` (uncalibrated units read 1 g only up to their scale error), optional pose labels
   that a stretch may not span, a shortest length; it returns stretches with their means.
 * :func:`accmocap.fuse.noise.find_static` (for the noise model): a per-unit (N, K) mask, a
-  chi-square bound on each axis' window variance against that unit's white-noise level measured
-  from second differences, ``|mean f|`` near 1 g, and invalid samples excluded.  It is the
+  chi-square bound on the variance in half-overlapping windows against that unit's white-noise level
+  measured from second differences, ``|mean f|`` near 1 g, and invalid samples excluded.  It is the
   stricter test, but it assumes calibrated readings and would change every calibration result;
   so calibration keeps its own rule.
 """

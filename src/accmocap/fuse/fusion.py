@@ -35,11 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..angles.jacobian import angle_gain2, angle_jacobian, reference_jacobian
-from ..angles.solve import _F0, _TINY, _all, _plan
+from ..angles.solve import _F0, _TINY, _all, joint_plan
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, sq_norms, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
-from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
 
 __all__ = ["MODES", "DEFAULT_MODE", "VAR_CAP_RAD2", "FusionError", "SegmentFusion", "fuse_readings",
@@ -314,7 +313,7 @@ def _sin2_deg(deg: float) -> float:
 
 def _fold_flags(joint, uP, v, hold, singular_deg):
     """FLAG_SINGULAR where a 2-DOF solution is near the fold (c3 small: the two branches merge)."""
-    plan = _plan(joint, hold)
+    plan = joint_plan(joint, hold)
     if plan.i1 is None:
         return 0
     c1 = uP[:, plan.i1] / _row_norm1(uP)                       # the used components of P and S only
@@ -385,7 +384,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     check_mode(mode)
     v_seg = np.asarray(v_seg, float)
     n, k, _ = v_seg.shape
-    plan = _plan(joint, hold)
+    plan = joint_plan(joint, hold)
     d = plan.ndof
     valid = np.asarray(valid, bool)
     uP = np.asarray(u_parent, float)

@@ -17,8 +17,9 @@ Static stretches are found automatically or given as time intervals:
   removed (so several poses can be pooled), divided by ``sum(n_stretch - 1)``.
 
 This detector differs on purpose from calibration's :func:`accmocap.calibrate.find_static_stretches`
-(all units together, no 1 g test: readings there are not calibrated yet); both share the moving
-window and run primitives of :mod:`accmocap.calibrate.static`.
+(all units together, no 1 g test: readings there are not calibrated yet, a moving window at every
+sample); this one is per unit and tests half-overlapping windows, which is enough for a noise
+estimate and much cheaper on the capture path.
 
 Too few static samples (``min_samples``) -> the documented default :data:`DEFAULT_NOISE_SD_MG`
 (isotropic), and the estimate says so.  Eigenvalues are floored at ``(0.05 mg)^2`` so that ``Q_i``

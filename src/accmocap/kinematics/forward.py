@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.body import WORLD, BodyModel, Joint
-from .rotations import AXIS_INDEX, AXIS_VECTORS, axis_rotation
+from .rotations import AXIS_INDEX, axis_rotation
 
 __all__ = ["G0_MPS2", "SegmentState", "SensorKinematics", "forward_kinematics", "joint_rotation",
            "sensor_model", "unit_world_poses"]

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 from ..io.tables import AnglesTable  # noqa: E402
 from ..kinematics.forward import forward_kinematics  # noqa: E402
-from ..model.body import WORLD, BodyModel  # noqa: E402
+from ..model.body import BodyModel  # noqa: E402
 
 __all__ = ["plot_angles", "plot_stick_figures", "segment_points"]
 

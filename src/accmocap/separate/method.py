@@ -107,7 +107,6 @@ class SeparationMethod:
         if track_jerk_g_ps3 is not None and not (np.isfinite(track_jerk_g_ps3) and track_jerk_g_ps3 > 0):
             raise SeparationError(f"track_jerk_g_ps3 must be a positive number (g/s^3) or None, got {track_jerk_g_ps3!r}")
         self.track_jerk = None if track_jerk_g_ps3 is None else float(track_jerk_g_ps3)
-        self._tracker_cache = {}
         # u = sum_i w_i R_segment_unit_i f_i for every query of a segment, as one (3m, 3Q) matrix
         self._full_matrix = {}
         for seg, plan in self.plans.items():
@@ -160,11 +159,10 @@ class SeparationMethod:
         return st
 
     def _tracker(self, dt, sd_g):
-        key = (round(dt, 12), round(sd_g, 12))
-        if key not in self._tracker_cache:
-            from .tracking import ca_tracker
-            self._tracker_cache[key] = ca_tracker(dt, sd_g, self.track_jerk)
-        return self._tracker_cache[key]
+        """The tracking filter for this sample interval and noise level (``ca_tracker`` caches it; the
+        rounding keeps chunks whose median interval differs in the last bits on one filter)."""
+        from .tracking import ca_tracker
+        return ca_tracker(round(dt, 12), round(sd_g, 12), self.track_jerk)
 
     def _track(self, state, new_state, time_s, est):
         """Causal smoothing of every separated vector; returns the new estimates and, per key, the

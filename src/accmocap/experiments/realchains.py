@@ -309,7 +309,11 @@ def _build(name: str, t: np.ndarray, R_w_body: np.ndarray, segs: list[_Seg], acc
     for k in range(S):
         w_w[:, k], al_w[:, k] = _angular_rates(t, R_w_seg[:, k])
     gyr_norm = np.linalg.norm(gyr_radps, axis=2)
-    rest = (gyr_norm < 0.1).all(axis=1)
+    # at rest: below 0.1 rad/s for 0.3 s around the sample (a swing's turning point is not rest)
+    win = max(int(round(0.3 / max(np.median(np.diff(t)), 1e-6))), 1) | 1
+    still = uniform_filter1d((gyr_norm < 0.1).astype(float), win, axis=0, mode="nearest") > 0.999
+    gyr_norm = np.where(still, gyr_norm, np.maximum(gyr_norm, 0.1))   # not still: never counted as rest
+    rest = still.all(axis=1)
     R_seg_unit, scales = [], []
     for u in range(K):
         k = unit_seg[u]

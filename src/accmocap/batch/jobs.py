@@ -40,6 +40,8 @@ class Job:
     method: str = "auto"
     meta: dict = field(default_factory=dict, hash=False, compare=False)
     source: str = ""
+    settings: object = None
+    """The command line's method options (``accmocap.capture.options.MethodSettings``) or None."""
 
 
 def _model_spec(spec: str, base: Path) -> str:

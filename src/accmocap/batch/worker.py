@@ -48,6 +48,11 @@ def job_fingerprint(job: Job) -> str:
              "recording": _sha256(Path(job.recording)),
              "calibrations": [_sha256(Path(c)) for c in job.calibrations],
              "truth": _sha256(Path(job.truth)) if job.truth else None}
+    if job.settings is not None:        # only when set: fingerprints of runs without options stay the same
+        from dataclasses import asdict
+        parts["settings"] = asdict(job.settings)
+        if job.settings.noise_file:
+            parts["noise_file"] = _sha256(Path(job.settings.noise_file))
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
@@ -140,7 +145,7 @@ def process_job(job: Job, out_root: str) -> dict:
         warnings.simplefilter("always")
         try:
             res = capture_files(job.model, job.recording, out, method=job.method, calibrations=job.calibrations,
-                                truth=job.truth)
+                                truth=job.truth, settings=job.settings)
         except Exception as exc:  # noqa: BLE001 - one bad recording must not stop the others
             row = failed_row(job, exc, time.perf_counter() - t0)
             row["warnings"] = _warning_text(caught)

@@ -40,7 +40,8 @@ def _run_default(pipeline: CapturePipeline, recording) -> CaptureResult:
 
 def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | Path, *, method: str = "auto",
                   calibrations: Sequence[str | Path] = (), truth: str | Path | None = None,
-                  range_g: float | None = None, method_options: dict | None = None, runner: Callable[[CapturePipeline, object], CaptureResult] | None = None) -> CaptureFilesResult:
+                  range_g: float | None = None, method_options: dict | None = None, runner: Callable[[CapturePipeline, object], CaptureResult] | None = None,
+                  settings=None) -> CaptureFilesResult:
     """Read a recording CSV, capture its joint angles, write ``OUT/angles.csv`` and ``OUT/summary.json``.
 
     Parameters
@@ -56,6 +57,11 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     truth : optional true-angles CSV: ``summary["errors_deg"]`` then holds RMSE/max/mean per DOF.
     runner : ``runner(pipeline, recording) -> CaptureResult``; default ``pipeline.run`` in chunks of
         :data:`CHUNK_FRAMES` (the CLI passes one that shows a progress bar; the result is the same).
+    settings : a :class:`accmocap.capture.options.MethodSettings` (the command line's ``--noise-mg``,
+        ``--noise``, ``--process-noise``, ``--moving-root``, ``--smooth``), recorded in the summary.
+
+    Also writes ``OUT/noise.json``: the noise covariance the method used (given, from the calibration,
+    or estimated from the recording's static stretches), for ``stream --noise`` to use the same.
     """
     m = load_model(model)
     rec = read_recording_csv(recording, m)
@@ -63,16 +69,33 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     if calibrations:
         from ..calibrate import load_calibrations
         cal = load_calibrations(list(calibrations), m)
-    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, **(method_options or {}))
+    opts = dict(method_options or {})
+    smooth = False
+    if settings is not None:
+        from .methods import default_method
+        opts.update(settings.method_options(m, default_method(m) if method == "auto" else method))
+        smooth = settings.smooth
+    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, smooth=smooth, **opts)
     result = (runner or _run_default)(pipeline, rec)
     summary = dict(result.summary)
     summary["method"] = pipeline.method.name
+    if settings is not None:
+        summary["method_options"] = settings.to_summary()
+    noise = dict(summary.get("noise") or {})
+    cov = noise.pop("cov_g2", None)
     if truth:
         from ..report.metrics import angle_errors
         summary["errors_deg"] = angle_errors(result.angles, read_angles_csv(truth, m))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"angles": out / "angles.csv", "summary": out / "summary.json"}
+    if cov:
+        from .options import write_noise_file
+        paths["noise"] = out / "noise.json"
+        write_noise_file(paths["noise"], cov, str(noise.get("source", "?")))
+        noise["file"] = "noise.json"
+    if "noise" in summary:
+        summary["noise"] = noise
     write_angles_csv(paths["angles"], result.angles)
     with replacing(paths["summary"]) as tmp:
         tmp.write_text(json.dumps(summary, indent=2))

@@ -62,11 +62,17 @@ class CapturePipeline:
     method_options : passed to the method's constructor.  ``noise_cov_g2`` (unit name -> (3, 3) g^2,
         see ``accmocap.fuse``) fixes the units' noise; otherwise it comes from the calibration
         (``calibration.noise_cov_g2(unit_names)``, if offered), or :meth:`run` estimates it from the
-        recording's static stretches; :meth:`step` alone (streaming) uses the method's default.
+        recording's static stretches; :meth:`step` alone (streaming) uses the method's default.  The
+        summary's ``noise["cov_g2"]`` is the covariance :meth:`run` used: pass it as ``noise_cov_g2``
+        to a streaming pipeline for the same output (``accmocap.capture.options``).
+    smooth : :meth:`run` uses the method's offline smoother (``ModelBasedMethod.smooth``) over the
+        whole recording instead of the causal filter; :meth:`step` then refuses (not causal).
     """
 
-    def __init__(self, model: BodyModel, method="auto", calibration=None, range_g=None, **method_options):
+    def __init__(self, model: BodyModel, method="auto", calibration=None, range_g=None, smooth: bool = False,
+                 **method_options):
         self.calibration = calibration
+        self.smooth = bool(smooth)
         self.nominal_model = model
         self.model = calibration.apply_mounting(model) if calibration is not None else model
         self.noise_cov_g2, self.noise_source = method_options.get("noise_cov_g2"), "given"
@@ -78,6 +84,10 @@ class CapturePipeline:
             self.noise_source = None
         self._method_spec = (method, method_options)
         self.method = make_method(method, self.model, **method_options) if isinstance(method, str) else method
+        if self.smooth and not callable(getattr(self.method, "smooth", None)):
+            from .methods import MethodError
+            raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True / --smooth); "
+                              "only the model-based method has one (--method model)")
         # the output's column names, once (a streaming step is often one frame)
         self._flag_cols = [f"{j.name}_flags" for j in self.model.joints]
         self._status_cols = [f"{u}_status" for u in self.model.unit_names]
@@ -122,7 +132,21 @@ class CapturePipeline:
 
     def step(self, state: dict, chunk: Recording, bad: np.ndarray | None = None):
         """Process one chunk; return ``(AnglesTable, next_state)``.  ``state`` is not modified."""
+        if self.smooth:
+            raise AccmocapError("the offline smoother (smooth=True / --smooth) needs the whole recording: use "
+                                "`accmocap capture` or `batch` (CapturePipeline.run), not streaming")
         return self._step(state, chunk, bad, None)
+
+    def _smooth_run(self, recording: Recording, status: np.ndarray) -> AnglesTable:
+        """The whole recording through the method's offline smoother (same columns as a step)."""
+        t, f = recording.time_s, recording.f_g
+        if self.calibration is not None:
+            f = self.calibration.apply_intrinsics(f, recording.unit_names)
+        out = self.method.smooth(t, f, status == 0)
+        extra = {c: out.joint_flags[:, i] for i, c in enumerate(self._flag_cols)}
+        extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
+        sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)
+        return AnglesTable(t.copy(), out.q_rad, list(self._dof_names), sd, extra)
 
     def _step(self, state: dict, chunk: Recording, bad, status):
         t = chunk.time_s
@@ -163,8 +187,15 @@ class CapturePipeline:
         recording.check_against(self.nominal_model)
         status = self.unit_status(recording.f_g)
         pipeline, noise = self._with_noise_estimate(recording, status)
-        state = pipeline.init_state()
         n = len(recording)
+        if self.smooth:
+            angles = pipeline._smooth_run(recording, status)
+            if progress is not None:
+                progress(n)
+            summary = summarise(angles, self.model, frames_in=n)
+            summary["noise"] = noise
+            return CaptureResult(angles, summary)
+        state = pipeline.init_state()
         size = BLOCK_FRAMES if not chunk_size else int(chunk_size)
         tables = []
         for start in range(0, n, max(size, 1)):
@@ -186,7 +217,7 @@ class CapturePipeline:
         if self.noise_source is not None:
             given = {u: np.asarray(self.noise_cov_g2[u], float) for u in names if u in self.noise_cov_g2}
             est = NoiseEstimate(given, {}, {u: self.noise_source for u in given})
-            return self, est.summary()
+            return self, dict(est.summary(), cov_g2={u: Q.tolist() for u, Q in given.items()})
         method, options = self._method_spec
         if not isinstance(method, str):
             return self, {"source": "set by the method object", "units": {}, "notes": []}
@@ -198,7 +229,7 @@ class CapturePipeline:
         other = copy.copy(self)
         other.noise_cov_g2, other.noise_source = est.cov_g2, "static"
         other.method = make_method(method, self.model, **dict(options, noise_cov_g2=est.cov_g2))
-        return other, est.summary()
+        return other, dict(est.summary(), cov_g2={u: np.asarray(Q).tolist() for u, Q in est.cov_g2.items()})
 
 
 def concat_tables(tables: list[AnglesTable]) -> AnglesTable:

@@ -10,6 +10,7 @@ import click
 
 from ..simulate import ErrorModel
 from . import cli
+from ._method_options import method_option_flags, settings_from
 
 
 @cli.command()
@@ -23,8 +24,9 @@ from . import cli
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="use the existing Dask cluster at ADDRESS (tcp://HOST:PORT) instead of a local one")
 @click.option("--progress/--no-progress", default=None, help="progress bar (default: when stderr is a terminal)")
+@method_option_flags
 @click.pass_context
-def batch(ctx, input_path, model, out_dir, calibrations, method, workers, scheduler, progress):
+def batch(ctx, input_path, model, out_dir, calibrations, method, workers, scheduler, progress, **options):
     """Capture every recording in INPUT (a folder or a manifest CSV) on a Dask cluster.
 
     Each recording gets OUT/<name>/angles.csv and summary.json, as `capture` writes them; the whole
@@ -39,7 +41,10 @@ def batch(ctx, input_path, model, out_dir, calibrations, method, workers, schedu
                             "(leave one of them out)")
     if model is not None:
         load_model(model)   # a bad --model is bad usage (exit 2), not a failure of every row
+    settings = settings_from(options)
     jobs, notes = discover_jobs(input_path, model=model, calibrations=calibrations, method=method, exclude=out_dir)
+    if settings != type(settings)():
+        jobs = [dataclasses.replace(j, settings=settings) for j in jobs]
     for note in notes:
         click.echo(f"note: {note}", err=True)
     click.echo(f"{len(jobs)} recording{'s' if len(jobs) != 1 else ''} from {input_path}")

@@ -8,6 +8,7 @@ import click
 
 from .. import ErrorModel, load_model, make_motion, simulate as run_simulation
 from ..capture import capture_files
+from ._method_options import method_option_flags, settings_from
 from ..report.metrics import format_summary
 from . import cli
 from ._progress import run_with_progress
@@ -63,14 +64,20 @@ def simulate(model, motion, out_dir, duration, rate, seed, ideal, **sizes):
 @click.option("--fusion", type=click.Choice(["measurement", "information"]), default=None,
               help="how the gravity method fuses a segment's units: combine readings, then solve (measurement, "
                    "the default) or solve each unit and combine angles (information, seed eq. 18-19)")
-def capture(model, recording, out_dir, method, calibrations, truth, range_g, fusion):
-    """Estimate joint angles of MODEL from RECORDING; writes OUT/angles.csv and OUT/summary.json."""
+@method_option_flags
+def capture(model, recording, out_dir, method, calibrations, truth, range_g, fusion, **options):
+    """Estimate joint angles of MODEL from RECORDING; writes OUT/angles.csv, OUT/summary.json and
+    OUT/noise.json (the measurement noise used: pass it to `stream --noise` for the same angles)."""
+    settings = settings_from(options)
     m = _model(model)
     done = capture_files(m, recording, out_dir, method=method, calibrations=calibrations, truth=truth,
                          range_g=range_g, method_options={"fusion": fusion} if fusion else None,
-                         runner=run_with_progress)
+                         runner=run_with_progress, settings=settings)
     click.echo(format_summary(done.summary, m))
     click.echo(f"wrote {done.paths['angles']}")
+    if "noise" in done.paths:
+        click.echo(f"wrote {done.paths['noise']} (the noise used; `accmocap stream ... --noise {done.paths['noise']}` "
+                   "uses the same)")
 
 
 @cli.command()

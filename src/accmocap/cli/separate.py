@@ -33,11 +33,20 @@ def inspect(model, mode, noise_mg, rate_dps, accel_dps2, length_error_mm, as_jso
                             accel_radps2=np.radians(accel_dps2), length_error_mm=length_error_mm)
     from ..capture.methods import METHODS
     rep["methods"] = {n: bool(applies(m)) for n, (_f, _d, applies, _r) in METHODS.items()}
+    from ..capture.options import model_method_defaults
+    rep["method_option_defaults"] = model_method_defaults()
     if as_json:
         click.echo(json.dumps(rep, indent=2))
         return
     click.echo(format_report(rep))
     click.echo("capture methods that apply: " + ", ".join(n for n, ok in rep["methods"].items() if ok))
+    d = rep["method_option_defaults"]
+    click.echo("method options of capture, stream and batch (defaults):")
+    click.echo(f"  --noise-mg {d['noise_mg']:g}   measurement noise per axis, mg (capture/batch estimate it from "
+               "static stretches when neither it nor --noise FILE is given)")
+    click.echo(f"  --process-noise {d['process_noise_rad2ps5']:g}   model method: white-jerk PSD per DOF, rad^2/s^5")
+    click.echo(f"  --moving-root   model method: {'on' if d['moving_root'] else 'off'} by default")
+    click.echo(f"  --smooth   model method, capture/batch only: {'on' if d['smooth'] else 'off'} by default")
 
 
 def _simulated_experiment(name: str, short_help: str, duration_s: float):

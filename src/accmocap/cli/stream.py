@@ -14,6 +14,8 @@ import click
 from .. import CapturePipeline, load_model
 from ..stream import AnglesCsvWriter, StreamRunner, load_state, open_source, save_state
 from . import cli
+from ..capture.options import MethodOptionError
+from ._method_options import method_option_flags, settings_from
 
 
 class _StatusLine:
@@ -67,19 +69,25 @@ class _StatusLine:
               help="start from a state saved with --save-state")
 @click.option("--save-state", "save_path", type=click.Path(dir_okay=False), default=None,
               help="save the pipeline state at the end (to resume later)")
+@method_option_flags
 def stream(model, source_spec, out_dir, method, calibrations, view, host, port, duration, max_frames, pace, rate,
-           seed, resume, save_path):
+           seed, resume, save_path, **options):
     """Capture MODEL live from SOURCE, writing OUT/angles.csv as frames arrive.
 
     Stops at the end of a finite source, on Ctrl-C, or after --duration / --frames, and always
     prints a summary: frames in, frames out, dropped and why, lost before arrival, malformed lines.
     """
+    settings = settings_from(options)
+    if settings.smooth:
+        raise MethodOptionError("--smooth needs the whole recording (an offline smoother): use `accmocap capture`")
     m = load_model(model)
     cal = None
     if calibrations:
         from ..calibrate import load_calibrations
         cal = load_calibrations(calibrations, m)
-    pipeline = CapturePipeline(m, method=method, calibration=cal)
+    from ..capture.methods import default_method
+    pipeline = CapturePipeline(m, method=method, calibration=cal,
+                               **settings.method_options(m, default_method(m) if method == "auto" else method))
     realtime = None if pace is None else pace == "realtime"
     state = load_state(pipeline, resume) if resume else None
     source = open_source(source_spec, m, realtime=realtime, rate_hz=rate or 100.0, seed=seed,
@@ -144,6 +152,7 @@ def stream(model, source_spec, out_dir, method, calibrations, view, host, port, 
     if out is not None:
         d = summary.to_dict()
         d["method"] = pipeline.method.name
+        d["method_options"] = settings.to_summary()
         (out / "summary.json").write_text(json.dumps(d, indent=2))
         click.echo(f"wrote {out / 'angles.csv'}")
     if save_path:

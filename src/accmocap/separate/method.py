@@ -107,15 +107,6 @@ class SeparationMethod:
         if track_jerk_g_ps3 is not None and not (np.isfinite(track_jerk_g_ps3) and track_jerk_g_ps3 > 0):
             raise SeparationError(f"track_jerk_g_ps3 must be a positive number (g/s^3) or None, got {track_jerk_g_ps3!r}")
         self.track_jerk = None if track_jerk_g_ps3 is None else float(track_jerk_g_ps3)
-        # u = sum_i w_i R_segment_unit_i f_i for every query of a segment, as one (3m, 3Q) matrix
-        self._full_matrix = {}
-        for seg, plan in self.plans.items():
-            M = np.zeros((plan.m, 3, len(plan.queries), 3))
-            full = (1 << plan.m) - 1
-            for c, qw in enumerate(plan.queries.values()):
-                for i in range(plan.m):
-                    M[i, :, c, :] = qw.W_by_pattern[full][i] * plan.R_segment_unit[i].T
-            self._full_matrix[seg] = M.reshape(3 * plan.m, 3 * len(plan.queries))
         up = model.up_world
         self._hold = {j.name: held_dof(j, up) for j in model.joints}
         self.unobservable = unobservable_dofs(model)
@@ -192,9 +183,17 @@ class SeparationMethod:
                 if last is None and none[0] and not none.all():
                     last = u[int(np.argmin(none))]      # no data yet: start from the first real sample
                 u = _forward_fill(u, none, last)
-            if zi is None:   # start at rest on the very first sample (held from a one-sample chunk)
-                zi = zi0[:, None] * (u[0] if last is None else last)
-            y, zf = lfilter(b, a, u, axis=0, zi=zi)
+            if zi is None and last is None:
+                # the very first sample: output unchanged, the filter at rest on it, filtering from the
+                # next sample -- exactly what a first chunk of one sample does (below), so that a run
+                # gives the same bits however it is split into chunks
+                zi = zi0[:, None] * u[0]
+                y1, zf = lfilter(b, a, u[1:], axis=0, zi=zi)
+                y = np.concatenate([u[:1], y1])
+            else:
+                if zi is None:   # the filter at rest on the first sample (a first chunk of one sample)
+                    zi = zi0[:, None] * last
+                y, zf = lfilter(b, a, u, axis=0, zi=zi)
             new_state[f"zi:{seg}:{key}"] = zf
             new_state[f"last:{seg}:{key}"] = u[-1].copy() if n else last
             out[(seg, key)] = (y, C, ex, lost, none)
@@ -202,6 +201,8 @@ class SeparationMethod:
                 scale[(seg, key)] = float(vfac[-1])
             else:
                 scale[(seg, key)] = vfac[np.minimum(np.arange(n_seen, n_seen + n), len(vfac) - 1)]
+                if n_seen == 0:     # the first sample is passed unchanged (as a one-sample first chunk)
+                    scale[(seg, key)] = np.where(np.arange(n) == 0, 1.0, scale[(seg, key)])
         return out, scale
 
     # ------------------------------------------------------------------ separation (shared with `separate`)
@@ -215,22 +216,24 @@ class SeparationMethod:
         zeros = np.zeros(n, dtype=bool)
         for seg, plan in self.plans.items():
             idx = plan.unit_index
+            # element-wise sums in a fixed order (no matrix product, whose BLAS kernel and summation
+            # order change with the number of rows): each row's result is the same bits whatever
+            # chunk it comes in, so batch equals streaming exactly (tests/test_batch_stream.py)
+            fs = _rotate_rows(plan.R_segment_unit, f_g[:, idx])
+            full = (1 << plan.m) - 1
             if valid is None or valid[:, idx].all():
-                # every unit valid: all of the segment's estimates in one matrix product, (N, 3m) @ (3m, 3Q)
-                u_all = f_g[:, idx].reshape(n, 3 * plan.m) @ self._full_matrix[seg]
-                full = (1 << plan.m) - 1
-                for c, (key, qw) in enumerate(plan.queries.items()):
-                    out[(seg, key)] = (u_all[:, 3 * c:3 * c + 3], qw.C_by_pattern[full], zeros,
+                for key, qw in plan.queries.items():
+                    u = _weighted_rows(qw.W_by_pattern[full][None, :], fs)
+                    out[(seg, key)] = (u, qw.C_by_pattern[full], zeros,
                                        np.full(n, bool(qw.lost_by_pattern[full])), zeros)
                 continue
-            fs = np.einsum("kij,nkj->nki", plan.R_segment_unit, f_g[:, idx])
             v = valid[:, idx]
             codes = v.astype(np.int64) @ (1 << np.arange(plan.m))
             fs = np.where(v[:, :, None], fs, 0.0)
-            excluded = codes != (1 << plan.m) - 1
+            excluded = codes != full
             none = codes == 0
             for key, qw in plan.queries.items():
-                u = np.einsum("nk,nki->ni", qw.W_by_pattern[codes], fs)
+                u = _weighted_rows(qw.W_by_pattern[codes], fs)
                 out[(seg, key)] = (u, qw.C_by_pattern[codes], excluded, qw.lost_by_pattern[codes], none)
         return out
 
@@ -286,6 +289,19 @@ class SeparationMethod:
             if sd is not None:
                 sd[:, self._unobs_idx] = np.nan
         return MethodOutput(q, sd, flags), new_state
+
+
+def _rotate_rows(R, f):
+    """``R_k f_k`` for every row: R (m, 3, 3), f (N, m, 3) -> (N, m, 3), summed over j in a fixed order."""
+    return R[None, :, :, 0] * f[:, :, None, 0] + R[None, :, :, 1] * f[:, :, None, 1] + R[None, :, :, 2] * f[:, :, None, 2]
+
+
+def _weighted_rows(W, fs):
+    """``sum_k W[:, k] fs[:, k]``: W (N or 1, m), fs (N, m, 3) -> (N, 3), summed over k in a fixed order."""
+    u = W[:, 0:1] * fs[:, 0]
+    for k in range(1, fs.shape[1]):
+        u = u + W[:, k:k + 1] * fs[:, k]
+    return u
 
 
 def _quad(J, C):

@@ -1,0 +1,147 @@
+"""The capture method's options under the names the command line uses (``capture``, ``stream``,
+``batch``), their validation, and the noise file that carries a noise estimate from one command to
+another (``docs/model-based.md``, "Options").
+
+=================  ==========================================  ===========================================
+command line       meaning                                     method keyword
+=================  ==========================================  ===========================================
+``--noise-mg X``   white measurement noise per axis, mg,       ``noise_cov_g2 = {unit: (X/1000)^2 I}``
+                   every unit (every method)
+``--noise FILE``   per-unit noise covariances (g^2), a         ``noise_cov_g2`` from the file
+                   ``noise.json`` that ``capture`` writes
+``--process-noise  white-jerk power spectral density per DOF,  ``jerk_psd`` (model method)
+P``                rad^2/s^5: larger follows faster motion,
+                   smaller smooths more
+``--moving-root``  estimate the root's linear acceleration     ``moving_root=True`` (model method)
+``--smooth``       offline Rauch-Tung-Striebel smoother        ``ModelBasedMethod.smooth`` (capture and
+                   (uses the whole recording)                  batch only; not causal)
+=================  ==========================================  ===========================================
+
+Noise, batch and stream.  Without ``--noise-mg``/``--noise`` (and no noise in the calibration),
+``capture`` and ``batch`` estimate each unit's noise from the recording's static stretches, which
+needs the whole recording; ``stream`` cannot, and uses the method's default.  The estimate is
+therefore an explicit input: ``capture`` writes what it used to ``OUT/noise.json`` and says so,
+and ``stream --noise OUT/noise.json`` (or the same ``--noise-mg`` in both) gives bit-identical
+angles (``tests/test_batch_stream.py``).
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import AccmocapError, InputFileError
+from ..model.body import BodyModel
+
+__all__ = ["MethodSettings", "MethodOptionError", "read_noise_file", "write_noise_file", "model_method_defaults",
+           "NOISE_FORMAT"]
+
+NOISE_FORMAT = "accmocap-noise"
+
+
+class MethodOptionError(AccmocapError, ValueError):
+    """A capture method option (``--noise-mg``, ``--process-noise``, ...) is invalid."""
+
+
+@dataclass(frozen=True)
+class MethodSettings:
+    """What the command line sets; ``None``/``False``: the method's default."""
+
+    noise_mg: float | None = None
+    noise_file: str | None = None
+    process_noise: float | None = None
+    moving_root: bool = False
+    smooth: bool = False
+
+    def __post_init__(self):
+        if self.noise_mg is not None and not (math.isfinite(self.noise_mg) and self.noise_mg > 0):
+            raise MethodOptionError(f"--noise-mg must be a positive number of mg (white noise per axis), "
+                                    f"got {self.noise_mg!r}; e.g. --noise-mg 5")
+        if self.noise_mg is not None and self.noise_file is not None:
+            raise MethodOptionError("give either --noise-mg or --noise FILE, not both")
+        if self.process_noise is not None and not (math.isfinite(self.process_noise) and self.process_noise > 0):
+            raise MethodOptionError(f"--process-noise must be a positive white-jerk PSD in rad^2/s^5, got "
+                                    f"{self.process_noise!r}; e.g. --process-noise 2000 (the default)")
+
+    @property
+    def model_only(self) -> list[str]:
+        """The options set that only the model-based method has (as the user typed them)."""
+        return [n for n, on in (("--process-noise", self.process_noise is not None),
+                                ("--moving-root", self.moving_root), ("--smooth", self.smooth)) if on]
+
+    def method_options(self, model: BodyModel, method_name: str) -> dict:
+        """Keyword options for the method's constructor (``method_name`` after ``auto`` is resolved)."""
+        if method_name != "model" and self.model_only:
+            raise MethodOptionError(
+                f"{', '.join(self.model_only)} set(s) the model-based method, but the method is '{method_name}'; "
+                "use --method model (or leave these out)")
+        opts: dict = {}
+        if self.noise_mg is not None:
+            opts["noise_cov_g2"] = {u: np.eye(3) * (self.noise_mg / 1000.0) ** 2 for u in model.unit_names}
+        elif self.noise_file is not None:
+            opts["noise_cov_g2"] = read_noise_file(self.noise_file, model)
+        if self.process_noise is not None:
+            opts["jerk_psd"] = float(self.process_noise)
+        if self.moving_root:
+            opts["moving_root"] = True
+        return opts
+
+    def to_summary(self) -> dict:
+        """For ``summary.json``: what was set and the defaults of what was not."""
+        d = asdict(self)
+        d["defaults"] = model_method_defaults()
+        return d
+
+
+def model_method_defaults() -> dict:
+    """The model-based method's defaults of the options above, read from its signature (so they
+    cannot drift from the code)."""
+    from ..estimate import ModelBasedMethod
+    from ..fuse.noise import DEFAULT_NOISE_SD_MG
+    p = inspect.signature(ModelBasedMethod.__init__).parameters
+    return {"noise_mg": DEFAULT_NOISE_SD_MG, "process_noise_rad2ps5": float(p["jerk_psd"].default),
+            "moving_root": bool(p["moving_root"].default), "smooth": False}
+
+
+def write_noise_file(path: str | Path, cov_g2: dict, source: str) -> None:
+    """Write per-unit noise covariances (g^2, unit frames) as ``noise.json`` (``docs/formats.md``)."""
+    units = {u: {"cov_g2": np.asarray(Q, float).tolist(), "sd_mg": (np.sqrt(np.diag(Q)) * 1e3).tolist()}
+             for u, Q in cov_g2.items()}
+    Path(path).write_text(json.dumps({"format": NOISE_FORMAT, "version": 1, "source": source, "units": units},
+                                     indent=2))
+
+
+def read_noise_file(path: str | Path, model: BodyModel) -> dict:
+    """``{unit: (3, 3) g^2}`` from a ``noise.json``; every unit of the model must be in it."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except OSError as exc:
+        raise InputFileError(f"noise file '{p}': cannot read it ({exc.strerror or exc}); give the noise.json "
+                             "that `accmocap capture` wrote") from None
+    except ValueError as exc:
+        raise MethodOptionError(f"noise file '{p}': not JSON ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != NOISE_FORMAT or not isinstance(data.get("units"), dict):
+        raise MethodOptionError(f"noise file '{p}': not an accmocap noise file (expected \"format\": "
+                                f"\"{NOISE_FORMAT}\" and \"units\"); `accmocap capture` writes one as OUT/noise.json")
+    out = {}
+    for u in model.unit_names:
+        entry = data["units"].get(u)
+        if entry is None:
+            raise MethodOptionError(f"noise file '{p}': no entry for unit '{u}' of model '{model.name}' "
+                                    f"(it has {', '.join(data['units']) or 'none'})")
+        try:
+            Q = np.asarray(entry["cov_g2"], float)
+        except (KeyError, TypeError, ValueError):
+            Q = np.full(1, np.nan)
+        if Q.shape != (3, 3) or not np.all(np.isfinite(Q)) or not np.allclose(Q, Q.T, atol=1e-15) \
+                or np.linalg.eigvalsh(Q).min() <= 0:
+            raise MethodOptionError(f"noise file '{p}', unit '{u}': 'cov_g2' must be a symmetric positive "
+                                    "definite 3x3 matrix in g^2")
+        out[u] = Q
+    return out

@@ -1,0 +1,39 @@
+"""The capture method's options, shared by ``capture``, ``stream`` and ``batch``
+(``accmocap.capture.options``; ``docs/model-based.md``, "Options")."""
+
+from __future__ import annotations
+
+import click
+
+from ..capture.options import MethodSettings
+
+
+def method_option_flags(f):
+    """Add --noise-mg, --noise, --process-noise, --moving-root and --smooth to a command; the command
+    receives one ``settings`` argument (a :class:`MethodSettings`; bad values raise
+    :class:`accmocap.capture.options.MethodOptionError`: one line, exit 2)."""
+    opts = [
+        click.option("--noise-mg", type=float, default=None,
+                     help="measurement noise: white noise per axis of every unit, mg (default: capture/batch "
+                          "estimate it from static stretches, else 5)"),
+        click.option("--noise", "noise_file", type=click.Path(dir_okay=False), default=None,
+                     help="measurement noise per unit from a noise.json (capture writes the one it used as "
+                          "OUT/noise.json: pass it to stream for the same angles)"),
+        click.option("--process-noise", type=float, default=None,
+                     help="model method: white-jerk PSD per DOF, rad^2/s^5 (default 2000); larger follows "
+                          "faster motion, smaller smooths more"),
+        click.option("--moving-root", is_flag=True, help="model method: estimate the root's linear acceleration"),
+        click.option("--smooth", is_flag=True,
+                     help="model method: offline Rauch-Tung-Striebel smoother over the whole recording "
+                          "(capture and batch only)"),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def settings_from(kwargs: dict) -> MethodSettings:
+    """Pop the five options from a command's keyword arguments into a :class:`MethodSettings`."""
+    return MethodSettings(noise_mg=kwargs.pop("noise_mg"), noise_file=kwargs.pop("noise_file"),
+                          process_noise=kwargs.pop("process_noise"), moving_root=kwargs.pop("moving_root"),
+                          smooth=kwargs.pop("smooth"))

@@ -1,0 +1,157 @@
+"""Batch equals stream, bit for bit, on a recording WITH static stretches (the table1 protocol: poses
+held and joined by jumps), for every method; and the method options on the command line
+(--noise-mg, --noise, --process-noise, --moving-root, --smooth)."""
+
+import inspect
+import json
+
+import numpy as np
+import pytest
+
+from accmocap import load_model
+from accmocap.capture.methods import METHODS
+from accmocap.capture.pipeline import CapturePipeline
+from accmocap.cli import main
+from accmocap.estimate import ModelBasedMethod
+from accmocap.io.tables import Recording, read_angles_csv, read_recording_csv
+from accmocap.simulate import ErrorModel, make_motion, simulate
+
+MODEL = "link2dof"
+
+
+@pytest.fixture(scope="module")
+def rest_rec():
+    m = load_model(MODEL)
+    sim = simulate(m, make_motion("table1", m), duration_s=6.0, rate_hz=100.0, errors=ErrorModel(), seed=4)
+    return m, sim
+
+
+def _methods(m):
+    return [n for n, (_, _, applies, _) in METHODS.items() if applies(m)]
+
+
+def test_the_recording_has_static_stretches_and_the_default_paths_differ(rest_rec):
+    # the premise: capture estimates the noise from static stretches, which streaming cannot
+    m, sim = rest_rec
+    res = CapturePipeline(m, method="model").run(sim.recording)
+    assert res.summary["noise"]["source"] == "static"
+    assert all(u["static_samples"] > 300 for u in res.summary["noise"]["units"].values())
+    pipe = CapturePipeline(m, method="model")
+    tab, _ = pipe.step(pipe.init_state(), sim.recording)
+    assert not np.array_equal(tab.sd_rad, res.angles.sd_rad)      # 5 mg default vs the estimate
+
+
+@pytest.mark.parametrize("chunks", [[1] * 7 + [13, 250], [600]])
+def test_stream_with_the_noise_capture_used_is_bit_identical(rest_rec, chunks):
+    m, sim = rest_rec
+    rec = sim.recording
+    for name in _methods(m):
+        batch = CapturePipeline(m, method=name).run(rec)
+        cov = {u: np.asarray(q) for u, q in batch.summary["noise"]["cov_g2"].items()}
+        pipe = CapturePipeline(m, method=name, noise_cov_g2=cov)
+        state, parts, start = pipe.init_state(), [], 0
+        sizes = list(chunks)
+        while start < len(rec):
+            n = sizes.pop(0) if sizes else 97
+            tab, state = pipe.step(state, rec.slice(start, start + n))
+            parts.append(tab)
+            start += n
+        q = np.concatenate([p.q_rad for p in parts])
+        sd = np.concatenate([p.sd_rad for p in parts])
+        assert np.array_equal(q, batch.angles.q_rad, equal_nan=True), name
+        assert np.array_equal(sd, batch.angles.sd_rad, equal_nan=True), name
+        for c in batch.angles.extra:
+            assert np.array_equal(np.concatenate([p.extra[c] for p in parts]), batch.angles.extra[c]), (name, c)
+
+
+def _same_angles(a, b, m):
+    x, y = read_angles_csv(a, m), read_angles_csv(b, m)
+    return np.array_equal(x.q_rad, y.q_rad, equal_nan=True) and np.array_equal(x.sd_rad, y.sd_rad, equal_nan=True) \
+        and all(np.array_equal(x.extra[c], y.extra[c]) for c in x.extra if c in y.extra)
+
+
+def test_cli_capture_then_stream_with_its_noise_file(rest_rec, tmp_path, capsys):
+    m, sim = rest_rec
+    sim.write(tmp_path / "s")
+    rec = str(tmp_path / "s" / "recording.csv")
+    for name in _methods(m):
+        c, s = tmp_path / f"c_{name}", tmp_path / f"s_{name}"
+        assert main(["capture", MODEL, rec, "--out", str(c), "--method", name]) == 0
+        assert "noise.json" in capsys.readouterr().out
+        noise = json.loads((c / "noise.json").read_text())
+        assert noise["source"] == "static" and set(noise["units"]) == set(m.unit_names)
+        assert main(["stream", MODEL, "--source", rec, "--out", str(s), "--method", name,
+                     "--noise", str(c / "noise.json")]) == 0
+        assert _same_angles(c / "angles.csv", s / "angles.csv", m), name
+        # the same explicit noise level in both: also identical
+        c2, s2 = tmp_path / f"c2_{name}", tmp_path / f"s2_{name}"
+        assert main(["capture", MODEL, rec, "--out", str(c2), "--method", name, "--noise-mg", "3"]) == 0
+        assert main(["stream", MODEL, "--source", rec, "--out", str(s2), "--method", name, "--noise-mg", "3"]) == 0
+        assert _same_angles(c2 / "angles.csv", s2 / "angles.csv", m), name
+        assert json.loads((c2 / "summary.json").read_text())["noise"]["source"] == "given"
+    capsys.readouterr()
+
+
+def test_options_reach_the_model_method_and_the_summary(rest_rec, tmp_path):
+    m, sim = rest_rec
+    sim.write(tmp_path / "s")
+    rec = str(tmp_path / "s" / "recording.csv")
+    out = tmp_path / "c"
+    assert main(["capture", MODEL, rec, "--out", str(out), "--method", "model", "--noise-mg", "4",
+                 "--process-noise", "500", "--moving-root", "--smooth"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    o = summary["method_options"]
+    assert (o["noise_mg"], o["process_noise"], o["moving_root"], o["smooth"]) == (4.0, 500.0, True, True)
+    p = inspect.signature(ModelBasedMethod.__init__).parameters
+    assert o["defaults"]["process_noise_rad2ps5"] == p["jerk_psd"].default
+    # what the CLI wrote equals the method's own smoother with the same keyword options
+    meth = ModelBasedMethod(m, noise_cov_g2={u: np.eye(3) * 16e-6 for u in m.unit_names}, jerk_psd=500.0,
+                            moving_root=True)
+    r = read_recording_csv(rec, m)            # the readings as the CLI read them (the CSV's decimals)
+    ref = meth.smooth(r.time_s, r.f_g)
+    got = read_angles_csv(out / "angles.csv", m)
+    # the CSV holds 6 decimals of a degree
+    np.testing.assert_allclose(got.q_rad, ref.q_rad, atol=np.radians(1e-6) * 0.51, equal_nan=True)
+
+
+def test_inspect_prints_the_defaults(capsys):
+    assert main(["inspect", "arm"]) == 0
+    out = capsys.readouterr().out
+    p = inspect.signature(ModelBasedMethod.__init__).parameters
+    assert f"--process-noise {p['jerk_psd'].default:g}" in out and "--noise-mg 5" in out and "--smooth" in out
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--noise-mg", "0"], "--noise-mg must be a positive"),
+    (["--noise-mg", "nan"], "--noise-mg must be a positive"),
+    (["--process-noise", "-1"], "--process-noise must be a positive"),
+    (["--method", "gravity", "--moving-root"], "use --method model"),
+    (["--method", "gravity", "--smooth"], "--smooth"),      # capture: model only; stream: never
+    (["--noise", "NOFILE.json"], "cannot read it"),
+    (["--noise", "BADFILE"], "not an accmocap noise file"),
+    (["--noise-mg", "3", "--noise", "BADFILE"], "not both"),
+])
+def test_bad_option_values_exit_2_with_one_line(rest_rec, tmp_path, capsys, args, words):
+    m, sim = rest_rec
+    sim.write(tmp_path / "s")
+    (tmp_path / "bad.json").write_text(json.dumps({"units": {}}))
+    args = [str(tmp_path / "bad.json") if a == "BADFILE" else str(tmp_path / a) if a == "NOFILE.json" else a
+            for a in args]
+    rec = str(tmp_path / "s" / "recording.csv")
+    for cmd in (["capture", MODEL, rec, "--out", str(tmp_path / "o")],
+                ["stream", MODEL, "--source", rec, "--out", str(tmp_path / "o2")]):
+        capsys.readouterr()
+        assert main(cmd + args) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        err = [e for e in err if not e.startswith("warning:")]
+        assert len(err) == 1 and words in err[0], err
+
+
+def test_stream_refuses_the_smoother(rest_rec, tmp_path, capsys):
+    m, sim = rest_rec
+    sim.write(tmp_path / "s")
+    assert main(["stream", MODEL, "--source", str(tmp_path / "s" / "recording.csv"), "--smooth"]) == 2
+    assert "whole recording" in capsys.readouterr().err
+    pipe = CapturePipeline(m, method="model", smooth=True)
+    with pytest.raises(Exception, match="whole recording"):
+        pipe.step(pipe.init_state(), Recording(sim.recording.time_s[:5], sim.recording.f_g[:5], m.unit_names))

@@ -13,7 +13,7 @@ import argparse
 
 import numpy as np
 
-from accmocap.angles.gravity import GravityMethod
+from accmocap.methods.gravity import GravityMethod
 from accmocap.kinematics import sensor_model
 from accmocap.model.body import BodyModel
 from accmocap.report.metrics import angle_error_rad

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from accmocap import BodyModel, Recording, capture, load_model, sensor_model
-from accmocap.angles import (FLAG_AMBIGUOUS, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, GravityMethod, solve_joint,
-                             unobservable_dofs)
+from accmocap.angles import FLAG_AMBIGUOUS, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, solve_joint, unobservable_dofs
+from accmocap.methods import GravityMethod
 from accmocap.errors import ObservabilityWarning
 from accmocap.kinematics import joint_rotation
 from accmocap.kinematics.rotations import axis_rotation

@@ -148,7 +148,7 @@ def test_recovery_off_keeps_the_old_behaviour():
 
 
 def test_checks_script_reports_the_start_at_rest(capsys):
-    from accmocap.estimate import checks
+    from accmocap.experiments import checks
     checks.static_start()
     lines = capsys.readouterr().out.splitlines()
     off = [ln for ln in lines if " off:" in ln][0]

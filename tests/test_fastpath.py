@@ -15,7 +15,7 @@ import _reference_kernels as ref
 import accmocap as am
 from accmocap.angles import jacobian as jac
 from accmocap.angles import solve
-from accmocap.angles.gravity import rotate_units
+from accmocap.methods.gravity import rotate_units
 from accmocap.capture import CapturePipeline
 from accmocap.fuse import fusion
 from accmocap.kinematics.rotations import rotation_from_rpy_deg

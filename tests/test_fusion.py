@@ -8,7 +8,7 @@ import pytest
 
 from accmocap import CapturePipeline, ErrorModel, Recording, load_model, make_motion, simulate
 from accmocap.angles import FLAG_NO_DATA, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED
-from accmocap.angles.gravity import GravityMethod
+from accmocap.methods.gravity import GravityMethod
 from accmocap.experiments.table1 import PAPER_TABLE1_DEG2, run_table1
 from accmocap.fuse import (VAR_CAP_RAD2, FusionError, NoiseModelError, estimate_noise_cov, find_static, fuse_segment,
                            fuse_information)

@@ -14,14 +14,14 @@ Unit model: ``reading = K ideal + b`` (g); applying: ``ideal = K^-1 (reading - b
 """
 
 from .check import CheckFinding, check_recording
-from .files import FORMAT, VERSION, CalibrationSet, load_calibrations, read_calibration, write_calibration
+from ..io.calibration import FORMAT, VERSION, CalibrationSet, load_calibrations, read_calibration, write_calibration
 from .mounting import calibrate_mounting
 from .multipos import calibrate_multi_position, g_norm_spread
-from .readers import read_sensor_csv
+from ..io.sensor_csv import read_sensor_csv
 from .reference import calibrate_reference_poses, ideal_static_readings
-from .result import CalibrationResult
+from ..model.calibration_result import CalibrationResult
 from .static import Stretch, find_static_stretches
-from .unit import (UnitCalibration, axis_angle_errors_deg, axis_directions, canonical_lower, procrustes_rotation,
+from ..model.unit_calibration import (UnitCalibration, axis_angle_errors_deg, axis_directions, canonical_lower, procrustes_rotation,
                    rotation_angle_deg)
 
 __all__ = ["calibrate_reference_poses", "calibrate_multi_position", "calibrate_mounting", "check_recording",

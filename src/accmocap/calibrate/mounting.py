@@ -33,9 +33,9 @@ from ..io.tables import AnglesTable, Recording
 from ..kinematics.forward import forward_kinematics, joint_rotation
 from ..model.body import WORLD, BodyModel
 from .reference import ideal_static_readings, reference_stretches
-from .result import CalibrationResult, utc_now
+from ..model.calibration_result import CalibrationResult, utc_now
 from .static import true_runs
-from .unit import UnitCalibration
+from ..model.unit_calibration import UnitCalibration
 
 __all__ = ["calibrate_mounting", "functional_stretches", "fit_rotation_axis"]
 

@@ -31,9 +31,9 @@ from scipy.optimize import least_squares
 
 from ..errors import CalibrationError, ObservabilityWarning, warn
 from ..io.tables import Recording
-from .result import CalibrationResult, utc_now
+from ..model.calibration_result import CalibrationResult, utc_now
 from .static import Stretch, distinct_directions, find_static_stretches
-from .unit import UnitCalibration
+from ..model.unit_calibration import UnitCalibration
 
 __all__ = ["calibrate_multi_position", "g_norm_spread", "MIN_ORIENTATIONS", "PARAM_NAMES"]
 

@@ -27,9 +27,9 @@ from ..io.tables import AnglesTable, Recording
 from ..kinematics.forward import unit_world_poses
 from ..model.body import BodyModel
 from ..simulate.errors import psi_from_angles
-from .result import CalibrationResult, utc_now
+from ..model.calibration_result import CalibrationResult, utc_now
 from .static import find_static_stretches
-from .unit import UnitCalibration, axis_directions
+from ..model.unit_calibration import UnitCalibration, axis_directions
 
 __all__ = ["calibrate_reference_poses", "reference_stretches", "ideal_static_readings", "ILL_CONDITIONED"]
 

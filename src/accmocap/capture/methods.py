@@ -57,7 +57,7 @@ def make_method(name: str, model: BodyModel, **options):
 
 
 def _register_builtin():
-    from ..angles.gravity import GravityMethod
+    from ..methods.gravity import GravityMethod
     register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
     from ..estimate import ModelBasedMethod

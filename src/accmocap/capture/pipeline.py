@@ -149,12 +149,12 @@ class CapturePipeline:
 
     def save_state(self, state: dict, path) -> None:
         """Write a state from :meth:`step` to a file (see ``accmocap.stream.state``)."""
-        from ..stream.state import save_state
+        from ..io.state import save_state
         save_state(self, state, path)
 
     def load_state(self, path) -> dict:
         """Read a state saved by :meth:`save_state`; refuses one saved for another model or method."""
-        from ..stream.state import load_state
+        from ..io.state import load_state
         return load_state(self, path)
 
     def run(self, recording: Recording, chunk_size: int | None = None, progress=None) -> CaptureResult:

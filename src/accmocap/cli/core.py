@@ -82,5 +82,5 @@ def demo(out_dir, seed):
     Units with realistic errors are calibrated on a bench fixture and on the body, the arm swing is
     simulated and captured with every applicable method, and OUT gets index.html, metrics.json, plots.
     """
-    from ..report.demo import run_demo
+    from ..experiments.demo import run_demo
     run_demo(Path(out_dir), seed=seed, echo=click.echo)

@@ -73,7 +73,7 @@ import warnings
 
 import numpy as np
 
-from ..angles.gravity import GravityMethod, MethodOutput
+from ..methods.gravity import GravityMethod, MethodOutput
 from ..angles.observability import unobservable_dofs
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
                            FLAG_UNIT_EXCLUDED)

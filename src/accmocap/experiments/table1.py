@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import nnls
 
-from ..angles.gravity import GravityMethod
+from ..methods.gravity import GravityMethod
 from ..fuse.fusion import MODES
 from ..model.load import load_model
 from ..simulate.errors import UnitErrors

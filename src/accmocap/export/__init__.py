@@ -11,9 +11,9 @@ from pathlib import Path
 from ..errors import RecordingFormatError
 from ..io.tables import AnglesTable, read_angles_csv, write_angles_csv
 from ..model.body import BodyModel
-from .bvh import bvh_end_site_m, write_bvh
-from .opensim import read_opensim, read_opensim_angles, write_opensim
-from .parquet import read_angles_parquet, write_angles_parquet
+from ..io.bvh_writer import bvh_end_site_m, write_bvh
+from ..io.opensim import read_opensim, read_opensim_angles, write_opensim
+from ..io.parquet import read_angles_parquet, write_angles_parquet
 
 __all__ = ["FORMATS", "export_angles", "read_angles", "write_bvh", "bvh_end_site_m", "write_opensim",
            "read_opensim", "read_opensim_angles", "write_angles_parquet", "read_angles_parquet",

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..angles.gravity import MethodOutput
+from ..methods.gravity import MethodOutput
 from ..angles.jacobian import angle_jacobian
 from ..angles.observability import unobservable_dofs
 from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, solve_joint, sq_norms

@@ -11,7 +11,7 @@ from .runner import (STREAM_FLAG_NAMES, STREAM_GAP, STREAM_REJECTED_BEFORE, STRE
                      StreamRunner, StreamSummary)
 from .sources import (FileSource, Frames, LineSource, PipeSource, SerialSource, SimSource, Source, UDPSource,
                       open_source)
-from .state import StateError, load_state, save_state
+from ..io.state import StateError, load_state, save_state
 
 __all__ = ["LineParser", "format_line", "StreamRunner", "StreamSummary", "AnglesCsvWriter", "STREAM_GAP",
            "STREAM_REJECTED_BEFORE", "STREAM_UNIT_MISSING", "STREAM_FLAG_NAMES", "Frames", "Source", "LineSource",

@@ -29,7 +29,7 @@ from ..io.tables import AnglesTable, Recording
 from ..model import load_model
 from ..report.metrics import angle_errors
 from ..simulate import IDEAL, PiecewiseStaticMotion, StaticMotion, make_motion, simulate
-from .model_method import ModelBasedMethod
+from ..estimate.model_method import ModelBasedMethod
 
 __all__ = ["main"]
 

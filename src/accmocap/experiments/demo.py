@@ -29,8 +29,8 @@ from ..model.load import load_model
 from ..simulate.errors import REALISTIC
 from ..simulate.motions import PiecewiseStaticMotion, make_motion
 from ..simulate.simulator import simulate
-from .metrics import angle_errors
-from .plots import plot_angles, plot_stick_figures
+from ..report.metrics import angle_errors
+from ..report.plots import plot_angles, plot_stick_figures
 
 __all__ = ["run_demo", "DEMO_ERRORS"]
 

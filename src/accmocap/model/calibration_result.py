@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 
-from .unit import UnitCalibration
+from .unit_calibration import UnitCalibration
 
 __all__ = ["CalibrationResult", "utc_now"]
 

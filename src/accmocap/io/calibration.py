@@ -15,8 +15,8 @@ import numpy as np
 from ..errors import CalibrationError, InputFileError
 from ..io.files import replacing
 from ..model.body import BodyModel
-from .result import CalibrationResult
-from .unit import UnitCalibration, check_matrix
+from ..model.calibration_result import CalibrationResult
+from ..model.unit_calibration import UnitCalibration, check_matrix
 
 __all__ = ["FORMAT", "VERSION", "CalibrationSet", "write_calibration", "read_calibration", "load_calibrations",
            "calibration_to_dict"]

@@ -21,8 +21,8 @@ from ..errors import ObservabilityWarning, warn
 from ..fuse.fusion import DEFAULT_MODE, check_mode, fuse_segment, segment_noise_cov
 from ..fuse.noise import resolve_noise_cov
 from ..model.body import WORLD, BodyModel
-from .observability import unobservable_dofs
-from .solve import FLAG_MOTION, held_dof
+from ..angles.observability import unobservable_dofs
+from ..angles.solve import FLAG_MOTION, held_dof
 
 __all__ = ["GravityMethod", "MethodOutput", "rotate_units"]
 

@@ -20,7 +20,8 @@ from accmocap.capture import CapturePipeline
 from accmocap.estimate import SpecificForceModel
 from accmocap.kinematics import sensor_model
 from accmocap.model import load_model
-from accmocap.simulate import IDEAL, make_motion, simulate
+from accmocap.simulate import IDEAL, simulate
+from accmocap import make_motion
 
 
 def best_of(fn, repeat):

@@ -108,7 +108,7 @@ def test_unknown_unit_and_missing_file(tmp_path):
 def test_capture_cli_reports_calibration_errors(tmp_path, capsys):
     from accmocap import simulate
     from accmocap.cli import main
-    from accmocap.simulate import make_motion
+    from accmocap import make_motion
     m = load_model("link2dof")
     simulate(m, make_motion("static", m), duration_s=1, rate_hz=20).write(tmp_path / "s")
     p = _write(tmp_path, "cal.json", {"A": UnitCalibration("A", K=np.eye(3))})
@@ -123,7 +123,7 @@ def test_capture_cli_reports_calibration_errors(tmp_path, capsys):
 def test_pipeline_with_calibration_batch_equals_chunked():
     """The calibration is applied per sample: a chunked (streaming) run equals the batch run."""
     from accmocap import CapturePipeline, simulate
-    from accmocap.simulate import make_motion
+    from accmocap import make_motion
     m = load_model("link2dof")
     sim = simulate(m, make_motion("swing", m), duration_s=3, rate_hz=50, seed=2)
     cal = CalibrationSet({"A": UnitCalibration("A", K=np.diag([1.02, 0.98, 1.0]), bias_g=np.array([0.02, 0, 0]),

@@ -58,7 +58,7 @@ def test_one_pose_names_the_unobservable_rotation_and_functional_motion_recovers
 
 def test_mounting_needs_a_static_pose():
     m = load_model("pendulum")
-    from accmocap.simulate import make_motion
+    from accmocap import make_motion
     sim = simulate(m, make_motion("pendulum", m), duration_s=4, rate_hz=50, errors=MOUNT, seed=1)
     with pytest.raises(CalibrationError, match="no static stretch"):
         calibrate_mounting(m, sim.recording, sim.truth)

@@ -12,7 +12,8 @@ from accmocap.estimate import EstimatorError, ModelBasedMethod, SpecificForceMod
 from accmocap.kinematics import sensor_model
 from accmocap.model import BodyModel, load_model
 from accmocap.report.metrics import angle_errors
-from accmocap.simulate import IDEAL, SinusoidMotion, make_motion, simulate
+from accmocap.simulate import IDEAL, SinusoidMotion, simulate
+from accmocap import make_motion
 
 NOISE_ONLY = replace(IDEAL, noise_mg=5.0)
 

@@ -9,7 +9,8 @@ from accmocap.cli import cli
 from accmocap.experiments.methods_table import Case, run_methods_table
 from accmocap.experiments.softtissue import Wobble, simulate_with_wobble
 from accmocap.model import load_model
-from accmocap.simulate import IDEAL, make_motion, simulate
+from accmocap.simulate import IDEAL, simulate
+from accmocap import make_motion
 
 
 def test_wobble_rotates_readings_and_nothing_else():

@@ -19,7 +19,8 @@ from accmocap import IDEAL, CapturePipeline, load_model, simulate
 from accmocap.estimate import ModelBasedMethod
 from accmocap.estimate.model_method import _cholesky_psd
 from accmocap.report.metrics import angle_errors
-from accmocap.simulate import StaticMotion, make_motion
+from accmocap.simulate import StaticMotion
+from accmocap import make_motion
 
 Q_REST_RAD = np.radians([30.0, 20.0, 60.0])
 NOISE_SD_G = (5e-3, 1e-3, 2e-4, 5e-5)

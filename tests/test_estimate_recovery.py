@@ -11,7 +11,8 @@ from accmocap.estimate import EstimatorError, ModelBasedMethod
 from accmocap.experiments.fig6 import FIXTURE_POSES_DEG
 from accmocap.io.tables import Recording
 from accmocap.model import load_model
-from accmocap.simulate import IDEAL, PiecewiseStaticMotion, SinusoidMotion, StaticMotion, make_motion, simulate
+from accmocap.simulate import IDEAL, PiecewiseStaticMotion, SinusoidMotion, StaticMotion, simulate
+from accmocap import make_motion
 
 NOISE_ONLY = replace(IDEAL, noise_mg=5.0)
 JUMP_POSES_DEG = [[30, 20], [-40, 60], [10, -30], [45, 120]]

@@ -13,9 +13,10 @@ from .io.tables import (AnglesTable, Recording, read_angles_csv, read_recording_
                         write_recording_csv)
 from .kinematics import G0_MPS2, forward_kinematics, sensor_model, unit_world_poses
 from .model import PRESETS, BodyModel, load_model, model_from_toml
-from .simulate import IDEAL, REALISTIC, ErrorModel, make_motion, simulate
+from .motions import make_motion
+from .simulate import IDEAL, REALISTIC, ErrorModel, simulate
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = [
     "AccmocapError", "AccmocapWarning", "CalibrationError", "InputFileError", "ModelError", "MotionError",

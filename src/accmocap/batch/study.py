@@ -19,7 +19,8 @@ import numpy as np
 from .engine import BatchError
 from ..io.files import replacing
 from ..model.load import PRESETS, load_model
-from ..simulate import REALISTIC, ErrorModel, SinusoidMotion, make_motion, simulate
+from ..simulate import REALISTIC, ErrorModel, SinusoidMotion, simulate
+from ..motions import make_motion
 
 __all__ = ["simulate_study", "vary_motion"]
 

@@ -19,7 +19,7 @@ import traceback
 import warnings
 from pathlib import Path
 
-from .. import __version__
+from .._version import __version__
 from ..errors import AccmocapError, InputFileError
 from ..io.files import replacing
 from .jobs import Job

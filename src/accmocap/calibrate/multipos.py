@@ -7,7 +7,7 @@ Each static stretch ``p`` (mean reading ``r_p``) gives one equation; nonlinear l
 * ``full`` (9 parameters): bias ``b`` (3) and ``K`` lower triangular (3 scales, 3 non-orthogonality
   terms).  A rotation of the whole unit leaves every ``|f|`` unchanged and so cannot be observed: the
   calibrated frame is fixed to the sensing axes -- x along sensing axis x, y in the plane of sensing
-  axes x and y (``K = L``, see :func:`accmocap.calibrate.unit.canonical_lower`).  Needs at least 9
+  axes x and y (``K = L``, see :func:`accmocap.model.unit_calibration.canonical_lower`).  Needs at least 9
   orientations; 12 or more, spread over the sphere (the six axis-up/axis-down poses plus six poses
   between them), are recommended.  The non-orthogonality terms are *second order* at axis-aligned
   poses: six axis-up/down poses alone cannot determine them.

@@ -1,5 +1,5 @@
 """Registry of capture methods.  Each method has ``name``, ``init_state()`` and
-``step(state, time_s, f_g, valid) -> (MethodOutput, state)``; see ``accmocap.angles.gravity``.
+``step(state, time_s, f_g, valid) -> (MethodOutput, state)``; see ``accmocap.methods.gravity``.
 A method whose ``step`` never changes the state it is given may say so with the class attribute
 ``state_read_only = True``: the pipeline then passes the state without a defensive copy (it copies
 otherwise; ``tests/test_stream.py`` checks that no registered method changes its input state)."""

@@ -148,7 +148,7 @@ class CapturePipeline:
         return table, new_state
 
     def save_state(self, state: dict, path) -> None:
-        """Write a state from :meth:`step` to a file (see ``accmocap.stream.state``)."""
+        """Write a state from :meth:`step` to a file (see ``accmocap.io.state``)."""
         from ..io.state import save_state
         save_state(self, state, path)
 

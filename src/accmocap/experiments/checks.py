@@ -1,4 +1,4 @@
-"""``python -m accmocap.estimate.checks``: the model-based estimator at discontinuities, with its
+"""``python -m accmocap.experiments.checks``: the model-based estimator at discontinuities, with its
 recovery features on and off (the figures of ``docs/model-based.md``, "Recovery" and
 "Uncertainty and flags").
 
@@ -28,7 +28,8 @@ from ..experiments.fig6 import FIXTURE_POSES_DEG
 from ..io.tables import AnglesTable, Recording
 from ..model import load_model
 from ..report.metrics import angle_errors
-from ..simulate import IDEAL, PiecewiseStaticMotion, StaticMotion, make_motion, simulate
+from ..simulate import IDEAL, PiecewiseStaticMotion, StaticMotion, simulate
+from ..motions import make_motion
 from ..estimate.model_method import ModelBasedMethod
 
 __all__ = ["main"]

@@ -27,7 +27,8 @@ from ..io.tables import write_angles_csv
 from ..model.body import BodyModel
 from ..model.load import load_model
 from ..simulate.errors import REALISTIC
-from ..simulate.motions import PiecewiseStaticMotion, make_motion
+from ..simulate.motions import PiecewiseStaticMotion
+from ..motions import make_motion
 from ..simulate.simulator import simulate
 from ..report.metrics import angle_errors
 from ..report.plots import plot_angles, plot_stick_figures

@@ -18,7 +18,7 @@ from ..capture.pipeline import CapturePipeline
 from ..model.load import load_model
 from ..report.metrics import angle_error_rad, error_stats_deg
 from ..simulate.errors import IDEAL
-from ..simulate.motions import make_motion
+from ..motions import make_motion
 from ..simulate.simulator import simulate
 
 __all__ = ["run_fig10"]

@@ -18,7 +18,7 @@ from ..model.load import load_model
 from ..report.metrics import angle_errors
 from ..report.plots import plot_angles
 from ..simulate.errors import IDEAL, REALISTIC
-from ..simulate.motions import make_motion
+from ..motions import make_motion
 from ..simulate.simulator import simulate
 
 __all__ = ["run_fig12", "FIG12_METHODS"]

@@ -38,7 +38,8 @@ from ..capture import METHODS, CapturePipeline
 from ..errors import AccmocapError, MotionError
 from ..model.load import load_model
 from ..report.metrics import angle_errors
-from ..simulate import ErrorModel, make_motion
+from ..simulate import ErrorModel
+from ..motions import make_motion
 from .softtissue import Wobble, simulate_with_wobble
 
 __all__ = ["CONDITIONS", "METHOD_OPTIONS", "Case", "default_cases", "run_methods_table", "format_markdown"]

@@ -2,9 +2,9 @@
 
 from .errors import IDEAL, REALISTIC, ErrorModel, SimulationError, UnitErrors, psi_from_angles
 from .motions import (BUILTIN_MOTIONS, Motion, PiecewiseStaticMotion, SinusoidMotion, StaticMotion,
-                      TableMotion, make_motion)
+                      TableMotion, builtin_motion)
 from .simulator import Simulation, simulate, true_model
 
 __all__ = ["IDEAL", "REALISTIC", "ErrorModel", "SimulationError", "UnitErrors", "psi_from_angles", "BUILTIN_MOTIONS", "Motion",
-           "PiecewiseStaticMotion", "SinusoidMotion", "StaticMotion", "TableMotion", "make_motion",
+           "PiecewiseStaticMotion", "SinusoidMotion", "StaticMotion", "TableMotion", "builtin_motion",
            "Simulation", "simulate", "true_model"]

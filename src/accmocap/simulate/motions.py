@@ -16,7 +16,7 @@ from ..errors import MotionError
 from ..model.body import BodyModel
 
 __all__ = ["Motion", "StaticMotion", "SinusoidMotion", "PiecewiseStaticMotion", "TableMotion",
-           "BUILTIN_MOTIONS", "make_motion"]
+           "BUILTIN_MOTIONS", "builtin_motion"]
 
 
 class Motion:
@@ -230,8 +230,11 @@ BUILTIN_MOTIONS = {
 }
 
 
-def make_motion(spec: str, model: BodyModel) -> Motion:
-    """A motion from a built-in name (see :data:`BUILTIN_MOTIONS`) or an angles CSV path."""
+def builtin_motion(spec: str, model: BodyModel) -> Motion:
+    """A motion from a built-in name (see :data:`BUILTIN_MOTIONS`) or an angles CSV path.
+
+    Human motion (``cmu:``/``opensense:``/``opensim:`` names, ``.bvh``/``.mot`` files) lives a layer
+    above the simulator: :func:`accmocap.make_motion` resolves every kind of spec."""
     name, _, arg = str(spec).partition(":")
     if name == "static":
         if arg:
@@ -243,9 +246,6 @@ def make_motion(spec: str, model: BodyModel) -> Motion:
         return builders[name](model)
     from pathlib import Path
     p = Path(spec)
-    if name in ("cmu", "opensense", "opensim") or p.suffix.lower() in (".bvh", ".mot"):
-        from ..humanmotion import human_motion  # a person's arm motion on the arm preset (docs/human-motion.md)
-        return human_motion(spec, model)
     if p.suffix.lower() == ".csv" or p.exists():
         from ..io.tables import read_angles_csv
         table = read_angles_csv(p, model=model)

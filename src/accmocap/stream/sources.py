@@ -329,7 +329,8 @@ class SimSource(Source):
                  duration_s: float | None = None, errors=None, seed: int = 0, block_s: float = 1.0,
                  batch: int = 1, start_s: float = 0.0, keep_truth: int = 1000):
         super().__init__(model)
-        from ..simulate import REALISTIC, make_motion
+        from ..simulate import REALISTIC
+        from ..motions import make_motion
         self.motion_name = motion
         self.motion = make_motion(motion, model)
         if rate_hz <= 0:

@@ -20,6 +20,7 @@ __all__ = [
     "CalibrationError",
     "SourceError",
     "AccmocapWarning",
+    "ModelWarning",
     "SingularityWarning",
     "ObservabilityWarning",
     "warn",
@@ -79,6 +80,11 @@ class SingularityWarning(AccmocapWarning):
 
 class ObservabilityWarning(AccmocapWarning):
     """A degree of freedom cannot be observed by the chosen method."""
+
+
+class ModelWarning(AccmocapWarning):
+    """Said when a model is loaded: a choice the model file left to a default (e.g. the branch rule
+    of a 3-DOF joint without limits)."""
 
 
 def warn(message: str, category: type[Warning] = AccmocapWarning) -> None:

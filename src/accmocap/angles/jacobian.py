@@ -32,6 +32,8 @@ NaN; callers cap the propagated variances (see :mod:`accmocap.fuse`).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..model.body import Joint
@@ -45,7 +47,8 @@ _E_COLS = [_E[r][:, None] for r in range(3)]           # the rows of the identit
 
 
 def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
-                   hold: int | None = None, *, reg: float = 1e-12, parent: bool = True, sq_norms=(None, None)):
+                   hold: int | None = None, *, reg: float = 1e-12, parent: bool = True, sq_norms=(None, None),
+                   _in_axes_frame: bool = False):
     """Analytic ``(J_P, J_S)``, each (N, ndof, 3), radians per unit of the input vectors.
 
     Parameters
@@ -61,6 +64,11 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     uP = np.asarray(u_parent, float)
     uS = np.asarray(u_segment, float)
     q = np.asarray(q, float)
+    framed = joint_plan(joint, hold)
+    if framed.framed and not _in_axes_frame:   # solved in the joint's axes frame: u_P' = C^T u_P, u_S' = C^T F u_S (norms kept)
+        J_P, J_S = angle_jacobian(joint, uP @ framed.C, uS @ framed.FtC, q, hold, reg=reg, parent=parent,
+                                  sq_norms=sq_norms, _in_axes_frame=True)
+        return (None if J_P is None else J_P @ framed.C.T), J_S @ framed.FtC.T
     n = len(uP)
     n2P = _sq_norms(uP) if sq_norms[0] is None else sq_norms[0]
     n2S = _sq_norms(uS) if sq_norms[1] is None else sq_norms[1]
@@ -143,6 +151,8 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     n2P = np.maximum(_sq_norms(uP) if sq_norms[0] is None else sq_norms[0], _TINY)
     n2S = np.maximum(_sq_norms(uS) if sq_norms[1] is None else sq_norms[1], _TINY)
     plan = joint_plan(joint, hold)
+    if plan.framed:     # in the joint's axes frame (rotations keep the norms)
+        uP, uS = uP @ plan.C, uS @ plan.FtC
     idx = plan.idx
     n = len(uP)
     gP = np.zeros((n, plan.ndof)) if parent else None
@@ -184,10 +194,17 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
     """
     q = np.asarray(q, float)
     n = len(q)
-    ax = joint_plan(joint, None).ax
+    plan = joint_plan(joint, None)
+    ax = plan.ax
     ndof = len(ax)
     cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(ndof)]
     up = np.asarray(u_parent, float)
+    if plan.framed:
+        # R = C Rc C^T F: u_seg = F^T C (Rc^T (C^T u_P)); computed in the axes frame, then turned back
+        u_c, M_P_c, M_q_c = reference_jacobian(_axes_frame_joint(joint), up @ plan.C, q, parent)
+        FtC = plan.FtC.T                                       # F^T C
+        return (u_c @ FtC.T, None if M_P_c is None else FtC @ M_P_c @ plan.C.T,
+                np.einsum("ij,njk->nik", FtC, M_q_c))
 
     def rot_t(i, v, c, s):                      # R_ei^T v on components
         j, k = (i + 1) % 3, (i + 2) % 3
@@ -235,3 +252,12 @@ def propagate_cov(J: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """``V = J Q J^T``: J (N, d, 3), Q (3, 3) or (N, 3, 3) -> V (N, d, d)."""
     JQ = J @ Q
     return JQ @ np.swapaxes(J, -1, -2)
+
+
+
+@functools.lru_cache(maxsize=1024)
+def _axes_frame_joint(joint: Joint) -> Joint:
+    """The same joint written in its own axes frame (``C = F = I``), for the kernels above (joints
+    are immutable and hashed by identity)."""
+    return type(joint)(joint.name, joint.parent, joint.segment, joint.origin_m, joint.axes, joint.limits_rad,
+                       joint.dof_offset, branch=joint.branch)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..kinematics.forward import forward_kinematics
-from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import WORLD, BodyModel
 from .solve import held_dof
 
@@ -27,7 +26,7 @@ def unobservable_dofs(model: BodyModel, n_poses: int = 32, seed: int = 0) -> dic
     up = model.up_world
     out: dict[str, str] = {}
     for j in model.joints:
-        a1 = np.eye(3)[AXIS_INDEX[j.axes[0]]]
+        a1 = j.axis_vectors[0]     # in the parent frame
         if j.parent == WORLD:
             a1_world = np.broadcast_to(a1, (n_poses, 3))
         else:

@@ -92,7 +92,7 @@ def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
     """Index of the DOF a 3-DOF joint holds at zero (first if its axis is vertical, else last)."""
     if joint.ndof < 3:
         return None
-    a1 = _E[AXIS_INDEX[joint.axes[0]]]
+    a1 = joint.axis_vectors[0]          # in the parent frame (the coordinate axis for a letter joint)
     return 0 if abs(a1 @ up_parent) > 0.99 else 2
 
 
@@ -108,7 +108,7 @@ class JointPlan:
     """
 
     __slots__ = ("ndof", "lim", "lo", "hi", "h", "sub", "idx", "ax", "ax_sub", "i1", "i2", "i3", "ps",
-                 "next1", "next2")
+                 "next1", "next2", "framed", "C", "FtC", "zero_first")
 
     def __init__(self, joint: Joint, hold: int | None):
         d = joint.ndof
@@ -124,6 +124,12 @@ class JointPlan:
         else:
             self.h, self.sub, self.idx = None, axes, list(range(d))
         self.ax = [AXIS_INDEX[a] for a in axes]
+        # a joint about vectors or with a frame rotation is solved in its axes frame: u_P -> C^T u_P,
+        # u_S -> C^T F u_S (rows: u_P C, u_S F^T C); plain joints skip it (the same numbers as before)
+        C, F = np.asarray(joint.R_parent_axes), np.asarray(joint.frame_rotation)
+        self.framed = not (np.array_equal(C, _E) and np.array_equal(F, _E))
+        self.C, self.FtC = C, F.T @ C
+        self.zero_first = getattr(joint, "branch", "plus") == "nearest-zero"
         self.ax_sub = [AXIS_INDEX[a] for a in self.sub]
         self.i1 = self.i2 = self.i3 = self.ps = self.next1 = self.next2 = None
         if len(self.sub) == 2:
@@ -216,6 +222,8 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
     plan = joint_plan(joint, hold)
     uP = _unit_rows(u_parent, sq_norms[0])
     uS = _unit_rows(u_segment, sq_norms[1])
+    if plan.framed:
+        uP, uS = uP @ plan.C, uS @ plan.FtC
     lim, lo, hi, d = plan.lim, plan.lo, plan.hi, plan.ndof
     sing_sin = math.sin(math.radians(singular_deg))
     h = plan.h
@@ -290,7 +298,9 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         for i in np.nonzero(ambiguous)[0]:
             p = q[i - 1] if i > 0 else (None if prev_q is None else np.asarray(prev_q, float))
             if p is None:
-                continue  # very first frame: keep the '+' branch
+                if not plan.zero_first:
+                    continue  # very first frame: keep the '+' branch (branch rule 'plus')
+                p = np.zeros(d)   # branch rule 'nearest-zero': the solution nearest to zero angles
             dd = np.abs(wrap_pi(cands[i] - p)).sum(axis=1)
             q[i] = cands[i, int(np.argmin(dd))]
     return q, flags, cands

@@ -60,6 +60,7 @@ def _dof_axis_world(model: BodyModel, q: np.ndarray, dof: int) -> np.ndarray:
             k = dof - j.dof_slice.start
             n = len(q)
             R = np.broadcast_to(np.eye(3), (n, 3, 3)) if j.parent == WORLD else segs[j.parent].R_world_segment
+            R = R @ j.R_parent_axes            # the axes frame (identity for a joint about coordinate axes)
             if k > 0:
                 sub = type(j)(j.name, j.parent, j.segment, j.origin_m, j.axes[:k], None, 0)
                 R = R @ joint_rotation(sub, q[:, j.dof_slice][:, :k])

@@ -139,7 +139,12 @@ class CapturePipeline:
         mstate_in = state["method"] if getattr(self.method, "state_read_only", False) else copy.deepcopy(state["method"])
         out, mstate = self.method.step(mstate_in, t, f, valid)
         flags = out.joint_flags
-        extra = {c: flags[:, i] for i, c in enumerate(self._flag_cols)}
+        # a free root's translation (metres, world frame): NaN unless the method estimates it
+        # (gravity never shows it; docs/conventions.md)
+        tr = getattr(out, "translation_m", None)
+        extra = {c: (np.full(len(t), np.nan) if tr is None else tr[:, i])
+                 for i, c in enumerate(self.model.translation_names)}
+        extra.update({c: flags[:, i] for i, c in enumerate(self._flag_cols)})
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)   # NaN stays NaN
         table = AnglesTable(t.copy(), out.q_rad, list(self._dof_names), sd, extra)

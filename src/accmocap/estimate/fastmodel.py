@@ -70,6 +70,10 @@ class SpecificForceModel:
     def __init__(self, model: BodyModel):
         self.model = model
         self.n_units = len(model.units)
+        # joints about vectors, with a frame rotation or free: the general sensor model (same numbers)
+        self._general = not all(j.plain or (np.array_equal(j.R_parent_axes, np.eye(3))
+                                            and np.array_equal(j.frame_rotation, np.eye(3)))
+                                for j in model.joints)
         seg_index = {s: i for i, s in enumerate(model.segments)}
         self._joints = []
         for j in model.joints:
@@ -87,6 +91,9 @@ class SpecificForceModel:
         self._g_hat = np.array(model.gravity_world)
 
     def __call__(self, q, qd, qdd, root_a_world_mps2=None) -> np.ndarray:
+        if self._general:
+            from ..kinematics.forward import sensor_model
+            return sensor_model(self.model, q, qd, qdd, root_a_world_mps2).f_unit_g
         n = q.shape[0]
         n_seg = len(self._joints)
         R_w = [None] * n_seg

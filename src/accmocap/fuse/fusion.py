@@ -316,6 +316,8 @@ def _fold_flags(joint, uP, v, hold, singular_deg):
     plan = joint_plan(joint, hold)
     if plan.i1 is None:
         return 0
+    if plan.framed:     # in the joint's axes frame (see accmocap.angles.solve.JointPlan)
+        uP, v = uP @ plan.C, v @ plan.FtC
     c1 = uP[:, plan.i1] / _row_norm1(uP)                       # the used components of P and S only
     c2 = v[:, plan.i2] / np.maximum(_row_norm1(v), _TINY)
     c3sq = 1.0 - c1 ** 2 - c2 ** 2

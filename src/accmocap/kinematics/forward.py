@@ -40,12 +40,40 @@ def _as_2d(q: np.ndarray, ndof: int, name: str) -> np.ndarray:
 
 
 def joint_rotation(joint: Joint, q_joint: np.ndarray) -> np.ndarray:
-    """``R_parent_segment`` (N, 3, 3) for one joint's angles ``q_joint`` (N, ndof) in radians."""
+    """``R_parent_segment`` (N, 3, 3) for one joint's angles ``q_joint`` (N, ndof) in radians:
+    ``C R_a1(q1) R_a2(q2) R_a3(q3) C^T F`` (``C`` the joint's axes frame, ``F`` its frame rotation;
+    both the identity for a joint about the parent's own axes)."""
     R = None
     for k, ax in enumerate(joint.axes):
         Rk = axis_rotation(ax, q_joint[:, k])
         R = Rk if R is None else R @ Rk
-    return R
+    return _framed(joint, R)
+
+
+def _framed(joint: Joint, R_axes: np.ndarray) -> np.ndarray:
+    """``C R_axes C^T F`` for a joint's rotation in its axes frame (the same array for a plain joint)."""
+    if joint.plain or (np.array_equal(joint.R_parent_axes, np.eye(3))
+                       and np.array_equal(joint.frame_rotation, np.eye(3))):
+        return R_axes
+    C, F = joint.R_parent_axes, joint.frame_rotation
+    return C @ R_axes @ (C.T @ F)
+
+
+def _translation(model: BodyModel, translation_m, n: int, name: str) -> dict[str, np.ndarray]:
+    """Per free joint, its (N, 3) translation (world frame) from the (N, 3 F) array ``translation_m``."""
+    free = model.free_joints
+    if translation_m is None or not free:
+        if translation_m is not None and np.size(translation_m):
+            raise ValueError(f"{name} given, but model '{model.name}' has no free joint")
+        return {}
+    t = np.asarray(translation_m, dtype=float)
+    if t.ndim == 1:
+        t = t[None, :]
+    t = np.broadcast_to(t, (n, t.shape[1])) if t.shape[0] == 1 else t
+    if t.shape != (n, 3 * len(free)):
+        raise ValueError(f"{name} must have shape (N, {3 * len(free)}) (columns "
+                         f"{', '.join(model.translation_names)}), got {t.shape}")
+    return {j.name: t[:, 3 * i:3 * i + 3] for i, j in enumerate(free)}
 
 
 @dataclass(frozen=True)
@@ -64,18 +92,21 @@ class SegmentState:
     a_world_mps2: np.ndarray | None = None
 
 
-def forward_kinematics(model: BodyModel, q_rad: np.ndarray, root_p_world_m: np.ndarray | None = None
-                       ) -> dict[str, SegmentState]:
+def forward_kinematics(model: BodyModel, q_rad: np.ndarray, root_p_world_m: np.ndarray | None = None,
+                       translation_m: np.ndarray | None = None) -> dict[str, SegmentState]:
     """Pose of every segment frame.
 
     Parameters
     ----------
     q_rad : (N, ndof) joint angles, radians, columns in ``model.dof_names`` order.
     root_p_world_m : optional (N, 3) translation of the world joints' parent ("moving root").
+    translation_m : optional (N, 3 F) translations of the model's free joints, metres, world frame,
+        columns ``model.translation_names``: a free joint's centre is at ``origin + t``.
     """
     q = _as_2d(q_rad, model.ndof, "q_rad")
     n = q.shape[0]
     root_p = np.zeros((n, 3)) if root_p_world_m is None else np.broadcast_to(root_p_world_m, (n, 3))
+    trans = _translation(model, translation_m, n, "translation_m")
     eye = np.broadcast_to(np.eye(3), (n, 3, 3))
     out: dict[str, SegmentState] = {}
     for j in model.joints:
@@ -86,13 +117,15 @@ def forward_kinematics(model: BodyModel, q_rad: np.ndarray, root_p_world_m: np.n
             Rp, pp = parent.R_world_segment, parent.p_world_m
         R = Rp @ joint_rotation(j, q[:, j.dof_slice])
         p = pp + Rp @ j.origin_m
+        if j.name in trans:
+            p = p + trans[j.name]
         out[j.segment] = SegmentState(R_world_segment=R, p_world_m=p)
     return out
 
 
-def unit_world_poses(model: BodyModel, q_rad: np.ndarray, root_p_world_m=None):
+def unit_world_poses(model: BodyModel, q_rad: np.ndarray, root_p_world_m=None, translation_m=None):
     """``(R_world_unit (N,K,3,3), p_world_unit_m (N,K,3))`` from forward kinematics."""
-    segs = forward_kinematics(model, q_rad, root_p_world_m)
+    segs = forward_kinematics(model, q_rad, root_p_world_m, translation_m)
     R = np.stack([segs[u.segment].R_world_segment @ u.R_segment_unit for u in model.units], axis=1)
     p = np.stack([segs[u.segment].p_world_m + segs[u.segment].R_world_segment @ u.position_m
                   for u in model.units], axis=1)
@@ -126,12 +159,17 @@ def _joint_rates(joint: Joint, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray):
         alpha = alpha + axis_p * qdd[:, k:k + 1] + np.cross(omega, axis_p) * qd[:, k:k + 1]
         omega = omega + axis_p * qd[:, k:k + 1]
         R_partial = R_partial @ axis_rotation(ax, q[:, k])
+    if not joint.plain:             # from the axes frame to the parent frame (C), then the frame rotation
+        C = joint.R_parent_axes
+        return _framed(joint, R_partial), omega @ C.T, alpha @ C.T
     return R_partial, omega, alpha
 
 
 def sensor_model(model: BodyModel, q_rad, qd_radps, qdd_radps2,
                  root_a_world_mps2: np.ndarray | None = None,
-                 root_p_world_m: np.ndarray | None = None) -> SensorKinematics:
+                 root_p_world_m: np.ndarray | None = None, *,
+                 translation_m: np.ndarray | None = None,
+                 translation_acc_mps2: np.ndarray | None = None) -> SensorKinematics:
     """Newton-Euler recursion: each unit's specific force, angular velocity and acceleration.
 
     Parameters
@@ -139,6 +177,8 @@ def sensor_model(model: BodyModel, q_rad, qd_radps, qdd_radps2,
     q_rad, qd_radps, qdd_radps2 : (N, ndof) joint angles, rates and accelerations.
     root_a_world_mps2 : optional (N, 3) linear acceleration of the root (a moving base), m/s^2.
     root_p_world_m : optional (N, 3) position of the root, m (only changes positions).
+    translation_m, translation_acc_mps2 : optional (N, 3 F) translations of the free joints and
+        their second derivatives (world frame, m and m/s^2, columns ``model.translation_names``).
 
     Returns
     -------
@@ -151,11 +191,17 @@ def sensor_model(model: BodyModel, q_rad, qd_radps, qdd_radps2,
     zeros = np.zeros((n, 3))
     root_a = zeros if root_a_world_mps2 is None else np.broadcast_to(root_a_world_mps2, (n, 3))
     root_p = zeros if root_p_world_m is None else np.broadcast_to(root_p_world_m, (n, 3))
+    trans = _translation(model, translation_m, n, "translation_m")
+    trans_a = _translation(model, translation_acc_mps2, n, "translation_acc_mps2")
     eye = np.broadcast_to(np.eye(3), (n, 3, 3))
     segs: dict[str, SegmentState] = {}
     for j in model.joints:
         if j.parent == WORLD:
             Rp, pp, wp, alp, ap = eye, root_p, zeros, zeros, root_a
+            if j.name in trans:
+                pp = pp + trans[j.name]
+            if j.name in trans_a:
+                ap = ap + trans_a[j.name]
         else:
             s = segs[j.parent]
             Rp, pp, wp, alp, ap = s.R_world_segment, s.p_world_m, s.omega_world_radps, s.alpha_world_radps2, s.a_world_mps2

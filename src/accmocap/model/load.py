@@ -14,7 +14,7 @@ __all__ = ["load_model", "model_from_toml", "PRESETS", "preset_path"]
 PRESETS = ("pendulum", "link2dof", "arm", "fullbody")
 
 _TOP_KEYS = {"name", "gravity", "joints", "units", "description"}
-_JOINT_KEYS = {"name", "parent", "segment", "origin", "axes", "limits"}
+_JOINT_KEYS = {"name", "parent", "segment", "origin", "axes", "limits", "frame_rotation", "free", "branch"}
 _UNIT_KEYS = {"name", "segment", "position", "rotation"}
 
 
@@ -47,6 +47,7 @@ def model_from_toml(text: str, source: str = "<string>") -> BodyModel:
         gravity=data.get("gravity", (0.0, -1.0, 0.0)),
         source=source,
         description=str(data.get("description", "")),
+        warn_defaults=True,
     )
 
 

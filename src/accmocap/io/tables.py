@@ -18,8 +18,13 @@ from ..errors import RecordingFormatError
 from ..model.body import BodyModel
 from .files import read_text_file, write_text_table
 
-__all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv",
+__all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv", "recording_columns",
+           "split_gyro_columns", "GYRO_AXES",
            "read_angles_csv", "write_angles_csv", "read_numeric_csv"]
+
+
+GYRO_AXES = ("gx", "gy", "gz")
+"""Suffixes of a unit's gyroscope columns: ``<unit>_gx, <unit>_gy, <unit>_gz`` (rad/s, unit frame)."""
 
 
 @dataclass
@@ -30,11 +35,17 @@ class Recording:
     f_g : (N, K, 3) specific force in g, each unit in its own frame; NaN marks a missing value
         (only files written by a live source may contain it; CSV files must not).
     unit_names : K names, in model order.
+    omega_radps : optional (N, K, 3) angular velocity in rad/s, each unit in its own frame (the
+        gyroscope reading); ``None`` when no unit has a gyroscope.  Rows of units without one are NaN.
+    has_gyro : optional (K,) bool, which units carry a gyroscope.  Default: none when
+        ``omega_radps`` is None, else every unit whose ``omega_radps`` is not all NaN.
     """
 
     time_s: np.ndarray
     f_g: np.ndarray
     unit_names: list[str]
+    omega_radps: np.ndarray | None = None
+    has_gyro: np.ndarray | None = None
 
     def __post_init__(self):
         self.time_s = np.asarray(self.time_s, float)
@@ -44,6 +55,27 @@ class Recording:
             raise RecordingFormatError(
                 f"recording arrays disagree: time {self.time_s.shape}, f_g {self.f_g.shape}, "
                 f"{len(self.unit_names)} unit names; expected f_g of shape (N, K, 3)")
+        k = len(self.unit_names)
+        if self.omega_radps is None:
+            if self.has_gyro is not None and np.any(self.has_gyro):
+                raise RecordingFormatError("recording: has_gyro marks units with a gyroscope but omega_radps "
+                                           "is None; give the (N, K, 3) angular velocities")
+            self.has_gyro = np.zeros(k, bool)
+            return
+        self.omega_radps = np.array(self.omega_radps, float)
+        if self.omega_radps.shape != self.f_g.shape:
+            raise RecordingFormatError(
+                f"recording arrays disagree: f_g {self.f_g.shape}, omega_radps {self.omega_radps.shape}; "
+                "expected omega_radps of the same shape (N, K, 3), NaN for units without a gyroscope")
+        if self.has_gyro is None:
+            self.has_gyro = ~np.isnan(self.omega_radps).all(axis=(0, 2)) if len(self.time_s) \
+                else np.ones(k, bool)
+        self.has_gyro = np.asarray(self.has_gyro, bool).reshape(-1)
+        if self.has_gyro.shape != (k,):
+            raise RecordingFormatError(f"recording: has_gyro has {self.has_gyro.size} entries for {k} units")
+        self.omega_radps[:, ~self.has_gyro] = np.nan
+        if not self.has_gyro.any():
+            self.omega_radps = None
 
     def __len__(self):
         return len(self.time_s)
@@ -52,8 +84,15 @@ class Recording:
     def rate_hz(self) -> float:
         return float(1.0 / np.median(np.diff(self.time_s))) if len(self.time_s) > 1 else float("nan")
 
+    @property
+    def gyro_units(self) -> list[str]:
+        """Names of the units that carry a gyroscope (model order)."""
+        return [n for n, h in zip(self.unit_names, self.has_gyro) if h]
+
     def slice(self, start: int, stop: int) -> "Recording":
-        return Recording(self.time_s[start:stop], self.f_g[start:stop], list(self.unit_names))
+        om = None if self.omega_radps is None else self.omega_radps[start:stop]
+        return Recording(self.time_s[start:stop], self.f_g[start:stop], list(self.unit_names), om,
+                         self.has_gyro.copy())
 
     def check_against(self, model: BodyModel, source: str = "recording") -> None:
         """Raise if the units do not match the model's (names and order)."""
@@ -61,6 +100,55 @@ class Recording:
             raise RecordingFormatError(
                 f"{source}: units {', '.join(self.unit_names)} do not match model '{model.name}' "
                 f"units {', '.join(model.unit_names)}")
+
+
+def recording_columns(unit_names: list[str], has_gyro=None) -> list[str]:
+    """The recording CSV header: ``time``, then per unit ``<u>_x,_y,_z`` and, for a unit with a
+    gyroscope, ``<u>_gx,_gy,_gz`` right after them."""
+    has = np.zeros(len(unit_names), bool) if has_gyro is None else np.asarray(has_gyro, bool)
+    cols = ["time"]
+    for u, h in zip(unit_names, has):
+        cols += [f"{u}_{a}" for a in "xyz"]
+        if h:
+            cols += [f"{u}_{a}" for a in GYRO_AXES]
+    return cols
+
+
+def split_gyro_columns(header: list[str], unit_names: list[str], *, path: str | None = None,
+                       what: str = "recording"):
+    """Find the gyroscope columns of ``header`` (0-based positions, time at 0).
+
+    Returns ``(rest, gyro)``: ``rest`` the positions of every other column, in order; ``gyro`` a dict
+    unit index -> the 3 positions of its ``_gx, _gy, _gz`` columns.  A unit's three gyroscope
+    columns must all be present, in the order gx, gy, gz and next to each other.
+    """
+    names = {f"{u}_{a}": (k, i) for k, u in enumerate(unit_names) for i, a in enumerate(GYRO_AXES)}
+    found: dict[int, dict[int, int]] = {}
+    rest = []
+    for pos, h in enumerate(header):
+        if h in names:
+            k, i = names[h]
+            if i in found.setdefault(k, {}):
+                raise RecordingFormatError(f"column {pos + 1} '{h}' appears twice; each gyroscope column once",
+                                           path=path, row=1, column=h)
+            found[k][i] = pos
+        else:
+            rest.append(pos)
+    gyro = {}
+    for k, axes in sorted(found.items()):
+        u = unit_names[k]
+        missing = [f"{u}_{GYRO_AXES[i]}" for i in range(3) if i not in axes]
+        if missing:
+            raise RecordingFormatError(
+                f"{what} has gyroscope column(s) of unit '{u}' but not {', '.join(missing)}; a unit's gyroscope "
+                f"needs all three columns {u}_gx,{u}_gy,{u}_gz (or none)", path=path, row=1)
+        p = [axes[0], axes[1], axes[2]]
+        if p != list(range(p[0], p[0] + 3)):
+            raise RecordingFormatError(
+                f"gyroscope columns of unit '{u}' are at columns {p[0] + 1}, {p[1] + 1}, {p[2] + 1}; write them "
+                f"next to each other in the order {u}_gx,{u}_gy,{u}_gz", path=path, row=1, column=f"{u}_gx")
+        gyro[k] = p
+    return rest, gyro
 
 
 @dataclass
@@ -94,7 +182,8 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
     """Read a header + numeric CSV; return ``(header, data (N, C))``.
 
     ``expected`` (optional): the exact column names in order (or, with ``allow_extra``, a prefix
-    of the header).  Errors name the line and column of the first bad cell.
+    of the header), or a function ``check(header, path)`` that raises on a wrong header.  Errors
+    name the line and column of the first bad cell.
     """
     p = Path(path)
     text = read_text_file(p, what, encoding="utf-8-sig")   # a spreadsheet's byte-order mark is not part of "time"
@@ -102,7 +191,9 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
     if not first_line.strip():
         raise RecordingFormatError(f"{what} is empty; expected a header row and data rows", path=str(p))
     header = [c.strip() for c in next(csv.reader([first_line]))]
-    if expected is not None:
+    if callable(expected):
+        expected(header, str(p))
+    elif expected is not None:
         _check_header(header, expected, str(p), what, allow_extra)
     if not body.strip():
         raise RecordingFormatError(f"{what} has a header but no data rows", path=str(p))
@@ -187,16 +278,62 @@ def _check_header(header, expected, path, what, allow_extra):
 
 # ---------------------------------------------------------------------------- recordings
 def read_recording_csv(path: str | Path, model: BodyModel) -> Recording:
-    """Read a recording CSV whose units must match ``model`` (see ``docs/formats.md``)."""
+    """Read a recording CSV whose units must match ``model`` (see ``docs/formats.md``).
+
+    Units may carry gyroscope columns ``<unit>_gx, _gy, _gz`` (rad/s); the recording then has
+    ``omega_radps`` and ``has_gyro``.  Without them it is accelerometer-only, as before.
+    """
     expected = model.recording_columns
-    header, data = read_numeric_csv(path, expected, what="recording")
+    layout = {}
+
+    def check(header, p):
+        rest, gyro = split_gyro_columns(header, model.unit_names, path=p)
+        layout["rest"], layout["gyro"] = rest, gyro
+        if not gyro:
+            _check_header(header, expected, p, "recording", False)
+            return
+        # the accelerometer columns, with the gyroscope columns taken out, must be the model's;
+        # positions in messages are those of the file
+        accel = [header[i] for i in rest]
+        try:
+            _check_header(accel, expected, p, "recording", False)
+        except RecordingFormatError:
+            for k, (got, exp) in enumerate(zip(accel, expected)):
+                if got != exp:
+                    raise RecordingFormatError(
+                        f"column {rest[k] + 1} is '{got}'; expected '{exp}' (the accelerometer columns are the "
+                        f"model's {', '.join(expected)}, each unit's gyroscope columns <unit>_gx,_gy,_gz "
+                        "may follow its own)", path=p, row=1, column=got) from None
+            raise
+
+    header, data = read_numeric_csv(path, check, what="recording")
     k = len(model.units)
-    return Recording(data[:, 0], data[:, 1:].reshape(-1, k, 3), model.unit_names)
+    f = data[:, layout["rest"][1:]].reshape(-1, k, 3)
+    if not layout["gyro"]:
+        return Recording(data[:, 0], f, model.unit_names)
+    omega = np.full_like(f, np.nan)
+    has = np.zeros(k, bool)
+    for u, cols in layout["gyro"].items():
+        omega[:, u] = data[:, cols]
+        has[u] = True
+    return Recording(data[:, 0], f, model.unit_names, omega, has)
 
 
 def write_recording_csv(path: str | Path, rec: Recording) -> None:
-    cols = ["time"] + [f"{u}_{a}" for u in rec.unit_names for a in "xyz"]
-    data = np.column_stack([rec.time_s, rec.f_g.reshape(len(rec.time_s), -1)])
+    """Write ``rec`` as a recording CSV; units with a gyroscope get ``<u>_gx,_gy,_gz`` (rad/s)
+    after their accelerometer columns.  An accelerometer-only recording is written as before."""
+    n = len(rec.time_s)
+    if rec.omega_radps is None or not rec.has_gyro.any():
+        cols = ["time"] + [f"{u}_{a}" for u in rec.unit_names for a in "xyz"]
+        data = np.column_stack([rec.time_s, rec.f_g.reshape(n, -1)])
+    else:
+        cols = recording_columns(rec.unit_names, rec.has_gyro)
+        parts = [rec.time_s[:, None]]
+        for k, h in enumerate(rec.has_gyro):
+            parts.append(rec.f_g[:, k])
+            if h:
+                parts.append(rec.omega_radps[:, k])
+        data = np.hstack(parts)
     _write(path, cols, data, fmts=["%.6f"] + ["%.9g"] * (data.shape[1] - 1))
 
 

@@ -8,7 +8,10 @@ Small firmware can print it with ``printf``; the full description is in ``docs/f
 * ``seq,t,u1x,...,uKz,bad``                        (3K + 3 fields: and a bit mask of units flagged bad)
 
 ``t`` in seconds (or milliseconds with a ``time_ms`` header), readings in g in each unit's own
-frame, in model unit order.  An empty field or ``nan`` marks a missing value (a unit that stopped
+frame, in model unit order.  Units with a gyroscope add their angular velocity in rad/s (unit frame)
+right after their own three readings: ``...,uKx,uKy,uKz,uKgx,uKgy,uKgz``.  Without a header a line
+of 6K + 1, 6K + 2 or 6K + 3 fields means every unit has one; a mix needs the header
+(``<unit>_gx,<unit>_gy,<unit>_gz`` after that unit's columns).  An empty field or ``nan`` marks a missing value (a unit that stopped
 sending).  A header line naming the columns (``[seq,]time|time_ms,<unit>_x,...[,bad]``, the same
 names as a recording CSV) is optional; lines starting with ``#`` are comments.  A line that does not
 parse is *malformed*: it is counted, with its line number and reason, and skipped; it never stops
@@ -19,9 +22,10 @@ from __future__ import annotations
 
 import math
 
+from ..io.tables import recording_columns
 from ..model.body import BodyModel
 
-__all__ = ["LineParser", "ParsedFrame", "format_line"]
+__all__ = ["LineParser", "ParsedFrame", "format_line", "header_line"]
 
 _MAX_EXAMPLES = 5
 
@@ -29,13 +33,28 @@ _MAX_EXAMPLES = 5
 class ParsedFrame:
     """One parsed line: ``time_s`` (s), ``values_g`` (list of 3K floats, NaN = missing),
     ``seq`` (int or None), ``bad_mask`` (int, bit k = unit k flagged bad by the sender),
-    ``rejected`` (malformed lines just before this one)."""
+    ``rejected`` (malformed lines just before this one), ``gyro_radps`` (None when the line has no
+    gyroscope fields, else a list of 3K floats in rad/s, NaN for units without a gyroscope)."""
 
-    __slots__ = ("time_s", "values_g", "seq", "bad_mask", "rejected")
+    __slots__ = ("time_s", "values_g", "seq", "bad_mask", "rejected", "gyro_radps")
 
-    def __init__(self, time_s, values_g, seq, bad_mask, rejected=0):
+    def __init__(self, time_s, values_g, seq, bad_mask, rejected=0, gyro_radps=None):
         self.time_s, self.values_g, self.seq, self.bad_mask = time_s, values_g, seq, bad_mask
         self.rejected = rejected
+        self.gyro_radps = gyro_radps
+
+
+def _gyro_layout(has_gyro) -> tuple[list[int], list[int], int]:
+    """Positions, among a line's value fields, of the 3K accelerometer values and of the gyroscope
+    values of the units in ``has_gyro`` (3 per such unit), and the number of value fields."""
+    acc, gyr, i = [], [], 0
+    for h in has_gyro:
+        acc += [i, i + 1, i + 2]
+        i += 3
+        if h:
+            gyr += [i, i + 1, i + 2]
+            i += 3
+    return acc, gyr, i
 
 
 class LineParser:
@@ -58,6 +77,10 @@ class LineParser:
         self.examples: list[str] = []
         # layout: None = decided by the field count of each line; else (has_seq, time_scale, has_bad)
         self._layout: tuple[bool, float, bool] | None = None
+        # gyroscope fields: None = none (3K values); else (units with a gyroscope, accelerometer
+        # positions, gyroscope positions, number of value fields)
+        self._gyro = None
+        self._gyro_all = (tuple([True] * self.k),) + _gyro_layout([True] * self.k)
         self._since = 0   # malformed lines since the last frame returned
 
     def reject(self, reason: str) -> None:
@@ -76,13 +99,20 @@ class LineParser:
         if not rest or rest[0] not in ("time", "time_ms", "time_s"):
             self.reject(f"header must start with [seq,]time or time_ms, got '{','.join(names[:3])[:40]}...'")
             return
+        gyro = None
         if rest[1:] != self._unit_cols:
-            exp = ",".join(self._unit_cols[:3])
-            self.reject(f"header columns {','.join(rest[1:4])[:40]}... do not match model '{self.model.name}' "
-                        f"units (expected {exp},... in model order)")
-            return
+            has = [f"{u}_gx" in rest for u in self.model.unit_names]
+            if any(has) and rest[1:] == recording_columns(self.model.unit_names, has)[1:]:
+                gyro = (tuple(has),) + _gyro_layout(has)
+            else:
+                exp = ",".join(self._unit_cols[:3])
+                self.reject(f"header columns {','.join(rest[1:4])[:40]}... do not match model '{self.model.name}' "
+                            f"units (expected {exp},... in model order, each unit's _gx,_gy,_gz right after "
+                            "its own columns if it has a gyroscope)")
+                return
         self.headers += 1
         self._layout = (has_seq, 1e-3 if rest[0] == "time_ms" else 1.0, has_bad)
+        self._gyro = gyro
 
     def parse(self, line) -> ParsedFrame | None:
         """One line (str or bytes, with or without the newline) -> a frame, or None (blank,
@@ -110,22 +140,25 @@ class LineParser:
         nv = self.n_values
         if self._layout is not None:
             has_seq, scale, has_bad = self._layout
-            need = nv + 1 + has_seq + has_bad
+            gyro = self._gyro
+            nf = nv if gyro is None else gyro[3]
+            need = nf + 1 + has_seq + has_bad
             if n != need:
                 self.reject(f"has {n} fields, the header says {need}")
                 return None
         else:
             scale = 1.0
-            if n == nv + 1:
-                has_seq, has_bad = False, False
-            elif n == nv + 2:
-                has_seq, has_bad = True, False
-            elif n == nv + 3:
-                has_seq, has_bad = True, True
+            gyro, nf = None, nv
+            if nv + 1 <= n <= nv + 3:
+                pass
+            elif 2 * nv + 1 <= n <= 2 * nv + 3 and nv:
+                gyro, nf = self._gyro_all, 2 * nv
             else:
                 self.reject(f"has {n} fields; expected {nv + 1} (t + 3 x {self.k} units), {nv + 2} (seq first) "
-                            f"or {nv + 3} (and a bad mask last)")
+                            f"or {nv + 3} (and a bad mask last); with gyroscopes on every unit {2 * nv + 1}, "
+                            f"{2 * nv + 2} or {2 * nv + 3}")
                 return None
+            has_seq, has_bad = n - nf >= 2, n - nf == 3
         i = 0
         seq = None
         try:
@@ -139,17 +172,28 @@ class LineParser:
         if not math.isfinite(t):
             self.reject(f"time '{fields[i]}' is not a finite number")
             return None
-        vals = fields[i + 1:i + 1 + nv]
+        vals = fields[i + 1:i + 1 + nf]
         try:
             values = [float(v) if v.strip() else math.nan for v in vals]
         except ValueError:
+            cols = self._unit_cols if gyro is None else recording_columns(self.model.unit_names, gyro[0])[1:]
             for c, v in enumerate(vals):
                 try:
                     float(v) if v.strip() else None
                 except ValueError:
-                    self.reject(f"value '{v.strip()[:20]}' of column {self._unit_cols[c]} is not a number")
+                    self.reject(f"value '{v.strip()[:20]}' of column {cols[c]} is not a number")
                     return None
             return None  # pragma: no cover - unreachable
+        gyro_radps = None
+        if gyro is not None:
+            has, acc, gyr, _ = gyro
+            gyro_radps = [math.nan] * nv
+            it = iter(gyr)
+            for k, h in enumerate(has):
+                if h:
+                    for a in range(3):
+                        gyro_radps[3 * k + a] = values[next(it)]
+            values = [values[j] for j in acc]
         bad = 0
         if has_bad:
             try:
@@ -157,7 +201,7 @@ class LineParser:
             except ValueError:
                 self.reject(f"bad mask '{fields[-1].strip()}' is not an integer")
                 return None
-        frame = ParsedFrame(t, values, seq, bad, self._since)
+        frame = ParsedFrame(t, values, seq, bad, self._since, gyro_radps)
         self._since = 0
         return frame
 
@@ -166,14 +210,36 @@ class LineParser:
                 "malformed": self.malformed, "malformed_examples": list(self.examples)}
 
 
-def format_line(time_s: float, values_g, seq: int | None = None, bad_mask: int | None = None) -> str:
+def format_line(time_s: float, values_g, seq: int | None = None, bad_mask: int | None = None,
+                gyro_radps=None, has_gyro=None) -> str:
     """One protocol line (what firmware would print), values in g with 5 decimals, NaN as empty.
-    A bad mask needs a sequence number (the 3K + 3 layout)."""
+    A bad mask needs a sequence number (the 3K + 3 layout).
+
+    ``gyro_radps`` (optional, 3K values in rad/s): each unit's angular velocity, written with 6
+    decimals right after that unit's readings, for the units in ``has_gyro`` (K booleans; default
+    every unit; a mix needs the header line of :func:`header_line`)."""
     if bad_mask is not None and seq is None:
         raise ValueError("format_line: a bad mask needs a sequence number (layout seq,t,values,bad)")
     parts = [] if seq is None else [str(int(seq))]
     parts.append(f"{time_s:.6f}")
-    parts.extend("" if v != v else f"{v:.5f}" for v in values_g)
+    if gyro_radps is None:
+        parts.extend("" if v != v else f"{v:.5f}" for v in values_g)
+    else:
+        k = len(values_g) // 3
+        has = [True] * k if has_gyro is None else list(has_gyro)
+        for u in range(k):
+            parts.extend("" if v != v else f"{v:.5f}" for v in values_g[3 * u:3 * u + 3])
+            if has[u]:
+                parts.extend("" if v != v else f"{v:.6f}" for v in gyro_radps[3 * u:3 * u + 3])
     if bad_mask is not None:
         parts.append(str(int(bad_mask)))
     return ",".join(parts)
+
+
+def header_line(model: BodyModel, has_gyro=None, *, seq: bool = False, time_ms: bool = False,
+                bad: bool = False) -> str:
+    """The protocol header for ``model``: ``[seq,]time|time_ms,<unit>_x,_y,_z[,<unit>_gx,_gy,_gz],...[,bad]``,
+    gyroscope columns for the units in ``has_gyro`` (K booleans; default none)."""
+    cols = recording_columns(model.unit_names, has_gyro)
+    cols[0] = "time_ms" if time_ms else "time"
+    return ",".join((["seq"] if seq else []) + cols + (["bad"] if bad else []))

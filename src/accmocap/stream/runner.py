@@ -237,7 +237,8 @@ class StreamRunner:
             kept = fr
         else:
             idx = np.array(keep, dtype=np.int64)
-            kept = Frames(fr.time_s[idx], fr.f_g[idx], fr.bad[idx], fr.seq[idx], fr.arrival_s[idx], fr.rejected[idx])
+            kept = Frames(fr.time_s[idx], fr.f_g[idx], fr.bad[idx], fr.seq[idx], fr.arrival_s[idx], fr.rejected[idx],
+                          None if fr.omega_radps is None else fr.omega_radps[idx])
         return kept, np.array(flags, dtype=np.int64), np.array(missed, dtype=np.int64)
 
     # ------------------------------------------------------------------ the loop
@@ -255,7 +256,7 @@ class StreamRunner:
         s.gaps += int((missed > 0).sum())
         if self.t_first is None:
             self.t_first = float(kept.time_s[0])
-        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names)
+        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names, kept.omega_radps)
         table, self.state = self.pipeline.step(self.state, rec, kept.bad)
         table.extra["stream_flags"] = fl
         table.extra["stream_missed"] = missed
@@ -399,4 +400,5 @@ class StreamRunner:
 
 
 def _slice(fr: Frames, a: int, b: int) -> Frames:
-    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b])
+    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b], None,
+                  None if fr.omega_radps is None else fr.omega_radps[a:b])

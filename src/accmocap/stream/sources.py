@@ -8,7 +8,9 @@ the source's poll interval, so the runner can check its stop conditions).  A chu
 * ``bad`` (N, K) bool, samples the sender flagged bad;
 * ``seq`` (N,) int frame counters from the sender, -1 where it sends none;
 * ``arrival_s`` (N,) ``time.perf_counter()`` when each frame arrived (for latency);
-* ``rejected`` (N,) int, malformed lines the source skipped just before each frame.
+* ``rejected`` (N,) int, malformed lines the source skipped just before each frame;
+* ``omega_radps`` (N, K, 3) or None: gyroscope readings in rad/s in each unit's frame (NaN for a
+  unit without a gyroscope or a missing value); None when the source sends none.
 
 Text sources (serial, UDP, stdin, files) parse the line protocol of
 :mod:`accmocap.stream.protocol`; their ``counts()`` say how many lines were malformed and why.
@@ -48,6 +50,7 @@ class Frames:
     seq: np.ndarray
     arrival_s: np.ndarray
     rejected: np.ndarray | None = None
+    omega_radps: np.ndarray | None = None
 
     def __post_init__(self):
         if self.rejected is None:
@@ -137,7 +140,11 @@ class _LineMixin:
         masks = np.fromiter((p.bad_mask for p in parsed), np.int64, n)
         bad = (masks[:, None] >> np.arange(k)[None, :]) & 1 > 0
         rej = np.fromiter((p.rejected for p in parsed), np.int64, n)
-        return Frames(t, f, bad, seq, np.asarray(arrival, float), rej)
+        om = None
+        if any(p.gyro_radps is not None for p in parsed):
+            nan3k = [float("nan")] * (3 * k)
+            om = np.array([nan3k if p.gyro_radps is None else p.gyro_radps for p in parsed], float).reshape(n, k, 3)
+        return Frames(t, f, bad, seq, np.asarray(arrival, float), rej, om)
 
 
 class LineSource(_LineMixin, Source):

@@ -37,12 +37,28 @@ def _model(spec):
 @click.option("--range-g", type=float, default=None, help="measurement range, +-g; 0 = none (default 5)")
 @click.option("--adc-bits", type=int, default=None, help="ADC bits over the range (needs a range); 0 = none (default 12)")
 @click.option("--time-offset-ms", type=float, default=None, help="time offset between units up to +-this, ms (default 0)")
-def simulate(model, motion, out_dir, duration, rate, seed, ideal, **sizes):
+@click.option("--gyro", is_flag=True, help="units also carry gyroscopes: write <unit>_gx,_gy,_gz (rad/s)")
+@click.option("--gyro-units", default=None, help="with --gyro: only these units (comma-separated) carry one")
+@click.option("--gyro-noise-dps", type=float, default=None, help="gyroscope white noise per sample, deg/s (default 0.1)")
+@click.option("--gyro-bias-dps", type=float, default=None, help="gyroscope bias up to +-this, deg/s (default 1)")
+@click.option("--gyro-bias-rw", type=float, default=None,
+              help="gyroscope bias random walk, deg/s/sqrt(s) (default 0.005)")
+@click.option("--gyro-range-dps", type=float, default=None, help="gyroscope range, +-deg/s; 0 = none (default 2000)")
+def simulate(model, motion, out_dir, duration, rate, seed, ideal, gyro, gyro_units, gyro_noise_dps, gyro_bias_dps,
+             gyro_bias_rw, gyro_range_dps, **sizes):
     """Simulate what the units of MODEL record during a motion; writes recording.csv, truth.csv, errors.json."""
     m = _model(model)
     mot = make_motion(motion, m)
     em = ErrorModel.from_options(ideal, **sizes)
-    sim = run_simulation(m, mot, duration_s=duration, rate_hz=rate, errors=em, seed=seed)
+    gm = None
+    if gyro:
+        from ..simulate.gyro import GyroErrorModel
+        gm = GyroErrorModel.from_options(ideal, noise_dps=gyro_noise_dps, bias_dps=gyro_bias_dps,
+                                         bias_rw_dps_per_sqrt_s=gyro_bias_rw, range_dps=gyro_range_dps)
+    elif gyro_units is not None:
+        raise click.UsageError("--gyro-units needs --gyro")
+    units = None if gyro_units is None else [u.strip() for u in gyro_units.split(",") if u.strip()]
+    sim = run_simulation(m, mot, duration_s=duration, rate_hz=rate, errors=em, seed=seed, gyro=gm, gyro_units=units)
     paths = sim.write(out_dir)
     click.echo(f"simulated {len(sim.recording)} frames of '{m.name}' doing '{motion}' at {rate:g} Hz "
                f"({'ideal units' if ideal else 'with sensor errors, seed ' + str(seed)})")

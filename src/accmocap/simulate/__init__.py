@@ -1,5 +1,6 @@
 """Simulator: motions, sensor error models, and simulated recordings with truth."""
 
+from .gyro import GYRO_IDEAL, GYRO_REALISTIC, GyroErrorModel, GyroErrors
 from .errors import IDEAL, REALISTIC, ErrorModel, SimulationError, UnitErrors, psi_from_angles
 from .motions import (BUILTIN_MOTIONS, Motion, PiecewiseStaticMotion, SinusoidMotion, StaticMotion,
                       TableMotion, make_motion)
@@ -7,4 +8,4 @@ from .simulator import Simulation, simulate, true_model
 
 __all__ = ["IDEAL", "REALISTIC", "ErrorModel", "SimulationError", "UnitErrors", "psi_from_angles", "BUILTIN_MOTIONS", "Motion",
            "PiecewiseStaticMotion", "SinusoidMotion", "StaticMotion", "TableMotion", "make_motion",
-           "Simulation", "simulate", "true_model"]
+           "Simulation", "simulate", "true_model", "GyroErrorModel", "GyroErrors", "GYRO_IDEAL", "GYRO_REALISTIC"]

@@ -215,7 +215,7 @@ def test_rts_smoother_improves_offline_and_ends_on_the_filter(arm_swing):
     filt, _ = meth.step(meth.init_state(), rec.time_s, rec.f_g, valid)
     smooth = meth.smooth(rec.time_s, rec.f_g, valid)
     np.testing.assert_array_equal(smooth.q_rad[-1], filt.q_rad[-1])          # RTS: the last frame is the filter's
-    k = meth._startup_frames - 1       # frames of the start-up bank keep their filtered values
+    k = meth.policy.startup_frames - 1       # frames of the start-up bank keep their filtered values
     np.testing.assert_array_equal(smooth.q_rad[:k], filt.q_rad[:k])
     rf = np.sqrt(np.mean((filt.q_rad - sim.truth.q_rad) ** 2, axis=0))
     rs = np.sqrt(np.mean((smooth.q_rad - sim.truth.q_rad) ** 2, axis=0))

@@ -6,12 +6,15 @@ otherwise; ``tests/test_stream.py`` checks that no registered method changes its
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import inspect
 from typing import Callable
 
 from ..errors import AccmocapError
 from ..model.body import BodyModel
 
-__all__ = ["METHODS", "register_method", "make_method", "default_method"]
+__all__ = ["METHODS", "register_method", "make_method", "default_method", "method_options"]
 
 METHODS: dict[str, tuple] = {}  # name -> (factory, description, applies, rank)
 
@@ -47,13 +50,40 @@ def make_method(name: str, model: BodyModel, **options):
     if not applies(model):
         raise MethodError(f"method '{name}' cannot run on model '{model.name}' ({model.ndof} DOF, "
                           f"{len(model.units)} units): {METHODS[name][1]}")
+    check_options(name, factory, options)
+    return factory(model, **options)
+
+
+def method_options(factory) -> list[str] | None:
+    """The option names a method factory takes: the fields of its ``Params`` dataclass where it has one
+    (``factory.Params``), else the keyword parameters of its signature after the model; None where the
+    signature takes ``**kwargs`` (then nothing can be checked before the call)."""
+    params = getattr(factory, "Params", None)
+    if params is not None and dataclasses.is_dataclass(params):
+        return [f.name for f in dataclasses.fields(params)]
     try:
-        return factory(model, **options)
-    except TypeError as exc:
-        if "unexpected keyword argument" in str(exc):
-            bad = str(exc).split("argument")[-1].strip(" '")
-            raise MethodError(f"method '{name}' has no option '{bad}'") from None
-        raise
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return None
+    names = []
+    for i, (pname, par) in enumerate(sig.parameters.items()):
+        if par.kind is inspect.Parameter.VAR_KEYWORD:
+            return None
+        if i == 0 or par.kind in (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.POSITIONAL_ONLY):
+            continue                                    # the model
+        names.append(pname)
+    return names
+
+
+def check_options(name: str, factory, options: dict) -> None:
+    """Refuse an option the method does not take, naming it and listing the valid ones."""
+    valid = method_options(factory)
+    if valid is None:
+        return
+    unknown = [k for k in options if k not in valid]
+    if unknown:
+        raise MethodError(f"method '{name}' has no option {', '.join(repr(u) for u in unknown)}; "
+                          f"valid options: {', '.join(valid)}")
 
 
 def _register_builtin():
@@ -67,7 +97,7 @@ def _register_builtin():
                     applies=lambda m: bool(m.units) and m.ndof <= MODEL_MAX_DOF, rank=20)
     from ..separate.method import SeparationMethod, rigid_applies, separation_applies
     register_method("dual", SeparationMethod, "dual-unit gravity/motion separation along the chain (seed eq. 29-51)", applies=separation_applies, rank=10)
-    register_method("rigid", lambda m, **o: SeparationMethod(m, mode="rigid", **o), "rigid-body affine separation with every unit of a segment, f(p) = f0 + K p", applies=rigid_applies, rank=11)
+    register_method("rigid", functools.partial(SeparationMethod, mode="rigid"), "rigid-body affine separation with every unit of a segment, f(p) = f0 + K p", applies=rigid_applies, rank=11)
 
 
 _register_builtin()

@@ -8,6 +8,7 @@
 """
 
 from .fastmodel import SpecificForceModel
-from .model_method import EstimatorError, ModelBasedMethod
+from .model_method import ModelBasedMethod
+from .params import EstimatorError, ModelParams
 
-__all__ = ["ModelBasedMethod", "EstimatorError", "SpecificForceModel"]
+__all__ = ["ModelBasedMethod", "ModelParams", "EstimatorError", "SpecificForceModel"]

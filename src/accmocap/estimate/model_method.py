@@ -28,7 +28,7 @@ about ``h(x)`` (not the points' mean, which carries the spread's second-order te
 offset), so the true state is a fixed point of exact data at any assumed noise.  The covariance
 update is written as a sum of Gram matrices (the sigma-point Joseph form), positive
 semi-definite however small the noise; a Cholesky factorisation that still fails from rounding
-is repaired with floored eigenvalues (:func:`_cholesky_psd`), never raised.
+is repaired with floored eigenvalues (:func:`accmocap.estimate.kalman.cholesky_psd`), never raised.
 
 Start-up: the first frame is initialised from the gravity method's solution (or a grid search
 where a segment has no unit) with a Gauss-Newton (MAP) update, and that frame's likelihood
@@ -70,6 +70,7 @@ same order; tested to 1e-12).
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 
@@ -80,30 +81,12 @@ from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FL
 from ..errors import AccmocapError, ObservabilityWarning, warn
 from ..model.body import BodyModel
 from .fastmodel import SpecificForceModel
+from .kalman import cholesky_psd, cubature_update, predict
+from .kalman import cholesky_psd as _cholesky_psd  # noqa: F401  (the name the tests import)
+from .params import EstimatorError, ModelParams
+from .policy import RestartPolicy, chi2_isf
 
-__all__ = ["ModelBasedMethod", "EstimatorError"]
-
-
-def _cholesky_psd(P: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factors of a stack of covariances (..., n, n) that should be positive definite.
-
-    The update keeps them so (a sum of Gram matrices); should rounding still leave one with a
-    non-positive pivot (eigenvalues near ``eps`` times the largest), that matrix is rebuilt from
-    its eigen-decomposition with the eigenvalues floored at ``1e-12`` times the largest, a
-    relative change far below any variance the filter can resolve, instead of raising."""
-    try:
-        return np.linalg.cholesky(P)
-    except np.linalg.LinAlgError:
-        pass
-    P = 0.5 * (P + np.swapaxes(P, -1, -2))
-    lam, V = np.linalg.eigh(P)
-    floor = 1e-12 * np.maximum(lam[..., -1:], 1e-300)
-    lam = np.maximum(lam, floor)
-    return np.linalg.cholesky((V * lam[..., None, :]) @ np.swapaxes(V, -1, -2))
-
-
-class EstimatorError(AccmocapError, ValueError):
-    """An option of the model-based estimator is invalid."""
+__all__ = ["ModelBasedMethod", "EstimatorError", "ModelParams"]
 
 
 class ModelBasedMethod:
@@ -137,35 +120,32 @@ class ModelBasedMethod:
     """
 
     name = "model"
+    Params = ModelParams          # the options, as a frozen dataclass (the capture registry checks names against it)
 
-    def __init__(self, model: BodyModel, *, noise_cov_g2: dict | None = None, jerk_psd=2.0e3,
-                 moving_root: bool = False, root_accel_psd: float = 50.0, init_sd_deg: float = 20.0,
-                 init_rate_sd_degps: float = 60.0, init_accel_sd_degps2: float = 600.0,
-                 init_root_sd_mps2: float = 1.0, singular_sd_deg: float = 5.0,
-                 unobservable_sd_cap_deg: float = 180.0, startup_frames: int = 25,
-                 startup_rate_degps: float = 150.0, nis_gate: float = 3.0, nis_memory: float = 0.9,
-                 max_inflate: float = 1.5, estimate_bias: bool = False, init_bias_sd_mg: float = 20.0,
-                 bias_psd_g2ps: float = 1e-8, warn_unobservable: bool = True, recover_frames: int = 5,
-                 recover_p: float = 1e-6, gap_frames: float = 5.0, static_startup: bool = True,
-                 honest_sd: bool = True):
+    def __init__(self, model: BodyModel, params: ModelParams | None = None, **options):
+        if params is None:
+            params = ModelParams.from_options(options)
+        elif options:
+            ModelParams.from_options(options)                 # names checked
+            params = replace(params, **options)
+        self.params = params
+        p = params
         if not model.units:
             raise EstimatorError(f"model '{model.name}' has no units; the model-based estimator needs at least one")
         self.model = model
         d = model.ndof
         self.ndof = d
-        self.moving_root = bool(moving_root)
-        self.estimate_bias = bool(estimate_bias)
+        self.moving_root = bool(p.moving_root)
+        self.estimate_bias = bool(p.estimate_bias)
         self._b0 = 3 * d + (3 if self.moving_root else 0)          # first bias state
         self.n = self._b0 + (3 * len(model.units) if self.estimate_bias else 0)
-        self.bias_psd = float(bias_psd_g2ps)
-        self._init_bias_var = (float(init_bias_sd_mg) / 1000.0) ** 2
-        jerk = np.broadcast_to(np.asarray(jerk_psd, float), (d,)).copy()
-        if np.any(~np.isfinite(jerk)) or np.any(jerk <= 0):
-            raise EstimatorError(f"jerk_psd must be positive (rad^2/s^5), got {jerk_psd!r}")
+        self.bias_psd = float(p.bias_psd_g2ps)
+        self._init_bias_var = (float(p.init_bias_sd_mg) / 1000.0) ** 2
+        jerk = np.broadcast_to(np.asarray(p.jerk_psd, float), (d,)).copy()
         self.jerk_psd = jerk
-        if not root_accel_psd > 0:
-            raise EstimatorError(f"root_accel_psd must be positive ((m/s^2)^2/s), got {root_accel_psd!r}")
-        self.root_accel_psd = float(root_accel_psd)
+        self.root_accel_psd = float(p.root_accel_psd)
+        noise_cov_g2, warn_unobservable = p.noise_cov_g2, p.warn_unobservable
+        unobservable_sd_cap_deg, singular_sd_deg = p.unobservable_sd_cap_deg, p.singular_sd_deg
         self.R_unit = self._noise(noise_cov_g2)
         self.h = SpecificForceModel(model)
         self.unobservable = unobservable_dofs(model)
@@ -177,29 +157,20 @@ class ModelBasedMethod:
         self._cap_var = np.radians(unobservable_sd_cap_deg) ** 2
         self._sing_sd = np.radians(singular_sd_deg)
         self._limits = model.limits_rad()
-        self._init_sd = np.array([np.radians(init_sd_deg), np.radians(init_rate_sd_degps),
-                                  np.radians(init_accel_sd_degps2), init_root_sd_mps2], float)
+        self._init_sd = np.array([np.radians(p.init_sd_deg), np.radians(p.init_rate_sd_degps),
+                                  np.radians(p.init_accel_sd_degps2), p.init_root_sd_mps2], float)
         self._joint_dofs = [np.arange(j.dof_offset, j.dof_offset + j.ndof) for j in model.joints]
         seg_units = {s: [u.index for u in model.units_on(s)] for s in model.segments}
         self._joint_units = [seg_units[j.segment] for j in model.joints]
-        self._nis_gate = float(nis_gate)
-        self._nis_memory = float(nis_memory)
-        self._max_inflate = float(max_inflate)
-        self._startup_frames = int(startup_frames)
-        self._startup_rate = np.radians(float(startup_rate_degps))
+        self._nis_gate = float(p.nis_gate)
+        self._nis_memory = float(p.nis_memory)
+        self._max_inflate = float(p.max_inflate)
+        self.policy = RestartPolicy(p.startup_frames, np.radians(float(p.startup_rate_degps)), p.recover_frames,
+                                    p.recover_p, p.gap_frames)
         self._FQ_cache: dict = {}
         self._rows_cache: dict = {}
-        if int(recover_frames) < 0 or not 0.0 < float(recover_p) < 1.0:
-            raise EstimatorError(f"recover_frames must be >= 0 (0: off) and recover_p in (0, 1), got "
-                                 f"{recover_frames!r}, {recover_p!r}")
-        if not float(gap_frames) >= 0.0:
-            raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {gap_frames!r}")
-        self._recover_frames = int(recover_frames)
-        self._recover_p = float(recover_p)
-        self._gap_frames = float(gap_frames)
-        self._static_startup = bool(static_startup)
-        self._honest_sd = bool(honest_sd)
-        self._chi2_cache: dict = {}
+        self._static_startup = bool(p.static_startup)
+        self._honest_sd = bool(p.honest_sd)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -260,8 +231,7 @@ class ModelBasedMethod:
 
     def _rows(self, valid_row: np.ndarray, chol: bool = False):
         """Measurement selector and noise for one frame's valid units (cached by pattern); with
-        ``chol``, also ``Lr^T / sqrt(w)`` where ``Lr Lr^T = R`` and ``w = 1/(2n)`` the cubature
-        weight (for the covariance update)."""
+        ``chol``, also ``Lr^T`` where ``Lr Lr^T = R`` (for the covariance update)."""
         key = valid_row.tobytes()
         hit = self._rows_cache.get(key)
         if hit is None:
@@ -269,7 +239,7 @@ class ModelBasedMethod:
             R = np.zeros((3 * len(idx), 3 * len(idx)))
             for i, k in enumerate(idx):
                 R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = self.R_unit[k]
-            hit = (idx, R, np.linalg.cholesky(R).T * np.sqrt(2.0 * self.n))
+            hit = (idx, R, np.linalg.cholesky(R).T)
             self._rows_cache[key] = hit
         return hit if chol else hit[:2]
 
@@ -332,6 +302,10 @@ class ModelBasedMethod:
         cost = ((Z - f0[valid0][None]) ** 2).sum(axis=(1, 2))
         spacing = max(float(np.max((hi - lo) / m)), 1e-3)
         return Q[int(np.argmin(cost))], max(self._init_sd[0], 0.5 * spacing)
+
+    def _h_rows(self, idx):
+        """The measurement function of the units ``idx``: state points (N, n) -> readings (N, 3 len(idx)), g."""
+        return lambda X: self._predict_readings(X)[:, idx].reshape(len(X), -1)
 
     def _predict_readings(self, X: np.ndarray) -> np.ndarray:
         """Readings (N, K, 3) in g for state points X (N, n): sensor model plus estimated bias."""
@@ -433,15 +407,10 @@ class ModelBasedMethod:
         start-up the bank collapses to the hypothesis with the largest likelihood.
         """
         d = self.ndof
-        r = self._startup_rate
-        if r <= 0 or self._startup_frames <= 1:
+        r = self.policy.startup_rate
+        if not self.policy.uses_bank():
             return x0[None], P0[None]
-        if 3 ** d <= 81:
-            grid = np.array(np.meshgrid(*([[0.0, -r, r]] * d), indexing="ij")).reshape(d, -1).T
-        else:
-            grid = np.zeros((2 * d + 1, d))
-            for k in range(d):
-                grid[1 + 2 * k, k], grid[2 + 2 * k, k] = -r, r
+        grid = self.policy.rate_grid(d)
         X = np.repeat(x0[None], len(grid), axis=0)
         X[:, d:2 * d] = grid
         P = np.repeat(P0[None], len(grid), axis=0)
@@ -458,15 +427,6 @@ class ModelBasedMethod:
         restarts; ``restarts`` restarts so far."""
         return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0, "k0": 0, "dt": None,
                 "bad": 0, "q_good": None, "restart": False, "restarts": 0}
-
-    def _chi2(self, m: int, p: float) -> float:
-        """Upper ``p`` quantile of the chi-square distribution with ``m`` degrees of freedom (cached)."""
-        key = (m, p)
-        v = self._chi2_cache.get(key)
-        if v is None:
-            from scipy.stats import chi2
-            v = self._chi2_cache[key] = float(chi2.isf(p, m))
-        return v
 
     def _static_output(self, f, vrow, x_best, sd_best=None):
         """The closed-form (gravity) angles and sd of this frame if the frame is consistent with the
@@ -490,7 +450,7 @@ class ModelBasedMethod:
                 return None
         idx, R = self._rows(vrow)
         r = (f[idx] - self._predict_readings(X)[0, idx]).reshape(-1)
-        if float(r @ np.linalg.solve(R, r)) > self._chi2(len(r), 1e-3):
+        if float(r @ np.linalg.solve(R, r)) > chi2_isf(len(r), 1e-3):
             return None
         return q, sd_cf
 
@@ -536,8 +496,6 @@ class ModelBasedMethod:
         P = None if P is None else np.array(P, float)
         ll = None if ll is None else np.array(ll, float)
         unobs = self._unobs
-        sqrt_n = np.sqrt(n)
-        w = 1.0 / (2 * n)
         for i in range(n_frames):
             t = float(time_s[i])
             vrow = np.asarray(valid[i], bool)
@@ -545,12 +503,11 @@ class ModelBasedMethod:
             restarted = False
             if x is not None:
                 dt = t - t_prev
-                gap = self._gap_frames > 0 and dt_reg is not None and dt > self._gap_frames * dt_reg
+                gap = self.policy.is_gap(dt, dt_reg)
                 if not gap and dt > 0:
                     dt_reg = dt
                 F, Q = self._FQ(dt)
-                x = x @ F.T
-                P = F @ P @ F.T + Q
+                x, P = predict(x, P, F, Q)
                 if self._nis_gate > 0 and nis > self._nis_gate:
                     P = P * min(nis / self._nis_gate, self._max_inflate)
                 if len(unobs):
@@ -580,49 +537,17 @@ class ModelBasedMethod:
             if first and vrow.any():
                 x, P, ll = self._first_update(x, P, f_g[i], vrow)
             elif vrow.any():
-                idx, R, Lr_tw = self._rows(vrow, chol=True)
-                Lt = np.swapaxes(_cholesky_psd(P), 1, 2) * sqrt_n                # (H, n, n)
-                # the 2n points of every hypothesis and its mean, in one call
-                dX = np.concatenate([Lt, -Lt], axis=1)                              # (H, 2n, n)
-                pts = np.empty((H, 2 * n + 1, n))
-                np.add(dX, x[:, None, :], out=pts[:, :2 * n])
-                pts[:, 2 * n] = x
-                Zall = self._predict_readings(pts.reshape(-1, n))[:, idx].reshape(H, 2 * n + 1, -1)
-                Z = Zall[:, :2 * n]
-                z_mean = Z.mean(axis=1)
-                dZ = Z - z_mean[:, None, :]
-                Pzz = w * (np.swapaxes(dZ, 1, 2) @ dZ) + R
-                Pxz = w * (np.swapaxes(dX, 1, 2) @ dZ)
-                # the innovation is taken about the reading at the mean, h(x), not the points'
-                # mean: that one differs from h(x) by the spread's second-order terms (the
-                # centripetal term of the rate variance, sigma_qd^2 r: some 1e-5 g at a 1.4 deg/s sd),
-                # a fixed offset that the filter fitted as if it were data, the more tightly the
-                # smaller R: 0.005-0.02 deg off on an exact rest recording, for good.  About h(x)
-                # the true state is a fixed point wherever the data are exact.
-                innov = f_g[i, idx].reshape(-1)[None, :] - Zall[:, 2 * n]           # (H, m)
-                c = np.linalg.cholesky(Pzz)
-                Kt = np.linalg.solve(Pzz, np.swapaxes(Pxz, 1, 2))                    # (H, m, n) = K^T
-                x = x + np.einsum("hmn,hm->hn", Kt, innov)
-                # P - K Pzz K^T written as the spread of the updated points plus the noise term,
-                # w [sum_i (dX_i - K dZ_i)(dX_i - K dZ_i)^T + K (R / w) K^T] (equal in exact
-                # arithmetic): one Gram matrix C^T C, positive semi-definite however small R is.
-                # The plain difference cancels to ~ eps cond(Pzz) and went indefinite below ~0.1 mg.
-                C = np.concatenate([dX - dZ @ Kt, Lr_tw @ Kt], axis=1)              # (H, 2n + m, n)
-                P = w * (np.swapaxes(C, 1, 2) @ C)
-                P = 0.5 * (P + np.swapaxes(P, 1, 2))
-                y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
-                eps = np.einsum("hm,hm->h", y, y)
-                m = innov.shape[1]
+                idx, R, R_chol_T = self._rows(vrow, chol=True)
+                up = cubature_update(x, P, f_g[i, idx].reshape(-1), self._h_rows(idx), R, R_chol_T)
+                x, P, eps = up.x, up.P, up.nis
+                m = up.innov.shape[1]
                 if H > 1:
-                    ll = ll - 0.5 * eps - np.log(np.diagonal(c, axis1=1, axis2=2)).sum(axis=1)
+                    ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
                 else:
                     nis_m = float(eps[0]) / m
                     if self._nis_gate > 0:
                         nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
-                    if self._recover_frames > 0:
-                        inconsistent = float(eps[0]) > self._chi2(m, self._recover_p)
-                        bad = bad + 1 if inconsistent else 0
-                        restart = bad >= self._recover_frames
+                    inconsistent, bad, restart = self.policy.observe(float(eps[0]), m, bad)
             else:
                 flags[i] |= FLAG_NO_DATA
             k += 1
@@ -644,7 +569,7 @@ class ModelBasedMethod:
                     closed = True
                     q_out[i] = st[0]
                     sd_out[i] = np.where(np.isfinite(st[1]), st[1], sd_out[i])
-            if H > 1 and k - k0 >= self._startup_frames:
+            if H > 1 and self.policy.collapses(k - k0):
                 x, P, ll = x[best:best + 1], P[best:best + 1], ll[best:best + 1]
                 best = 0
             if H == 1 and self._honest_sd:

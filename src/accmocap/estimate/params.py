@@ -1,0 +1,116 @@
+"""The options of the model-based estimator as one frozen, validated dataclass.
+
+:class:`ModelParams` holds every option of :class:`accmocap.estimate.ModelBasedMethod`, under the
+keyword names the method has always taken (so ``ModelBasedMethod(model, jerk_psd=500)`` and
+``ModelBasedMethod(model, params=ModelParams(jerk_psd=500))`` are the same).  Construction checks
+each value and raises :class:`EstimatorError` naming the option, its unit and what it got.
+:func:`ModelParams.from_options` turns a ``{name: value}`` dict into parameters and refuses a name
+that is not a field, listing the valid ones (the capture registry uses the field names to check a
+method's options before it builds the method).
+
+Options that depend on the body model (``noise_cov_g2`` names units) are checked against the model
+by the method.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ..errors import AccmocapError
+
+__all__ = ["ModelParams", "EstimatorError"]
+
+
+class EstimatorError(AccmocapError, ValueError):
+    """An option of the model-based estimator is invalid."""
+
+
+def _positive(name: str, value, unit: str, allow_zero: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise EstimatorError(f"{name} must be a number ({unit}), got {value!r}") from None
+    ok = np.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+    if not ok:
+        raise EstimatorError(f"{name} must be {'>= 0' if allow_zero else 'positive'} ({unit}), got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Every option of the model-based estimator (see :class:`ModelBasedMethod` for what each does).
+
+    Units: deg, deg/s, deg/s^2 for the ``*_deg*`` fields; rad^2/s^5 for ``jerk_psd``;
+    (m/s^2)^2/s for ``root_accel_psd``; g^2 for ``noise_cov_g2``; g^2/s for ``bias_psd_g2ps``;
+    mg for ``init_bias_sd_mg``; frames for ``*_frames``; probabilities for ``*_p``; seconds for ``*_s``.
+    """
+
+    noise_cov_g2: dict | None = None
+    jerk_psd: object = 2.0e3
+    moving_root: bool = False
+    root_accel_psd: float = 50.0
+    init_sd_deg: float = 20.0
+    init_rate_sd_degps: float = 60.0
+    init_accel_sd_degps2: float = 600.0
+    init_root_sd_mps2: float = 1.0
+    singular_sd_deg: float = 5.0
+    unobservable_sd_cap_deg: float = 180.0
+    startup_frames: int = 25
+    startup_rate_degps: float = 150.0
+    nis_gate: float = 3.0
+    nis_memory: float = 0.9
+    max_inflate: float = 1.5
+    estimate_bias: bool = False
+    init_bias_sd_mg: float = 20.0
+    bias_psd_g2ps: float = 1e-8
+    warn_unobservable: bool = True
+    recover_frames: int = 5
+    recover_p: float = 1e-6
+    gap_frames: float = 5.0
+    static_startup: bool = True
+    honest_sd: bool = True
+
+    def __post_init__(self):
+        jerk = np.asarray(self.jerk_psd, float) if not isinstance(self.jerk_psd, str) else np.array(np.nan)
+        if jerk.ndim > 1 or np.any(~np.isfinite(jerk)) or np.any(jerk <= 0):
+            raise EstimatorError(f"jerk_psd must be positive (rad^2/s^5, a number or one per DOF), got {self.jerk_psd!r}")
+        if not (isinstance(self.root_accel_psd, (int, float)) and self.root_accel_psd > 0):
+            raise EstimatorError(f"root_accel_psd must be positive ((m/s^2)^2/s), got {self.root_accel_psd!r}")
+        for name, unit in (("init_sd_deg", "deg"), ("init_rate_sd_degps", "deg/s"),
+                           ("init_accel_sd_degps2", "deg/s^2"), ("init_root_sd_mps2", "m/s^2"),
+                           ("singular_sd_deg", "deg"), ("unobservable_sd_cap_deg", "deg"),
+                           ("init_bias_sd_mg", "mg"), ("max_inflate", "a factor")):
+            _positive(name, getattr(self, name), unit)
+        for name, unit in (("startup_rate_degps", "deg/s"), ("nis_gate", "0: off"),
+                           ("bias_psd_g2ps", "g^2/s")):
+            _positive(name, getattr(self, name), unit, allow_zero=True)
+        if not 0.0 <= float(self.nis_memory) < 1.0:
+            raise EstimatorError(f"nis_memory must be in [0, 1) (a forgetting factor per frame), got {self.nis_memory!r}")
+        if not (float(self.startup_frames) == int(self.startup_frames) and int(self.startup_frames) >= 0):
+            raise EstimatorError(f"startup_frames must be a whole number >= 0 (frames), got {self.startup_frames!r}")
+        if int(self.recover_frames) < 0 or not 0.0 < float(self.recover_p) < 1.0:
+            raise EstimatorError(f"recover_frames must be >= 0 (0: off) and recover_p in (0, 1), got "
+                                 f"{self.recover_frames!r}, {self.recover_p!r}")
+        if not float(self.gap_frames) >= 0.0:
+            raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {self.gap_frames!r}")
+        if self.noise_cov_g2 is not None and not isinstance(self.noise_cov_g2, dict):
+            raise EstimatorError("noise_cov_g2 must be a dict {unit name: (3, 3) covariance in g^2} or None, "
+                                 f"got {type(self.noise_cov_g2).__name__}")
+
+    @classmethod
+    def option_names(cls) -> list[str]:
+        """The valid option names, in declaration order."""
+        return [f.name for f in fields(cls)]
+
+    @classmethod
+    def from_options(cls, options: dict) -> "ModelParams":
+        """Parameters from ``{option name: value}``; an unknown name raises :class:`EstimatorError`
+        naming it and listing the valid ones."""
+        names = cls.option_names()
+        unknown = [k for k in options if k not in names]
+        if unknown:
+            raise EstimatorError(f"the model-based estimator has no option {', '.join(repr(u) for u in unknown)}; "
+                                 f"valid options: {', '.join(names)}")
+        return cls(**options)

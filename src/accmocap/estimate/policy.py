@@ -1,0 +1,79 @@
+"""Start-up and restart policy of the model-based estimator: when to start a bank, when to restart.
+
+:class:`RestartPolicy` holds the decisions that are not Kalman arithmetic:
+
+* the start-up bank's rate hypotheses (:meth:`RestartPolicy.rate_grid`) and when it collapses;
+* what counts as a time gap (:meth:`RestartPolicy.is_gap`);
+* the per-frame consistency test of the innovation (chi-square at ``recover_p``) and the count of
+  consecutive inconsistent frames that asks for a restart (:meth:`RestartPolicy.observe`).
+
+It holds no per-run data: the counters live in the method's state dict, so chunking stays exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["RestartPolicy", "chi2_isf"]
+
+_CHI2: dict = {}
+
+
+def chi2_isf(m: int, p: float) -> float:
+    """Upper ``p`` quantile of the chi-square distribution with ``m`` degrees of freedom (cached)."""
+    key = (int(m), float(p))
+    v = _CHI2.get(key)
+    if v is None:
+        from scipy.stats import chi2
+        v = _CHI2[key] = float(chi2.isf(p, m))
+    return v
+
+
+class RestartPolicy:
+    """Start-up bank and restart decisions (see :class:`accmocap.estimate.ModelParams` for the fields).
+
+    startup_frames : frames the start-up bank runs before it collapses to its most likely hypothesis.
+    startup_rate_radps : the bank's rate hypotheses are 0 and +- this per DOF.
+    recover_frames, recover_p : a restart is asked for after this many consecutive frames whose
+        normalised innovation squared exceeds its chi-square level at ``recover_p`` (0: off).
+    gap_frames : a time step longer than this many regular sample periods is a gap (0: off).
+    """
+
+    def __init__(self, startup_frames: int, startup_rate_radps: float, recover_frames: int, recover_p: float,
+                 gap_frames: float):
+        self.startup_frames = int(startup_frames)
+        self.startup_rate = float(startup_rate_radps)
+        self.recover_frames = int(recover_frames)
+        self.recover_p = float(recover_p)
+        self.gap_frames = float(gap_frames)
+
+    def uses_bank(self) -> bool:
+        return self.startup_rate > 0 and self.startup_frames > 1
+
+    def rate_grid(self, d: int) -> np.ndarray:
+        """The bank's rate hypotheses (H, d), rad/s: all combinations of 0, -r, +r up to 81, else one
+        DOF at a time."""
+        r = self.startup_rate
+        if 3 ** d <= 81:
+            return np.array(np.meshgrid(*([[0.0, -r, r]] * d), indexing="ij")).reshape(d, -1).T
+        grid = np.zeros((2 * d + 1, d))
+        for k in range(d):
+            grid[1 + 2 * k, k], grid[2 + 2 * k, k] = -r, r
+        return grid
+
+    def collapses(self, frames_since_start: int) -> bool:
+        """Does a bank that has seen this many frames collapse now?"""
+        return frames_since_start >= self.startup_frames
+
+    def is_gap(self, dt: float, dt_regular: float | None) -> bool:
+        return self.gap_frames > 0 and dt_regular is not None and dt > self.gap_frames * dt_regular
+
+    def observe(self, nis: float, m: int, bad: int):
+        """One frame's consistency: ``(inconsistent, bad, restart_pending)`` given the frame's
+        normalised innovation squared ``nis`` (not divided by m) over ``m`` measurements and the
+        count ``bad`` of inconsistent frames before it."""
+        if self.recover_frames <= 0:
+            return False, bad, False
+        inconsistent = float(nis) > chi2_isf(m, self.recover_p)
+        bad = bad + 1 if inconsistent else 0
+        return inconsistent, bad, bad >= self.recover_frames

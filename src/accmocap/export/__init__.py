@@ -12,25 +12,29 @@ from ..errors import RecordingFormatError
 from ..io.tables import AnglesTable, read_angles_csv, write_angles_csv
 from ..model.body import BodyModel
 from .bvh import bvh_end_site_m, write_bvh
+from .opensense import read_opensense, write_opensense
 from .opensim import read_opensim, read_opensim_angles, write_opensim
+from .osim_names import OsimNames, read_osim_names
 from .parquet import read_angles_parquet, write_angles_parquet
 
 __all__ = ["FORMATS", "export_angles", "read_angles", "write_bvh", "bvh_end_site_m", "write_opensim",
            "read_opensim", "read_opensim_angles", "write_angles_parquet", "read_angles_parquet",
-           "format_from_suffix"]
+           "format_from_suffix", "write_opensense", "read_opensense", "OsimNames", "read_osim_names"]
 
 FORMATS = {
     "bvh": "Biovision hierarchy: skeleton from the model, joint rotations in degrees (Blender, MotionBuilder, ...)",
     "mot": "OpenSim motion file: time and joint angles, degrees, tab-separated",
     "sto": "OpenSim storage file: as .mot, plus standard deviations when present",
+    "opensense": "OpenSense orientations .sto: each segment's orientation in ground as quaternions w,x,y,z",
     "csv": "accmocap angles CSV (degrees), as `capture` writes it",
     "parquet": "the angles CSV's columns as Parquet, units in the schema metadata (long recordings)",
 }
 
 
 def format_from_suffix(path: str | Path) -> str | None:
+    """The format a file name implies (``opensense`` is never implied: it also ends in ``.sto``)."""
     s = Path(path).suffix.lower().lstrip(".")
-    return s if s in FORMATS else None
+    return s if s in FORMATS and s != "opensense" else None
 
 
 def read_angles(path: str | Path, model: BodyModel) -> AnglesTable:
@@ -46,12 +50,15 @@ def read_angles(path: str | Path, model: BodyModel) -> AnglesTable:
 
 def export_angles(table: AnglesTable, model: BodyModel, fmt: str, path: str | Path, **options) -> Path:
     """Write ``table`` in format ``fmt`` (a key of :data:`FORMATS`); options go to the writer
-    (``bvh``: ``length_scale``, ``pad``)."""
+    (``bvh``: ``length_scale``, ``pad``; ``mot``, ``sto``, ``opensense``: ``names``, an
+    :class:`OsimNames` mapping to an OpenSim model's coordinate and body names)."""
     fmt = fmt.lower()
     if fmt == "bvh":
         return write_bvh(path, table, model, **options)
     if fmt in ("mot", "sto"):
         return write_opensim(path, table, kind=fmt, **options)
+    if fmt == "opensense":
+        return write_opensense(path, table, model, **options)
     if fmt == "csv":
         write_angles_csv(path, table)
         return Path(path)

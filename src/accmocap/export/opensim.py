@@ -12,8 +12,10 @@ Header, as OpenSim's ``Storage`` reads it::
 
 then one tab-separated row per sample.  ``.mot`` holds time and the joint angles; ``.sto`` also
 the standard deviations (``<dof>_sd``, degrees) when the table has them.  Column names are the
-model's DOF names (``<joint>_<k>``); rename them to an OpenSim model's coordinate names before
-driving that model.  NaN angles are written as ``NaN`` (OpenSim reads it) with a warning.
+model's DOF names (``<joint>_<k>``), or an OpenSim model's coordinate names through a mapping
+file (``names``, :mod:`accmocap.export.osim_names`).  NaN angles are written as ``NaN`` (OpenSim
+reads it) with a warning.  OpenSim's own ``TimeSeriesTable`` and ``Storage`` read every file this
+writes (``tests/test_opensim_files.py``).
 """
 
 from __future__ import annotations
@@ -26,21 +28,46 @@ from ..errors import AccmocapWarning, RecordingFormatError, warn
 from ..io.mot import read_mot
 from ..io.tables import AnglesTable
 from ..io.files import write_text_table
+from .osim_names import OsimNames
 
 __all__ = ["write_opensim", "read_opensim", "read_opensim_angles"]
 
 
 def write_opensim(path: str | Path, table: AnglesTable, *, kind: str | None = None, name: str | None = None,
-                  decimals: int = 8) -> Path:
-    """Write ``table`` as an OpenSim ``.mot`` or ``.sto`` (``kind``; default from the suffix)."""
+                  decimals: int = 8, names: OsimNames | None = None) -> Path:
+    """Write ``table`` as an OpenSim ``.mot`` or ``.sto`` (``kind``; default from the suffix).
+
+    ``names``: accmocap DOF -> OpenSim coordinate (and sign); DOFs it leaves out keep their names
+    (a warning lists them).  Time must increase strictly as written (``decimals`` digits).
+    """
     p = Path(path)
     kind = (kind or p.suffix.lstrip(".")).lower()
     if kind not in ("mot", "sto"):
         raise RecordingFormatError(f"OpenSim kind must be 'mot' or 'sto', got '{kind}'", path=str(p))
-    cols = ["time"] + list(table.dof_names)
-    parts = [np.asarray(table.time_s, float)[:, None], np.degrees(table.q_rad)]
+    dofs = list(table.dof_names)
+    sign = np.ones(len(dofs))
+    labels = dofs
+    if names is not None:
+        names.check_against(dof_names=dofs)
+        labels = [names.coordinate(d)[0] for d in dofs]
+        sign = np.array([names.coordinate(d)[1] for d in dofs])
+        unmapped = [d for d in dofs if d not in names.coordinates]
+        if unmapped:
+            warn(f"{p.name}: {len(unmapped)} DOF(s) not in the mapping file {names.source} keep accmocap's names: "
+                 f"{', '.join(unmapped)}", AccmocapWarning)
+    time_s = np.asarray(table.time_s, float)
+    t_written = np.round(time_s, decimals)
+    bad = np.nonzero(~(np.diff(t_written) > 0))[0]
+    if len(bad):
+        k = int(bad[0])
+        raise RecordingFormatError(
+            f"time {time_s[k + 1]!r} s does not increase strictly after {time_s[k]!r} s as written with {decimals} "
+            "decimals; OpenSim needs strictly increasing time: remove the repeated sample or pass more decimals",
+            path=str(p), row=k + 1)
+    cols = ["time"] + labels
+    parts = [time_s[:, None], np.degrees(table.q_rad) * sign]
     if kind == "sto" and table.sd_rad is not None:
-        cols += [f"{d}_sd" for d in table.dof_names]
+        cols += [f"{d}_sd" for d in labels]
         parts.append(np.degrees(table.sd_rad))
     data = np.hstack(parts)
     nan = int(np.isnan(data[:, 1:1 + len(table.dof_names)]).sum())

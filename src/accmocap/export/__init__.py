@@ -38,14 +38,17 @@ def format_from_suffix(path: str | Path) -> str | None:
 
 
 def read_angles(path: str | Path, model: BodyModel) -> AnglesTable:
-    """An angles table from a CSV or Parquet file (by suffix), checked against the model's DOFs."""
+    """An angles table from a CSV or Parquet file (by suffix), checked against the model's DOFs.
+
+    NaN angles (a DOF capture cannot observe, a sample without data) are kept: every writer says
+    what it does with them (BVH: 0, OpenSim: NaN, OpenSense: the heading rule), with a warning."""
     if Path(path).suffix.lower() == ".parquet":
         table = read_angles_parquet(path)
         if list(table.dof_names) != list(model.dof_names):
             raise RecordingFormatError(f"has DOFs {', '.join(table.dof_names)}; model '{model.name}' has "
                                        f"{', '.join(model.dof_names)}", path=str(path))
         return table
-    return read_angles_csv(path, model)
+    return read_angles_csv(path, model, allow_nan=True)
 
 
 def export_angles(table: AnglesTable, model: BodyModel, fmt: str, path: str | Path, **options) -> Path:

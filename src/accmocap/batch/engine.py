@@ -93,8 +93,9 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     """A ``dask.distributed.Client``: to ``scheduler`` if given, else to a new local cluster.
 
     The local cluster has ``workers`` processes (default: one per core), one thread each, and is
-    closed on exit.  Its dashboard address is echoed; without bokeh there is no dashboard and
-    that is said instead.
+    closed on exit.  Its dashboard address (``http://127.0.0.1:PORT/status``, loopback only, a free
+    port) is echoed; without bokeh (the ``batch`` extra installs it) there is no dashboard and that
+    is said instead.
     """
     import dask
     from dask.distributed import Client, LocalCluster
@@ -116,9 +117,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     n = default_workers() if workers is None else int(workers)
     if n < 1:
         raise BatchError(f"--workers must be at least 1, got {n}")
-    dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787
+    dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787,
+    # and on the loopback interface only (the dashboard has no authentication)
     with dask.config.set(_local_worker_config()), \
-            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
                          silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         if not dash:
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "

@@ -9,7 +9,7 @@ import pytest
 from accmocap.cli import main
 from accmocap.errors import ModelError, RecordingFormatError
 from accmocap.export import FORMATS, export_angles, read_osim_names, write_opensim
-from accmocap.export.opensense import matrix_from_quat_wxyz
+from accmocap.io.opensense import matrix_from_quat_wxyz
 from accmocap.io.tables import AnglesTable, write_angles_csv
 from accmocap.kinematics.forward import forward_kinematics
 from accmocap.model.load import load_model

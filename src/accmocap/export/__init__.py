@@ -12,9 +12,9 @@ from ..errors import RecordingFormatError
 from ..io.tables import AnglesTable, read_angles_csv, write_angles_csv
 from ..model.body import BodyModel
 from .bvh import bvh_end_site_m, write_bvh
-from .opensense import read_opensense, write_opensense
+from ..io.opensense import read_opensense, write_opensense
 from .opensim import read_opensim, read_opensim_angles, write_opensim
-from .osim_names import OsimNames, read_osim_names
+from ..io.osim_names import OsimNames, read_osim_names
 from .parquet import read_angles_parquet, write_angles_parquet
 
 __all__ = ["FORMATS", "export_angles", "read_angles", "write_bvh", "bvh_end_site_m", "write_opensim",

@@ -13,7 +13,7 @@ Header, as OpenSim's ``Storage`` reads it::
 then one tab-separated row per sample.  ``.mot`` holds time and the joint angles; ``.sto`` also
 the standard deviations (``<dof>_sd``, degrees) when the table has them.  Column names are the
 model's DOF names (``<joint>_<k>``), or an OpenSim model's coordinate names through a mapping
-file (``names``, :mod:`accmocap.export.osim_names`).  NaN angles are written as ``NaN`` (OpenSim
+file (``names``, :mod:`accmocap.io.osim_names`).  NaN angles are written as ``NaN`` (OpenSim
 reads it) with a warning.  OpenSim's own ``TimeSeriesTable`` and ``Storage`` read every file this
 writes (``tests/test_opensim_files.py``).
 """
@@ -28,7 +28,7 @@ from ..errors import AccmocapWarning, RecordingFormatError, warn
 from ..io.mot import read_mot
 from ..io.tables import AnglesTable
 from ..io.files import write_text_table
-from .osim_names import OsimNames
+from ..io.osim_names import OsimNames
 
 __all__ = ["write_opensim", "read_opensim", "read_opensim_angles"]
 

@@ -12,7 +12,7 @@ The layout is the one OpenSim's ``STOFileAdapterQuaternion`` writes and ``IMUPla
     0.00000000<TAB>w,x,y,z<TAB>w,x,y,z ...
 
 One column per model segment, named ``<body>_imu`` (``<body>``: the segment's name, or its OpenSim
-body through a mapping file, :mod:`accmocap.export.osim_names`).  Each cell is the unit quaternion
+body through a mapping file, :mod:`accmocap.io.osim_names`).  Each cell is the unit quaternion
 ``w,x,y,z`` of ``R_ground_segment``: the segment frame (origin at its joint centre, axes as in
 ``docs/conventions.md``) in OpenSim's ground frame, computed by forward kinematics from the
 captured angles.  Units on one segment share it: the estimate is one orientation per segment.
@@ -36,11 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AccmocapWarning, ObservabilityWarning, RecordingFormatError, warn
-from ..io.files import read_text_file, write_text_table
-from ..io.tables import AnglesTable
 from ..kinematics.forward import forward_kinematics
 from ..model.body import BodyModel
+from .files import read_text_file, write_text_table
 from .osim_names import OsimNames
+from .tables import AnglesTable
 
 __all__ = ["opensense_orientations", "write_opensense", "read_opensense", "quat_wxyz_from_matrix",
            "matrix_from_quat_wxyz"]

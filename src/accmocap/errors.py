@@ -19,6 +19,7 @@ __all__ = [
     "RecordingFormatError",
     "CalibrationError",
     "SourceError",
+    "MissingDependencyError",
     "AccmocapWarning",
     "SingularityWarning",
     "ObservabilityWarning",
@@ -67,6 +68,10 @@ class CalibrationError(AccmocapError, ValueError):
 
 class SourceError(AccmocapError, ValueError):
     """A live source specification or connection is invalid."""
+
+
+class MissingDependencyError(AccmocapError, ImportError):
+    """An optional dependency is not installed: the message gives the ``pip install`` line."""
 
 
 class AccmocapWarning(UserWarning):

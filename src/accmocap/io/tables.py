@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingFormatError
+from ..errors import MissingDependencyError, RecordingFormatError
 from ..model.body import BodyModel
 from .files import read_text_file, write_text_table
 
@@ -86,6 +86,40 @@ class AnglesTable:
         if self.sd_rad is not None:
             cols += [f"{n}_sd" for n in self.dof_names]
         return cols + list(self.extra)
+
+    def to_pandas(self, *, sd: bool = True, extra: bool = True):
+        """A ``pandas.DataFrame`` in degrees, indexed by time (``time_s``, seconds).
+
+        Columns: one per DOF (degrees), ``<dof>_sd`` (degrees) when the table has sd and ``sd``,
+        then the extra columns (flags, status) as they are when ``extra``.  ``df.attrs["units"]``
+        names each column's unit.  Needs pandas (``pip install 'accmocap[notebook]'``).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise MissingDependencyError("AnglesTable.to_pandas needs pandas: pip install pandas "
+                              "(or pip install 'accmocap[notebook]')") from None
+        cols: dict[str, np.ndarray] = {d: np.degrees(self.q_rad[:, k]) for k, d in enumerate(self.dof_names)}
+        units = {d: "deg" for d in self.dof_names}
+        if sd and self.sd_rad is not None:
+            for k, d in enumerate(self.dof_names):
+                cols[f"{d}_sd"] = np.degrees(self.sd_rad[:, k])
+                units[f"{d}_sd"] = "deg"
+        if extra:
+            for name, v in self.extra.items():
+                cols[name] = np.asarray(v)
+                units[name] = "bit field" if name.endswith(("_flags", "_status")) else ""
+        df = pd.DataFrame(cols, index=pd.Index(np.asarray(self.time_s, float), name="time_s"))
+        df.attrs["units"] = {"time_s": "s"} | units
+        return df
+
+    def plot(self, truth: "AnglesTable | None" = None, *, label: str = "estimate", dofs: list[str] | None = None,
+             title: str = "", band_sd: float = 1.96):
+        """Draw the angles (degrees) with their +-``band_sd`` sd bands, and ``truth`` if given; one
+        panel per DOF, the demo's figure style.  Returns the matplotlib ``Figure`` (the active
+        backend draws it: inline in a notebook)."""
+        from .figures import angles_figure
+        return angles_figure({label: self}, truth, title=title, dofs=dofs, band_sd=band_sd)
 
 
 # ---------------------------------------------------------------------------- numeric CSV core

@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..io.figures import angles_figure  # noqa: E402
 from ..io.tables import AnglesTable  # noqa: E402
 from ..kinematics.forward import forward_kinematics  # noqa: E402
 from ..model.body import BodyModel  # noqa: E402
@@ -23,28 +24,9 @@ __all__ = ["plot_angles", "plot_stick_figures", "segment_points"]
 
 def plot_angles(path: Path, estimates: dict[str, AnglesTable], truth: AnglesTable | None = None,
                 title: str = "") -> Path:
-    """One panel per DOF: each estimate (with its +-1.96 sd band when given) and the truth, degrees."""
-    first = next(iter(estimates.values()))
-    names = first.dof_names
-    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.3 * len(names)), sharex=True, squeeze=False)
-    for k, name in enumerate(names):
-        ax = axes[k, 0]
-        if truth is not None and name in truth.dof_names:
-            ax.plot(truth.time_s, np.degrees(truth.q_rad[:, truth.dof_names.index(name)]), "k-", lw=2.2,
-                    alpha=0.5, label="truth")
-        for label, est in estimates.items():
-            y = np.degrees(est.q_rad[:, k])
-            (line,) = ax.plot(est.time_s, y, lw=1.0, label=label)
-            if est.sd_rad is not None:
-                sd = np.degrees(est.sd_rad[:, k])
-                ax.fill_between(est.time_s, y - 1.96 * sd, y + 1.96 * sd, color=line.get_color(), alpha=0.2, lw=0)
-        ax.set_ylabel(f"{name} [deg]")
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=4)
-    axes[-1, 0].set_xlabel("time [s]")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
+    """One panel per DOF: each estimate (with its +-1.96 sd band when given) and the truth, degrees
+    (:func:`accmocap.io.figures.angles_figure`, also what ``AnglesTable.plot`` draws)."""
+    fig = angles_figure(estimates, truth, title=title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

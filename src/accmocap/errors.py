@@ -21,6 +21,7 @@ __all__ = [
     "SourceError",
     "MissingDependencyError",
     "AccmocapWarning",
+    "ModelWarning",
     "SingularityWarning",
     "ObservabilityWarning",
     "warn",
@@ -84,6 +85,11 @@ class SingularityWarning(AccmocapWarning):
 
 class ObservabilityWarning(AccmocapWarning):
     """A degree of freedom cannot be observed by the chosen method."""
+
+
+class ModelWarning(AccmocapWarning):
+    """Said when a model is loaded: a choice the model file left to a default (e.g. the branch rule
+    of a 3-DOF joint without limits)."""
 
 
 def warn(message: str, category: type[Warning] = AccmocapWarning) -> None:

@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AccmocapWarning, RecordingFormatError, warn
-from ..io.mot import read_mot
-from ..io.tables import AnglesTable
-from ..io.files import write_text_table
-from ..io.osim_names import OsimNames
+from .files import write_text_table
+from .mot import read_mot
+from .osim_names import OsimNames
+from .tables import AnglesTable
 
 __all__ = ["write_opensim", "read_opensim", "read_opensim_angles"]
 

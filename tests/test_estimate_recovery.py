@@ -11,7 +11,8 @@ from accmocap.estimate import EstimatorError, ModelBasedMethod
 from accmocap.experiments.fig6 import FIXTURE_POSES_DEG
 from accmocap.io.tables import Recording
 from accmocap.model import load_model
-from accmocap.simulate import IDEAL, PiecewiseStaticMotion, SinusoidMotion, StaticMotion, make_motion, simulate
+from accmocap.simulate import IDEAL, PiecewiseStaticMotion, SinusoidMotion, StaticMotion, simulate
+from accmocap import make_motion
 
 NOISE_ONLY = replace(IDEAL, noise_mg=5.0)
 JUMP_POSES_DEG = [[30, 20], [-40, 60], [10, -30], [45, 120]]
@@ -148,7 +149,7 @@ def test_recovery_off_keeps_the_old_behaviour():
 
 
 def test_checks_script_reports_the_start_at_rest(capsys):
-    from accmocap.estimate import checks
+    from accmocap.experiments import checks
     checks.static_start()
     lines = capsys.readouterr().out.splitlines()
     off = [ln for ln in lines if " off:" in ln][0]

@@ -163,7 +163,12 @@ class CapturePipeline:
         mstate_in = state["method"] if getattr(self.method, "state_read_only", False) else copy.deepcopy(state["method"])
         out, mstate = self.method.step(mstate_in, t, f, valid)
         flags = out.joint_flags
-        extra = {c: flags[:, i] for i, c in enumerate(self._flag_cols)}
+        # a free root's translation (metres, world frame): NaN unless the method estimates it
+        # (gravity never shows it; docs/conventions.md)
+        tr = getattr(out, "translation_m", None)
+        extra = {c: (np.full(len(t), np.nan) if tr is None else tr[:, i])
+                 for i, c in enumerate(self.model.translation_names)}
+        extra.update({c: flags[:, i] for i, c in enumerate(self._flag_cols)})
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)   # NaN stays NaN
         table = AnglesTable(t.copy(), out.q_rad, list(self._dof_names), sd, extra)
@@ -172,13 +177,13 @@ class CapturePipeline:
         return table, new_state
 
     def save_state(self, state: dict, path) -> None:
-        """Write a state from :meth:`step` to a file (see ``accmocap.stream.state``)."""
-        from ..stream.state import save_state
+        """Write a state from :meth:`step` to a file (see ``accmocap.io.state``)."""
+        from ..io.state import save_state
         save_state(self, state, path)
 
     def load_state(self, path) -> dict:
         """Read a state saved by :meth:`save_state`; refuses one saved for another model or method."""
-        from ..stream.state import load_state
+        from ..io.state import load_state
         return load_state(self, path)
 
     def run(self, recording: Recording, chunk_size: int | None = None, progress=None) -> CaptureResult:

@@ -2,7 +2,6 @@
 held and joined by jumps), for every method; and the method options on the command line
 (--noise-mg, --noise, --process-noise, --moving-root, --smooth)."""
 
-import inspect
 import json
 
 import numpy as np
@@ -13,8 +12,9 @@ from accmocap.capture.methods import METHODS
 from accmocap.capture.pipeline import CapturePipeline
 from accmocap.cli import main
 from accmocap.estimate import ModelBasedMethod
+from accmocap.estimate.params import ModelParams
 from accmocap.io.tables import Recording, read_angles_csv, read_recording_csv
-from accmocap.simulate import ErrorModel, make_motion, simulate
+from accmocap import ErrorModel, make_motion, simulate
 
 MODEL = "link2dof"
 
@@ -102,8 +102,7 @@ def test_options_reach_the_model_method_and_the_summary(rest_rec, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     o = summary["method_options"]
     assert (o["noise_mg"], o["process_noise"], o["moving_root"], o["smooth"]) == (4.0, 500.0, True, True)
-    p = inspect.signature(ModelBasedMethod.__init__).parameters
-    assert o["defaults"]["process_noise_rad2ps5"] == p["jerk_psd"].default
+    assert o["defaults"]["process_noise_rad2ps5"] == ModelParams().jerk_psd
     # what the CLI wrote equals the method's own smoother with the same keyword options
     meth = ModelBasedMethod(m, noise_cov_g2={u: np.eye(3) * 16e-6 for u in m.unit_names}, jerk_psd=500.0,
                             moving_root=True)
@@ -117,8 +116,7 @@ def test_options_reach_the_model_method_and_the_summary(rest_rec, tmp_path):
 def test_inspect_prints_the_defaults(capsys):
     assert main(["inspect", "arm"]) == 0
     out = capsys.readouterr().out
-    p = inspect.signature(ModelBasedMethod.__init__).parameters
-    assert f"--process-noise {p['jerk_psd'].default:g}" in out and "--noise-mg 5" in out and "--smooth" in out
+    assert f"--process-noise {ModelParams().jerk_psd:g}" in out and "--noise-mg 5" in out and "--smooth" in out
 
 
 @pytest.mark.parametrize("args, words", [

@@ -27,7 +27,6 @@ angles (``tests/test_batch_stream.py``).
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 from dataclasses import asdict, dataclass
@@ -99,13 +98,13 @@ class MethodSettings:
 
 
 def model_method_defaults() -> dict:
-    """The model-based method's defaults of the options above, read from its signature (so they
-    cannot drift from the code)."""
-    from ..estimate import ModelBasedMethod
+    """The model-based method's defaults of the options above, read from its parameters
+    (:class:`accmocap.estimate.params.ModelParams`, so they cannot drift from the code)."""
+    from ..estimate.params import ModelParams
     from ..fuse.noise import DEFAULT_NOISE_SD_MG
-    p = inspect.signature(ModelBasedMethod.__init__).parameters
-    return {"noise_mg": DEFAULT_NOISE_SD_MG, "process_noise_rad2ps5": float(p["jerk_psd"].default),
-            "moving_root": bool(p["moving_root"].default), "smooth": False}
+    p = ModelParams()
+    return {"noise_mg": DEFAULT_NOISE_SD_MG, "process_noise_rad2ps5": float(np.asarray(p.jerk_psd, float)),
+            "moving_root": bool(p.moving_root), "smooth": False}
 
 
 def write_noise_file(path: str | Path, cov_g2: dict, source: str) -> None:

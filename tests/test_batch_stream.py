@@ -26,6 +26,26 @@ def rest_rec():
     return m, sim
 
 
+@pytest.fixture(scope="module")
+def rigid_rec():
+    """An arm with three units per segment (so every method applies, rigid too), static poses joined
+    by instant jumps."""
+    from accmocap.model.body import BodyModel
+    from accmocap.simulate.motions import PiecewiseStaticMotion
+    m = BodyModel.build("rig3", [
+        {"name": "sh", "parent": "world", "segment": "upper", "origin": [0, 0, 0], "axes": "zx",
+         "limits": [[-90, 90], [-90, 90]]},
+        {"name": "el", "parent": "upper", "segment": "fore", "origin": [0, -0.3, 0], "axes": "z",
+         "limits": [[-10, 170]]}],
+        [{"name": f"u{i}", "segment": "upper", "position": p}
+         for i, p in enumerate([[0, -0.05, 0], [0, -0.25, 0], [0.03, -0.15, 0.02]])]
+        + [{"name": f"f{i}", "segment": "fore", "position": p}
+           for i, p in enumerate([[0, -0.05, 0], [0, -0.25, 0], [0.02, -0.12, -0.03]])])
+    poses = np.radians([[0, 0, 10], [30, -20, 60], [-40, 30, 90], [10, 10, 20]])
+    sim = simulate(m, PiecewiseStaticMotion(poses, 1.5), duration_s=6.0, rate_hz=100.0, errors=ErrorModel(), seed=5)
+    return m, sim
+
+
 def _methods(m):
     return [n for n, (_, _, applies, _) in METHODS.items() if applies(m)]
 
@@ -41,11 +61,14 @@ def test_the_recording_has_static_stretches_and_the_default_paths_differ(rest_re
     assert not np.array_equal(tab.sd_rad, res.angles.sd_rad)      # 5 mg default vs the estimate
 
 
+@pytest.mark.parametrize("which", ["rest_rec", "rigid_rec"])
 @pytest.mark.parametrize("chunks", [[1] * 7 + [13, 250], [600]])
-def test_stream_with_the_noise_capture_used_is_bit_identical(rest_rec, chunks):
-    m, sim = rest_rec
+def test_stream_with_the_noise_capture_used_is_bit_identical(request, which, chunks):
+    m, sim = request.getfixturevalue(which)
     rec = sim.recording
-    for name in _methods(m):
+    names = _methods(m)
+    assert which != "rigid_rec" or set(names) == {"gravity", "model", "dual", "rigid"}
+    for name in names:
         batch = CapturePipeline(m, method=name).run(rec)
         cov = {u: np.asarray(q) for u, q in batch.summary["noise"]["cov_g2"].items()}
         pipe = CapturePipeline(m, method=name, noise_cov_g2=cov)

@@ -107,6 +107,15 @@ class SeparationMethod:
         if track_jerk_g_ps3 is not None and not (np.isfinite(track_jerk_g_ps3) and track_jerk_g_ps3 > 0):
             raise SeparationError(f"track_jerk_g_ps3 must be a positive number (g/s^3) or None, got {track_jerk_g_ps3!r}")
         self.track_jerk = None if track_jerk_g_ps3 is None else float(track_jerk_g_ps3)
+        # u = sum_k w_k R_segment_unit_k f_k for each query and validity pattern, as one (3, 3m) matrix
+        # A[c, i, 3k + j] = W_c[k] R_k[i, j] (used row by row by _apply_rows)
+        self._A = {}
+        for seg, plan in self.plans.items():
+            for key, qw in plan.queries.items():
+                W = np.asarray(qw.W_by_pattern, float)                       # (P, m)
+                A = W[:, :, None, None] * plan.R_segment_unit[None]           # (P, m, 3, 3): c, k, i, j
+                self._A[(seg, key)] = np.ascontiguousarray(
+                    A.transpose(0, 2, 1, 3).reshape(len(W), 3, 3 * plan.m))
         up = model.up_world
         self._hold = {j.name: held_dof(j, up) for j in model.joints}
         self.unobservable = unobservable_dofs(model)
@@ -219,21 +228,22 @@ class SeparationMethod:
             # element-wise sums in a fixed order (no matrix product, whose BLAS kernel and summation
             # order change with the number of rows): each row's result is the same bits whatever
             # chunk it comes in, so batch equals streaming exactly (tests/test_batch_stream.py)
-            fs = _rotate_rows(plan.R_segment_unit, f_g[:, idx])
             full = (1 << plan.m) - 1
             if valid is None or valid[:, idx].all():
+                FT = np.ascontiguousarray(f_g[:, idx].reshape(n, 3 * plan.m).T)
                 for key, qw in plan.queries.items():
-                    u = _weighted_rows(qw.W_by_pattern[full][None, :], fs)
+                    u = _apply_rows(self._A[(seg, key)][full], FT)
                     out[(seg, key)] = (u, qw.C_by_pattern[full], zeros,
                                        np.full(n, bool(qw.lost_by_pattern[full])), zeros)
                 continue
             v = valid[:, idx]
             codes = v.astype(np.int64) @ (1 << np.arange(plan.m))
-            fs = np.where(v[:, :, None], fs, 0.0)
+            F = np.where(v[:, :, None], f_g[:, idx], 0.0).reshape(n, 3 * plan.m)
+            FT = np.ascontiguousarray(F.T)
             excluded = codes != full
             none = codes == 0
             for key, qw in plan.queries.items():
-                u = _weighted_rows(qw.W_by_pattern[codes], fs)
+                u = _apply_rows(self._A[(seg, key)][codes], FT)
                 out[(seg, key)] = (u, qw.C_by_pattern[codes], excluded, qw.lost_by_pattern[codes], none)
         return out
 
@@ -291,17 +301,19 @@ class SeparationMethod:
         return MethodOutput(q, sd, flags), new_state
 
 
-def _rotate_rows(R, f):
-    """``R_k f_k`` for every row: R (m, 3, 3), f (N, m, 3) -> (N, m, 3), summed over j in a fixed order."""
-    return R[None, :, :, 0] * f[:, :, None, 0] + R[None, :, :, 1] * f[:, :, None, 1] + R[None, :, :, 2] * f[:, :, None, 2]
-
-
-def _weighted_rows(W, fs):
-    """``sum_k W[:, k] fs[:, k]``: W (N or 1, m), fs (N, m, 3) -> (N, 3), summed over k in a fixed order."""
-    u = W[:, 0:1] * fs[:, 0]
-    for k in range(1, fs.shape[1]):
-        u = u + W[:, k:k + 1] * fs[:, k]
-    return u
+def _apply_rows(A, FT):
+    """``u = A f`` for every row, with ``f`` the segment's stacked readings: A (3, 3m) or (N, 3, 3m),
+    FT (3m, N) -> (N, 3).  Summed over the 3m inputs in a fixed order with element-wise operations,
+    so a row gives the same bits with a constant A as with its own (the all-valid and the per-pattern
+    paths agree) and whatever the number of rows."""
+    n = FT.shape[1]
+    out = np.empty((n, 3))
+    for i in range(3):
+        o = FT[0] * A[..., i, 0]
+        for r in range(1, FT.shape[0]):
+            o += FT[r] * A[..., i, r]
+        out[:, i] = o
+    return out
 
 
 def _quad(J, C):

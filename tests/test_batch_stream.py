@@ -176,3 +176,25 @@ def test_stream_refuses_the_smoother(rest_rec, tmp_path, capsys):
     pipe = CapturePipeline(m, method="model", smooth=True)
     with pytest.raises(Exception, match="whole recording"):
         pipe.step(pipe.init_state(), Recording(sim.recording.time_s[:5], sim.recording.f_g[:5], m.unit_names))
+
+
+def test_batch_job_carries_the_options_into_its_outputs_and_fingerprint(rest_rec, tmp_path):
+    from dataclasses import replace
+
+    from accmocap.batch.jobs import Job
+    from accmocap.batch.worker import job_fingerprint, process_job
+    from accmocap.capture.options import MethodSettings
+    m, sim = rest_rec
+    sim.write(tmp_path / "s")
+    rec = str(tmp_path / "s" / "recording.csv")
+    job = Job(name="r", recording=rec, model=MODEL, method="model")
+    with_opts = replace(job, settings=MethodSettings(noise_mg=3.0, process_noise=800.0))
+    assert job_fingerprint(job) != job_fingerprint(with_opts)     # a rerun with other options is redone
+    row = process_job(with_opts, str(tmp_path / "out"))
+    assert row["status"] == "ok", row
+    summary = json.loads((tmp_path / "out" / "r" / "summary.json").read_text())
+    assert summary["method_options"]["process_noise"] == 800.0 and summary["noise"]["source"] == "given"
+    # the same recording through stream with the same options: the same angles
+    assert main(["stream", MODEL, "--source", rec, "--out", str(tmp_path / "st"), "--method", "model",
+                 "--noise-mg", "3", "--process-noise", "800"]) == 0
+    assert _same_angles(tmp_path / "out" / "r" / "angles.csv", tmp_path / "st" / "angles.csv", m)

@@ -28,5 +28,12 @@ def trust_cmd(cases, seed, duration, rate, workers, real, data_dir, out_dir):
     """Per class of a randomised family with sensor faults, every method's worst-DOF RMSE, coverage
     of +-1.96 sd and resets; the same on the real recordings; and the verdicts of issue 11."""
     from ..experiments.trust import run_trust
+    done = [0]
+
+    def progress():
+        done[0] += 1
+        if done[0] % 25 == 0 or done[0] == cases:
+            click.echo(f"  {done[0]}/{cases} cases", err=True)
     run_trust(Path(out_dir) if out_dir else None, cases=cases, seed=seed, duration_s=duration, rate_hz=rate,
-              workers=workers, real=real, data_root=Path(data_dir) if data_dir else None, echo=click.echo)
+              workers=workers, real=real, data_root=Path(data_dir) if data_dir else None, echo=click.echo,
+              progress=progress)

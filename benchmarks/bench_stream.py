@@ -91,7 +91,8 @@ def _stream(model, method, lines, path, chunk):
     cpu_done: list[float] = []
     # listeners run right after a chunk is written: thread CPU time from arrival to written, which leaves out
     # the time the operating system gave to other processes (the machine is shared)
-    runner = StreamRunner(pipe, src, writer=w, listeners=[lambda table: cpu_done.append(time.thread_time())])
+    runner = StreamRunner(pipe, src, writer=w, listeners=[lambda table: cpu_done.append(time.thread_time())],
+                          record_latencies=True)
     t0, c0 = time.perf_counter(), time.process_time()
     s = runner.run()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -129,7 +130,8 @@ def _udp_paced(model, method, lines, rate_hz, tmp):
     src.sock.setsockopt(__import__("socket").SOL_SOCKET, __import__("socket").SO_RCVBUF, 1 << 22)
     w = AnglesCsvWriter(Path(tmp) / "udp.csv")
     written: list[tuple[float, int]] = []
-    runner = StreamRunner(pipe, src, writer=w, listeners=[lambda tab: written.append((time.perf_counter(), len(tab)))])
+    runner = StreamRunner(pipe, src, writer=w, listeners=[lambda tab: written.append((time.perf_counter(), len(tab)))],
+                          record_latencies=True)
     sender = subprocess.Popen([sys.executable, "-c", _SENDER, str(src.address[1]), str(rate_hz), str(path)])
     try:
         # the last frames may be lost in transit (UDP): stop when the sender is done and the queue is empty

@@ -56,13 +56,14 @@ def _parsed_recording(lines, model):
 
 # ---------------------------------------------------------------------------------------------- protocol
 def test_parser_layouts_header_and_errors(arm):
-    p = LineParser(arm, "test")
     vals = [0.1 * i for i in range(12)]
-    a = p.parse(format_line(1.5, vals))
-    b = p.parse(format_line(1.5, vals, seq=7))
-    c = p.parse(format_line(1.5, vals, seq=7, bad_mask=0b0101))
+    # each layout read by a parser of its own: the first data line fixes a stream's layout
+    a = LineParser(arm, "test").parse(format_line(1.5, vals))
+    b = LineParser(arm, "test").parse(format_line(1.5, vals, seq=7))
+    c = LineParser(arm, "test").parse(format_line(1.5, vals, seq=7, bad_mask=0b0101))
     assert a.time_s == b.time_s == c.time_s == 1.5 and a.seq is None and b.seq == 7
     assert np.allclose(a.values_g, vals) and c.bad_mask == 5
+    p = LineParser(arm, "test")
     assert p.parse("# a comment") is None and p.parse("") is None
     assert p.parse("1.0,2.0,3.0") is None                   # wrong field count
     assert p.parse("1.0," + ",".join(["x"] + ["0"] * 11)) is None   # not a number

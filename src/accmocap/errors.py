@@ -19,6 +19,8 @@ __all__ = [
     "RecordingFormatError",
     "CalibrationError",
     "SourceError",
+    "MissingDependencyError",
+    "OutputFileError",
     "AccmocapWarning",
     "SingularityWarning",
     "ObservabilityWarning",
@@ -67,6 +69,14 @@ class CalibrationError(AccmocapError, ValueError):
 
 class SourceError(AccmocapError, ValueError):
     """A live source specification or connection is invalid."""
+
+
+class OutputFileError(AccmocapError, OSError):
+    """An output file or folder cannot be written (read-only, a file where a folder should be, ...)."""
+
+
+class MissingDependencyError(AccmocapError, ImportError):
+    """An optional dependency is not installed: the message gives the ``pip install`` line."""
 
 
 class AccmocapWarning(UserWarning):

@@ -96,7 +96,9 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     closed on exit.  Its dashboard address is echoed; without bokeh there is no dashboard and
     that is said instead.
     """
-    import dask
+    from .._optional import require
+    dask = require("dask", "dask[distributed]", "batch", "accmocap batch")
+    require("distributed", "dask[distributed]", "batch", "accmocap batch")
     from dask.distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -118,8 +120,9 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
         raise BatchError(f"--workers must be at least 1, got {n}")
     dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787
     with dask.config.set(_local_worker_config()), \
-            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                         silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+            _started_ignoring_sigint(LocalCluster, n_workers=n, threads_per_worker=1, processes=True,
+                                     dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
         if not dash:
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
                  "dashboard unavailable (bokeh is not installed: pip install bokeh)")
@@ -127,6 +130,21 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
                  f"dashboard: {client.dashboard_link}")
         yield client
+
+
+def _started_ignoring_sigint(factory, **kwargs):
+    """``factory(**kwargs)`` (a local cluster) with SIGINT ignored while its worker processes start: they
+    inherit the ignored SIGINT, so Ctrl-C in the terminal (sent to the whole process group) stops only
+    this process, which then shuts the cluster down, and no worker prints a KeyboardInterrupt traceback."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return factory(**kwargs)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return factory(**kwargs)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def run_batch(jobs: list[Job], out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,

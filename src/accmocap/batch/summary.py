@@ -85,7 +85,8 @@ def _unit(col: str) -> str:
 
 def write_summary(rows: list[dict], out_dir: str | Path, stem: str = "batch_summary") -> dict[str, Path]:
     """Write ``OUT/<stem>.csv`` and ``OUT/<stem>.parquet`` (temporary names, then renamed)."""
-    import pyarrow as pa
+    from .._optional import require
+    pa = require("pyarrow", "pyarrow", "parquet", "the batch summary's Parquet file")
     import pyarrow.parquet as pq
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

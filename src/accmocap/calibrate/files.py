@@ -23,6 +23,7 @@ __all__ = ["FORMAT", "VERSION", "CalibrationSet", "write_calibration", "read_cal
 
 FORMAT = "accmocap-calibration"
 VERSION = 1
+_TOP_KEYS = {"format", "version", "method", "model", "source", "units", "report"}
 _UNIT_KEYS = {"K", "bias_g", "R_attach", "noise_cov_g2", "range_g", "method", "date_utc", "residuals",
               "std_errors", "warnings"}
 
@@ -74,8 +75,13 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
     p = Path(path)
     if not p.exists():
         raise InputFileError(f"calibration file '{p}' does not exist")
+    if p.is_dir():
+        raise InputFileError(f"calibration file '{p}' is a folder, not a JSON file")
     try:
-        data = json.loads(p.read_text())
+        data = json.loads(p.read_text(encoding="utf-8"), parse_constant=_no_constant)
+    except _NonFinite as exc:
+        raise CalibrationError(f"{p}: '{exc}' is not valid JSON (JSON has no NaN or Infinity); write null "
+                               "for a field that is not known") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputFileError(f"cannot read calibration file '{p}': {exc}") from None
     except json.JSONDecodeError as exc:
@@ -86,12 +92,18 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
     if data.get("version") != VERSION:
         raise CalibrationError(f"{p}: field 'version' is {data.get('version')!r}; this accmocap reads version "
                                f"{VERSION}. Re-run `accmocap calibrate` or upgrade accmocap")
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise CalibrationError(f"{p}: unknown top-level field(s) {', '.join(map(repr, unknown))}; "
+                               f"allowed: {', '.join(sorted(_TOP_KEYS))}")
     units = data.get("units")
     if not isinstance(units, dict) or not units:
         raise CalibrationError(f"{p}: field 'units' must be an object with one entry per unit name")
     out = {}
     for name, u in units.items():
         where = f"{p}, units.{name}"
+        if u is None:          # documented: null means "not calibrated by this file"
+            continue
         if not isinstance(u, dict):
             raise CalibrationError(f"{where}: must be an object with fields K, bias_g, R_attach, ...")
         unknown = sorted(set(u) - _UNIT_KEYS)
@@ -100,11 +112,26 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
 
         def mat(key, shape, **kw):
             v = u.get(key)
-            return None if v is None else check_matrix(v, shape, where, key, **kw)
+            if v is None:
+                return None
+            if not _plain_numbers(v):
+                raise CalibrationError(f"{where}: field '{key}' must be numbers (not strings or booleans) of "
+                                       f"shape {shape}, got {v!r}"[:300])
+            return check_matrix(v, shape, where, key, **kw)
 
         rng = u.get("range_g")
-        if rng is not None and (not isinstance(rng, (int, float)) or rng <= 0):
-            raise CalibrationError(f"{where}: field 'range_g' must be a positive number of g or null, got {rng!r}")
+        if rng is not None and (isinstance(rng, bool) or not isinstance(rng, (int, float)) or not rng > 0
+                                or not np.isfinite(rng)):
+            raise CalibrationError(f"{where}: field 'range_g' must be a positive finite number of g or null, "
+                                   f"got {rng!r}")
+        for key, typ, what in (("residuals", dict, "an object"), ("std_errors", dict, "an object"),
+                               ("warnings", list, "a list of strings"), ("method", str, "a string"),
+                               ("date_utc", str, "a string")):
+            v = u.get(key)
+            if v is not None and not isinstance(v, typ):
+                raise CalibrationError(f"{where}: field '{key}' must be {what} or null, got {v!r}"[:300])
+        if u.get("warnings") is not None and not all(isinstance(w, str) for w in u["warnings"]):
+            raise CalibrationError(f"{where}: field 'warnings' must be a list of strings"[:300])
         cov = mat("noise_cov_g2", (3, 3))
         if cov is not None and (not np.allclose(cov, cov.T, atol=1e-12) or np.linalg.eigvalsh(cov).min() < -1e-15):
             raise CalibrationError(f"{where}: field 'noise_cov_g2' must be a symmetric positive semi-definite 3x3 "
@@ -116,6 +143,24 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
             date_utc=str(u.get("date_utc", "")), residuals=dict(u.get("residuals") or {}),
             std_errors=dict(u.get("std_errors") or {}), warnings=tuple(u.get("warnings") or ()))
     return out
+
+
+def _plain_numbers(v) -> bool:
+    """``v`` is a JSON number or (nested) list of them, each within float range (no strings, booleans)."""
+    if isinstance(v, list):
+        return all(_plain_numbers(x) for x in v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    return not isinstance(v, int) or abs(v) < 1e300
+
+
+class _NonFinite(ValueError):
+    pass
+
+
+def _no_constant(name: str):
+    """``json.loads`` takes NaN, Infinity and -Infinity by default; the format does not."""
+    raise _NonFinite(name)
 
 
 class CalibrationSet:

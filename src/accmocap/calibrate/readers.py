@@ -18,6 +18,51 @@ from ..kinematics.forward import G0_MPS2
 
 __all__ = ["read_sensor_csv", "UNITS"]
 
+
+class _CsvColumns:
+    """A CSV file with a header row, read with the standard library (no pyarrow needed): the column
+    names and, per column, its values as numbers (an empty cell is NaN; other text is an error
+    naming the line and column)."""
+
+    def __init__(self, p: Path):
+        import csv
+
+        from ..io.tables import parse_number
+        self._parse = parse_number
+        self.path = p
+        try:
+            with open(p, newline="", encoding="utf-8-sig") as fh:
+                rows = list(csv.reader(fh))
+        except (OSError, UnicodeDecodeError, csv.Error) as exc:
+            raise RecordingFormatError(f"cannot read as CSV text: {exc}", path=str(p)) from None
+        while rows and not any(c.strip() for c in rows[-1]):
+            rows.pop()
+        if not rows:
+            raise RecordingFormatError("is empty; expected a header row and data rows", path=str(p))
+        self.column_names = [h.strip() for h in rows[0]]
+        self._rows = rows[1:]
+        self.num_rows = len(self._rows)
+        for i, r in enumerate(self._rows):
+            if len(r) != len(self.column_names):
+                raise RecordingFormatError(f"has {len(r)} values, the header has {len(self.column_names)}",
+                                           path=str(p), row=i + 2)
+
+    def numeric(self, c: str) -> np.ndarray:
+        k = self.column_names.index(c)
+        out = np.empty(self.num_rows)
+        for i, r in enumerate(self._rows):
+            cell = r[k].strip()
+            if not cell:
+                out[i] = np.nan
+                continue
+            v = self._parse(cell)
+            if v is None:
+                raise RecordingFormatError(f"'{cell[:20]}' is not a number", path=str(self.path),
+                                           row=i + 2, column=c)
+            out[i] = v
+        return out
+
+
 UNITS = ("g", "m/s2", "counts")
 
 
@@ -34,8 +79,6 @@ def read_sensor_csv(path: str | Path, *, columns: list[str] | None = None, time_
     units : ``g``, ``m/s2`` or ``counts`` (then ``counts_per_g`` is required).
     unit_names : names of the K units (default: the column prefixes, e.g. ``acc`` for ``acc_x``).
     """
-    import pyarrow.csv as pacsv
-
     p = Path(path)
     if not p.exists():
         raise InputFileError(f"recording '{p}' does not exist")
@@ -44,10 +87,7 @@ def read_sensor_csv(path: str | Path, *, columns: list[str] | None = None, time_
     if units == "counts" and not counts_per_g:
         raise RecordingFormatError("readings in counts need their scale: give --counts-per-g (counts for 1 g, "
                                    "e.g. 2048 for a 16-bit +-16 g sensor)", path=str(p))
-    try:
-        table = pacsv.read_csv(p)
-    except Exception as exc:  # pyarrow raises its own ArrowInvalid with the line
-        raise RecordingFormatError(f"cannot parse as CSV: {exc}", path=str(p)) from None
+    table = _CsvColumns(p)
     header = table.column_names
     if columns is None:
         columns = []
@@ -66,10 +106,7 @@ def read_sensor_csv(path: str | Path, *, columns: list[str] | None = None, time_
                                        row=1, column=c)
 
     def numeric(c):
-        try:
-            a = np.asarray(table.column(c).to_numpy(zero_copy_only=False), dtype=float)
-        except (TypeError, ValueError):
-            raise RecordingFormatError("is not numeric", path=str(p), column=c) from None
+        a = table.numeric(c)
         bad = np.flatnonzero(~np.isfinite(a))
         if len(bad):
             raise RecordingFormatError("is empty or not a finite number; fill or remove the sample", path=str(p),

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from ..io.tables import read_angles_csv, read_recording_csv, write_angles_csv
-from ..io.files import replacing
+from ..io.files import make_output_dir, replacing
 from ..model.body import BodyModel
 from ..model.load import load_model
 from .pipeline import BLOCK_FRAMES, CapturePipeline, CaptureResult
@@ -70,8 +70,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     if truth:
         from ..report.metrics import angle_errors
         summary["errors_deg"] = angle_errors(result.angles, read_angles_csv(truth, m))
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(out_dir)
     paths = {"angles": out / "angles.csv", "summary": out / "summary.json"}
     write_angles_csv(paths["angles"], result.angles)
     with replacing(paths["summary"]) as tmp:

@@ -19,7 +19,8 @@ _LENGTH = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
               help="BVH: unit of the skeleton's lengths")
 @click.option("--bvh-minimal", is_flag=True,
               help="BVH: only each joint's own rotation channels (default: always three, unused ones 0)")
-def export(angles, model, fmt, out_path, length_unit, bvh_minimal):
+@click.option("--force", is_flag=True, help="replace the output file if it exists (default: refuse)")
+def export(angles, model, fmt, out_path, length_unit, bvh_minimal, force):
     """Export ANGLES (an angles CSV or Parquet file, as `capture` writes it) for other tools."""
     from ..export import export_angles, format_from_suffix, read_angles
     from ..model.load import load_model
@@ -27,7 +28,11 @@ def export(angles, model, fmt, out_path, length_unit, bvh_minimal):
     if fmt is None:
         raise click.UsageError(f"cannot tell the format from '{out_path}': pass --format bvh|mot|sto|csv|parquet")
     m = load_model(model)
+    from pathlib import Path
+    if Path(out_path).exists() and not force:
+        from ..errors import OutputFileError
+        raise OutputFileError(f"'{out_path}' already exists; pass --force to replace it, or choose another --out")
     table = read_angles(angles, m)
     opts = {"length_scale": _LENGTH[length_unit], "pad": not bvh_minimal} if fmt == "bvh" else {}
-    p = export_angles(table, m, fmt, out_path, **opts)
+    p = export_angles(table, m, fmt, out_path, force=force, **opts)
     click.echo(f"wrote {len(table)} frames of '{m.name}' as {fmt}: {p}")

@@ -13,7 +13,16 @@ import click
 
 from .. import CapturePipeline, load_model
 from ..stream import AnglesCsvWriter, StreamRunner, load_state, open_source, save_state
+from ..stream.protocol import LAYOUTS
 from . import cli
+
+
+def _positive(param, value):
+    """A click callback: a finite number > 0 (click's FloatRange lets NaN through)."""
+    import math
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise click.BadParameter(f"{value} is not a finite number > 0", param=param)
+    return value
 
 
 class _StatusLine:
@@ -53,13 +62,20 @@ class _StatusLine:
               help="calibration file(s); repeat to combine")
 @click.option("--view", is_flag=True, help="serve a live 3-D view in the browser")
 @click.option("--host", default="127.0.0.1", show_default=True, help="address the view binds to")
-@click.option("--port", type=int, default=8765, show_default=True, help="port of the view; 0 = any free port")
-@click.option("--duration", type=float, default=None, help="stop after this many seconds of data")
-@click.option("--frames", "max_frames", type=int, default=None, help="stop after this many frames written")
+@click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True,
+              help="port of the view; 0 = any free port")
+@click.option("--duration", type=float, default=None, callback=lambda c, p, v: _positive(p, v),
+              help="stop after this many seconds of data (> 0)")
+@click.option("--frames", "max_frames", type=click.IntRange(min=1), default=None,
+              help="stop after this many frames written (>= 1)")
 @click.option("--realtime", "pace", flag_value="realtime", default=None,
               help="replay a recording at the pace of its timestamps (default: as fast as possible)")
 @click.option("--fast", "pace", flag_value="fast", help="run the simulator as fast as possible (default: real time)")
-@click.option("--rate", type=float, default=None,
+@click.option("--layout", type=click.Choice(list(LAYOUTS)), default=None,
+              help="the line layout of a text source (t: time then readings; seq,t: a frame counter first; "
+                   "seq,t,bad: and a bad-unit mask last); default: a header line, else the first data line, "
+                   "fixes it for the whole stream")
+@click.option("--rate", type=float, default=None, callback=lambda c, p, v: _positive(p, v),
               help="frame rate, Hz: of the simulator (default 100), else the sender's nominal rate for gap "
                    "detection (default: estimated)")
 @click.option("--seed", type=int, default=0, show_default=True, help="simulator seed")
@@ -67,8 +83,8 @@ class _StatusLine:
               help="start from a state saved with --save-state")
 @click.option("--save-state", "save_path", type=click.Path(dir_okay=False), default=None,
               help="save the pipeline state at the end (to resume later)")
-def stream(model, source_spec, out_dir, method, calibrations, view, host, port, duration, max_frames, pace, rate,
-           seed, resume, save_path):
+def stream(model, source_spec, out_dir, method, calibrations, view, host, port, duration, max_frames, pace, layout,
+           rate, seed, resume, save_path):
     """Capture MODEL live from SOURCE, writing OUT/angles.csv as frames arrive.
 
     Stops at the end of a finite source, on Ctrl-C, or after --duration / --frames, and always
@@ -82,8 +98,8 @@ def stream(model, source_spec, out_dir, method, calibrations, view, host, port, 
     pipeline = CapturePipeline(m, method=method, calibration=cal)
     realtime = None if pace is None else pace == "realtime"
     state = load_state(pipeline, resume) if resume else None
-    source = open_source(source_spec, m, realtime=realtime, rate_hz=rate or 100.0, seed=seed,
-                         after_s=None if state is None else state.get("last_time"))
+    source = open_source(source_spec, m, realtime=realtime, rate_hz=100.0 if rate is None else rate, seed=seed,
+                         after_s=None if state is None else state.get("last_time"), layout=layout)
     writer = None
     out = None
     if out_dir:
@@ -116,22 +132,24 @@ def stream(model, source_spec, out_dir, method, calibrations, view, host, port, 
     click.echo(f"streaming '{m.name}' from {source.name} with method '{pipeline.method.name}'"
                + (f" -> {out / 'angles.csv'}" if out else ""), err=True)
 
-    def on_sigint(signum, frame):
-        # first Ctrl-C: finish the current chunk and stop cleanly; a second one interrupts at once
+    def on_signal(signum, frame):
+        # first Ctrl-C (or SIGTERM): finish the current chunk and stop cleanly, with the summary and
+        # summary.json; a second one interrupts at once (the summary is still written)
         if runner.stopping:
             raise KeyboardInterrupt
-        runner.stop("interrupted (Ctrl-C)")
+        runner.stop("interrupted (Ctrl-C)" if signum == signal.SIGINT else "terminated (SIGTERM)")
 
-    previous = None
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, on_sigint)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
     try:
         summary = runner.run(max_frames=max_frames, duration_s=duration)
     except KeyboardInterrupt:
         summary = runner.summary
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         status.clear()
         source.close()
         if writer is not None:
@@ -144,7 +162,9 @@ def stream(model, source_spec, out_dir, method, calibrations, view, host, port, 
     if out is not None:
         d = summary.to_dict()
         d["method"] = pipeline.method.name
-        (out / "summary.json").write_text(json.dumps(d, indent=2))
+        from ..io.files import replacing
+        with replacing(out / "summary.json") as tmp:
+            tmp.write_text(json.dumps(d, indent=2))
         click.echo(f"wrote {out / 'angles.csv'}")
     if save_path:
         save_state(pipeline, runner.state, save_path)

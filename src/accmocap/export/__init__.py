@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import RecordingFormatError
+import numpy as np
+
+from ..errors import OutputFileError, RecordingFormatError
 from ..io.tables import AnglesTable, read_angles_csv, write_angles_csv
 from ..model.body import BodyModel
 from .bvh import bvh_end_site_m, write_bvh
@@ -34,20 +36,54 @@ def format_from_suffix(path: str | Path) -> str | None:
 
 
 def read_angles(path: str | Path, model: BodyModel) -> AnglesTable:
-    """An angles table from a CSV or Parquet file (by suffix), checked against the model's DOFs."""
+    """An angles table from a CSV or Parquet file (by suffix), checked against the model's DOFs.
+
+    NaN angles are accepted (capture writes NaN for a DOF it cannot observe; each writer says how
+    it writes them); a NaN or infinite time, a time that does not increase, or an infinite angle is
+    a :class:`RecordingFormatError` naming the row and column."""
     if Path(path).suffix.lower() == ".parquet":
         table = read_angles_parquet(path)
         if list(table.dof_names) != list(model.dof_names):
             raise RecordingFormatError(f"has DOFs {', '.join(table.dof_names)}; model '{model.name}' has "
                                        f"{', '.join(model.dof_names)}", path=str(path))
+        check_angles(table, str(path), first_row=1)
         return table
-    return read_angles_csv(path, model)
+    table = read_angles_csv(path, model, allow_nan=True)
+    check_angles(table, str(path), first_row=2)
+    return table
 
 
-def export_angles(table: AnglesTable, model: BodyModel, fmt: str, path: str | Path, **options) -> Path:
+def check_angles(table: AnglesTable, source: str = "angles", first_row: int = 0) -> None:
+    """Raise :class:`RecordingFormatError` unless every time is finite and increasing and no angle or sd
+    is infinite (NaN angles are allowed).  ``first_row``: the file row of the first sample (CSV: 2)."""
+    t = np.asarray(table.time_s, float)
+    bad = np.flatnonzero(~np.isfinite(t))
+    if len(bad):
+        raise RecordingFormatError(f"time is {t[bad[0]]!r}; every time must be a finite number of seconds",
+                                   path=source, row=int(bad[0]) + first_row, column="time")
+    dec = np.flatnonzero(np.diff(t) <= 0)
+    if len(dec):
+        raise RecordingFormatError(f"time {t[dec[0] + 1]!r} does not increase; time must increase strictly",
+                                   path=source, row=int(dec[0]) + 1 + first_row, column="time")
+    for what, arr, names in (("angle", table.q_rad, table.dof_names),
+                             ("sd", table.sd_rad, [f"{n}_sd" for n in table.dof_names])):
+        if arr is None:
+            continue
+        r, c = np.nonzero(np.isinf(np.asarray(arr, float)))
+        if len(r):
+            raise RecordingFormatError(f"{what} is infinite; angles must be finite numbers (or NaN where unknown)",
+                                       path=source, row=int(r[0]) + first_row, column=names[int(c[0])])
+
+
+def export_angles(table: AnglesTable, model: BodyModel, fmt: str, path: str | Path, *, force: bool = True,
+                  **options) -> Path:
     """Write ``table`` in format ``fmt`` (a key of :data:`FORMATS`); options go to the writer
-    (``bvh``: ``length_scale``, ``pad``)."""
+    (``bvh``: ``length_scale``, ``pad``).  ``force=False``: refuse to replace an existing file
+    (:class:`~accmocap.errors.OutputFileError`)."""
     fmt = fmt.lower()
+    check_angles(table, "angles to export")
+    if not force and Path(path).exists():
+        raise OutputFileError(f"'{path}' already exists; pass --force to replace it, or choose another --out")
     if fmt == "bvh":
         return write_bvh(path, table, model, **options)
     if fmt in ("mot", "sto"):

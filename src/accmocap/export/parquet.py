@@ -33,7 +33,8 @@ def _unit(col: str, dofs: set[str]) -> str:
 
 def write_angles_parquet(path: str | Path, table: AnglesTable, *, model_name: str | None = None) -> Path:
     """Write ``table`` to ``path`` (written under a temporary name, then renamed)."""
-    import pyarrow as pa
+    from .._optional import require
+    pa = require("pyarrow", "pyarrow", "parquet", "writing Parquet")
     import pyarrow.parquet as pq
     dofs = set(table.dof_names)
     cols = {"time": np.asarray(table.time_s, float)}
@@ -65,18 +66,44 @@ def write_angles_parquet(path: str | Path, table: AnglesTable, *, model_name: st
 
 
 def read_angles_parquet(path: str | Path) -> AnglesTable:
-    """Read a file written by :func:`write_angles_parquet` (radians in memory)."""
+    """Read a file written by :func:`write_angles_parquet` (radians in memory).  A file that is not
+    such a Parquet file (corrupt, another schema, non-numeric columns) is a
+    :class:`~accmocap.errors.RecordingFormatError` naming what is wrong."""
+    from .._optional import require
+    require("pyarrow", "pyarrow", "parquet", "reading Parquet")
     import pyarrow.parquet as pq
     p = Path(path)
     if not p.is_file():
         raise InputFileError(f"angles file '{p}' does not exist")
-    t = pq.read_table(p)
-    meta = {k.decode(): v.decode() for k, v in (t.schema.metadata or {}).items()}
+    try:
+        t = pq.read_table(p)
+    except OSError as exc:
+        raise InputFileError(f"cannot read angles file '{p}': {exc}") from None
+    except Exception as exc:   # pyarrow's ArrowInvalid and kin: not a (valid) Parquet file
+        raise RecordingFormatError(f"not a readable Parquet file: {str(exc)[:200]}", path=str(p)) from None
+    try:
+        meta = {k.decode(): v.decode() for k, v in (t.schema.metadata or {}).items()}
+    except UnicodeDecodeError:
+        meta = {}
     if meta.get("accmocap.format") != "angles":
         raise RecordingFormatError("not an accmocap angles Parquet file (schema metadata 'accmocap.format' is "
                                    f"{meta.get('accmocap.format')!r}, expected 'angles')", path=str(p))
-    dofs = json.loads(meta["dof_names"])
-    data = {c: t.column(c).to_numpy() for c in t.column_names}
+    try:
+        dofs = json.loads(meta.get("dof_names", "null"))
+    except ValueError:
+        dofs = None
+    if not isinstance(dofs, list) or not all(isinstance(d, str) for d in dofs):
+        raise RecordingFormatError("schema metadata 'dof_names' must be a JSON list of column names", path=str(p))
+    missing = [c for c in ["time", *dofs] if c not in t.column_names]
+    if missing:
+        raise RecordingFormatError(f"has no column(s) {', '.join(missing)}", path=str(p))
+    data = {}
+    for c in t.column_names:
+        try:
+            v = np.asarray(t.column(c).to_numpy(), dtype=float)
+        except (TypeError, ValueError, Exception):
+            raise RecordingFormatError("is not a numeric column", path=str(p), column=c) from None
+        data[c] = v
     q = np.radians(np.column_stack([data[d] for d in dofs])) if dofs else np.empty((t.num_rows, 0))
     sd = None
     if dofs and all(f"{d}_sd" in data for d in dofs):

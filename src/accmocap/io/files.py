@@ -18,9 +18,34 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError
+from ..errors import AccmocapError, InputFileError, OutputFileError
 
-__all__ = ["read_text_file", "replacing", "write_text_table"]
+__all__ = ["read_text_file", "replacing", "write_text_table", "make_output_dir", "output_error"]
+
+
+def output_error(path: str | Path, exc: OSError, what: str = "write") -> OutputFileError:
+    """An :class:`OutputFileError` for an ``OSError`` met writing ``path``, saying why and what to do."""
+    p = Path(path)
+    reason = exc.strerror or str(exc)
+    if isinstance(exc, (FileExistsError, NotADirectoryError)):
+        blocker = next((a for a in [p, *p.parents] if a.exists() and not a.is_dir()), None)
+        if blocker is not None and blocker != p:
+            reason = f"'{blocker}' is a file, not a folder"
+    elif isinstance(exc, PermissionError):
+        reason = "permission denied (a read-only folder?)"
+    return OutputFileError(f"cannot {what} '{p}': {reason}; choose another output location")
+
+
+def make_output_dir(path: str | Path) -> Path:
+    """Create the output folder ``path`` (and its parents), or an :class:`OutputFileError` saying why not."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(p, exc, "create the folder") from None
+    if not p.is_dir():
+        raise OutputFileError(f"cannot use '{p}' as the output folder: it is a file")
+    return p
 
 
 def read_text_file(path: str | Path, what: str, encoding: str | None = None) -> str:
@@ -39,10 +64,21 @@ def replacing(path: str | Path) -> Iterator[Path]:
     """``with replacing(p) as tmp:`` write ``tmp`` (``p`` + ``.part``, parent folder created); at the
     end of the block ``tmp`` replaces ``p`` in one rename.  After an error ``p`` is left as it was."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
+    make_output_dir(p.parent)
+    if p.is_dir():
+        raise OutputFileError(f"cannot write '{p}': it is a folder; give a file name")
     tmp = p.with_name(p.name + ".part")
-    yield tmp
-    os.replace(tmp, p)
+    try:
+        yield tmp
+        os.replace(tmp, p)
+    except OSError as exc:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        if isinstance(exc, AccmocapError):    # an input error met while writing stays what it is
+            raise
+        raise output_error(p, exc) from None
 
 
 def write_text_table(path: str | Path, header: str, data: np.ndarray, fmt, delimiter: str) -> Path:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io as _io
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +20,20 @@ from ..model.body import BodyModel
 from .files import read_text_file, write_text_table
 
 __all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv",
-           "read_angles_csv", "write_angles_csv", "read_numeric_csv"]
+           "read_angles_csv", "write_angles_csv", "read_numeric_csv", "parse_number"]
+
+_NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)",
+                     re.IGNORECASE | re.ASCII)
+
+
+def parse_number(text: str) -> float | None:
+    """A plain ASCII decimal number (``1``, ``-2.5e-3``, ``nan``, ``inf``) or None.  Python's ``float``
+    also takes ``1_5`` (15) and fullwidth or other Unicode digits; in a data file those are typing or
+    encoding errors, so they are refused here."""
+    s = text.strip()
+    if _NUMBER.fullmatch(s) is None:
+        return None
+    return float(s)
 
 
 @dataclass
@@ -153,11 +167,10 @@ def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
             if s == "":
                 raise RecordingFormatError("is empty; every cell needs a number", path=p, row=line,
                                            column=header[c])
-            try:
-                v = float(s)
-            except ValueError:
-                raise RecordingFormatError(f"'{s}' is not a number", path=p, row=line,
-                                           column=header[c]) from None
+            v = parse_number(s)
+            if v is None:
+                raise RecordingFormatError(f"'{s[:40]}' is not a number (plain ASCII digits, e.g. 1.5 or -2e-3)",
+                                           path=p, row=line, column=header[c])
             if not np.isfinite(v) and not allow_nan:
                 raise RecordingFormatError(f"is '{s}'; values must be finite numbers (remove or fill the "
                                            "sample)", path=p, row=line, column=header[c])

@@ -13,14 +13,23 @@ WebSocket messages (JSON), server -> page:
 * ``{"type": "frames", "rows": [{"i", "t", "q", "sd", "flags"}, ...], "stats": {...}}``, with ``t`` in
   seconds, ``q`` and ``sd`` in radians (``null`` where unknown), ``flags`` one bit field per joint;
 * ``{"type": "end", "summary": "..."}`` when the stream ends.
+
+Requests are served only when their ``Host`` header names this server: an IP address (``127.0.0.1``,
+``[::1]``, the address bound), ``localhost``, or the host name it was bound to, with the bound port.
+Any other name gets 403, so a web page on another site cannot reach the view by pointing its own
+DNS name at 127.0.0.1 (DNS rebinding).  A WebSocket or other request that carries an ``Origin``
+header must come from such an origin too (``http://127.0.0.1:PORT``), so another site's page cannot
+open the stream either.
 """
 
 from __future__ import annotations
 
 import asyncio
+import ipaddress
 import json
 import math
 import threading
+from urllib.parse import urlsplit
 import time
 from importlib import resources
 
@@ -45,6 +54,31 @@ def model_json(model: BodyModel, method: str = "") -> dict:
     }
 
 
+def _is_ip(name: str) -> bool:
+    try:
+        ipaddress.ip_address(name.strip("[]"))
+    except ValueError:
+        return False
+    return True
+
+
+def host_allowed(netloc: str, bound_host: str, port: int) -> bool:
+    """Whether ``netloc`` (a Host header or an Origin's ``host:port``) names the server bound to
+    ``bound_host``:``port``: an IP literal or ``localhost`` or the bound name, and the same port."""
+    if not netloc or any(c in netloc for c in "/@ \t\r\n"):
+        return False
+    try:
+        parts = urlsplit("//" + netloc)
+        got_port = parts.port
+        name = parts.hostname or ""
+    except ValueError:
+        return False
+    if got_port is None or got_port != int(port):
+        return False
+    name = name.lower()
+    return _is_ip(name) or name == "localhost" or name == bound_host.lower().strip("[]")
+
+
 def _clean(values) -> list:
     return [None if not math.isfinite(v) else v for v in values]
 
@@ -64,7 +98,13 @@ class LiveServer:
                  max_msg_hz: float = 50.0):
         self.model = model
         self.host = host
-        self.port = int(port)
+        try:
+            self.port = int(port)
+        except (TypeError, ValueError):
+            raise SourceError(f"live view port '{port}' is not a whole number (0 to 65535)") from None
+        if not 0 <= self.port <= 65535:
+            raise SourceError(f"live view port {self.port} is outside 0 to 65535; pick another --port "
+                              "(0 = any free port)")
         self.model_info = model_json(model, method)
         self.min_interval = 1.0 / float(max_msg_hz)
         self._rows: list[dict] = []
@@ -86,6 +126,8 @@ class LiveServer:
         return f"http://{host}:{self.port}/"
 
     def start(self) -> "LiveServer":
+        from .._optional import require
+        require("aiohttp", "aiohttp", "live", "the live view (--view)")
         self._thread = threading.Thread(target=self._serve, name="accmocap-live", daemon=True)
         self._thread.start()
         self._ready.wait(30)
@@ -100,7 +142,7 @@ class LiveServer:
         asyncio.set_event_loop(loop)
         try:
             loop.run_until_complete(self._startup())
-        except OSError as exc:
+        except Exception as exc:   # OSError (port in use, no such address), OverflowError, ...
             self._error = exc
             self._ready.set()
             loop.close()
@@ -114,7 +156,7 @@ class LiveServer:
 
     async def _startup(self):
         from aiohttp import web
-        app = web.Application()
+        app = web.Application(middlewares=[self._check_host])
         app.router.add_get("/", self._index)
         app.router.add_get("/model.json", self._model)
         app.router.add_get("/ws", self._ws)
@@ -144,6 +186,30 @@ class LiveServer:
         self.close()
 
     # ------------------------------------------------------------------ handlers
+    def request_allowed(self, host_header: str | None, origin: str | None) -> bool:
+        """The Host/Origin check of every request (see the module docstring)."""
+        if not host_allowed(host_header or "", self.host, self.port):
+            return False
+        if origin is not None:
+            if origin == "null":
+                return False
+            parts = urlsplit(origin)
+            if parts.scheme not in ("http", "https") or not host_allowed(parts.netloc, self.host, self.port):
+                return False
+        return True
+
+    @property
+    def _check_host(self):
+        from aiohttp import web
+
+        @web.middleware
+        async def check(request, handler):
+            if not self.request_allowed(request.headers.get("Host"), request.headers.get("Origin")):
+                raise web.HTTPForbidden(text="accmocap live view: this Host or Origin is not the local server "
+                                             "(DNS rebinding or another site's page)")
+            return await handler(request)
+        return check
+
     async def _index(self, request):
         return self._file("index.html")
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..errors import InputFileError, ModelError
 from .body import BodyModel
+from .validate import check_columns, check_model_data
 
 __all__ = ["load_model", "model_from_toml", "PRESETS", "preset_path"]
 
@@ -40,7 +41,8 @@ def model_from_toml(text: str, source: str = "<string>") -> BodyModel:
         if not isinstance(u, dict):
             raise ModelError(f"{source}: units[{i}] must be a table ([[units]])")
         _check_keys(u, _UNIT_KEYS, source, f"units[{i}]")
-    return BodyModel.build(
+    check_model_data(data, source)
+    model = BodyModel.build(
         name=str(data.get("name", Path(source).stem)),
         joints=list(data.get("joints", [])),
         units=list(data.get("units", [])),
@@ -48,6 +50,8 @@ def model_from_toml(text: str, source: str = "<string>") -> BodyModel:
         source=source,
         description=str(data.get("description", "")),
     )
+    check_columns(model, source)
+    return model
 
 
 def load_model(spec: str | Path | BodyModel) -> BodyModel:
@@ -63,10 +67,18 @@ def load_model(spec: str | Path | BodyModel) -> BodyModel:
             f"unknown model '{s}': not a preset ({', '.join(PRESETS)}) and no such TOML file")
     if not p.exists():
         raise InputFileError(f"model file '{s}' does not exist")
+    if p.is_dir():
+        raise InputFileError(f"model file '{s}' is a folder, not a TOML file")
     try:
-        text = p.read_text()
+        raw = p.read_bytes()
     except OSError as exc:
         raise InputFileError(f"cannot read model file '{s}': {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise ModelError(f"{s}, line {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+                         "save the model file as UTF-8") from None
     return model_from_toml(text, source=str(p))
 
 

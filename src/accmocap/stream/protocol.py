@@ -13,17 +13,33 @@ sending).  A header line naming the columns (``[seq,]time|time_ms,<unit>_x,...[,
 names as a recording CSV) is optional; lines starting with ``#`` are comments.  A line that does not
 parse is *malformed*: it is counted, with its line number and reason, and skipped; it never stops
 the stream.
+
+The layout is declared once, never guessed line by line: by a header line, by the source's declared
+``layout`` (``stream --layout``), or else by the first data line, which fixes it for the rest of
+the stream.  A later line that does not fit it (a line that lost a field, half a line split over
+two datagrams) is malformed, so a lost field never turns a sequence number into a time.
+Numbers are plain ASCII decimals (``1_5`` and fullwidth digits are malformed); a sequence number
+is 0 to 2**63 - 1, a bad mask 0 to 2**K - 1, a time at most 1e12 s in magnitude.
 """
 
 from __future__ import annotations
 
 import math
+import re
 
+from ..errors import SourceError
 from ..model.body import BodyModel
 
-__all__ = ["LineParser", "ParsedFrame", "format_line"]
+__all__ = ["LineParser", "ParsedFrame", "format_line", "LAYOUTS", "MAX_TIME_S"]
 
 _MAX_EXAMPLES = 5
+_NUMERIC_LINE = re.compile(r"[0-9eE+\-., \tnaNAifIF]*")   # the characters a data line may hold (ASCII only)
+_SEQ_MAX = 2 ** 63 - 1
+MAX_TIME_S = 1e12
+"""Largest time magnitude accepted, seconds (about 31,700 years): beyond it a time is a corrupt field."""
+
+LAYOUTS = {"t": (False, False), "seq,t": (True, False), "seq,t,bad": (True, True)}
+"""Declarable layouts (``stream --layout``): name -> (has_seq, has_bad)."""
 
 
 class ParsedFrame:
@@ -45,7 +61,7 @@ class LineParser:
     ``malformed`` (rejected lines) and ``examples`` (the first few rejections: line number and reason).
     """
 
-    def __init__(self, model: BodyModel, source: str = "source"):
+    def __init__(self, model: BodyModel, source: str = "source", layout: str | None = None):
         self.model = model
         self.source = source
         self.k = len(model.units)
@@ -56,8 +72,15 @@ class LineParser:
         self.headers = 0
         self.malformed = 0
         self.examples: list[str] = []
-        # layout: None = decided by the field count of each line; else (has_seq, time_scale, has_bad)
+        # layout: None = not declared yet (the first header or data line fixes it); else
+        # (has_seq, time_scale, has_bad)
         self._layout: tuple[bool, float, bool] | None = None
+        self._declared = layout is not None
+        if layout is not None:
+            if layout not in LAYOUTS:
+                raise SourceError(f"unknown line layout '{layout}'; expected one of {', '.join(LAYOUTS)}")
+            has_seq, has_bad = LAYOUTS[layout]
+            self._layout = (has_seq, 1.0, has_bad)
         self._since = 0   # malformed lines since the last frame returned
 
     def reject(self, reason: str) -> None:
@@ -80,6 +103,9 @@ class LineParser:
             exp = ",".join(self._unit_cols[:3])
             self.reject(f"header columns {','.join(rest[1:4])[:40]}... do not match model '{self.model.name}' "
                         f"units (expected {exp},... in model order)")
+            return
+        if self._declared and (has_seq, has_bad) != self._layout[::2]:
+            self.reject("header's columns differ from the declared --layout")
             return
         self.headers += 1
         self._layout = (has_seq, 1e-3 if rest[0] == "time_ms" else 1.0, has_bad)
@@ -112,7 +138,7 @@ class LineParser:
             has_seq, scale, has_bad = self._layout
             need = nv + 1 + has_seq + has_bad
             if n != need:
-                self.reject(f"has {n} fields, the header says {need}")
+                self.reject(f"has {n} fields; the layout ({self._layout_name()}) needs {need}")
                 return None
         else:
             scale = 1.0
@@ -126,6 +152,7 @@ class LineParser:
                 self.reject(f"has {n} fields; expected {nv + 1} (t + 3 x {self.k} units), {nv + 2} (seq first) "
                             f"or {nv + 3} (and a bad mask last)")
                 return None
+            self._layout = (has_seq, scale, has_bad)    # the first data line fixes the layout
         i = 0
         seq = None
         try:
@@ -136,8 +163,11 @@ class LineParser:
         except ValueError:
             self.reject(f"sequence number or time '{','.join(fields[:i + 1])[:40]}' is not a number")
             return None
-        if not math.isfinite(t):
-            self.reject(f"time '{fields[i]}' is not a finite number")
+        if not math.isfinite(t) or abs(t) > MAX_TIME_S:
+            self.reject(f"time '{fields[i].strip()[:24]}' is not a finite number of at most {MAX_TIME_S:g} s")
+            return None
+        if seq is not None and not 0 <= seq <= _SEQ_MAX:
+            self.reject(f"sequence number '{fields[0].strip()[:24]}' is outside 0 to 2**63 - 1")
             return None
         vals = fields[i + 1:i + 1 + nv]
         try:
@@ -155,11 +185,23 @@ class LineParser:
             try:
                 bad = int(fields[-1]) if fields[-1].strip() else 0
             except ValueError:
-                self.reject(f"bad mask '{fields[-1].strip()}' is not an integer")
+                self.reject(f"bad mask '{fields[-1].strip()[:24]}' is not an integer")
                 return None
+            if not 0 <= bad < (1 << self.k):
+                self.reject(f"bad mask '{fields[-1].strip()[:24]}' is outside 0 to 2**{self.k} - 1 "
+                            f"(one bit per unit, {self.k} units)")
+                return None
+        if _NUMERIC_LINE.fullmatch(line) is None:    # Python's int/float also take 1_5 and non-ASCII digits
+            bad_char = next(ch for ch in line if _NUMERIC_LINE.fullmatch(ch) is None)
+            self.reject(f"character {bad_char!r} is not part of a plain decimal number")
+            return None
         frame = ParsedFrame(t, values, seq, bad, self._since)
         self._since = 0
         return frame
+
+    def _layout_name(self) -> str:
+        has_seq, scale, has_bad = self._layout
+        return ("seq," if has_seq else "") + ("time_ms" if scale != 1.0 else "t") + (",values,bad" if has_bad else ",values")
 
     def counts(self) -> dict:
         return {"lines": self.lines, "comments": self.comments, "headers": self.headers,

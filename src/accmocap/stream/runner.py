@@ -35,6 +35,7 @@ __all__ = ["StreamRunner", "StreamSummary", "AnglesCsvWriter", "STREAM_GAP", "ST
 STREAM_GAP = 1              # frames were lost just before this one (see stream_missed)
 STREAM_REJECTED_BEFORE = 2  # input was rejected (malformed, repeated or out of order) since the previous row
 STREAM_UNIT_MISSING = 4     # at least one unit sent no (or NaN) values for this frame
+_MAX_MISS = 2 ** 40   # the most frames one gap counts as lost (a larger jump is a corrupt time or counter)
 STREAM_FLAG_NAMES = {STREAM_GAP: "gap", STREAM_REJECTED_BEFORE: "rejected_before", STREAM_UNIT_MISSING: "unit_missing"}
 
 
@@ -42,9 +43,13 @@ class AnglesCsvWriter:
     """Appends angle tables to a CSV (the format of ``write_angles_csv``), flushing after each chunk."""
 
     def __init__(self, path: str | Path):
+        from ..io.files import make_output_dir, output_error
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.fh = open(self.path, "w", newline="")
+        make_output_dir(self.path.parent)
+        try:
+            self.fh = open(self.path, "w", newline="")
+        except OSError as exc:
+            raise output_error(self.path, exc) from None
         self._row = None
         self._cols = None
         self.rows = 0
@@ -144,10 +149,13 @@ class StreamRunner:
         (default: estimated from the first frames).
     max_chunk : the most frames processed in one pipeline step (frames that arrived together are
         processed together: same results, less overhead per frame).
+    record_latencies : keep every frame's latency (:meth:`latencies_ms`; benchmarks).  The summary's
+        percentiles come from a fixed-size histogram, so a stream runs in constant memory.
     """
 
     def __init__(self, pipeline: CapturePipeline, source: Source, writer=None, listeners=(), state=None,
-                 nominal_rate_hz: float | None = None, max_chunk: int = 512, on_progress=None):
+                 nominal_rate_hz: float | None = None, max_chunk: int = 512, on_progress=None,
+                 record_latencies: bool = False):
         self.pipeline = pipeline
         self.source = source
         self.writer = writer
@@ -161,8 +169,8 @@ class StreamRunner:
         self._last_t = self.state.get("last_time", -np.inf)
         self._dt_samples: list[float] = []
         self._pending_flag = 0
-        self._lat_s = np.empty(4096)       # latency of every written frame, seconds (grows by doubling)
-        self._n_lat = 0
+        self.latency = LatencyHistogram()  # latency of the written frames (constant memory)
+        self._lat_list: list[np.ndarray] | None = [] if record_latencies else None   # benchmarks only
         self._last_lat_s = 0.0
         self._stop = False
         self._stop_reason = "stopped"
@@ -217,9 +225,9 @@ class StreamRunner:
                     nominal = self.nominal_dt = float(np.median(self._dt_samples))
             si = seq[i]
             if si >= 0 and last_seq is not None:
-                miss = max(si - last_seq - 1, 0)
+                miss = min(max(si - last_seq - 1, 0), _MAX_MISS)
             elif nominal and dt != math.inf and dt > 1.5 * nominal:
-                miss = int(round(dt / nominal)) - 1
+                miss = int(min(round(dt / nominal), _MAX_MISS + 1)) - 1
             else:
                 miss = 0
             if miss:
@@ -313,7 +321,7 @@ class StreamRunner:
                     reason = self._stop_reason
                     break
         except KeyboardInterrupt as exc:
-            reason = "interrupted (Ctrl-C)"
+            reason = self._stop_reason if self._stop else "interrupted (Ctrl-C)"
             interrupted = exc
         finally:
             gc.unfreeze()
@@ -361,26 +369,25 @@ class StreamRunner:
         s.capture = self._capture_summary()
         s.source_counts = self.source.counts()
         # malformed lines counted after the last written row still count (in source_counts)
-        if self._n_lat:
-            lat = self.latencies_ms()
-            s.latency_ms = {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
-                            "max": float(lat.max()), "frames": int(len(lat))}
+        if self.latency.n:
+            h = self.latency
+            s.latency_ms = {"p50": 1e3 * h.percentile_s(50), "p99": 1e3 * h.percentile_s(99),
+                            "max": 1e3 * h.max_s, "frames": int(h.n)}
         if self.writer is not None and hasattr(self.writer, "fh"):
             self.writer.fh.flush()
 
     def _add_latencies(self, lat_s: np.ndarray) -> None:
-        n = len(lat_s)
-        if self._n_lat + n > len(self._lat_s):
-            grown = np.empty(max(2 * len(self._lat_s), self._n_lat + n))
-            grown[:self._n_lat] = self._lat_s[:self._n_lat]
-            self._lat_s = grown
-        self._lat_s[self._n_lat:self._n_lat + n] = lat_s
-        self._n_lat += n
+        self.latency.add(lat_s)
         self._last_lat_s = float(lat_s.max())
+        if self._lat_list is not None:
+            self._lat_list.append(np.array(lat_s, float))
 
     def latencies_ms(self) -> np.ndarray:
-        """Latency of every frame written so far, ms (arrival -> written and flushed)."""
-        return self._lat_s[:self._n_lat] * 1e3
+        """Latency of every frame written so far, ms; only with ``record_latencies=True`` (memory grows
+        with the stream: for benchmarks; the summary uses the constant-memory :attr:`latency`)."""
+        if self._lat_list is None:
+            raise RuntimeError("latencies_ms() needs StreamRunner(record_latencies=True)")
+        return np.concatenate(self._lat_list) * 1e3 if self._lat_list else np.zeros(0)
 
     def recent_rate_hz(self) -> float:
         """Frames written per second over the recent chunks."""
@@ -399,4 +406,38 @@ class StreamRunner:
 
 
 def _slice(fr: Frames, a: int, b: int) -> Frames:
-    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b])
+    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b], fr.rejected[a:b])
+
+
+class LatencyHistogram:
+    """Latencies in constant memory: counts in log-spaced bins from 1 us to 1000 s (200 bins per
+    decade, so a percentile is within 1.2 % of the true value), plus the exact maximum."""
+
+    LO_S, DECADES, PER_DECADE = 1e-6, 9, 200
+
+    def __init__(self):
+        self.counts = np.zeros(self.DECADES * self.PER_DECADE + 2, np.int64)   # [under, bins..., over]
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, lat_s: np.ndarray) -> None:
+        lat = np.asarray(lat_s, float)
+        if not len(lat):
+            return
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pos = np.floor(np.log10(np.maximum(lat, 1e-300) / self.LO_S) * self.PER_DECADE) + 1
+        idx = np.clip(np.nan_to_num(pos, nan=0.0), 0, len(self.counts) - 1).astype(np.int64)
+        self.counts += np.bincount(idx, minlength=len(self.counts))
+        self.n += len(lat)
+        self.max_s = max(self.max_s, float(np.nanmax(lat)))
+
+    def percentile_s(self, p: float) -> float:
+        """The ``p``-th percentile (0-100), seconds: the geometric centre of the bin that holds it."""
+        if not self.n:
+            return float("nan")
+        k = int(np.searchsorted(np.cumsum(self.counts), max(np.ceil(p / 100 * self.n), 1)))
+        if k == 0:
+            return self.LO_S
+        if k == len(self.counts) - 1:
+            return self.max_s
+        return min(self.LO_S * 10 ** ((k - 0.5) / self.PER_DECADE), self.max_s)

@@ -18,6 +18,7 @@ Ordering, gaps and repeats are the runner's job (:mod:`accmocap.stream.runner`),
 from __future__ import annotations
 
 import collections
+import math
 import os
 import select
 import socket
@@ -146,13 +147,14 @@ class LineSource(_LineMixin, Source):
     ``batch``: the most lines parsed into one chunk (1 for live input: no waiting for more).
     """
 
-    def __init__(self, model: BodyModel, lines, name: str = "lines", batch: int = 1, realtime: bool = True):
+    def __init__(self, model: BodyModel, lines, name: str = "lines", batch: int = 1, realtime: bool = True,
+                 layout: str | None = None):
         super().__init__(model)
         self.lines = lines
         self.name = name
         self.batch = max(int(batch), 1)
         self.realtime = realtime
-        self.parser = LineParser(model, name)
+        self.parser = LineParser(model, name, layout)
 
     def __iter__(self):
         yield from self._batches(self.lines, self.batch)
@@ -162,12 +164,13 @@ class PipeSource(_LineMixin, Source):
     """Protocol lines from a pipe or terminal file descriptor (stdin): reads what is waiting, so a
     backlog becomes one chunk, and yields a heartbeat every ``poll_s`` when nothing comes."""
 
-    def __init__(self, model: BodyModel, fd: int, name: str = "stdin", poll_s: float = 0.1):
+    def __init__(self, model: BodyModel, fd: int, name: str = "stdin", poll_s: float = 0.1,
+                 layout: str | None = None):
         super().__init__(model)
         self.fd = fd
         self.name = name
         self.poll_s = poll_s
-        self.parser = LineParser(model, name)
+        self.parser = LineParser(model, name, layout)
 
     def __iter__(self):
         parse = self.parser.parse
@@ -196,14 +199,18 @@ class SerialSource(_LineMixin, Source):
     """A serial port (pyserial) sending protocol lines.  ``port`` is a device (``/dev/ttyACM0``,
     ``COM3``) or any pyserial URL (``loop://``, ``socket://host:port``, ``rfc2217://...``)."""
 
-    def __init__(self, model: BodyModel, port: str, baud: int = 115200, poll_s: float = 0.1, serial_port=None):
+    def __init__(self, model: BodyModel, port: str, baud: int = 115200, poll_s: float = 0.1, serial_port=None,
+                 layout: str | None = None):
         super().__init__(model)
         self.name = f"serial:{port}"
-        self.parser = LineParser(model, self.name)
+        self.parser = LineParser(model, self.name, layout)
         if serial_port is not None:
             self.port = serial_port
         else:
-            import serial
+            from .._optional import require
+            serial = require("serial", "pyserial", "live", "a serial source")
+            if not 1 <= int(baud) <= 10_000_000:
+                raise SourceError(f"serial baud rate {baud} is outside 1 to 10000000; e.g. serial:{port}:115200")
             try:
                 self.port = serial.serial_for_url(port, baudrate=int(baud), timeout=poll_s)
             except (serial.SerialException, ValueError) as exc:
@@ -237,16 +244,19 @@ class UDPSource(_LineMixin, Source):
     """UDP datagrams, each holding one or more protocol lines.  ``port`` 0 picks a free port
     (see :attr:`address`)."""
 
-    def __init__(self, model: BodyModel, host: str = "127.0.0.1", port: int = 0, poll_s: float = 0.1):
+    def __init__(self, model: BodyModel, host: str = "127.0.0.1", port: int = 0, poll_s: float = 0.1,
+                 layout: str | None = None):
         super().__init__(model)
-        self.parser = LineParser(model, f"udp:{host}:{port}")
+        if not 0 <= int(port) <= 65535:
+            raise SourceError(f"UDP port {port} is outside 0 to 65535; e.g. udp:127.0.0.1:9000")
+        self.parser = LineParser(model, f"udp:{host}:{port}", layout)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, int(port)))
-        except OSError as exc:
+        except (OSError, OverflowError, UnicodeError) as exc:
             self.sock.close()
-            raise SourceError(f"cannot listen on UDP {host}:{port}: {exc.strerror}; pick another port or "
-                              "check the address") from None
+            raise SourceError(f"cannot listen on UDP {host}:{port}: {getattr(exc, 'strerror', None) or exc}; "
+                              "pick another port or check the address") from None
         self.sock.settimeout(poll_s)
         self.address = self.sock.getsockname()
         self.name = f"udp:{self.address[0]}:{self.address[1]}"
@@ -289,13 +299,15 @@ class FileSource(_LineMixin, Source):
     ``batch`` frames) or, with ``realtime``, one frame at a time at the pace of its timestamps."""
 
     def __init__(self, model: BodyModel, path: str | Path, realtime: bool = False, batch: int = 256,
-                 speed: float = 1.0):
+                 speed: float = 1.0, layout: str | None = None):
         super().__init__(model)
         self.path = Path(path)
         if not self.path.exists():
             raise InputFileError(f"recording '{self.path}' does not exist")
+        if self.path.is_dir():
+            raise InputFileError(f"recording '{self.path}' is a folder, not a file")
         self.name = str(self.path)
-        self.parser = LineParser(model, self.name)
+        self.parser = LineParser(model, self.name, layout)
         self.realtime = bool(realtime)
         self.batch = 1 if realtime else max(int(batch), 1)
         self.speed = float(speed)
@@ -311,7 +323,11 @@ class FileSource(_LineMixin, Source):
             if wait > 0:
                 time.sleep(wait)
 
-        with open(self.path, "rb") as fh:
+        try:
+            fh = open(self.path, "rb")
+        except OSError as exc:
+            raise InputFileError(f"cannot read recording '{self.path}': {exc.strerror}") from None
+        with fh:
             yield from self._batches(fh, self.batch, pace if self.realtime else None)
 
 
@@ -332,8 +348,10 @@ class SimSource(Source):
         from ..simulate import REALISTIC, make_motion
         self.motion_name = motion
         self.motion = make_motion(motion, model)
-        if rate_hz <= 0:
-            raise SourceError(f"simulator rate must be > 0 Hz, got {rate_hz}")
+        if not (math.isfinite(rate_hz) and 0 < rate_hz <= 1e6):
+            raise SourceError(f"simulator rate must be a number of Hz above 0 and at most 1e6, got {rate_hz}")
+        if duration_s is not None and not (math.isfinite(duration_s) and duration_s >= 0):
+            raise SourceError(f"simulator duration must be a finite number of seconds >= 0, got {duration_s}")
         self.rate_hz = float(rate_hz)
         self.realtime = bool(realtime)
         self.duration_s = duration_s
@@ -398,13 +416,15 @@ class SimSource(Source):
 
 
 def open_source(spec: str, model: BodyModel, *, realtime: bool | None = None, rate_hz: float = 100.0,
-                seed: int = 0, stdin=None, after_s: float | None = None) -> Source:
+                seed: int = 0, stdin=None, after_s: float | None = None, layout: str | None = None) -> Source:
     """A source from its command-line spelling.
 
     ``PATH`` (a recording CSV or a file of protocol lines), ``serial:PORT[:BAUD]``,
     ``udp:HOST:PORT``, ``-`` (stdin), ``sim:MOTION`` (e.g. ``sim:arm-swing``).  ``realtime`` None:
     files replay as fast as possible, the simulator runs in real time.  ``after_s``: the last time
-    already processed (a resumed stream); the simulator continues after it.
+    already processed (a resumed stream); the simulator continues after it.  ``layout``: the line
+    layout of a text source (``t``, ``seq,t``, ``seq,t,bad``; default: a header line or the first
+    data line fixes it, see :mod:`accmocap.stream.protocol`).
     """
     s = str(spec)
     if s == "-":
@@ -413,8 +433,8 @@ def open_source(spec: str, model: BodyModel, *, realtime: bool | None = None, ra
             fd = stream.fileno()
             select.select([fd], [], [], 0)
         except (AttributeError, OSError, ValueError, __import__("io").UnsupportedOperation):
-            return LineSource(model, stream, name="stdin", batch=1)     # not a real file (e.g. in tests)
-        return PipeSource(model, fd, name="stdin")
+            return LineSource(model, stream, name="stdin", batch=1, layout=layout)   # not a real file (tests)
+        return PipeSource(model, fd, name="stdin", layout=layout)
     kind, sep, rest = s.partition(":")
     if sep and kind == "sim":
         if not rest:
@@ -427,16 +447,18 @@ def open_source(spec: str, model: BodyModel, *, realtime: bool | None = None, ra
             raise SourceError("source 'serial:' needs a port, e.g. serial:/dev/ttyACM0:115200")
         port, baud = rest, 115200
         head, sep2, tail = rest.rpartition(":")
-        if sep2 and tail.isdigit() and head:
+        if sep2 and tail.isascii() and tail.isdigit() and head:
             port, baud = head, int(tail)
-        return SerialSource(model, port, baud)
+        return SerialSource(model, port, baud, layout=layout)
     if sep and kind == "udp":
         host, sep2, port = rest.rpartition(":")
         if not sep2 or not port.isdigit() or not host:
             raise SourceError(f"source '{s}': expected udp:HOST:PORT, e.g. udp:127.0.0.1:9000")
-        return UDPSource(model, host, int(port))
+        if not port.isascii():
+            raise SourceError(f"source '{s}': the port must be ASCII digits, e.g. udp:127.0.0.1:9000")
+        return UDPSource(model, host, int(port), layout=layout)
     p = Path(s)
     if not p.exists():
         raise SourceError(f"source '{s}' is not an existing recording file and not one of: -, serial:PORT[:BAUD], "
                           "udp:HOST:PORT, sim:MOTION")
-    return FileSource(model, p, realtime=bool(realtime))
+    return FileSource(model, p, realtime=bool(realtime), layout=layout)

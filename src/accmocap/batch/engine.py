@@ -121,7 +121,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787
     with dask.config.set(_local_worker_config()), \
             _started_ignoring_sigint(LocalCluster, n_workers=n, threads_per_worker=1, processes=True,
-                                     dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+                                     dashboard_address=":0", silence_logs=logging.CRITICAL) as cluster, \
             Client(cluster) as client:
         if not dash:
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
@@ -135,7 +135,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
 def _started_ignoring_sigint(factory, **kwargs):
     """``factory(**kwargs)`` (a local cluster) with SIGINT ignored while its worker processes start: they
     inherit the ignored SIGINT, so Ctrl-C in the terminal (sent to the whole process group) stops only
-    this process, which then shuts the cluster down, and no worker prints a KeyboardInterrupt traceback."""
+    this process, which then shuts the cluster down, and no worker prints a KeyboardInterrupt traceback.
+    The workers' own log is kept to CRITICAL (``silence_logs``): while the cluster shuts down they would
+    log lost-heartbeat tracebacks; a recording's failure is reported in its summary row, and a worker
+    that dies makes its task fail in this process, which reports it."""
     import signal
     import threading
     if threading.current_thread() is not threading.main_thread():

@@ -86,13 +86,15 @@ def failed_row(job: Job, exc: BaseException | str, elapsed_s: float = float("nan
     return row
 
 
-def _row_from_summary(job: Job, summary: dict, angles, method: str, elapsed_s: float) -> dict:
+def _row_from_summary(job: Job, summary: dict, frames: int, span_s: tuple[float, float], method: str,
+                      elapsed_s: float) -> dict:
+    """The summary row of one captured recording: ``frames`` rows written from ``span_s[0]`` to ``span_s[1]`` s."""
     row = base_row(job)
-    t = angles.time_s
+    t0, t1 = span_s
     row.update(status="ok", method=method, frames_in=summary["frames_in"], frames_out=summary["frames_out"],
                frames_dropped=summary["frames_in"] - summary["frames_out"],
-               duration_s=float(t[-1] - t[0]) if len(t) > 1 else 0.0,
-               rate_hz=float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else float("nan"))
+               duration_s=float(t1 - t0) if frames > 1 else 0.0,
+               rate_hz=float((frames - 1) / (t1 - t0)) if frames > 1 and t1 > t0 else float("nan"))
     flags: dict[str, int] = {}
     for counts in summary.get("joint_flags", {}).values():
         for kind, v in counts.items():
@@ -148,7 +150,8 @@ def process_job(job: Job, out_root: str) -> dict:
             out.mkdir(parents=True, exist_ok=True)
             (out / ERROR_NAME).write_text(f"{row['error_type']}: {row['error']}\n" + row.pop("traceback", ""))
             return row
-    row = _row_from_summary(job, res.summary, res.result.angles, res.summary["method"], time.perf_counter() - t0)
+    row = _row_from_summary(job, res.summary, res.frames, res.time_span_s, res.summary["method"],
+                            time.perf_counter() - t0)
     row["cpu_s"] = time.process_time() - c0
     row["warnings"] = _warning_text(caught)
     _write_marker(out, fingerprint, row)

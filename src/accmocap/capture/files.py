@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
+from ..io.blocks import BLOCK_ROWS
 from ..io.tables import read_angles_csv, read_recording_csv, write_angles_csv
 from ..io.files import make_output_dir, replacing
 from ..model.body import BodyModel
@@ -26,12 +27,16 @@ depend on it)."""
 
 @dataclass
 class CaptureFilesResult:
-    """result: the pipeline's output; summary: what was written to ``summary.json``;
-    paths: ``{"angles": ..., "summary": ...}``."""
+    """summary: what was written to ``summary.json``; paths: ``{"angles": ..., "summary": ...}``;
+    frames: rows written; time_span_s: (first, last) time written, seconds (NaN when none).
+    result: the pipeline's whole output in memory, only with ``keep_angles=True`` or a custom
+    ``runner`` (else None: the angles are written block by block and not kept)."""
 
-    result: CaptureResult
+    result: CaptureResult | None
     summary: dict
     paths: dict[str, Path]
+    frames: int = 0
+    time_span_s: tuple[float, float] = (float("nan"), float("nan"))
 
 
 def _run_default(pipeline: CapturePipeline, recording) -> CaptureResult:
@@ -40,8 +45,16 @@ def _run_default(pipeline: CapturePipeline, recording) -> CaptureResult:
 
 def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | Path, *, method: str = "auto",
                   calibrations: Sequence[str | Path] = (), truth: str | Path | None = None,
-                  range_g: float | None = None, method_options: dict | None = None, runner: Callable[[CapturePipeline, object], CaptureResult] | None = None) -> CaptureFilesResult:
+                  range_g: float | None = None, method_options: dict | None = None,
+                  runner: Callable[[CapturePipeline, object], CaptureResult] | None = None,
+                  progress: Callable[[int], None] | None = None, keep_angles: bool = False,
+                  block_rows: int = BLOCK_ROWS) -> CaptureFilesResult:
     """Read a recording CSV, capture its joint angles, write ``OUT/angles.csv`` and ``OUT/summary.json``.
+
+    The recording is read, captured and written in blocks of ``block_rows`` rows, so memory does not
+    grow with its length (``benchmarks/bench_memory.py``); the summary's counts are running sums.
+    Where the units' noise is not given (by a calibration or ``method_options``), it is estimated from
+    the recording's first block (all of a recording of up to ``block_rows`` rows).
 
     Parameters
     ----------
@@ -53,26 +66,141 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     calibrations : calibration files, combined in order (see ``accmocap.calibrate``).
     method_options : extra keyword options for the method (e.g. ``{"fusion": "information"}``).
     range_g : the units' range, +-g (readings at it count as saturated); default from the calibration.
-    truth : optional true-angles CSV: ``summary["errors_deg"]`` then holds RMSE/max/mean per DOF.
-    runner : ``runner(pipeline, recording) -> CaptureResult``; default ``pipeline.run`` in chunks of
-        :data:`CHUNK_FRAMES` (the CLI passes one that shows a progress bar; the result is the same).
+    truth : optional true-angles CSV: ``summary["errors_deg"]`` then holds RMSE/max/mean per DOF
+        (the truth table is read whole).
+    progress : ``progress(frames)`` after each step (the CLI's progress bar).
+    keep_angles : also keep the whole output in memory (``result``).
+    runner : ``runner(pipeline, recording) -> CaptureResult``: the old whole-file path (the recording
+        read whole, then ``runner`` called on it); for callers that need it.
     """
     m = load_model(model)
-    rec = read_recording_csv(recording, m)
     cal = None
     if calibrations:
         from ..calibrate import load_calibrations
         cal = load_calibrations(list(calibrations), m)
     pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, **(method_options or {}))
-    result = (runner or _run_default)(pipeline, rec)
-    summary = dict(result.summary)
-    summary["method"] = pipeline.method.name
-    if truth:
-        from ..report.metrics import angle_errors
-        summary["errors_deg"] = angle_errors(result.angles, read_angles_csv(truth, m))
+    truth_table = read_angles_csv(truth, m) if truth else None
     out = make_output_dir(out_dir)
     paths = {"angles": out / "angles.csv", "summary": out / "summary.json"}
-    write_angles_csv(paths["angles"], result.angles)
+    if runner is not None:
+        rec = read_recording_csv(recording, m)
+        result = runner(pipeline, rec)
+        summary = dict(result.summary)
+        summary["method"] = pipeline.method.name
+        if truth_table is not None:
+            from ..report.metrics import angle_errors
+            summary["errors_deg"] = angle_errors(result.angles, truth_table)
+        write_angles_csv(paths["angles"], result.angles)
+        t = result.angles.time_s
+        span = (float(t[0]), float(t[-1])) if len(t) else (float("nan"), float("nan"))
+        frames = len(t)
+    else:
+        result, summary, frames, span = _capture_blocks(pipeline, m, recording, paths["angles"], truth_table,
+                                                        progress, keep_angles, block_rows)
     with replacing(paths["summary"]) as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
-    return CaptureFilesResult(result, summary, paths)
+    return CaptureFilesResult(result, summary, paths, frames, span)
+
+
+class _RunningErrors:
+    """RMSE, max |error| and mean error per DOF over blocks (the statistics of
+    :func:`accmocap.report.metrics.error_stats_deg`, from running sums)."""
+
+    def __init__(self, dof_names, truth):
+        import numpy as np
+        idx = [truth.dof_names.index(n) for n in dof_names]
+        self.names = list(dof_names)
+        self.t = truth.time_s
+        self.q = np.unwrap(truth.q_rad[:, idx], axis=0)
+        d = len(idx)
+        self.s1, self.s2, self.mx = np.zeros(d), np.zeros(d), np.zeros(d)
+        self.n, self.skipped = np.zeros(d, np.int64), np.zeros(d, np.int64)
+
+    def add(self, table) -> None:
+        import numpy as np
+        from ..report.metrics import angle_error_rad
+        true = np.column_stack([np.interp(table.time_s, self.t, self.q[:, k]) for k in range(self.q.shape[1])])
+        e = np.degrees(angle_error_rad(table.q_rad, true))
+        ok = np.isfinite(e)
+        z = np.where(ok, e, 0.0)
+        self.s1 += z.sum(axis=0)
+        self.s2 += (z ** 2).sum(axis=0)
+        self.mx = np.maximum(self.mx, np.abs(z).max(axis=0, initial=0.0))
+        self.n += ok.sum(axis=0)
+        self.skipped += (~ok).sum(axis=0)
+
+    def result(self) -> dict:
+        import math
+        out = {}
+        for k, name in enumerate(self.names):
+            n = int(self.n[k])
+            if not n:
+                out[name] = {"rmse": None, "max": None, "mean": None, "samples": 0, "skipped": int(self.skipped[k])}
+                continue
+            out[name] = {"rmse": math.sqrt(self.s2[k] / n), "max": float(self.mx[k]), "mean": float(self.s1[k] / n),
+                         "samples": n, "skipped": int(self.skipped[k])}
+        return out
+
+
+def _add_counts(total: dict, part: dict) -> dict:
+    """Sum two summaries of :func:`accmocap.capture.pipeline.summarise` (nested counts)."""
+    if not total:
+        return part
+    out = {}
+    for k, v in total.items():
+        if isinstance(v, dict):
+            out[k] = _add_counts(v, part.get(k, {}))
+        elif isinstance(v, int):
+            out[k] = v + int(part.get(k, 0))
+        else:
+            out[k] = v
+    return out
+
+
+def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progress, keep_angles, block_rows):
+    """Read, capture and write the recording block by block; returns ``(result or None, summary,
+    frames, (t_first, t_last))``."""
+    import numpy as np
+    from ..io.blocks import iter_recording_blocks
+    from ..io.tables import angles_rows
+    from .pipeline import concat_tables, summarise
+    errors = None
+    counts: dict = {}
+    kept = []
+    frames = 0
+    t_first = t_last = float("nan")
+    run_pipeline = state = noise = None
+    with replacing(angles_path) as tmp, open(tmp, "w", newline="\n") as fh:
+        for block in iter_recording_blocks(recording, model, block_rows):
+            block.check_against(pipeline.nominal_model)
+            status = pipeline.unit_status(block.f_g)
+            if run_pipeline is None:
+                run_pipeline, noise = pipeline._with_noise_estimate(block, status)
+                state = run_pipeline.init_state()
+            n = len(block)
+            for a in range(0, n, CHUNK_FRAMES):
+                tab, state = run_pipeline._step(state, block.slice(a, a + CHUNK_FRAMES), None,
+                                                status[a:a + CHUNK_FRAMES])
+                if frames == 0:
+                    fh.write(",".join(tab.column_names()) + "\n")
+                    t_first = float(tab.time_s[0])
+                data, fmts = angles_rows(tab)
+                np.savetxt(fh, data, fmt=fmts, delimiter=",")
+                counts = _add_counts(counts, summarise(tab, pipeline.model, frames_in=len(tab)))
+                if truth_table is not None:
+                    if errors is None:
+                        errors = _RunningErrors(tab.dof_names, truth_table)
+                    errors.add(tab)
+                if keep_angles:
+                    kept.append(tab)
+                frames += len(tab)
+                t_last = float(tab.time_s[-1])
+                if progress is not None:
+                    progress(len(tab))
+    summary = dict(counts)
+    summary["noise"] = noise
+    summary["method"] = pipeline.method.name
+    if errors is not None:
+        summary["errors_deg"] = errors.result()
+    result = CaptureResult(concat_tables(kept), dict(summary)) if keep_angles and kept else None
+    return result, summary, frames, (t_first, t_last)

@@ -10,7 +10,7 @@ from .. import ErrorModel, load_model, make_motion, simulate as run_simulation
 from ..capture import capture_files
 from ..report.metrics import format_summary
 from . import cli
-from ._progress import run_with_progress
+from ._progress import progress_bar
 
 
 def _model(spec):
@@ -66,9 +66,10 @@ def simulate(model, motion, out_dir, duration, rate, seed, ideal, **sizes):
 def capture(model, recording, out_dir, method, calibrations, truth, range_g, fusion):
     """Estimate joint angles of MODEL from RECORDING; writes OUT/angles.csv and OUT/summary.json."""
     m = _model(model)
-    done = capture_files(m, recording, out_dir, method=method, calibrations=calibrations, truth=truth,
-                         range_g=range_g, method_options={"fusion": fusion} if fusion else None,
-                         runner=run_with_progress)
+    with progress_bar() as bar:
+        done = capture_files(m, recording, out_dir, method=method, calibrations=calibrations, truth=truth,
+                             range_g=range_g, method_options={"fusion": fusion} if fusion else None,
+                             progress=bar.update)
     click.echo(format_summary(done.summary, m))
     click.echo(f"wrote {done.paths['angles']}")
 

@@ -59,7 +59,7 @@ def check_angles(table: AnglesTable, source: str = "angles", first_row: int = 0)
     t = np.asarray(table.time_s, float)
     bad = np.flatnonzero(~np.isfinite(t))
     if len(bad):
-        raise RecordingFormatError(f"time is {t[bad[0]]!r}; every time must be a finite number of seconds",
+        raise RecordingFormatError(f"time is {float(t[bad[0]])!r}; every time must be a finite number of seconds",
                                    path=source, row=int(bad[0]) + first_row, column="time")
     dec = np.flatnonzero(np.diff(t) <= 0)
     if len(dec):

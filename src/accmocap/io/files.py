@@ -29,7 +29,7 @@ def output_error(path: str | Path, exc: OSError, what: str = "write") -> OutputF
     reason = exc.strerror or str(exc)
     if isinstance(exc, (FileExistsError, NotADirectoryError)):
         blocker = next((a for a in [p, *p.parents] if a.exists() and not a.is_dir()), None)
-        if blocker is not None and blocker != p:
+        if blocker is not None:
             reason = f"'{blocker}' is a file, not a folder"
     elif isinstance(exc, PermissionError):
         reason = "permission denied (a read-only folder?)"
@@ -71,12 +71,12 @@ def replacing(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, p)
-    except OSError as exc:
+    except BaseException as exc:
         try:
-            tmp.unlink(missing_ok=True)
+            tmp.unlink(missing_ok=True)     # no half-written .part left behind, whatever stopped the writing
         except OSError:
             pass
-        if isinstance(exc, AccmocapError):    # an input error met while writing stays what it is
+        if isinstance(exc, AccmocapError) or not isinstance(exc, OSError):   # e.g. an input error met while writing
             raise
         raise output_error(p, exc) from None
 

@@ -126,6 +126,11 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
         data = _slow_parse(body, header, str(p), allow_nan)
     if header[0] == "time":
         t = data[:, 0]
+        nonfinite = np.flatnonzero(~np.isfinite(t))
+        if len(nonfinite):
+            k = int(nonfinite[0])
+            raise RecordingFormatError(f"time is {float(t[k])!r}; every time must be a finite number of seconds",
+                                       path=str(p), row=k + 2, column="time")
         bad = np.nonzero(np.diff(t) <= 0)[0]
         if len(bad):
             k = int(bad[0])
@@ -150,14 +155,14 @@ def _fast_parse(body: str, ncol: int, allow_nan: bool):
     return data
 
 
-def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
+def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool, first_line: int = 2):
     rows = list(csv.reader(_io.StringIO(body)))
     while rows and not any(c.strip() for c in rows[-1]):
         rows.pop()
     ncol = len(header)
     data = np.empty((len(rows), ncol))
     for i, row in enumerate(rows):
-        line = i + 2
+        line = i + first_line
         if len(row) != ncol:
             raise RecordingFormatError(
                 f"has {len(row)} values, the header has {ncol}; every row needs one value per column",
@@ -245,6 +250,13 @@ def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names:
 
 def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
     cols = table.column_names()
+    data, fmts = angles_rows(table)
+    _write(path, cols, data, fmts)
+
+
+def angles_rows(table: AnglesTable):
+    """``(data (N, C), fmts)``: the rows of an angles CSV for ``table`` (degrees) and each column's
+    ``%`` format, as :func:`write_angles_csv` writes them (also used to append blocks)."""
     parts = [table.time_s[:, None], np.degrees(table.q_rad)]
     fmts = ["%.6f"] + ["%.6f"] * table.q_rad.shape[1]
     if table.sd_rad is not None:
@@ -254,7 +266,7 @@ def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
         v = np.asarray(v)
         parts.append(v[:, None].astype(float))
         fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
-    _write(path, cols, np.hstack(parts) if parts else np.empty((0, 0)), fmts)
+    return (np.hstack(parts) if parts else np.empty((0, 0))), fmts
 
 
 def _write(path, cols, data, fmts):

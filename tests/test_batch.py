@@ -7,7 +7,6 @@ import csv
 import json
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
 from accmocap import load_model, read_angles_csv
@@ -153,6 +152,7 @@ def test_worker_reports_each_bad_recording_with_its_own_error(study, tmp_path):
 
 # ---------------------------------------------------------------------------- the summary table
 def test_summary_table_csv_and_parquet_agree_and_carry_units(study, tmp_path):
+    pytest.importorskip("pyarrow", reason="Parquet needs the optional pyarrow (pip install \"accmocap[parquet]\")")
     root, _ = study
     rows = [process_job(_job(root, n), str(tmp_path / "out")) for n in ("rec_0000", "rec_0001")]
     rows.append(process_job(Job("missing", str(root / "nope.csv"), "arm", meta={"subject": "S9"}),
@@ -167,6 +167,7 @@ def test_summary_table_csv_and_parquet_agree_and_carry_units(study, tmp_path):
     for c, p in zip(table[:2], par[:2]):
         assert int(c["frames_in"]) == p["frames_in"] == rows[0]["frames_in"]
         assert float(c["rmse_deg_elbow_1"]) == pytest.approx(p["rmse_deg_elbow_1"], rel=1e-8)
+    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet needs the optional pyarrow (pip install \"accmocap[parquet]\")")
     schema = pq.read_schema(paths["parquet"])
     assert schema.field("duration_s").metadata[b"unit"] == b"s"
     assert schema.field("rmse_deg_shoulder_1").metadata[b"unit"] == b"deg"

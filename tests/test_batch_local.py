@@ -10,6 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytest.importorskip("distributed", reason="batch needs the optional dask (pip install \"accmocap[batch]\")")
+pytest.importorskip("pyarrow", reason="batch writes a Parquet summary: pip install \"accmocap[batch]\"")
+
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 

@@ -28,7 +28,7 @@ except ImportError:   # pragma: no cover - CI installs it
 def bvh_parser():
     """The PyPI ``bvh`` module; BVH read-back tests skip without it, except in CI (CI=true), where they fail."""
     if bvh is None:
-        if os.environ.get("CI") == "true":
+        if os.environ.get("CI") == "true" and not os.environ.get("ACCMOCAP_CORE_ONLY"):
             pytest.fail("CI=true but the 'bvh' package (test extra) is not installed")
         pytest.skip("the independent BVH parser is missing: pip install bvh")
     return bvh
@@ -194,7 +194,7 @@ def test_opensim_reader_reads_a_real_opensim_file(shared_data):
 
 
 def test_parquet_round_trip_keeps_values_types_and_units(tmp_path):
-    import pyarrow.parquet as pq
+    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet needs the optional pyarrow (pip install \"accmocap[parquet]\")")
     model = load_model("arm")
     table = _angles(model, n=50)
     table.sd_rad = np.abs(table.q_rad) * 0.01
@@ -217,6 +217,7 @@ def test_parquet_round_trip_keeps_values_types_and_units(tmp_path):
 
 
 def test_cli_export_csv_parquet_csv_is_lossless_and_bad_usage_exits_2(tmp_path, capsys):
+    pytest.importorskip("pyarrow", reason="Parquet needs the optional pyarrow (pip install \"accmocap[parquet]\")")
     model = load_model("arm")
     table = _angles(model, n=20)
     table.extra = {"shoulder_flags": np.arange(20) % 2, "elbow_flags": np.zeros(20, int)}

@@ -182,6 +182,18 @@ def test_corrupt_parquet_is_a_format_error(tmp_path, capsys):
     assert rc == 2 and "not a readable Parquet file" in err
 
 
+def test_parquet_with_a_column_name_that_is_not_utf8_is_a_format_error(tmp_path, arm):
+    # found by benchmarks/fuzz_parsers.py: pyarrow raises UnicodeDecodeError reading such names
+    pytest.importorskip("pyarrow", reason="Parquet needs the optional pyarrow (pip install \"accmocap[parquet]\")")
+    from accmocap.export import read_angles, write_angles_parquet
+    write_angles_parquet(tmp_path / "a.parquet", am.AnglesTable(np.arange(5) * 0.01, np.zeros((5, 3)), arm.dof_names))
+    raw = (tmp_path / "a.parquet").read_bytes()
+    assert raw.count(b"elbow_1") >= 2
+    (tmp_path / "b.parquet").write_bytes(raw.replace(b"elbow_1", b"\xe9lbow_1"))
+    with pytest.raises(RecordingFormatError, match="not a readable Parquet file"):
+        read_angles(tmp_path / "b.parquet", arm)
+
+
 def test_export_out_under_a_file_or_unwritable_exits_2(captured, tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     rc, _, err = _cli(["export", str(captured), "--model", "arm", "--out", str(tmp_path / "afile" / "x.bvh")], capsys)

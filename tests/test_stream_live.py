@@ -11,8 +11,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import aiohttp
 import numpy as np
+import pytest
+
+aiohttp = pytest.importorskip("aiohttp", reason="the live view needs the optional aiohttp (pip install \"accmocap[live]\")")
 
 import accmocap as am
 from accmocap.live import LiveServer

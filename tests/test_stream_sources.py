@@ -168,7 +168,7 @@ def test_frames_and_duration_stop_and_count_the_rest(arm, arm_sim):
 
 # ---------------------------------------------------------------------------------------------- transports
 def test_serial_loopback(arm, arm_sim):
-    import serial
+    serial = pytest.importorskip("serial", reason="serial sources need the optional pyserial (pip install \"accmocap[live]\")")
     port = serial.serial_for_url("loop://", timeout=0.05)
     lines = _lines(arm_sim.recording)
     port.write(("seq,time," + ",".join(arm.recording_columns[1:]) + "\n").encode())
@@ -180,7 +180,7 @@ def test_serial_loopback(arm, arm_sim):
 
 
 def test_serial_garbage_is_counted_not_fatal(arm, arm_sim):
-    import serial
+    serial = pytest.importorskip("serial", reason="serial sources need the optional pyserial (pip install \"accmocap[live]\")")
     port = serial.serial_for_url("loop://", timeout=0.05)
     lines = _lines(arm_sim.recording)
     port.write(b"\xff\xfe binary noise\n" + b"x" * 1500 + b"\n" + ("\n".join(lines[:10]) + "\n").encode())
@@ -194,6 +194,7 @@ def test_serial_garbage_is_counted_not_fatal(arm, arm_sim):
 
 
 def test_serial_pty_device(arm, arm_sim, tmp_path):
+    pytest.importorskip("serial", reason="serial sources need the optional pyserial (pip install \"accmocap[live]\")")
     master, slave = os.openpty()
     try:
         src = SerialSource(arm, os.ttyname(slave), baud=115200)
@@ -258,6 +259,7 @@ def test_file_source_realtime_replays_every_frame(arm, arm_sim, tmp_path):
 
 
 def test_open_source_rejects_bad_specs(arm, tmp_path):
+    pytest.importorskip("serial", reason="serial sources need the optional pyserial (pip install \"accmocap[live]\")")
     with pytest.raises(am.AccmocapError, match="expected udp:HOST:PORT"):
         open_source("udp:nonsense", arm)
     with pytest.raises(am.AccmocapError, match="needs a motion"):

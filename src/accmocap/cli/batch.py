@@ -42,6 +42,9 @@ def batch(ctx, input_path, model, out_dir, calibrations, method, workers, schedu
     jobs, notes = discover_jobs(input_path, model=model, calibrations=calibrations, method=method, exclude=out_dir)
     for note in notes:
         click.echo(f"note: {note}", err=True)
+    from .._optional import require
+    require("distributed", "dask[distributed]", "batch", "accmocap batch")
+    require("pyarrow", "pyarrow", "batch", "the batch summary's Parquet file")
     click.echo(f"{len(jobs)} recording{'s' if len(jobs) != 1 else ''} from {input_path}")
     res = run_batch(jobs, out_dir, workers=workers, scheduler=scheduler, progress=progress,
                     echo=lambda s: click.echo(s))

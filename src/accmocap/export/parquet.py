@@ -77,6 +77,7 @@ def read_angles_parquet(path: str | Path) -> AnglesTable:
         raise InputFileError(f"angles file '{p}' does not exist")
     try:
         t = pq.read_table(p)
+        names = list(t.column_names)      # may fail to decode (a corrupt file's names are bytes)
     except OSError as exc:
         raise InputFileError(f"cannot read angles file '{p}': {exc}") from None
     except Exception as exc:   # pyarrow's ArrowInvalid and kin: not a (valid) Parquet file
@@ -94,11 +95,13 @@ def read_angles_parquet(path: str | Path) -> AnglesTable:
         dofs = None
     if not isinstance(dofs, list) or not all(isinstance(d, str) for d in dofs):
         raise RecordingFormatError("schema metadata 'dof_names' must be a JSON list of column names", path=str(p))
-    missing = [c for c in ["time", *dofs] if c not in t.column_names]
+    missing = [c for c in ["time", *dofs] if c not in names]
     if missing:
         raise RecordingFormatError(f"has no column(s) {', '.join(missing)}", path=str(p))
     data = {}
-    for c in t.column_names:
+    if len(set(names)) != len(names):
+        raise RecordingFormatError("has two columns of the same name", path=str(p))
+    for c in names:
         try:
             v = np.asarray(t.column(c).to_numpy(), dtype=float)
         except (TypeError, ValueError, Exception):

@@ -2,7 +2,8 @@
 
 :func:`iter_recording_blocks` yields :class:`~accmocap.io.tables.Recording` blocks of at most
 ``block_rows`` rows with the checks of :func:`~accmocap.io.tables.read_recording_csv` (the header
-against the model, every cell a plain finite number, time strictly increasing, also across blocks),
+against the model (gyroscope columns as :func:`~accmocap.io.tables.read_recording_csv` takes them),
+every cell a plain finite number, time strictly increasing, also across blocks),
 and the same error messages, naming the file, the line (the header is line 1) and the column.
 """
 
@@ -14,7 +15,7 @@ from typing import Iterator
 
 from ..errors import InputFileError, RecordingFormatError
 from ..model.body import BodyModel
-from .tables import Recording, _check_header, _fast_parse, _slow_parse
+from .tables import Recording, _fast_parse, _slow_parse, recording_from_rows, recording_layout
 
 __all__ = ["iter_recording_blocks", "BLOCK_ROWS"]
 
@@ -37,8 +38,6 @@ def iter_recording_blocks(path: str | Path, model: BodyModel, block_rows: int = 
         raise InputFileError(f"{what} '{p}' does not exist") from None
     except OSError as exc:
         raise InputFileError(f"cannot read {what} '{p}': {exc}") from None
-    expected = model.recording_columns
-    k = len(model.units)
     with fh:
         try:
             first_line = fh.readline()
@@ -49,7 +48,7 @@ def iter_recording_blocks(path: str | Path, model: BodyModel, block_rows: int = 
             raise RecordingFormatError(f"{what} is empty; expected a header row and data rows", path=str(p))
         import csv
         header = [c.strip() for c in next(csv.reader([first_line]))]
-        _check_header(header, expected, str(p), what, False)
+        layout = recording_layout(header, model, str(p))
         ncol = len(header)
         line_no = 2            # file line of the next row read
         carried: list[str] = []   # blank lines at the end of the last block: an error unless the file ends
@@ -93,7 +92,7 @@ def iter_recording_blocks(path: str | Path, model: BodyModel, block_rows: int = 
                     "increase strictly; sort the rows or remove the repeated sample", path=str(p),
                     row=start_line + i + 1, column="time")
             last_t = float(t[-1])
-            yield Recording(t, data[:, 1:].reshape(-1, k, 3), model.unit_names)
+            yield recording_from_rows(data, layout, model)
             if at_end:
                 break
         if not any_rows:

@@ -141,7 +141,7 @@ def test_recovery_off_keeps_the_old_behaviour():
     model = load_model("link2dof")
     sim = simulate(model, PiecewiseStaticMotion(np.radians(JUMP_POSES_DEG), 1.5), rate_hz=100.0,
                    errors=NOISE_ONLY, seed=0)
-    out, state = _run(model, sim.recording, recover_frames=0, gap_frames=0)
+    out, state = _run(model, sim.recording, recover_frames=0, gap_frames=0, lockloss_frames=0)   # every restart trigger off
     assert state["restarts"] == 0
     assert not np.any(out.joint_flags & FLAG_AMBIGUOUS)
     assert np.any(out.joint_flags & FLAG_SINGULAR)            # the jumps still show as large sd

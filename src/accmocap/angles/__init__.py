@@ -2,9 +2,9 @@
 
 from .gravity import GravityMethod, MethodOutput
 from .observability import unobservable_dofs
-from .solve import (FLAG_AMBIGUOUS, FLAG_MOTION, FLAG_NAMES, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
-                    FLAG_UNIT_EXCLUDED, solve_joint, wrap_into_limits)
+from .solve import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NAMES, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,
+                    FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED, solve_joint, wrap_into_limits)
 
 __all__ = ["GravityMethod", "MethodOutput", "unobservable_dofs", "solve_joint", "wrap_into_limits",
            "FLAG_AMBIGUOUS", "FLAG_MOTION", "FLAG_NAMES", "FLAG_NO_DATA", "FLAG_OUT_OF_LIMITS",
-           "FLAG_SINGULAR", "FLAG_UNIT_EXCLUDED"]
+           "FLAG_SINGULAR", "FLAG_UNIT_EXCLUDED", "FLAG_RESET", "FLAG_DISAGREE"]

@@ -86,12 +86,45 @@ def check_options(name: str, factory, options: dict) -> None:
                           f"valid options: {', '.join(valid)}")
 
 
+def best_closed_form(model: BodyModel, noise_cov_g2: dict | None = None):
+    """The best registered closed-form method (every one but ``model``; highest rank: rigid > dual >
+    gravity) that applies to the model, built quietly with the given noise; None if none applies."""
+    import warnings
+    ranked = sorted(((rank, name) for name, (_, _, applies, rank) in METHODS.items()
+                     if name != "model" and applies(model)), reverse=True)
+    for _, name in ranked:
+        factory = METHODS[name][0]
+        opts = {"noise_cov_g2": noise_cov_g2}
+        valid = method_options(factory)
+        if valid is None or "warn_unobservable" in valid:
+            opts["warn_unobservable"] = False
+        if valid is None or "warn_geometry" in valid:
+            opts["warn_geometry"] = False
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                return factory(model, **opts)
+        except (ValueError, AccmocapError):
+            continue
+    return None
+
+
+def _model_with_monitor(model: BodyModel, **options):
+    """``auto``'s model-based method: the filter with the best closed-form method beside it as a monitor
+    (:func:`best_closed_form`, same noise), so that where the two disagree beyond their joint sd the
+    output says so (``FLAG_DISAGREE``) and the filter restarts from the closed form if it persists."""
+    from ..estimate import ModelBasedMethod
+    from ..estimate.params import ModelParams
+    params = ModelParams.from_options(options)
+    monitor = best_closed_form(model, params.noise_cov_g2) if params.monitor_sigma > 0 else None
+    return ModelBasedMethod(model, params=params, monitor=monitor)
+
+
 def _register_builtin():
     from ..angles.gravity import GravityMethod
     register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
-    from ..estimate import ModelBasedMethod
-    register_method("model", ModelBasedMethod,
+    register_method("model", _model_with_monitor,
                     f"cubature Kalman filter over the whole chain (all units at once); models of up to "
                     f"{MODEL_MAX_DOF} DOF (its cost grows with the cube of the state)",
                     applies=lambda m: bool(m.units) and m.ndof <= MODEL_MAX_DOF, rank=20)
@@ -101,3 +134,5 @@ def _register_builtin():
 
 
 _register_builtin()
+from ..estimate.params import ModelParams as _ModelParams  # noqa: E402
+_model_with_monitor.Params = _ModelParams       # the option names make_method checks

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["predict", "cubature_update", "cholesky_psd", "UpdateResult"]
+__all__ = ["predict", "cubature_update", "cholesky_psd", "UpdateResult", "block_nis", "huber_noise"]
 
 
 def cholesky_psd(P: np.ndarray) -> np.ndarray:
@@ -50,7 +50,8 @@ class UpdateResult:
     x (H, n), P (H, n, n): the updated state and covariance; innov (H, m): the innovation ``z - h(x)``
     (about the reading at the prior mean); S_chol (H, m, m): lower Cholesky factor of the innovation
     covariance; nis (H,): the normalised innovation squared ``innov^T S^-1 innov``; Pzz_noiseless
-    (H, m, m): the points' spread in measurement space, without R (``S - R``)."""
+    (H, m, m): the points' spread in measurement space, without R (``S - R``); Pxz (H, n, m): the
+    cross covariance of state and measurement (``P H^T`` for a linear model)."""
 
     x: np.ndarray
     P: np.ndarray
@@ -58,17 +59,20 @@ class UpdateResult:
     S_chol: np.ndarray
     nis: np.ndarray
     Pzz_noiseless: np.ndarray
+    Pxz: np.ndarray
 
 
 def cubature_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, h, R: np.ndarray,
-                    R_chol_T: np.ndarray | None = None) -> UpdateResult:
+                    R_chol_T: np.ndarray | None = None, reweight=None) -> UpdateResult:
     """The cubature measurement update of a bank.
 
     x (H, n), P (H, n, n): prior; z (m,): the measurement; ``h(points (N, n)) -> (N, m)``: the
     measurement function, called ONCE with the ``2n`` points of every hypothesis and its mean
     (``H (2n + 1)`` rows; points ``x +- sqrt(n) L e_i``, ``L L^T = P``, weights ``1/(2n)``);
     R (m, m) or (H, m, m): the measurement noise; ``R_chol_T``: ``Lr^T`` with ``Lr Lr^T = R``
-    (computed if not given).
+    (computed if not given); ``reweight(innov (H, m), Pzz_noiseless (H, m, m), R) -> R'``: called
+    once the innovation is known, returns the noise the update then uses (a robust update, see
+    :func:`huber_noise`; ``R_chol_T`` is then recomputed).
 
     The innovation is taken about ``h(x)`` (not the points' mean, which carries the spread's
     second-order terms as a fixed offset), so the true state is a fixed point of exact data at any
@@ -92,9 +96,14 @@ def cubature_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, h, R: np.ndarra
     z_mean = Z.mean(axis=1)
     dZ = Z - z_mean[:, None, :]
     Pzz0 = w * (np.swapaxes(dZ, 1, 2) @ dZ)
+    innov = z[None, :] - Zall[:, 2 * n]                                     # (H, m)
+    if reweight is not None:
+        R2 = reweight(innov, Pzz0, R)
+        if R2 is not R:
+            R = R2
+            Lr_tw = np.swapaxes(np.linalg.cholesky(R), -1, -2) * np.sqrt(2.0 * n)
     Pzz = Pzz0 + R
     Pxz = w * (np.swapaxes(dX, 1, 2) @ dZ)
-    innov = z[None, :] - Zall[:, 2 * n]                                     # (H, m)
     c = np.linalg.cholesky(Pzz)
     Kt = np.linalg.solve(Pzz, np.swapaxes(Pxz, 1, 2))                       # (H, m, n) = K^T
     x_new = x + np.einsum("hmn,hm->hn", Kt, innov)
@@ -103,4 +112,32 @@ def cubature_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, h, R: np.ndarra
     P_new = 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
     y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
     eps = np.einsum("hm,hm->h", y, y)
-    return UpdateResult(x_new, P_new, innov, c, eps, Pzz0)
+    return UpdateResult(x_new, P_new, innov, c, eps, Pzz0, Pxz)
+
+
+def block_nis(innov: np.ndarray, S: np.ndarray, block: int = 3) -> np.ndarray:
+    """Normalised innovation squared of each ``block``-sized group of measurements (one unit's three
+    axes) against the group's own block of the innovation covariance: innov (H, m), S (H, m, m) ->
+    (H, m / block)."""
+    H, m = innov.shape
+    k = m // block
+    v = innov.reshape(H, k, block)
+    Sb = np.stack([S[:, i * block:(i + 1) * block, i * block:(i + 1) * block] for i in range(k)], axis=1)
+    y = np.linalg.solve(Sb, v[..., None])[..., 0]
+    return np.einsum("hkb,hkb->hk", v, y)
+
+
+def huber_noise(innov: np.ndarray, Pzz0: np.ndarray, R: np.ndarray, gate: float, block: int = 3):
+    """A robust update's noise: each unit whose own normalised innovation squared ``e_k`` (against
+    ``Pzz0 + R``, :func:`block_nis`) exceeds ``gate`` gets its noise block scaled by ``e_k / gate``
+    (the Huber weight ``gate / e_k`` of an M-estimator on the squared Mahalanobis distance; one
+    iteration).  Its weight then falls as ``1 / e_k``: a reading 1000 sd off moves the state by
+    about ``gate / 1000`` of what it would have.  Returns ``(R', e)`` with R' (H, m, m) (``R`` itself
+    when no unit is above the gate) and ``e`` (H, m / block)."""
+    e = block_nis(innov, Pzz0 + R, block)
+    over = e > gate
+    if not over.any():
+        return R, e
+    sc = np.repeat(np.where(over, e / gate, 1.0), block, axis=1)              # (H, m)
+    sq = np.sqrt(sc)
+    return R * sq[:, :, None] * sq[:, None, :], e

@@ -69,6 +69,7 @@ same order; tested to 1e-12).
 
 from __future__ import annotations
 
+import copy
 import warnings
 from dataclasses import replace
 
@@ -76,12 +77,12 @@ import numpy as np
 
 from ..angles.gravity import GravityMethod, MethodOutput
 from ..angles.observability import unobservable_dofs
-from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
-                           FLAG_UNIT_EXCLUDED)
+from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,
+                           FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
 from ..errors import AccmocapError, ObservabilityWarning, warn
 from ..model.body import BodyModel
 from .fastmodel import SpecificForceModel
-from .kalman import cholesky_psd, cubature_update, predict
+from .kalman import cholesky_psd, cubature_update, huber_noise, predict
 from .kalman import cholesky_psd as _cholesky_psd  # noqa: F401  (the name the tests import)
 from .params import EstimatorError, ModelParams
 from .policy import RestartPolicy, chi2_isf
@@ -122,7 +123,7 @@ class ModelBasedMethod:
     name = "model"
     Params = ModelParams          # the options, as a frozen dataclass (the capture registry checks names against it)
 
-    def __init__(self, model: BodyModel, params: ModelParams | None = None, **options):
+    def __init__(self, model: BodyModel, params: ModelParams | None = None, *, monitor=None, **options):
         if params is None:
             params = ModelParams.from_options(options)
         elif options:
@@ -171,6 +172,15 @@ class ModelBasedMethod:
         self._rows_cache: dict = {}
         self._static_startup = bool(p.static_startup)
         self._honest_sd = bool(p.honest_sd)
+        self._adapt = bool(p.adapt_noise)
+        self._noise_memory_s = float(p.noise_memory_s)
+        self._noise_scale_max = float(p.noise_scale_max)
+        self._robust_gate = chi2_isf(3, p.robust_p) if p.robust_p > 0 else 0.0
+        self._lock_frames = int(p.lockloss_frames)
+        self._lock_p = float(p.lockloss_p)
+        var0 = np.concatenate([np.full(d, self._init_sd[0] ** 2), np.full(d, self._init_sd[1] ** 2),
+                               np.full(d, self._init_sd[2] ** 2), np.full(self.n - 3 * d, 1.0)])
+        self._P0_inv = np.diag(1.0 / var0)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -178,6 +188,10 @@ class ModelBasedMethod:
                                            noise_cov_g2={u: self.R_unit[i] for i, u in enumerate(model.unit_names)})
         except (ValueError, AccmocapError):
             self._grav = None           # a segment without units: no closed-form solution
+        # the closed-form monitor (a capture method object: init_state/step), or None
+        self.monitor = monitor if p.monitor_sigma > 0 else None
+        self._R_inv_unit = np.linalg.inv(self.R_unit)
+        self._mon_sigma = float(p.monitor_sigma)
 
     # ------------------------------------------------------------------ set-up
     def _noise(self, noise_cov_g2) -> np.ndarray:
@@ -426,7 +440,105 @@ class ModelBasedMethod:
         ``q_good`` the angles at the last consistent frame; ``restart`` whether the next frame
         restarts; ``restarts`` restarts so far."""
         return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0, "k0": 0, "dt": None,
-                "bad": 0, "q_good": None, "restart": False, "restarts": 0}
+                "bad": 0, "q_good": None, "restart": False, "restarts": 0,
+                "alpha": np.ones(len(self.model.units)), "n_alpha": 0,
+                "win": np.zeros((max(self._lock_frames, 1), 2)), "win_i": 0, "lost": False, "reset_left": 0,
+                "dis": 0, "mon": None if self.monitor is None else self.monitor.init_state()}
+
+    def _static_residuals(self, q_cf, f_g, valid):
+        """(N, K) each unit's squared Mahalanobis distance (nominal noise) between its reading and the
+        reading of the chain at rest in the closed-form pose (one vectorised sensor-model call for the
+        chunk); 0 for invalid units.  Small where the closed form is exact (the chain at rest), large
+        where motion makes it wrong."""
+        N = len(q_cf)
+        X = np.zeros((N, self.n))
+        X[:, :self.ndof] = np.nan_to_num(q_cf)
+        Z = self.h(X[:, :self.ndof], X[:, self.ndof:2 * self.ndof], X[:, 2 * self.ndof:3 * self.ndof], None)
+        with np.errstate(invalid="ignore", over="ignore"):
+            r = np.where(valid[..., None], f_g - Z, 0.0)
+            r = np.nan_to_num(r, nan=0.0, posinf=0.0, neginf=0.0)
+        return np.einsum("nki,kij,nkj->nk", r, self._R_inv_unit, r)
+
+    def _compare(self, i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent):
+        """The frame's filter output against the closed-form monitor: where an angle the monitor can
+        trust (finite, not flagged motion, singular or no data) differs from the filter's by more than
+        ``monitor_sigma`` joint sd (``sqrt(sd_f^2 + sd_cf^2)``, the closed form's sd widened by the
+        square root of how far the frame is from the chain at rest, per measurement), the joint gets
+        ``FLAG_DISAGREE`` and an sd of ``sqrt((diff/2)^2 + max sd^2)``.  Its value is decided by
+        evidence: the filter's where its recent innovations are consistent (``consistent``), the
+        closed form's where they are not and the frame is the chain at rest (where the closed form is
+        exact), else the midpoint.  Returns ``(consecutive disagreeing frames, at_rest)``."""
+        q_cf, sd_cf, usable, e_static = mon
+        u = usable[i]
+        if not u.any() or not vrow.any():
+            return dis, False
+        # the closed form's sd, widened by how far the frame is from the chain at rest (its model)
+        es = float((e_static[i][vrow] / np.maximum(alpha[vrow], 1.0)).sum())
+        m = 3 * int(vrow.sum())
+        at_rest = es <= chi2_isf(m, 1e-3)
+        sd_c = sd_cf[i] * np.sqrt(max(1.0, es / m))
+        diff = (q_out[i] - q_cf[i] + np.pi) % (2 * np.pi) - np.pi
+        joint_sd = np.sqrt(sd_out[i] ** 2 + sd_c ** 2)
+        off = u & (np.abs(diff) > self._mon_sigma * joint_sd)
+        if not off.any():
+            return 0, at_rest
+        half = 0.5 * diff[off]
+        if consistent:
+            pass                                     # the filter explains the data: keep its value
+        elif at_rest:
+            q_out[i, off] = q_cf[i, off]             # it does not, and the closed form is exact here
+        else:
+            q_out[i, off] = q_out[i, off] - half     # neither can be preferred: the midpoint
+        sd_out[i, off] = np.sqrt(half ** 2 + np.maximum(sd_out[i, off], sd_c[off]) ** 2)
+        for ji, dofs in enumerate(self._joint_dofs):
+            if off[dofs].any():
+                flags[i, ji] |= FLAG_DISAGREE
+        return dis + 1, at_rest
+
+    def _mismatch_var(self, P_prior, Pxz, R0, excess):
+        """Angle variance (D,) that the units' excess noise (``excess_k R0_k``, the part of the adapted
+        noise above the nominal) causes if it does not average out over time (a fixed geometry or
+        mounting error, soft tissue): the variance of a one-frame estimate of the state from that
+        noise alone, ``(H^T R_ex^-1 H + P0^-1)^-1`` with ``H = Pxz^T P^-1`` the statistical
+        linearisation of this frame's update and ``P0`` the start-up prior (which bounds what one
+        frame cannot determine).  The filter's own covariance averages the noise over time, which
+        is right for white noise only; the reported variance adds this term."""
+        d = self.ndof
+        sc = np.sqrt(np.repeat(excess, 3))
+        try:
+            Hm = np.linalg.solve(P_prior, Pxz).T                              # (m, n)
+            Rex_inv = np.linalg.inv(R0 * sc[:, None] * sc[None, :])
+            C = np.linalg.inv(Hm.T @ Rex_inv @ Hm + self._P0_inv)
+        except np.linalg.LinAlgError:
+            return None
+        return np.maximum(np.diagonal(C)[:d], 0.0)
+
+    def _adapt_noise(self, alpha, n_alpha, idx, innov, Pzz0, R, R0, dt):
+        """Covariance matching (Sage-Husa, post-fit form) of each valid unit's noise scale.
+
+        With the post-fit residual ``e = R S^-1 v`` (``v`` the innovation, ``S = Pzz0 + R``) and the
+        updated prediction spread ``Pzz0 - Pzz0 S^-1 Pzz0``, ``E[e e^T] + Pzz0 - Pzz0 S^-1 Pzz0 = R``
+        when R is right, in every direction (the pre-fit form ``v v^T - Pzz0`` is dominated by the
+        directions the state explains, and stayed at zero on mismatched data).  So
+        ``c_k = tr(that, unit k's block) / tr(R0_k)`` estimates the unit's noise relative to the
+        nominal ``R0_k``; ``alpha_k`` is its exponentially weighted mean over ``noise_memory_s`` (a
+        plain mean over the first frames), each frame's term clipped to ``[0, 16 alpha_k]`` so that
+        one outlier moves it by a bounded amount.  The update uses ``max(alpha_k, 1) R0_k``: the noise
+        never drops below the nominal (calibrated or estimated) one."""
+        k = len(idx)
+        S = Pzz0 + R
+        Sinv_v = np.linalg.solve(S, innov)
+        e = R @ Sinv_v
+        M = np.outer(e, e) + Pzz0 - Pzz0 @ np.linalg.solve(S, Pzz0)
+        ar = np.arange(k)
+        tr_m = np.trace(M.reshape(k, 3, k, 3)[ar, :, ar, :], axis1=1, axis2=2)
+        tr_r0 = np.trace(R0.reshape(k, 3, k, 3)[ar, :, ar, :], axis1=1, axis2=2)
+        c = np.clip(tr_m / tr_r0, 0.0, 16.0 * np.maximum(alpha[idx], 1.0))
+        lam = np.exp(-(dt if dt else 0.01) / self._noise_memory_s)
+        lam = min(lam, n_alpha / (n_alpha + 1.0))
+        alpha = alpha.copy()
+        alpha[idx] = np.minimum(lam * alpha[idx] + (1.0 - lam) * c, self._noise_scale_max)
+        return alpha, n_alpha + 1
 
     def _static_output(self, f, vrow, x_best, sd_best=None):
         """The closed-form (gravity) angles and sd of this frame if the frame is consistent with the
@@ -492,6 +604,30 @@ class ModelBasedMethod:
         q_good = None if q_good is None else np.array(q_good, float)
         restart = bool(state.get("restart", False))
         restarts = int(state.get("restarts", 0))
+        K_units = len(self.model.units)
+        alpha = np.array(state.get("alpha", np.ones(K_units)), float)      # noise scale per unit (adapted)
+        n_alpha = int(state.get("n_alpha", 0))
+        W = self._lock_frames
+        win = np.array(state.get("win", np.zeros((max(W, 1), 2))), float)  # (nis, m) ring buffer
+        win_i = int(state.get("win_i", 0))
+        lost = bool(state.get("lost", False))
+        reset_left = int(state.get("reset_left", 0))
+        dis = int(state.get("dis", 0))
+        mon_state = state.get("mon")
+        mon = None
+        if self.monitor is not None:
+            if mon_state is None:
+                mon_state = self.monitor.init_state()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                mon_out, mon_state = self.monitor.step(copy.deepcopy(mon_state), time_s, f_g, valid)
+            q_cf = mon_out.q_rad
+            sd_cf = mon_out.sd_rad if mon_out.sd_rad is not None else np.zeros_like(q_cf)
+            bad_cf = (mon_out.joint_flags & (FLAG_MOTION | FLAG_NO_DATA | FLAG_SINGULAR)) != 0
+            usable = np.isfinite(q_cf) & np.isfinite(sd_cf)
+            for ji, dofs in enumerate(self._joint_dofs):
+                usable[:, dofs] &= ~bad_cf[:, ji:ji + 1]
+            mon = (q_cf, sd_cf, usable, self._static_residuals(q_cf, f_g, valid))
         x = None if x is None else np.array(x, float)
         P = None if P is None else np.array(P, float)
         ll = None if ll is None else np.array(ll, float)
@@ -518,10 +654,14 @@ class ModelBasedMethod:
                         sc[:, unobs] = np.where(big, np.sqrt(self._cap_var / np.maximum(v, 1e-300)), 1.0)
                         P = P * sc[:, :, None] * sc[:, None, :]
                 prev = q_good if q_good is not None else x[int(np.argmax(ll)) if len(x) > 1 else 0, :d]
-                if self._should_restart(gap, restart, P, f_g[i], vrow, prev):
+                if self._should_restart(gap, restart or lost, P, f_g[i], vrow, prev):
                     restarted = True
                     restarts += 1
                     x = None
+                    reset_left = max(self.policy.startup_frames, 1)
+                    lost = False
+                    win[:] = 0.0
+                    win_i = 0
                 elif record is not None and len(x) == 1:
                     pred = (F, x[0].copy(), P[0].copy())
             first = x is None
@@ -534,20 +674,57 @@ class ModelBasedMethod:
             H = len(x)
             nis_m = np.nan
             inconsistent = False
+            extra_var = None
             if first and vrow.any():
                 x, P, ll = self._first_update(x, P, f_g[i], vrow)
             elif vrow.any():
-                idx, R, R_chol_T = self._rows(vrow, chol=True)
-                up = cubature_update(x, P, f_g[i, idx].reshape(-1), self._h_rows(idx), R, R_chol_T)
-                x, P, eps = up.x, up.P, up.nis
-                m = up.innov.shape[1]
+                idx, R0, R_chol_T = self._rows(vrow, chol=True)
+                z = f_g[i, idx].reshape(-1)
                 if H > 1:
+                    up = cubature_update(x, P, z, self._h_rows(idx), R0, R_chol_T)
+                    x, P, eps = up.x, up.P, up.nis
                     ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
                 else:
-                    nis_m = float(eps[0]) / m
+                    R = R0
+                    if self._adapt:
+                        a = np.maximum(alpha[idx], 1.0)
+                        if np.any(a != 1.0):
+                            sq = np.repeat(np.sqrt(a), 3)
+                            R = R0 * sq[:, None] * sq[None, :]
+                            R_chol_T = R_chol_T * sq[None, :]
+                    seen = {}
+                    gate = self._robust_gate
+                    P_prior = P
+
+                    def reweight(innov, Pzz0, Rm, seen=seen, gate=gate):
+                        S = Pzz0 + Rm
+                        seen["Pzz0"] = Pzz0
+                        seen["nis_raw"] = float(innov[0] @ np.linalg.solve(S[0], innov[0]))
+                        if gate <= 0:
+                            return Rm
+                        R2, _ = huber_noise(innov, Pzz0, Rm, gate)
+                        return R2 if R2 is Rm else R2[0]
+
+                    up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
+                    x, P, eps = up.x, up.P, up.nis
+                    m = up.innov.shape[1]
+                    # consistency is judged on the innovation before the robust reweighting (which
+                    # hides what it downweights): the sd scaling and the restart counters see it all
+                    nis_m = seen["nis_raw"] / m
                     if self._nis_gate > 0:
                         nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
-                    inconsistent, bad, restart = self.policy.observe(float(eps[0]), m, bad)
+                    inconsistent, bad, restart = self.policy.observe(seen["nis_raw"], m, bad)
+                    if self._adapt:
+                        ex = np.maximum(alpha[idx], 1.0) - 1.0
+                        if ex.max() > 1e-3:
+                            extra_var = self._mismatch_var(P_prior[0], up.Pxz[0], R0, ex)
+                        alpha, n_alpha = self._adapt_noise(alpha, n_alpha, idx, up.innov[0], seen["Pzz0"][0], R, R0,
+                                                           dt_reg)
+                    if W > 0:
+                        win[win_i % W] = (seen["nis_raw"], m)
+                        win_i += 1
+                        if win_i >= W and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), self._lock_p):
+                            lost = True
             else:
                 flags[i] |= FLAG_NO_DATA
             k += 1
@@ -561,7 +738,10 @@ class ModelBasedMethod:
                 var = np.diagonal(P, axis1=1, axis2=2)[:, :d] + (x[:, :d] - x[best, :d]) ** 2
                 sd_out[i] = np.sqrt(np.maximum(wts @ var, 0.0))
             else:
-                sd_out[i] = np.sqrt(np.maximum(np.diagonal(P[best])[:d], 0.0))
+                var_i = np.diagonal(P[best])[:d]
+                if extra_var is not None:
+                    var_i = var_i + extra_var
+                sd_out[i] = np.sqrt(np.maximum(var_i, 0.0))
             closed = False
             if H > 1 and self._static_startup:
                 st = self._static_output(f_g[i], vrow, x[best], None if first else sd_out[i])
@@ -578,9 +758,18 @@ class ModelBasedMethod:
                 scale = max(nis, nis_m) if np.isfinite(nis_m) else nis
                 if scale > 1.0:
                     sd_out[i] *= np.sqrt(scale)
+            if mon is not None and H == 1:
+                consistent = not (win_i >= W > 0 and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), 1e-2))
+                dis, at_rest = self._compare(i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent)
+                if dis >= max(self._lock_frames, 1) and at_rest and not consistent:
+                    lost, dis = True, 0
+                    q_good = np.where(np.isfinite(mon[0][i]), mon[0][i], q_out[i])
             if k0 > 0 and H > 1:
                 flags[i] |= FLAG_AMBIGUOUS          # a restarted bank: the branch was chosen by continuity
-            if bad == 0:
+            if reset_left > 0:
+                flags[i] |= FLAG_RESET              # lock lost: restarted from the closed-form solution
+                reset_left -= 1
+            if bad == 0 and not lost:
                 q_good = q_out[i].copy()
             if record is not None:
                 record.append((pred, x[best].copy(), P[best].copy()))
@@ -593,7 +782,9 @@ class ModelBasedMethod:
         new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
                      "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis, "k0": k0,
                      "dt": dt_reg, "bad": bad, "q_good": None if q_good is None else q_good.copy(),
-                     "restart": restart, "restarts": restarts}
+                     "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
+                     "win": win.copy(), "win_i": win_i, "lost": lost, "reset_left": reset_left, "dis": dis,
+                     "mon": mon_state}
         return MethodOutput(q_out, sd_out, flags), new_state
 
     def _flags(self, flags, q_out, sd_out, valid):

@@ -71,6 +71,13 @@ class ModelParams:
     gap_frames: float = 5.0
     static_startup: bool = True
     honest_sd: bool = True
+    adapt_noise: bool = True
+    noise_memory_s: float = 5.0
+    noise_scale_max: float = 1.0e4
+    robust_p: float = 1e-3
+    lockloss_frames: int = 50
+    lockloss_p: float = 1e-6
+    monitor_sigma: float = 3.0
 
     def __post_init__(self):
         jerk = np.asarray(self.jerk_psd, float) if not isinstance(self.jerk_psd, str) else np.array(np.nan)
@@ -93,6 +100,15 @@ class ModelParams:
         if int(self.recover_frames) < 0 or not 0.0 < float(self.recover_p) < 1.0:
             raise EstimatorError(f"recover_frames must be >= 0 (0: off) and recover_p in (0, 1), got "
                                  f"{self.recover_frames!r}, {self.recover_p!r}")
+        _positive("noise_memory_s", self.noise_memory_s, "s")
+        if not float(self.noise_scale_max) >= 1.0:
+            raise EstimatorError(f"noise_scale_max must be >= 1 (a factor on the noise variance), got {self.noise_scale_max!r}")
+        if not 0.0 <= float(self.robust_p) < 1.0:
+            raise EstimatorError(f"robust_p must be in [0, 1) (0: no robust update), got {self.robust_p!r}")
+        if int(self.lockloss_frames) < 0 or not 0.0 < float(self.lockloss_p) < 1.0:
+            raise EstimatorError(f"lockloss_frames must be >= 0 (0: off) and lockloss_p in (0, 1), got "
+                                 f"{self.lockloss_frames!r}, {self.lockloss_p!r}")
+        _positive("monitor_sigma", self.monitor_sigma, "joint sd; 0: off", allow_zero=True)
         if not float(self.gap_frames) >= 0.0:
             raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {self.gap_frames!r}")
         if self.noise_cov_g2 is not None and not isinstance(self.noise_cov_g2, dict):

@@ -6,7 +6,8 @@ its angles and the next state.  Batch is a few big chunks (:func:`capture`, :dat
 streaming is many small ones.  Splitting a run anywhere, with the state carried over, gives the same output.
 
 Before the method runs, each sample of each unit gets a status (``STATUS_*``): missing (NaN),
-saturated (an axis at the unit's range) or flagged bad by the source.  Units with a non-zero
+saturated (an axis at the unit's range), implausible (a norm beyond :data:`PLAUSIBLE_G`) or flagged
+bad by the source.  Units with a non-zero
 status are left out of that sample, and the output says so per sample (``<unit>_status``).
 """
 
@@ -23,7 +24,7 @@ from ..model.body import BodyModel
 from .methods import make_method
 
 __all__ = ["CapturePipeline", "CaptureResult", "capture", "SD_MAX_RAD", "STATUS_OK", "STATUS_SATURATED",
-           "STATUS_MISSING", "STATUS_FLAGGED"]
+           "STATUS_MISSING", "STATUS_FLAGGED", "STATUS_IMPLAUSIBLE", "PLAUSIBLE_G"]
 
 BLOCK_FRAMES = 16_384
 """Frames per internal step of :meth:`CapturePipeline.run` when no chunk size is given: the method's
@@ -38,6 +39,13 @@ STATUS_OK = 0
 STATUS_SATURATED = 1   # an axis at (or beyond) the unit's range
 STATUS_MISSING = 2     # a value is missing (NaN)
 STATUS_FLAGGED = 4     # the source flagged the sample bad
+STATUS_IMPLAUSIBLE = 8  # a reading no body can produce: |f| beyond PLAUSIBLE_G (e.g. a spike, 1e300)
+
+PLAUSIBLE_G = 20.0
+"""Largest reading (norm, g) taken as possible on a body segment: limb accelerations in sport stay
+below about 10-15 g apart from impacts (a heel strike's shank spike is brief and filtered by the unit
+itself).  A reading beyond it is marked ``STATUS_IMPLAUSIBLE`` and left out, as a saturated one is;
+``CapturePipeline(plausible_g=...)`` changes it (``inf``: off)."""
 
 
 @dataclass
@@ -59,13 +67,16 @@ class CapturePipeline:
         ``apply_mounting(model) -> model`` (see ``accmocap.calibrate``); applied before the method.
     range_g : per-unit measurement range in g (float or dict name -> float) for saturation; a
         reading within 0.1 % of it counts as saturated.  ``None``: no saturation check.
+    plausible_g : a reading whose norm exceeds this (g) is marked ``STATUS_IMPLAUSIBLE`` and left out
+        (:data:`PLAUSIBLE_G`, 20 g; ``inf``: off).
     method_options : passed to the method's constructor.  ``noise_cov_g2`` (unit name -> (3, 3) g^2,
         see ``accmocap.fuse``) fixes the units' noise; otherwise it comes from the calibration
         (``calibration.noise_cov_g2(unit_names)``, if offered), or :meth:`run` estimates it from the
         recording's static stretches; :meth:`step` alone (streaming) uses the method's default.
     """
 
-    def __init__(self, model: BodyModel, method="auto", calibration=None, range_g=None, **method_options):
+    def __init__(self, model: BodyModel, method="auto", calibration=None, range_g=None, plausible_g: float = PLAUSIBLE_G,
+                 **method_options):
         self.calibration = calibration
         self.nominal_model = model
         self.model = calibration.apply_mounting(model) if calibration is not None else model
@@ -91,6 +102,9 @@ class CapturePipeline:
             self.range_g = np.array([float(range_g.get(n, np.inf)) for n in model.unit_names])
         else:
             self.range_g = np.full(k, float(range_g))
+        if not float(plausible_g) > 0:
+            raise AccmocapError(f"plausible_g must be a positive number of g (inf: no check), got {plausible_g!r}")
+        self.plausible_g = float(plausible_g)
 
     # ------------------------------------------------------------------ one code path
     def init_state(self) -> dict:
@@ -116,6 +130,12 @@ class CapturePipeline:
             status |= (a[..., 0] >= lim) | (a[..., 1] >= lim) | (a[..., 2] >= lim)    # STATUS_SATURATED = 1
         elif some:
             status[rows] |= np.isinf(f[rows]).any(axis=1)
+        if np.isfinite(self.plausible_g):
+            with np.errstate(invalid="ignore", over="ignore"):
+                n2 = f[..., 0] * f[..., 0] + f[..., 1] * f[..., 1] + f[..., 2] * f[..., 2]
+                far = n2 > self.plausible_g ** 2              # NaN compares False; 1e300 squared is inf
+            if far.any():
+                status |= np.where(far, STATUS_IMPLAUSIBLE, 0)
         if bad is not None:
             status |= np.where(bad, STATUS_FLAGGED, 0)
         return status
@@ -176,6 +196,9 @@ class CapturePipeline:
         angles = concat_tables(tables)
         summary = summarise(angles, self.model, frames_in=n)
         summary["noise"] = noise
+        resets = state["method"].get("restarts") if isinstance(state.get("method"), dict) else None
+        if resets is not None:
+            summary["resets"] = int(resets)     # the model-based filter's restarts (start-up not counted)
         return CaptureResult(angles, summary)
 
     def _with_noise_estimate(self, recording: Recording, status: np.ndarray | None = None):
@@ -218,8 +241,8 @@ def summarise(angles: AnglesTable, model: BodyModel, frames_in: int) -> dict:
         s = angles.extra.get(f"{u}_status")
         if s is None:
             continue
-        c = _bit_counts(s, (STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED))
-        units[u] = {"saturated": c[0], "missing": c[1], "flagged": c[2]}
+        c = _bit_counts(s, (STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED, STATUS_IMPLAUSIBLE))
+        units[u] = {"saturated": c[0], "missing": c[1], "flagged": c[2], "implausible": c[3]}
     joints = {}
     for j in model.joints:
         fl = angles.extra.get(f"{j.name}_flags")

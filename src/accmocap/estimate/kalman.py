@@ -141,3 +141,4 @@ def huber_noise(innov: np.ndarray, Pzz0: np.ndarray, R: np.ndarray, gate: float,
     sc = np.repeat(np.where(over, e / gate, 1.0), block, axis=1)              # (H, m)
     sq = np.sqrt(sc)
     return R * sq[:, :, None] * sq[:, None, :], e
+

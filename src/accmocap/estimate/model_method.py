@@ -176,8 +176,10 @@ class ModelBasedMethod:
         self._noise_memory_s = float(p.noise_memory_s)
         self._noise_scale_max = float(p.noise_scale_max)
         self._robust_gate = chi2_isf(3, p.robust_p) if p.robust_p > 0 else 0.0
+        self._robust_p = float(p.robust_p)
         self._lock_frames = int(p.lockloss_frames)
         self._lock_p = float(p.lockloss_p)
+        self._raw_weight = 10.0     # the sd scaling sees a downweighted unit's NIS, at most 10x the robust one
         var0 = np.concatenate([np.full(d, self._init_sd[0] ** 2), np.full(d, self._init_sd[1] ** 2),
                                np.full(d, self._init_sd[2] ** 2), np.full(self.n - 3 * d, 1.0)])
         self._P0_inv = np.diag(1.0 / var0)
@@ -191,6 +193,7 @@ class ModelBasedMethod:
         # the closed-form monitor (a capture method object: init_state/step), or None
         self.monitor = monitor if p.monitor_sigma > 0 else None
         self._R_inv_unit = np.linalg.inv(self.R_unit)
+        self._persist = max(int(p.recover_frames), 1)     # frames of disagreement before the value changes
         self._mon_sigma = float(p.monitor_sigma)
 
     # ------------------------------------------------------------------ set-up
@@ -465,7 +468,8 @@ class ModelBasedMethod:
         ``monitor_sigma`` joint sd (``sqrt(sd_f^2 + sd_cf^2)``, the closed form's sd widened by the
         square root of how far the frame is from the chain at rest, per measurement), the joint gets
         ``FLAG_DISAGREE`` and an sd of ``sqrt((diff/2)^2 + max sd^2)``.  Its value is decided by
-        evidence: the filter's where its recent innovations are consistent (``consistent``), the
+        evidence: the filter's where its recent innovations are consistent (``consistent``) or the
+        disagreement is younger than ``recover_frames`` frames, the
         closed form's where they are not and the frame is the chain at rest (where the closed form is
         exact), else the midpoint.  Returns ``(consecutive disagreeing frames, at_rest)``."""
         q_cf, sd_cf, usable, e_static = mon
@@ -483,8 +487,8 @@ class ModelBasedMethod:
         if not off.any():
             return 0, at_rest
         half = 0.5 * diff[off]
-        if consistent:
-            pass                                     # the filter explains the data: keep its value
+        if consistent or dis + 1 < self._persist:
+            pass                                     # the filter explains the data (or one frame says little)
         elif at_rest:
             q_out[i, off] = q_cf[i, off]             # it does not, and the closed form is exact here
         else:
@@ -501,7 +505,8 @@ class ModelBasedMethod:
         mounting error, soft tissue): the variance of a one-frame estimate of the state from that
         noise alone, ``(H^T R_ex^-1 H + P0^-1)^-1`` with ``H = Pxz^T P^-1`` the statistical
         linearisation of this frame's update and ``P0`` the start-up prior (which bounds what one
-        frame cannot determine).  The filter's own covariance averages the noise over time, which
+        frame cannot determine).  (Its angle block alone, with the rates known, was too small: 84 %
+        coverage on an uncalibrated arm swing against 98 %.)  The filter's own covariance averages the noise over time, which
         is right for white noise only; the reported variance adds this term."""
         d = self.ndof
         sc = np.sqrt(np.repeat(excess, 3))
@@ -654,7 +659,10 @@ class ModelBasedMethod:
                         sc[:, unobs] = np.where(big, np.sqrt(self._cap_var / np.maximum(v, 1e-300)), 1.0)
                         P = P * sc[:, :, None] * sc[:, None, :]
                 prev = q_good if q_good is not None else x[int(np.argmax(ll)) if len(x) > 1 else 0, :d]
-                if self._should_restart(gap, restart or lost, P, f_g[i], vrow, prev):
+                # lock lost: the window of innovations is inconsistent, and (with a monitor) the
+                # closed form disagrees with the filter too; the restart waits for a frame at rest
+                lost_now = lost and (mon is None or dis > 0)
+                if self._should_restart(gap, restart or lost_now, P, f_g[i], vrow, prev):
                     restarted = True
                     restarts += 1
                     x = None
@@ -697,34 +705,37 @@ class ModelBasedMethod:
                     P_prior = P
 
                     def reweight(innov, Pzz0, Rm, seen=seen, gate=gate):
-                        S = Pzz0 + Rm
                         seen["Pzz0"] = Pzz0
-                        seen["nis_raw"] = float(innov[0] @ np.linalg.solve(S[0], innov[0]))
+                        seen["nis_raw"] = float(innov[0] @ np.linalg.solve(Pzz0[0] + Rm, innov[0]))
                         if gate <= 0:
                             return Rm
                         R2, _ = huber_noise(innov, Pzz0, Rm, gate)
-                        return R2 if R2 is Rm else R2[0]
+                        return Rm if R2 is Rm else R2[0]
 
                     up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
                     x, P, eps = up.x, up.P, up.nis
                     m = up.innov.shape[1]
                     # consistency is judged on the innovation before the robust reweighting (which
                     # hides what it downweights): the sd scaling and the restart counters see it all
-                    nis_m = seen["nis_raw"] / m
+                    nis_m = min(seen["nis_raw"], float(eps[0]) * self._raw_weight) / m
                     if self._nis_gate > 0:
                         nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
                     inconsistent, bad, restart = self.policy.observe(seen["nis_raw"], m, bad)
                     if self._adapt:
-                        ex = np.maximum(alpha[idx], 1.0) - 1.0
+                        # the excess beyond what the estimate's own scatter explains (its sd is about
+                        # sqrt(2 / (3 N)) over the N frames it averages): a consistent unit adds nothing
+                        n_eff = min(n_alpha + 1.0, 2.0 * self._noise_memory_s / (dt_reg if dt_reg else 0.01))
+                        ex = np.maximum(alpha[idx] - 1.0 - 3.0 * np.sqrt(2.0 / (3.0 * n_eff)), 0.0)
                         if ex.max() > 1e-3:
                             extra_var = self._mismatch_var(P_prior[0], up.Pxz[0], R0, ex)
                         alpha, n_alpha = self._adapt_noise(alpha, n_alpha, idx, up.innov[0], seen["Pzz0"][0], R, R0,
                                                            dt_reg)
                     if W > 0:
-                        win[win_i % W] = (seen["nis_raw"], m)
+                        # each frame's term capped at 4 m (four times its expectation): one outlier,
+                        # which the robust update already handled, cannot fail the window alone
+                        win[win_i % W] = (min(seen["nis_raw"], 4.0 * m), m)
                         win_i += 1
-                        if win_i >= W and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), self._lock_p):
-                            lost = True
+                        lost = win_i >= W and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), self._lock_p)
             else:
                 flags[i] |= FLAG_NO_DATA
             k += 1

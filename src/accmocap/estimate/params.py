@@ -74,7 +74,7 @@ class ModelParams:
     adapt_noise: bool = True
     noise_memory_s: float = 5.0
     noise_scale_max: float = 1.0e4
-    robust_p: float = 1e-3
+    robust_p: float = 1e-6
     lockloss_frames: int = 50
     lockloss_p: float = 1e-6
     monitor_sigma: float = 3.0

@@ -126,3 +126,39 @@ def test_opensense_ik_reproduces_accmocap_angles(tmp_path, shared_data, monkeypa
         got = res.getDependentColumn(coord).to_numpy()
         worst[coord] = float(np.max(np.abs(got - want_deg[:, k])))
     assert max(worst.values()) < TOL_DEG, worst
+
+
+@pytest.mark.realdata
+def test_opensense_ik_on_a_model_converted_from_osim(tmp_path, shared_data, monkeypatch, capsys):
+    """arm26 converted by `model from-osim` (non-cardinal joint axes): OpenSense IK on the exported
+    orientations gives back the angles on arm26 itself."""
+    osim = need_opensim()
+    from _osim import kinematics_only_copy
+    src = kinematics_only_copy(shared_data / "opensim_opensense" / "mot" / "arm26.osim", tmp_path / "arm26.osim")
+    assert main(["model", "from-osim", str(src), "--out", str(tmp_path / "arm26.toml")]) == 0
+    t = np.arange(26) / 50.0
+    q = np.radians(np.column_stack([20 + 30 * np.sin(2 * np.pi * t), 60 - 40 * np.cos(2 * np.pi * t)]))
+    q[0] = 0.0                                          # the first frame in the default pose, for IMUPlacer
+    write_angles_csv(tmp_path / "angles.csv", AnglesTable(t, q, ["r_shoulder_1", "r_elbow_1"]))
+    sto = tmp_path / "arm_orientations.sto"
+    assert main(["export", str(tmp_path / "angles.csv"), "--model", str(tmp_path / "arm26.toml"), "--format",
+                 "opensense", "--out", str(sto), "--map", str(tmp_path / "arm26_osim_map.toml")]) == 0
+    monkeypatch.chdir(tmp_path)
+    placer = osim.IMUPlacer()
+    placer.set_model_file(str(src))
+    placer.set_orientation_file_for_calibration(str(sto))
+    placer.set_sensor_to_opensim_rotations(osim.Vec3(0, 0, 0))
+    placer.run(False)
+    placer.getCalibratedModel().printToXML(str(tmp_path / "calibrated.osim"))
+    ik = osim.IMUInverseKinematicsTool()
+    ik.set_model_file(str(tmp_path / "calibrated.osim"))
+    ik.set_orientations_file(str(sto))
+    ik.set_sensor_to_opensim_rotations(osim.Vec3(0, 0, 0))
+    ik.set_results_directory(str(tmp_path / "ik"))
+    ik.set_time_range(0, float(t[0]))
+    ik.set_time_range(1, float(t[-1]))
+    ik.run(False)
+    res = osim.TimeSeriesTable(str(tmp_path / "ik" / "ik_arm_orientations.mot"))
+    for k, coord in enumerate(("r_shoulder_elev", "r_elbow_flex")):
+        err = np.max(np.abs(res.getDependentColumn(coord).to_numpy() - np.degrees(q[:, k])))
+        assert err < TOL_DEG, (coord, err)

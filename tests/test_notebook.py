@@ -40,6 +40,9 @@ def test_to_pandas_is_degrees_on_a_time_index():
     assert df["a_flags"].dtype.kind == "i"
     assert df.attrs["units"]["a_1"] == "deg" and df.attrs["units"]["time_s"] == "s"
     assert list(tab.to_pandas(sd=False, extra=False).columns) == ["a_1", "b_1"]
+    # flags read back from a CSV are floats: to_pandas gives them as integers again
+    tab.extra["a_flags"] = tab.extra["a_flags"].astype(float)
+    assert tab.to_pandas()["a_flags"].dtype.kind == "i"
 
 
 def test_to_pandas_without_pandas_says_how_to_install(monkeypatch):

@@ -179,7 +179,8 @@ class AnglesTable:
         """A ``pandas.DataFrame`` in degrees, indexed by time (``time_s``, seconds).
 
         Columns: one per DOF (degrees), ``<dof>_sd`` (degrees) when the table has sd and ``sd``,
-        then the extra columns (flags, status) as they are when ``extra``.  ``df.attrs["units"]``
+        then the extra columns when ``extra``: flags and status as integer bit fields, a free
+        root's translation (``<joint>_tx`` ...) in metres, others as they are.  ``df.attrs["units"]``
         names each column's unit.  Needs pandas (``pip install 'accmocap[notebook]'``).
         """
         try:
@@ -195,8 +196,16 @@ class AnglesTable:
                 units[f"{d}_sd"] = "deg"
         if extra:
             for name, v in self.extra.items():
-                cols[name] = np.asarray(v)
-                units[name] = "bit field" if name.endswith(("_flags", "_status")) else ""
+                v = np.asarray(v)
+                if name.endswith(("_flags", "_status")):
+                    units[name] = "bit field"
+                    if v.dtype.kind == "f" and np.all(np.isfinite(v)) and np.all(v == np.round(v)):
+                        v = v.astype(np.int64)      # read back from a CSV as floats
+                elif name[-3:] in ("_tx", "_ty", "_tz"):
+                    units[name] = "m"               # a free root's translation, world frame
+                else:
+                    units[name] = ""
+                cols[name] = v
         df = pd.DataFrame(cols, index=pd.Index(np.asarray(self.time_s, float), name="time_s"))
         df.attrs["units"] = {"time_s": "s"} | units
         return df

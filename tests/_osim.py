@@ -10,8 +10,11 @@ import pytest
 
 def need_opensim():
     """The ``opensim`` module, or skip the test with one line saying how to get it."""
-    osim = pytest.importorskip("opensim", reason="opensim is not installed: pip install opensim "
-                               "(or pip install '.[test]'); these checks use OpenSim itself")
+    try:
+        import opensim as osim
+    except ImportError as exc:     # not installed, or installed without its shared libraries
+        pytest.skip(f"opensim cannot be imported ({exc}): pip install opensim (or pip install '.[test]'); "
+                    "these checks use OpenSim itself")
     osim.Logger.setLevelString("error")
     return osim
 

@@ -119,8 +119,8 @@ def write_opensense(path: str | Path, table: AnglesTable, model: BodyModel, *, n
         names.check_against(segments=model.segments)
     quats, heading, nan_rows = opensense_orientations(table, model)
     if heading:
-        warn(f"{p.name}: {', '.join(heading)} cannot be observed (NaN in every sample; rotation about the vertical) "
-             "and are written as 0 deg: heading is the model's zero heading, facing +x of ground", ObservabilityWarning)
+        warn(f"{p.name}: {', '.join(heading)} cannot be observed (NaN in every sample; rotation about the vertical): "
+             "written as 0 deg, so the heading is the model's zero heading, facing +x of ground", ObservabilityWarning)
     if nan_rows:
         warn(f"{p.name}: {nan_rows} sample(s) have NaN angles; the segments they move are written as NaN quaternions",
              AccmocapWarning)

@@ -158,3 +158,13 @@ def test_mapping_file_errors(tmp_path):
     (tmp_path / "m.toml").write_text('[coordinates]\na_1 = { name = "x", sign = 2 }\n')
     with pytest.raises(ModelError, match="a_1"):
         read_osim_names(tmp_path / "m.toml")
+
+
+def test_opensense_segment_left_out_by_the_mapping(tmp_path):
+    osim = need_opensim()
+    model = load_model("arm")
+    (tmp_path / "m.toml").write_text('[bodies]\nupper_arm = ""\nforearm = "r_ulna_radius_hand"\n')
+    with pytest.warns(UserWarning, match="1 segment.*left out.*upper_arm"):
+        p = export_angles(_table(model, sd=False), model, "opensense", tmp_path / "a_orientations.sto",
+                          names=read_osim_names(tmp_path / "m.toml"))
+    assert list(osim.TimeSeriesTableQuaternion(str(p)).getColumnLabels()) == ["r_ulna_radius_hand_imu"]

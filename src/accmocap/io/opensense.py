@@ -12,7 +12,7 @@ The layout is the one OpenSim's ``STOFileAdapterQuaternion`` writes and ``IMUPla
     0.00000000<TAB>w,x,y,z<TAB>w,x,y,z ...
 
 One column per model segment, named ``<body>_imu`` (``<body>``: the segment's name, or its OpenSim
-body through a mapping file, :mod:`accmocap.io.osim_names`).  Each cell is the unit quaternion
+body through a mapping file, :mod:`accmocap.io.osim_names`, where ``""`` leaves the segment out).  Each cell is the unit quaternion
 ``w,x,y,z`` of ``R_ground_segment``: the segment frame (origin at its joint centre, axes as in
 ``docs/conventions.md``) in OpenSim's ground frame, computed by forward kinematics from the
 captured angles.  Units on one segment share it: the estimate is one orientation per segment.
@@ -128,14 +128,21 @@ def write_opensense(path: str | Path, table: AnglesTable, model: BodyModel, *, n
     if len(time_s) > 1 and not np.all(np.diff(np.round(time_s, decimals)) > 0):
         raise RecordingFormatError(f"time must increase strictly (as written with {decimals} decimals)", path=str(p))
     rate = 1.0 / float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.0
-    labels = [f"{(names.body(s) if names else s)}_imu" for s in model.segments]
+    segments = [s for s in model.segments if not names or names.body(s)]
+    left_out = [s for s in model.segments if s not in segments]
+    if left_out:
+        warn(f"{p.name}: {len(left_out)} segment(s) left out (mapped to \"\" in {names.source}): "
+             f"{', '.join(left_out)}", AccmocapWarning)
+    if not segments:
+        raise RecordingFormatError("every segment is left out by the mapping file; nothing to write", path=str(p))
+    labels = [f"{(names.body(s) if names else s)}_imu" for s in segments]
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
         raise RecordingFormatError(f"several segments map to the column(s) {', '.join(dup)}; give each segment its "
                                    "own OpenSim body in the mapping file", path=str(p))
     header = "\n".join([f"DataRate={rate:.6f}", "DataType=Quaternion", "version=3", "OpenSimVersion=4.6",
                         "endheader", "\t".join(["time"] + labels)]) + "\n"
-    data = np.hstack([time_s[:, None]] + [quats[s] for s in model.segments])
+    data = np.hstack([time_s[:, None]] + [quats[s] for s in segments])
     fmt = f"%.{decimals}f" + "\t%.15g,%.15g,%.15g,%.15g" * len(labels)
     return write_text_table(p, header, data, fmt, "\t")
 

@@ -10,7 +10,8 @@ A mapping file is TOML::
     upper_arm = "r_humerus"
     forearm = "r_ulna_radius_hand"
 
-``sign`` (+1 or -1, default +1) multiplies the angle (and leaves its sd as it is).  DOFs and
+``sign`` (+1 or -1, default +1) multiplies the angle (and leaves its sd as it is).  A body
+``""`` leaves that segment out of OpenSense orientation files.  DOFs and
 segments the file does not name keep accmocap's names; the writers warn and list them.
 """
 

@@ -16,8 +16,6 @@ from accmocap.model.load import load_model
 
 from _osim import need_opensim
 
-pytestmark = pytest.mark.realdata
-
 ARM26_UNITS = """
 [[units]]
 name = "ua"
@@ -85,6 +83,7 @@ def fk_errors(osim_path, conv, q, t=None, units=None):
     return body_err, unit_err
 
 
+@pytest.mark.realdata
 def test_arm26_converted_has_opensims_forward_kinematics(tmp_path, shared_data, capsys):
     osim = need_opensim()
     src = shared_data / "opensim_opensense" / "mot" / "arm26.osim"
@@ -120,6 +119,7 @@ def test_arm26_converted_has_opensims_forward_kinematics(tmp_path, shared_data, 
     assert labels == {cc.getName() for cc in om.getCoordinateSet()}
 
 
+@pytest.mark.realdata
 def test_gait_model_rotations_exact_and_the_knee_translation_named(shared_data):
     need_opensim()
     src = shared_data / "opensim_opensense" / "mot" / "subject01.osim"
@@ -151,6 +151,7 @@ def test_gait_model_rotations_exact_and_the_knee_translation_named(shared_data):
     assert 0.01 < max(shift) < 0.05                      # measured 3.0 cm over these samples
 
 
+@pytest.mark.realdata
 def test_rajagopal_exact_except_what_is_named(shared_data):
     need_opensim()
     src = shared_data / "opensim_opensense" / "Rajagopal_2015.osim"
@@ -205,6 +206,7 @@ def test_every_joint_type_built_with_opensims_api(tmp_path):
     assert max(unit_err.values()) < 1e-9, unit_err
 
 
+@pytest.mark.realdata
 def test_from_osim_errors(tmp_path, shared_data, capsys):
     need_opensim()
     src = shared_data / "opensim_opensense" / "mot" / "arm26.osim"

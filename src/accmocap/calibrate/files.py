@@ -25,6 +25,10 @@ FORMAT = "accmocap-calibration"
 VERSION = 1
 _UNIT_KEYS = {"K", "bias_g", "R_attach", "noise_cov_g2", "range_g", "method", "date_utc", "residuals",
               "std_errors", "warnings"}
+# optional gyroscope and timing fields (docs/formats.md); a file without them reads as before
+_GYRO_KEYS = {"gyro_K", "gyro_bias_radps", "gyro_g_sensitivity_radps_per_g", "gyro_noise_cov_radps2",
+              "time_offset_s"}
+_UNIT_KEYS |= _GYRO_KEYS
 
 
 def _jsonable(x):
@@ -51,6 +55,10 @@ def calibration_to_dict(units: dict[str, UnitCalibration], *, method: str, model
             "K": c.K, "bias_g": c.bias_g, "R_attach": c.R_attach, "noise_cov_g2": c.noise_cov_g2,
             "range_g": c.range_g, "method": c.method, "date_utc": c.date_utc, "residuals": c.residuals,
             "std_errors": c.std_errors, "warnings": list(c.warnings)})
+        for key in sorted(_GYRO_KEYS):       # written only when set: an accelerometer file is unchanged
+            v = getattr(c, key)
+            if v is not None:
+                out["units"][name][key] = _jsonable(v)
     if report:
         out["report"] = _jsonable(report)
     return out
@@ -109,7 +117,17 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
         if cov is not None and (not np.allclose(cov, cov.T, atol=1e-12) or np.linalg.eigvalsh(cov).min() < -1e-15):
             raise CalibrationError(f"{where}: field 'noise_cov_g2' must be a symmetric positive semi-definite 3x3 "
                                    "matrix in g^2")
+        gcov = mat("gyro_noise_cov_radps2", (3, 3))
+        if gcov is not None and (not np.allclose(gcov, gcov.T, atol=1e-15) or np.linalg.eigvalsh(gcov).min() < -1e-18):
+            raise CalibrationError(f"{where}: field 'gyro_noise_cov_radps2' must be a symmetric positive semi-definite "
+                                   "3x3 matrix in (rad/s)^2")
+        toff = u.get("time_offset_s")
+        if toff is not None and (isinstance(toff, bool) or not isinstance(toff, (int, float)) or not np.isfinite(toff)):
+            raise CalibrationError(f"{where}: field 'time_offset_s' must be a number of seconds or null, got {toff!r}")
         out[name] = UnitCalibration(
+            gyro_K=mat("gyro_K", (3, 3), invertible=True), gyro_bias_radps=mat("gyro_bias_radps", (3,)),
+            gyro_g_sensitivity_radps_per_g=mat("gyro_g_sensitivity_radps_per_g", (3, 3)),
+            gyro_noise_cov_radps2=gcov, time_offset_s=None if toff is None else float(toff),
             name=name, K=mat("K", (3, 3), invertible=True), bias_g=mat("bias_g", (3,)),
             R_attach=mat("R_attach", (3, 3), rotation=True), noise_cov_g2=cov,
             range_g=None if rng is None else float(rng), method=str(u.get("method", "")),
@@ -141,6 +159,22 @@ class CalibrationSet:
             if c is not None and c.has_intrinsics:
                 f[:, k] = c.apply(f[:, k])
         return f
+
+    def apply_gyro(self, omega_radps: np.ndarray, f_g: np.ndarray, unit_names) -> np.ndarray:
+        """Gyroscope readings (N, K, 3) rad/s -> angular velocities: ``K_g^-1 (reading - b - G f)`` per
+        unit with a gyroscope calibration (``f_g`` (N, K, 3) the calibrated specific force, g)."""
+        w = np.array(omega_radps, dtype=float, copy=True)
+        for k, name in enumerate(unit_names):
+            c = self.units.get(name)
+            if c is not None and c.has_gyro:
+                w[:, k] = c.apply_gyro(w[:, k], f_g[:, k])
+        return w
+
+    def time_offsets_s(self, unit_names) -> dict | None:
+        """``{unit: time_offset_s}`` for the units whose calibration gives one."""
+        d = {n: self.units[n].time_offset_s for n in unit_names
+             if n in self.units and self.units[n].time_offset_s is not None}
+        return d or None
 
     def apply_mounting(self, model: BodyModel) -> BodyModel:
         if not any(c.R_attach is not None for c in self.units.values()):

@@ -31,6 +31,13 @@ class UnitCalibration:
     method, date_utc : provenance (per unit, since files can be combined).
     residuals : dict of residual summaries (method-specific, plain JSON).
     std_errors : dict of parameter standard errors (plain JSON; names say the unit).
+    gyro_K : (3, 3) or None -- gyroscope: reading = gyro_K omega + gyro_bias_radps + G f (rad/s, the
+        unit's calibrated accelerometer frame; rows: gyroscope axes times scale).
+    gyro_bias_radps : (3,) or None -- rad/s.
+    gyro_g_sensitivity_radps_per_g : (3, 3) or None -- G, rad/s per g of calibrated specific force.
+    gyro_noise_cov_radps2 : (3, 3) or None -- covariance of the gyroscope noise, (rad/s)^2.
+    time_offset_s : float or None -- the unit's reading stamped t shows the state at t + time_offset_s
+        (relative to the reference it was measured against).
     """
 
     name: str
@@ -44,6 +51,29 @@ class UnitCalibration:
     residuals: dict = field(default_factory=dict)
     std_errors: dict = field(default_factory=dict)
     warnings: tuple = ()
+    gyro_K: np.ndarray | None = None
+    gyro_bias_radps: np.ndarray | None = None
+    gyro_g_sensitivity_radps_per_g: np.ndarray | None = None
+    gyro_noise_cov_radps2: np.ndarray | None = None
+    time_offset_s: float | None = None
+
+    @property
+    def has_gyro(self) -> bool:
+        """True when this calibration corrects a gyroscope (bias, K or g-sensitivity)."""
+        return (self.gyro_K is not None or self.gyro_bias_radps is not None
+                or self.gyro_g_sensitivity_radps_per_g is not None)
+
+    def apply_gyro(self, reading_radps: np.ndarray, f_g: np.ndarray | None = None) -> np.ndarray:
+        """``omega = gyro_K^-1 (reading - b - G f)`` for gyroscope readings (N, 3) in rad/s; ``f_g``
+        (N, 3) the calibrated specific force in g (needed only with a g-sensitivity)."""
+        w = np.asarray(reading_radps, float)
+        if self.gyro_bias_radps is not None:
+            w = w - np.asarray(self.gyro_bias_radps, float)
+        if self.gyro_g_sensitivity_radps_per_g is not None and f_g is not None:
+            w = w - np.asarray(f_g, float) @ np.asarray(self.gyro_g_sensitivity_radps_per_g, float).T
+        if self.gyro_K is not None:
+            w = w @ np.linalg.inv(np.asarray(self.gyro_K, float)).T
+        return w
 
     @property
     def has_intrinsics(self) -> bool:
@@ -67,7 +97,8 @@ class UnitCalibration:
     def merged(self, other: "UnitCalibration") -> "UnitCalibration":
         """This calibration with the fields ``other`` defines taken from ``other``."""
         upd = {}
-        for f in ("K", "bias_g", "R_attach", "noise_cov_g2", "range_g"):
+        for f in ("K", "bias_g", "R_attach", "noise_cov_g2", "range_g", "gyro_K", "gyro_bias_radps",
+                  "gyro_g_sensitivity_radps_per_g", "gyro_noise_cov_radps2", "time_offset_s"):
             v = getattr(other, f)
             if v is not None:
                 upd[f] = v

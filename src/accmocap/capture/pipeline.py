@@ -134,10 +134,18 @@ class CapturePipeline:
             status = self.unit_status(f, bad)
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, chunk.unit_names)
+        omega = chunk.omega_radps
+        if omega is not None and self.calibration is not None and hasattr(self.calibration, "apply_gyro"):
+            omega = self.calibration.apply_gyro(omega, f, chunk.unit_names)
         valid = status == 0
         # a method that declares it never changes the state it is given needs no defensive copy
         mstate_in = state["method"] if getattr(self.method, "state_read_only", False) else copy.deepcopy(state["method"])
-        out, mstate = self.method.step(mstate_in, t, f, valid)
+        if omega is not None and getattr(self.method, "uses_gyro", False):
+            # a method that takes gyroscopes gets the calibrated angular velocities (N, K, 3) rad/s,
+            # NaN for units without a gyroscope
+            out, mstate = self.method.step(mstate_in, t, f, valid, omega_radps=omega)
+        else:
+            out, mstate = self.method.step(mstate_in, t, f, valid)
         flags = out.joint_flags
         extra = {c: flags[:, i] for i, c in enumerate(self._flag_cols)}
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
@@ -161,6 +169,7 @@ class CapturePipeline:
         """Batch: the whole recording, in steps of ``chunk_size`` frames (default :data:`BLOCK_FRAMES`;
         the output does not depend on it).  ``progress(frames_done_in_this_step)`` after each step."""
         recording.check_against(self.nominal_model)
+        recording = self._time_aligned(recording)
         status = self.unit_status(recording.f_g)
         pipeline, noise = self._with_noise_estimate(recording, status)
         state = pipeline.init_state()
@@ -177,6 +186,24 @@ class CapturePipeline:
         summary = summarise(angles, self.model, frames_in=n)
         summary["noise"] = noise
         return CaptureResult(angles, summary)
+
+    def _time_aligned(self, recording: Recording) -> Recording:
+        """The recording with each unit moved onto the reference clock by its calibrated
+        ``time_offset_s`` (linear interpolation; batch only: ``stream`` does not apply them)."""
+        get = getattr(self.calibration, "time_offsets_s", None)
+        offsets = get(recording.unit_names) if get is not None else None
+        if not offsets:
+            return recording
+        from ..calibrate.gyro import apply_time_offset
+        f = recording.f_g.copy()
+        om = None if recording.omega_radps is None else recording.omega_radps.copy()
+        for k, name in enumerate(recording.unit_names):
+            d = offsets.get(name)
+            if d:
+                f[:, k] = apply_time_offset(recording.time_s, f[:, k], d)
+                if om is not None and recording.has_gyro[k]:
+                    om[:, k] = apply_time_offset(recording.time_s, om[:, k], d)
+        return Recording(recording.time_s, f, list(recording.unit_names), om, recording.has_gyro.copy())
 
     def _with_noise_estimate(self, recording: Recording, status: np.ndarray | None = None):
         """``(pipeline, noise summary)``: self when the noise is fixed, else a copy whose method uses

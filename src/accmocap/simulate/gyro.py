@@ -29,7 +29,8 @@ import numpy as np
 from ..kinematics.rotations import rotation_from_rpy_deg
 from .errors import SimulationError, psi_from_angles
 
-__all__ = ["GyroErrors", "GyroErrorModel", "GYRO_IDEAL", "GYRO_REALISTIC", "gyro_readings", "gyro_rng"]
+__all__ = ["GyroErrors", "GyroErrorModel", "GYRO_IDEAL", "GYRO_REALISTIC", "gyro_readings", "gyro_rng",
+           "FerrarisMotion", "ferraris_model", "FERRARIS_BOX_TOML"]
 
 
 @dataclass
@@ -153,3 +154,99 @@ def gyro_readings(omega_unit_radps: np.ndarray, f_unit_g: np.ndarray, time_s: np
     if np.isfinite(errors.range_radps):
         out = np.clip(out, -errors.range_radps, errors.range_radps)
     return out
+
+
+# ---------------------------------------------------------------------------- a Ferraris session
+FERRARIS_BOX_TOML = """
+name = "ferraris-box"
+description = "one unit in a box on a table: the box turns about the vertical (box_1), its faces by box_2, box_3"
+
+[[joints]]
+name = "box"
+parent = "world"
+segment = "box"
+origin = [0.0, 0.0, 0.0]
+axes = "yzx"
+
+[[units]]
+name = "imu"
+segment = "box"
+position = [0.0, 0.0, 0.0]
+"""
+"""A unit in a box: ``R_world_unit = Ry(q1) Rz(q2) Rx(q3)``; ``q1`` turns about the vertical."""
+
+_FACE_DEG = {"x_p": (90.0, 0.0), "x_a": (-90.0, 0.0), "y_p": (0.0, 0.0), "y_a": (0.0, 180.0),
+             "z_p": (0.0, -90.0), "z_a": (0.0, 90.0)}
+
+
+@dataclass
+class FerrarisMotion:
+    """A Ferraris calibration session for :data:`FERRARIS_BOX_TOML`: six static poses (each unit
+    axis up, then down; ``hold_s`` each), then a turn of ``turn_deg`` about the vertical with the
+    unit's x, y, z up in turn; ``move_s`` minimum-jerk moves between (zero rate and acceleration at
+    every key pose).  :meth:`labels` gives imucal's section names (``x_p`` ... ``z_rot``, ``""``
+    while moving between poses)."""
+
+    hold_s: float = 3.0
+    move_s: float = 1.5
+    turn_s: float = 4.0
+    turn_deg: float = 360.0
+    ndof: int = 3
+
+    def __post_init__(self):
+        keys, labels = [(0.0, 0.0, 0.0)], []
+        times = [0.0]
+
+        def add(q, dur, label):
+            keys.append(q)
+            times.append(times[-1] + dur)
+            labels.append(label)
+
+        keys[0] = (0.0, *_FACE_DEG["x_p"])
+        for i, face in enumerate(_FACE_DEG):
+            q = (0.0, *_FACE_DEG[face])
+            if i:
+                add(q, self.move_s, "")
+            add(q, self.hold_s, face)
+        q1 = 0.0
+        for ax in "xyz":
+            face = _FACE_DEG[f"{ax}_p"]
+            add((q1, *face), self.move_s, "")
+            add((q1, *face), 0.5 * self.hold_s, "")
+            q1 += self.turn_deg
+            add((q1, *face), self.turn_s, f"{ax}_rot")
+            add((q1, *face), 0.5 * self.hold_s, "")
+        self._t = np.array(times)
+        self._q = np.radians(np.array(keys))
+        self._labels = labels
+
+    @property
+    def default_duration_s(self) -> float:
+        return float(self._t[-1])
+
+    def root(self, t_s):
+        return None
+
+    def evaluate(self, t_s):
+        t = np.atleast_1d(np.asarray(t_s, float))
+        i = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, len(self._t) - 2)
+        T = self._t[i + 1] - self._t[i]
+        s = np.clip((t - self._t[i]) / T, 0.0, 1.0)[:, None]
+        dq = self._q[i + 1] - self._q[i]
+        # minimum jerk: 10 s^3 - 15 s^4 + 6 s^5 and its derivatives
+        p = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+        dp = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T[:, None]
+        ddp = (60 * s - 180 * s ** 2 + 120 * s ** 3) / T[:, None] ** 2
+        return self._q[i] + dq * p, dq * dp, dq * ddp
+
+    def labels(self, t_s) -> np.ndarray:
+        """imucal's section label of each time (``""`` while moving between sections)."""
+        t = np.atleast_1d(np.asarray(t_s, float))
+        i = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, len(self._labels) - 1)
+        return np.asarray(self._labels, dtype=object)[i].astype(str)
+
+
+def ferraris_model():
+    """The body model of :data:`FERRARIS_BOX_TOML`."""
+    from ..model.load import model_from_toml
+    return model_from_toml(FERRARIS_BOX_TOML, "ferraris-box")

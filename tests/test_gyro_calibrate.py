@@ -13,7 +13,7 @@ from accmocap.calibrate import load_calibrations, write_calibration
 from accmocap.calibrate.gyro import (FERRARIS_TURNS, accel_from_labelled_poses, apply_time_offset, calibrate_gyro,
                                      labels_from_sections, mounting_from_gyro, read_imu_csv,
                                      time_offset_by_rate_norm)
-from accmocap.calibrate.result import CalibrationResult
+from accmocap.model.calibration_result import CalibrationResult
 from accmocap.capture import CapturePipeline
 from accmocap.errors import ObservabilityWarning, RecordingFormatError
 from accmocap.simulate.gyro import GYRO_IDEAL, FerrarisMotion, GyroErrorModel, ferraris_model
@@ -58,7 +58,7 @@ def test_ferraris_simulated_truth(labelled):
     assert np.degrees(np.arccos(np.clip(cosang, -1, 1))).max() < 0.05
     # the accelerometer-gyroscope misalignment, the nearest rotation to the gyroscope's axes (the
     # triad's rotation R_unit_gyro and the rotation part of its own misalignment Psi_g), is found
-    from accmocap.calibrate.unit import procrustes_rotation
+    from accmocap.model.unit_calibration import procrustes_rotation
     R_true = procrustes_rotation(np.eye(3), (ge.K / s_true[:, None]).T)
     assert np.degrees(np.arccos(np.clip((np.trace(R_true.T @ ge.R_unit_gyro) - 1) / 2, -1, 1))) < 2.0
     R_est = np.asarray(c.residuals["R_unit_gyro"])
@@ -127,7 +127,7 @@ def test_calibration_file_round_trip_and_capture_applies_it(tmp_path):
             return {}
 
         def step(self, state, t, f, valid, omega_radps=None):
-            from accmocap.angles.gravity import MethodOutput
+            from accmocap.methods import MethodOutput
             Spy.got.append(omega_radps)
             n = len(t)
             return MethodOutput(np.zeros((n, 3)), None, np.zeros((n, 1), np.int64)), state
@@ -180,8 +180,8 @@ def test_time_offset_between_units_from_rate_norms():
 def test_capture_applies_time_offsets(tmp_path):
     """Units sampled 40 ms late: the calibrated offsets bring the gravity method's error back to
     that of units without offsets."""
-    from accmocap.calibrate.unit import UnitCalibration
-    from accmocap.calibrate.files import CalibrationSet
+    from accmocap.model.unit_calibration import UnitCalibration
+    from accmocap.io.calibration import CalibrationSet
     from accmocap.report.metrics import angle_errors
 
     def rmse_deg(est, truth):
@@ -214,7 +214,7 @@ def test_mounting_from_gyroscope_during_motion():
     errs = ErrorModel(attach_deg=15.0)
     sim = simulate(model, motion, duration_s=10, errors=errs, gyro=GyroErrorModel(), seed=2)
     # the gyroscope's own errors are calibrated first (bias and K from the simulator's truth here)
-    from accmocap.calibrate.unit import UnitCalibration
+    from accmocap.model.unit_calibration import UnitCalibration
     cal = {u: UnitCalibration(u, gyro_K=g.K, gyro_bias_radps=g.bias_radps,
                               gyro_g_sensitivity_radps_per_g=g.g_sensitivity_radps_per_g)
            for u, g in zip(model.unit_names, sim.gyro_errors)}

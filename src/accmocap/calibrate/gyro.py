@@ -39,9 +39,9 @@ import numpy as np
 from ..errors import CalibrationError, ObservabilityWarning, RecordingFormatError
 from ..io.tables import Recording
 from ..kinematics.forward import G0_MPS2
-from .result import CalibrationResult, utc_now
-from .static import Stretch, moving_mean_var, true_runs
-from .unit import UnitCalibration, procrustes_rotation, rotation_angle_deg
+from ..model.calibration_result import CalibrationResult, utc_now
+from ..model.unit_calibration import UnitCalibration, procrustes_rotation, rotation_angle_deg
+from .static import moving_mean_var, true_runs
 
 __all__ = ["FERRARIS_POSES", "FERRARIS_TURNS", "accel_from_labelled_poses", "labels_from_sections", "GyroStatic", "Turn", "GyroUnitResult", "calibrate_gyro", "find_gyro_static", "find_turns",
            "gyro_bias_fit", "gyro_scale_fit", "read_imu_csv", "time_offset_by_rate_norm",

@@ -276,3 +276,44 @@ def test_imucal_example_session_labels_or_none(shared_data):
     np.testing.assert_allclose(np.linalg.norm(a.gyro_K, axis=1), np.linalg.norm(b.gyro_K, axis=1), rtol=5e-4)
     assert np.degrees(np.abs(a.gyro_bias_radps - b.gyro_bias_radps)).max() < 0.01
     assert a.residuals["gyro_turn_angles_deg"] == [-360.0] * 3      # turned clockwise seen from above
+
+
+def test_cli_calibrate_gyro_ferraris_and_capture(tmp_path):
+    """The command writes one file with the accelerometer (six poses) and the gyroscope; capture reads it."""
+    from click.testing import CliRunner
+    from accmocap.cli import cli
+    from accmocap.io.tables import write_recording_csv
+    sim, lab = _ferraris_sim()
+    rec = sim.recording
+    # an IMU CSV as a vendor would write it: deg/s and m/s^2, a label column
+    import csv
+    p = tmp_path / "session.csv"
+    with open(p, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["n", "part", "ax", "ay", "az", "gx", "gy", "gz"])
+        for i in range(len(rec)):
+            w.writerow([i, lab[i] or "moving", *(rec.f_g[i, 0] * 9.80665), *np.degrees(rec.omega_radps[i, 0])])
+    out = tmp_path / "cal.json"
+    r = CliRunner().invoke(cli, ["calibrate-gyro", str(p), "--acc-columns", "ax,ay,az", "--gyr-columns", "gx,gy,gz",
+                                 "--rate", "100", "--sort-column", "n", "--acc-units", "m/s2", "--label-column", "part",
+                                 "--ferraris", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())["units"]["imu"]
+    np.testing.assert_allclose(np.linalg.norm(d["gyro_K"], axis=1), np.linalg.norm(sim.gyro_errors[0].K, axis=1),
+                               rtol=5e-4)
+    np.testing.assert_allclose(d["K"], sim.errors[0].K, atol=1e-3)
+    rp = tmp_path / "rec.csv"
+    write_recording_csv(rp, rec)
+    r = CliRunner().invoke(cli, ["capture", str(_box_toml(tmp_path)), str(rp),
+                                 "--out", str(tmp_path / "cap"), "--calibration", str(out), "--method", "gravity"])
+    assert r.exit_code == 0, r.output
+    # bad input: no gyroscope columns named
+    r = CliRunner().invoke(cli, ["calibrate-gyro", str(p), "--out", str(out)])
+    assert r.exit_code == 2 and "--acc-columns" in r.output
+
+
+def _box_toml(tmp_path):
+    from accmocap.simulate.gyro import FERRARIS_BOX_TOML
+    p = tmp_path / "box.toml"
+    p.write_text(FERRARIS_BOX_TOML)
+    return p

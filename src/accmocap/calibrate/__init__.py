@@ -8,13 +8,18 @@ Stage 'calibrate' of the pipeline (seed section IV and its future work):
 * :func:`calibrate_mounting` -- each unit's R_attach from static body poses (and functional motions);
 * :func:`write_calibration` / :func:`load_calibrations` -- the versioned JSON file and the
   :class:`CalibrationSet` that :class:`accmocap.CapturePipeline` applies;
-* :func:`check_recording` -- catches unit mix-ups (m/s^2, flipped or swapped axes, wrong segment).
+* :func:`check_recording` -- catches unit mix-ups (m/s^2, flipped or swapped axes, wrong segment);
+* :func:`calibrate_gyro` and friends (:mod:`accmocap.calibrate.gyro`) -- gyroscope bias, scale,
+  misalignment, accelerometer-gyroscope alignment, mounting from the gyroscope, time offsets.
 
 Unit model: ``reading = K ideal + b`` (g); applying: ``ideal = K^-1 (reading - b)``.
 """
 
 from .check import CheckFinding, check_recording
 from ..io.calibration import FORMAT, VERSION, CalibrationSet, load_calibrations, read_calibration, write_calibration
+from .gyro import (FERRARIS_POSES, FERRARIS_TURNS, accel_from_labelled_poses, apply_time_offset, calibrate_gyro,
+                   compare_with_imucal, labels_from_sections, mounting_from_gyro, read_imu_csv,
+                   time_offset_by_rate_norm)
 from .mounting import calibrate_mounting
 from .multipos import calibrate_multi_position, g_norm_spread
 from ..io.sensor_csv import read_sensor_csv
@@ -28,7 +33,10 @@ __all__ = ["calibrate_reference_poses", "calibrate_multi_position", "calibrate_m
            "CheckFinding", "write_calibration", "read_calibration", "load_calibrations", "CalibrationSet",
            "CalibrationResult", "UnitCalibration", "FORMAT", "VERSION", "find_static_stretches", "Stretch",
            "g_norm_spread", "read_sensor_csv", "ideal_static_readings", "axis_angle_errors_deg",
-           "axis_directions", "canonical_lower", "procrustes_rotation", "rotation_angle_deg", "from_imucal"]
+           "axis_directions", "canonical_lower", "procrustes_rotation", "rotation_angle_deg", "from_imucal",
+           "calibrate_gyro", "accel_from_labelled_poses", "mounting_from_gyro", "time_offset_by_rate_norm",
+           "apply_time_offset", "read_imu_csv", "labels_from_sections", "compare_with_imucal", "FERRARIS_POSES",
+           "FERRARIS_TURNS"]
 
 
 def from_imucal(path, unit_name: str, counts_per_g: float) -> UnitCalibration:

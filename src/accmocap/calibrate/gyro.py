@@ -45,7 +45,7 @@ from .static import moving_mean_var, true_runs
 
 __all__ = ["FERRARIS_POSES", "FERRARIS_TURNS", "accel_from_labelled_poses", "labels_from_sections", "GyroStatic", "Turn", "GyroUnitResult", "calibrate_gyro", "find_gyro_static", "find_turns",
            "gyro_bias_fit", "gyro_scale_fit", "read_imu_csv", "time_offset_by_rate_norm",
-           "mounting_from_gyro", "apply_time_offset"]
+           "mounting_from_gyro", "apply_time_offset", "compare_with_imucal"]
 
 DEG = np.pi / 180.0
 
@@ -370,6 +370,10 @@ def calibrate_gyro(rec: Recording, *, accel=None, labels=None, turn_labels=None,
                 K, K_se = gyro_scale_fit(turns, np.diag(cov), b_se, dt)
             except CalibrationError as exc:
                 unit_warn.append(f"unit {name}: scale and misalignment not calibrated: {exc}")
+        if K is not None and (accel is None or _accel_calibrated(rec, k, accel) is rec.f_g[:, k]):
+            unit_warn.append(f"unit {name}: the turns' axes come from the uncalibrated accelerometer; its axis errors "
+                             "carry into the gyroscope's scale and axes (0.5 % on imucal's example session): "
+                             "calibrate the accelerometer first (--calibration, or --ferraris with labelled poses)")
         for msg in unit_warn:
             warnings.warn(msg, ObservabilityWarning, stacklevel=2)
         r = GyroUnitResult(name, b, b_se, G, G_se, K, K_se, cov, statics, turns, skipped, unit_warn)
@@ -624,3 +628,28 @@ def mounting_from_gyro(model, rec: Recording, q_rad, qd_radps, *, min_rate_dps: 
         raise RecordingFormatError("no unit of the recording has a gyroscope; the gyroscope mounting calibration "
                                    "needs <unit>_gx,_gy,_gz columns")
     return CalibrationResult("mounting (gyroscope)", units, rep, warns)
+
+
+# ---------------------------------------------------------------------------- comparison with imucal
+def compare_with_imucal(cal: UnitCalibration, imucal_json, *, gyr_reading_per_dps: float = 1.0) -> dict:
+    """Our gyroscope calibration beside an imucal Ferraris result of the same session.
+
+    imucal: ``gyr_raw = K_g R_g w + K_ga acc + b_g`` (raw units, w in deg/s; R_g's rows unit
+    vectors).  Ours: ``reading = gyro_K w + b + G f`` (rad/s after dividing raw by
+    ``gyr_reading_per_dps`` and converting to rad/s).  Compared: each axis's scale (raw units per
+    deg/s: the row norms) and its bias expressed as a rate (bias / scale, deg/s) -- both independent
+    of the frame each tool refers its axes to.  Returns plain numbers (lists of 3)."""
+    import json
+    d = json.loads(Path(imucal_json).read_text())
+    try:
+        K_g, R_g, b_g = (np.asarray(d[k], float) for k in ("K_g", "R_g", "b_g"))
+    except KeyError as exc:
+        raise CalibrationError(f"{imucal_json}: not an imucal calibration with K_g, R_g, b_g (missing {exc})") from None
+    if cal.gyro_K is None or cal.gyro_bias_radps is None:
+        raise CalibrationError(f"unit {cal.name}: no gyroscope K and bias to compare")
+    s_ref = np.diag(K_g) * np.linalg.norm(R_g, axis=1)
+    s = np.linalg.norm(cal.gyro_K, axis=1) * gyr_reading_per_dps
+    b_ref = b_g / s_ref
+    b = np.degrees(cal.gyro_bias_radps) * gyr_reading_per_dps / s
+    return {"scale_ours": s.tolist(), "scale_imucal": s_ref.tolist(), "scale_diff_pct": (100 * (s / s_ref - 1)).tolist(),
+            "bias_dps_ours": b.tolist(), "bias_dps_imucal": b_ref.tolist(), "bias_diff_dps": (b - b_ref).tolist()}

@@ -167,6 +167,7 @@ parent = "world"
 segment = "box"
 origin = [0.0, 0.0, 0.0]
 axes = "yzx"
+branch = "plus"
 
 [[units]]
 name = "imu"

@@ -317,3 +317,39 @@ def _box_toml(tmp_path):
     p = tmp_path / "box.toml"
     p.write_text(FERRARIS_BOX_TOML)
     return p
+
+
+def test_cli_mounting_and_time_offset(tmp_path):
+    """calibrate-gyro --mounting and --time-offset write R_attach and time_offset_s that capture reads."""
+    from click.testing import CliRunner
+    from accmocap.cli import cli
+    from accmocap.io.tables import write_angles_csv, write_recording_csv
+    from accmocap.simulate.errors import UnitErrors
+    from accmocap.simulate.gyro import GyroErrors
+    model = load_model("arm")
+    motion = make_motion("arm-swing", model)
+    errs = [UnitErrors(attach_rpy_deg=np.array([5.0, -8.0, 3.0]), time_offset_s=0.03)] + [UnitErrors()] * 3
+    sim = simulate(model, motion, duration_s=12, errors=errs, gyro=[GyroErrors()] * 4, seed=1)
+    rp, tp = tmp_path / "rec.csv", tmp_path / "truth.csv"
+    write_recording_csv(rp, sim.recording)
+    write_angles_csv(tp, sim.truth)
+    run = CliRunner().invoke
+    r = run(cli, ["calibrate-gyro", "arm", str(rp), "--mounting", "--reference", str(tp), "--out", str(tmp_path / "m.json")])
+    assert r.exit_code == 0, r.output
+    R = np.asarray(json.loads((tmp_path / "m.json").read_text())["units"]["ua_near"]["R_attach"])
+    ang = np.degrees(np.arccos(np.clip((np.trace(errs[0].R_attach.T @ R) - 1) / 2, -1, 1)))
+    # the 30 ms offset of this unit is not corrected here: it costs the fit a little; 1 deg is far
+    # below the 10 deg mounting error it finds
+    assert ang < 1.0
+    r = run(cli, ["calibrate-gyro", "arm", str(rp), "--time-offset", "--reference-unit", "ua_far",
+                  "--max-offset-s", "0.2", "--out", str(tmp_path / "t.json")])
+    assert r.exit_code == 0, r.output
+    d = json.loads((tmp_path / "t.json").read_text())["units"]
+    # ua_near and ua_far ride the same segment: the same rate norm, 30 ms apart (a sample is 10 ms)
+    assert abs(d["ua_near"]["time_offset_s"] - 0.03) < 0.002
+    assert abs(d["ua_far"]["time_offset_s"]) < 1e-9
+    r = run(cli, ["capture", "arm", str(rp), "--out", str(tmp_path / "cap"), "--calibration", str(tmp_path / "t.json"),
+                  "--calibration", str(tmp_path / "m.json"), "--method", "gravity"])
+    assert r.exit_code == 0, r.output
+    r = run(cli, ["calibrate-gyro", "arm", str(rp), "--time-offset", "--out", str(tmp_path / "x.json")])
+    assert r.exit_code == 2 and "--reference" in r.output

@@ -8,7 +8,9 @@ truth left out and counted.  Estimators:
   one-unit 2-DOF model, as ``accmocap experiment broad`` runs it);
 * ``raw``: the reading taken as gravity, ``a/|a|`` (seed eq. 2), for reference;
 * ``vqf-offline``: ``vqf.offlineVQF(gyr, acc, None, Ts)`` (acausal), its 6-D quaternion;
-* ``vqf-online``: ``vqf.VQF(Ts).updateBatch(gyr, acc)`` (causal, sample by sample in C++).
+* ``vqf-online``: ``vqf.VQF(Ts).updateBatch(gyr, acc)`` (causal, sample by sample in C++);
+* ``gyro-tilt``: the project's causal gyroscope + accelerometer inclination of one unit
+  (``accmocap.fuse.inclination.InclinationFilter``, default parameters, not tuned to BROAD).
 
 VQF's quaternion maps the sensor frame to a z-up earth frame, like the optical truth, so "up" in the
 sensor frame is the third row of its rotation matrix for both (heading does not enter).
@@ -72,6 +74,10 @@ def run(data_dir: Path, trials=None):
         t0 = time.perf_counter()
         ests["vqf-online"] = true_up_sensor(vqf.VQF(Ts).updateBatch(gyr, acc)["quat6D"])
         secs["vqf-online"] = time.perf_counter() - t0
+        from accmocap.fuse.inclination import InclinationFilter
+        t0 = time.perf_counter()
+        ests["gyro-tilt"] = InclinationFilter().run(t, tr["acc_g"], gyr)[0]
+        secs["gyro-tilt"] = time.perf_counter() - t0
         missing = int((~np.isfinite(up_true).all(axis=1)).sum())
         for name, up in ests.items():
             err = inclination_error_deg(up, up_true)

@@ -353,3 +353,14 @@ def test_cli_mounting_and_time_offset(tmp_path):
     assert r.exit_code == 0, r.output
     r = run(cli, ["calibrate-gyro", "arm", str(rp), "--time-offset", "--out", str(tmp_path / "x.json")])
     assert r.exit_code == 2 and "--reference" in r.output
+
+
+def test_streaming_warns_that_time_offsets_are_not_applied():
+    from accmocap.errors import AccmocapWarning
+    from accmocap.io.calibration import CalibrationSet
+    from accmocap.model.unit_calibration import UnitCalibration
+    model = load_model("pendulum")
+    sim = simulate(model, make_motion("swing", model), duration_s=1)
+    pipe = CapturePipeline(model, method="gravity", calibration=CalibrationSet({"A": UnitCalibration("A", time_offset_s=0.01)}))
+    with pytest.warns(AccmocapWarning, match="does not apply them"):
+        pipe.step(pipe.init_state(), sim.recording.slice(0, 10))

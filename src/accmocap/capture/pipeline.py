@@ -121,7 +121,17 @@ class CapturePipeline:
         return status
 
     def step(self, state: dict, chunk: Recording, bad: np.ndarray | None = None):
-        """Process one chunk; return ``(AnglesTable, next_state)``.  ``state`` is not modified."""
+        """Process one chunk; return ``(AnglesTable, next_state)``.  ``state`` is not modified.
+        Calibrated time offsets are not applied here (only :meth:`run` moves units onto the
+        reference clock): a warning says so once."""
+        if not getattr(self, "_offsets_warned", False):
+            get = getattr(self.calibration, "time_offsets_s", None)
+            if get is not None and get(chunk.unit_names):
+                import warnings
+                from ..errors import AccmocapWarning
+                warnings.warn("the calibration gives time offsets (time_offset_s); chunk-by-chunk capture "
+                              "(stream) does not apply them, only batch capture does", AccmocapWarning, stacklevel=2)
+            self._offsets_warned = True
         return self._step(state, chunk, bad, None)
 
     def _step(self, state: dict, chunk: Recording, bad, status):

@@ -180,6 +180,9 @@ def _status_reference(range_g, f, bad):
     """The unit status as first written: NaN -> missing, |axis| >= 0.999 range -> saturated, bad -> flagged."""
     status = np.where(np.isnan(f).any(axis=2), 2, 0)
     status |= np.where((np.abs(f) >= range_g[None, :, None] * 0.999).any(axis=2), 1, 0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        norm = np.sqrt(np.sum(f * f, axis=2))
+    status |= np.where(np.isfinite(f).all(axis=2) & (norm <= 20.0), 0, 8) * (status & 2 == 0)
     if bad is not None:
         status |= np.where(bad, 4, 0)
     return status.astype(np.int64)

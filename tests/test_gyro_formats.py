@@ -134,18 +134,24 @@ def test_recording_checks_shapes(arm):
 
 # ---------------------------------------------------------------------------- stream protocol
 def test_protocol_headerless_all_units_gyro(arm):
-    p = LineParser(arm)
+    """Without a header the first data line fixes the layout (issue 14: a line's layout is never
+    guessed again from its field count): a fresh parser per layout."""
     f = [0.1 * i for i in range(12)]
     w = [1.0 + i for i in range(12)]
     for seq, bad in ((None, None), (3, None), (4, 5)):
+        p = LineParser(arm)
         fr = p.parse(format_line(0.5, f, seq=seq, bad_mask=bad, gyro_radps=w))
         assert fr is not None, p.examples
         np.testing.assert_allclose(fr.values_g, f, atol=1e-5)     # 5 decimals in g
         np.testing.assert_allclose(fr.gyro_radps, w, atol=1e-6)   # 6 decimals in rad/s
         assert fr.seq == seq and fr.bad_mask == (bad or 0)
-    # an accelerometer-only line has no gyroscope values
+        assert p.malformed == 0
+    # an accelerometer-only stream has no gyroscope values ...
+    p = LineParser(arm)
     assert p.parse(format_line(0.6, f)).gyro_radps is None
-    assert p.malformed == 0
+    # ... and once the layout is fixed, a line of the other length is rejected and counted
+    assert p.parse(format_line(0.7, f, gyro_radps=w)) is None
+    assert p.malformed == 1
 
 
 def test_protocol_mixed_needs_and_follows_the_header(arm):

@@ -41,7 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError, MissingDependencyError, ModelError
+from .._optional import require
+from ..errors import InputFileError, ModelError
 from ..model.body import WORLD, BodyModel
 
 __all__ = ["OsimConversion", "model_from_osim", "read_units_toml", "load_osim", "OSIM_JOINT_AXES"]
@@ -86,12 +87,7 @@ class OsimConversion:
 
 
 def _need_opensim():
-    try:
-        import opensim
-    except ImportError:
-        raise MissingDependencyError("reading .osim files needs OpenSim's Python package: pip install opensim "
-                                     "(or pip install 'accmocap[opensim]')") from None
-    return opensim
+    return require("opensim", "opensim", "opensim", "reading .osim files (OpenSim's own library)")
 
 
 def load_osim(path: str | Path):

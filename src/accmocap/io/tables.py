@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MissingDependencyError, RecordingFormatError
+from .._optional import require
+from ..errors import RecordingFormatError
 from ..model.body import BodyModel
 from .files import read_text_file, write_text_table
 
@@ -197,11 +198,7 @@ class AnglesTable:
         root's translation (``<joint>_tx`` ...) in metres, others as they are.  ``df.attrs["units"]``
         names each column's unit.  Needs pandas (``pip install 'accmocap[notebook]'``).
         """
-        try:
-            import pandas as pd
-        except ImportError:
-            raise MissingDependencyError("AnglesTable.to_pandas needs pandas: pip install pandas "
-                              "(or pip install 'accmocap[notebook]')") from None
+        pd = require("pandas", "pandas", "notebook", "AnglesTable.to_pandas")
         cols: dict[str, np.ndarray] = {d: np.degrees(self.q_rad[:, k]) for k, d in enumerate(self.dof_names)}
         units = {d: "deg" for d in self.dof_names}
         if sd and self.sd_rad is not None:

@@ -134,18 +134,34 @@ def test_recording_checks_shapes(arm):
 
 # ---------------------------------------------------------------------------- stream protocol
 def test_protocol_headerless_all_units_gyro(arm):
-    p = LineParser(arm)
     f = [0.1 * i for i in range(12)]
     w = [1.0 + i for i in range(12)]
     for seq, bad in ((None, None), (3, None), (4, 5)):
-        fr = p.parse(format_line(0.5, f, seq=seq, bad_mask=bad, gyro_radps=w))
-        assert fr is not None, p.examples
-        np.testing.assert_allclose(fr.values_g, f, atol=1e-5)     # 5 decimals in g
-        np.testing.assert_allclose(fr.gyro_radps, w, atol=1e-6)   # 6 decimals in rad/s
-        assert fr.seq == seq and fr.bad_mask == (bad or 0)
-    # an accelerometer-only line has no gyroscope values
+        p = LineParser(arm)     # the first data line fixes the layout
+        for k in range(2):
+            fr = p.parse(format_line(0.5 + k, f, seq=None if seq is None else seq + k, bad_mask=bad, gyro_radps=w))
+            assert fr is not None, p.examples
+            np.testing.assert_allclose(fr.values_g, f, atol=1e-5)     # 5 decimals in g
+            np.testing.assert_allclose(fr.gyro_radps, w, atol=1e-6)   # 6 decimals in rad/s
+            assert fr.bad_mask == (bad or 0)
+        # after gyroscope lines, an accelerometer-only line has the wrong length
+        assert p.parse(format_line(9.0, f, seq=None if seq is None else 99, bad_mask=bad)) is None
+        assert p.malformed == 1 and "gyroscopes" in p.examples[-1]
+    # an accelerometer-only stream has no gyroscope values
+    p = LineParser(arm)
     assert p.parse(format_line(0.6, f)).gyro_radps is None
-    assert p.malformed == 0
+
+
+def test_protocol_declared_layout_takes_gyro_lines(arm):
+    """With a layout given (no header), the first data line says whether gyroscopes come too."""
+    from accmocap.stream.protocol import LAYOUTS
+    name = next(k for k, v in LAYOUTS.items() if v == (True, False))
+    p = LineParser(arm, layout=name)
+    f = [0.1 * i for i in range(12)]
+    w = [1.0 + i for i in range(12)]
+    fr = p.parse(format_line(0.5, f, seq=1, gyro_radps=w))
+    assert fr is not None and fr.gyro_radps is not None, p.examples
+    assert p.parse(format_line(0.6, f, seq=2)) is None and p.malformed == 1
 
 
 def test_protocol_mixed_needs_and_follows_the_header(arm):

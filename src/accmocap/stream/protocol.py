@@ -98,6 +98,7 @@ class LineParser:
         # positions, gyroscope positions, number of value fields)
         self._gyro = None
         self._gyro_all = (tuple([True] * self.k),) + _gyro_layout([True] * self.k)
+        self._gyro_fixed = False   # whether gyroscope fields are decided (a header or the first data line)
         self._declared = layout is not None
         if layout is not None:
             if layout not in LAYOUTS:
@@ -139,6 +140,7 @@ class LineParser:
         self.headers += 1
         self._layout = (has_seq, 1e-3 if rest[0] == "time_ms" else 1.0, has_bad)
         self._gyro = gyro
+        self._gyro_fixed = True
 
     def parse(self, line) -> ParsedFrame | None:
         """One line (str or bytes, with or without the newline) -> a frame, or None (blank,
@@ -169,6 +171,13 @@ class LineParser:
             gyro = self._gyro
             nf = nv if gyro is None else gyro[3]
             need = nf + 1 + has_seq + has_bad
+            if (n != need and gyro is None and not self._gyro_fixed and nv
+                    and n == 2 * nv + 1 + has_seq + has_bad):
+                # a declared layout without a header: the first data line says whether every unit
+                # sends its gyroscope too (6K values); it then holds for the lines after it
+                gyro = self._gyro = self._gyro_all
+                nf, need = 2 * nv, n
+            self._gyro_fixed = True
             if n != need:
                 self.reject(f"has {n} fields; the layout ({self._layout_name()}) needs {need}")
                 return None
@@ -246,7 +255,8 @@ class LineParser:
 
     def _layout_name(self) -> str:
         has_seq, scale, has_bad = self._layout
-        return ("seq," if has_seq else "") + ("time_ms" if scale != 1.0 else "t") + (",values,bad" if has_bad else ",values")
+        vals = ",values" if self._gyro is None else ",values with gyroscopes"
+        return ("seq," if has_seq else "") + ("time_ms" if scale != 1.0 else "t") + vals + (",bad" if has_bad else "")
 
     def counts(self) -> dict:
         return {"lines": self.lines, "comments": self.comments, "headers": self.headers,

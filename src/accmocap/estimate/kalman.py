@@ -122,7 +122,9 @@ def block_nis(innov: np.ndarray, S: np.ndarray, block: int = 3) -> np.ndarray:
     H, m = innov.shape
     k = m // block
     v = innov.reshape(H, k, block)
-    Sb = np.stack([S[:, i * block:(i + 1) * block, i * block:(i + 1) * block] for i in range(k)], axis=1)
+    ar = np.arange(k)
+    Sb = S.reshape(H, k, block, k, block)[:, ar, :, ar, :]                  # (k, H, b, b): the diagonal blocks
+    Sb = np.swapaxes(Sb, 0, 1)
     y = np.linalg.solve(Sb, v[..., None])[..., 0]
     return np.einsum("hkb,hkb->hk", v, y)
 

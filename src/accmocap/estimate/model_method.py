@@ -70,6 +70,7 @@ same order; tested to 1e-12).
 from __future__ import annotations
 
 import copy
+import math
 import warnings
 from dataclasses import replace
 
@@ -476,14 +477,17 @@ class ModelBasedMethod:
         u = usable[i]
         if not u.any() or not vrow.any():
             return dis, False
+        diff = (q_out[i] - q_cf[i] + np.pi) % (2 * np.pi) - np.pi
+        lim2 = self._mon_sigma ** 2
+        d2 = diff * diff
+        if not np.any(u & (d2 > lim2 * (sd_out[i] ** 2 + sd_cf[i] ** 2))):
+            return 0, False                          # agree even before the closed form's sd is widened
         # the closed form's sd, widened by how far the frame is from the chain at rest (its model)
         es = float((e_static[i][vrow] / np.maximum(alpha[vrow], 1.0)).sum())
         m = 3 * int(vrow.sum())
         at_rest = es <= chi2_isf(m, 1e-3)
         sd_c = sd_cf[i] * np.sqrt(max(1.0, es / m))
-        diff = (q_out[i] - q_cf[i] + np.pi) % (2 * np.pi) - np.pi
-        joint_sd = np.sqrt(sd_out[i] ** 2 + sd_c ** 2)
-        off = u & (np.abs(diff) > self._mon_sigma * joint_sd)
+        off = u & (d2 > lim2 * (sd_out[i] ** 2 + sd_c ** 2))
         if not off.any():
             return 0, at_rest
         half = 0.5 * diff[off]
@@ -518,7 +522,7 @@ class ModelBasedMethod:
             return None
         return np.maximum(np.diagonal(C)[:d], 0.0)
 
-    def _adapt_noise(self, alpha, n_alpha, idx, innov, Pzz0, R, R0, dt):
+    def _adapt_noise(self, alpha, n_alpha, idx, innov, Pzz0, S_inv, R, R0, dt):
         """Covariance matching (Sage-Husa, post-fit form) of each valid unit's noise scale.
 
         With the post-fit residual ``e = R S^-1 v`` (``v`` the innovation, ``S = Pzz0 + R``) and the
@@ -531,18 +535,16 @@ class ModelBasedMethod:
         one outlier moves it by a bounded amount.  The update uses ``max(alpha_k, 1) R0_k``: the noise
         never drops below the nominal (calibrated or estimated) one."""
         k = len(idx)
-        S = Pzz0 + R
-        Sinv_v = np.linalg.solve(S, innov)
-        e = R @ Sinv_v
-        M = np.outer(e, e) + Pzz0 - Pzz0 @ np.linalg.solve(S, Pzz0)
-        ar = np.arange(k)
-        tr_m = np.trace(M.reshape(k, 3, k, 3)[ar, :, ar, :], axis1=1, axis2=2)
-        tr_r0 = np.trace(R0.reshape(k, 3, k, 3)[ar, :, ar, :], axis1=1, axis2=2)
-        c = np.clip(tr_m / tr_r0, 0.0, 16.0 * np.maximum(alpha[idx], 1.0))
-        lam = np.exp(-(dt if dt else 0.01) / self._noise_memory_s)
-        lam = min(lam, n_alpha / (n_alpha + 1.0))
+        e = R @ (S_inv @ innov)
+        # block traces of e e^T + Pzz0 - Pzz0 S^-1 Pzz0 (diagonals only)
+        diag = e * e + np.diagonal(Pzz0) - np.einsum("ij,ji->i", Pzz0, S_inv @ Pzz0)
+        tr_m = diag.reshape(k, 3).sum(axis=1)
+        tr_r0 = np.diagonal(R0).reshape(k, 3).sum(axis=1)
+        a = alpha[idx]
+        c = np.minimum(np.maximum(tr_m / tr_r0, 0.0), 16.0 * np.maximum(a, 1.0))
+        lam = min(math.exp(-(dt if dt else 0.01) / self._noise_memory_s), n_alpha / (n_alpha + 1.0))
         alpha = alpha.copy()
-        alpha[idx] = np.minimum(lam * alpha[idx] + (1.0 - lam) * c, self._noise_scale_max)
+        alpha[idx] = np.minimum(lam * a + (1.0 - lam) * c, self._noise_scale_max)
         return alpha, n_alpha + 1
 
     def _static_output(self, f, vrow, x_best, sd_best=None):
@@ -705,9 +707,12 @@ class ModelBasedMethod:
                     P_prior = P
 
                     def reweight(innov, Pzz0, Rm, seen=seen, gate=gate):
-                        seen["Pzz0"] = Pzz0
-                        seen["nis_raw"] = float(innov[0] @ np.linalg.solve(Pzz0[0] + Rm, innov[0]))
-                        if gate <= 0:
+                        S_inv = np.linalg.inv(Pzz0[0] + Rm)
+                        seen["Pzz0"], seen["S_inv"] = Pzz0[0], S_inv
+                        seen["nis_raw"] = nis_raw = float(innov[0] @ S_inv @ innov[0])
+                        # a unit's own (marginal) statistic never exceeds the whole one's: below the
+                        # gate, no unit can be above it
+                        if gate <= 0 or nis_raw <= gate:
                             return Rm
                         R2, _ = huber_noise(innov, Pzz0, Rm, gate)
                         return Rm if R2 is Rm else R2[0]
@@ -728,8 +733,8 @@ class ModelBasedMethod:
                         ex = np.maximum(alpha[idx] - 1.0 - 3.0 * np.sqrt(2.0 / (3.0 * n_eff)), 0.0)
                         if ex.max() > 1e-3:
                             extra_var = self._mismatch_var(P_prior[0], up.Pxz[0], R0, ex)
-                        alpha, n_alpha = self._adapt_noise(alpha, n_alpha, idx, up.innov[0], seen["Pzz0"][0], R, R0,
-                                                           dt_reg)
+                        alpha, n_alpha = self._adapt_noise(alpha, n_alpha, idx, up.innov[0], seen["Pzz0"], seen["S_inv"],
+                                                           R, R0, dt_reg)
                     if W > 0:
                         # each frame's term capped at 4 m (four times its expectation): one outlier,
                         # which the robust update already handled, cannot fail the window alone

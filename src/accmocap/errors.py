@@ -19,7 +19,10 @@ __all__ = [
     "RecordingFormatError",
     "CalibrationError",
     "SourceError",
+    "MissingDependencyError",
+    "OutputFileError",
     "AccmocapWarning",
+    "ModelWarning",
     "SingularityWarning",
     "ObservabilityWarning",
     "warn",
@@ -69,6 +72,14 @@ class SourceError(AccmocapError, ValueError):
     """A live source specification or connection is invalid."""
 
 
+class OutputFileError(AccmocapError, OSError):
+    """An output file or folder cannot be written (read-only, a file where a folder should be, ...)."""
+
+
+class MissingDependencyError(AccmocapError, ImportError):
+    """An optional dependency is not installed: the message gives the ``pip install`` line."""
+
+
 class AccmocapWarning(UserWarning):
     """Root of accmocap's warnings (degenerate but legal situations)."""
 
@@ -79,6 +90,11 @@ class SingularityWarning(AccmocapWarning):
 
 class ObservabilityWarning(AccmocapWarning):
     """A degree of freedom cannot be observed by the chosen method."""
+
+
+class ModelWarning(AccmocapWarning):
+    """Said when a model is loaded: a choice the model file left to a default (e.g. the branch rule
+    of a 3-DOF joint without limits)."""
 
 
 def warn(message: str, category: type[Warning] = AccmocapWarning) -> None:

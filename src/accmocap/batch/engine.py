@@ -93,10 +93,13 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     """A ``dask.distributed.Client``: to ``scheduler`` if given, else to a new local cluster.
 
     The local cluster has ``workers`` processes (default: one per core), one thread each, and is
-    closed on exit.  Its dashboard address is echoed; without bokeh there is no dashboard and
-    that is said instead.
+    closed on exit.  Its dashboard address (``http://127.0.0.1:PORT/status``, loopback only, a free
+    port) is echoed; without bokeh (the ``batch`` extra installs it) there is no dashboard and that
+    is said instead.
     """
-    import dask
+    from .._optional import require
+    dask = require("dask", "dask[distributed]", "batch", "accmocap batch")
+    require("distributed", "dask[distributed]", "batch", "accmocap batch")
     from dask.distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -116,10 +119,12 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     n = default_workers() if workers is None else int(workers)
     if n < 1:
         raise BatchError(f"--workers must be at least 1, got {n}")
-    dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787
+    dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787,
+    # and on the loopback interface only (the dashboard has no authentication)
     with dask.config.set(_local_worker_config()), \
-            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                         silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+            _started_ignoring_sigint(LocalCluster, n_workers=n, threads_per_worker=1, processes=True,
+                                     dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL) as cluster, \
+            Client(cluster) as client:
         if not dash:
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
                  "dashboard unavailable (bokeh is not installed: pip install bokeh)")
@@ -127,6 +132,24 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
                  f"dashboard: {client.dashboard_link}")
         yield client
+
+
+def _started_ignoring_sigint(factory, **kwargs):
+    """``factory(**kwargs)`` (a local cluster) with SIGINT ignored while its worker processes start: they
+    inherit the ignored SIGINT, so Ctrl-C in the terminal (sent to the whole process group) stops only
+    this process, which then shuts the cluster down, and no worker prints a KeyboardInterrupt traceback.
+    The workers' own log is kept to CRITICAL (``silence_logs``): while the cluster shuts down they would
+    log lost-heartbeat tracebacks; a recording's failure is reported in its summary row, and a worker
+    that dies makes its task fail in this process, which reports it."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return factory(**kwargs)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return factory(**kwargs)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def run_batch(jobs: list[Job], out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,

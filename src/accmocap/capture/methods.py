@@ -1,5 +1,5 @@
 """Registry of capture methods.  Each method has ``name``, ``init_state()`` and
-``step(state, time_s, f_g, valid) -> (MethodOutput, state)``; see ``accmocap.angles.gravity``.
+``step(state, time_s, f_g, valid) -> (MethodOutput, state)``; see ``accmocap.methods.gravity``.
 A method whose ``step`` never changes the state it is given may say so with the class attribute
 ``state_read_only = True``: the pipeline then passes the state without a defensive copy (it copies
 otherwise; ``tests/test_stream.py`` checks that no registered method changes its input state)."""
@@ -121,7 +121,7 @@ def _model_with_monitor(model: BodyModel, **options):
 
 
 def _register_builtin():
-    from ..angles.gravity import GravityMethod
+    from ..methods.gravity import GravityMethod
     register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
     register_method("model", _model_with_monitor,

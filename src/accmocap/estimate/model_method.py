@@ -76,7 +76,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..angles.gravity import GravityMethod, MethodOutput
+from ..methods.gravity import GravityMethod, MethodOutput
 from ..angles.observability import unobservable_dofs
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,
                            FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)

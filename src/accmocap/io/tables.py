@@ -9,17 +9,36 @@ from __future__ import annotations
 
 import csv
 import io as _io
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingFormatError
+from ..errors import MissingDependencyError, RecordingFormatError
 from ..model.body import BodyModel
 from .files import read_text_file, write_text_table
 
-__all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv",
-           "read_angles_csv", "write_angles_csv", "read_numeric_csv"]
+__all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv", "recording_columns",
+           "split_gyro_columns", "GYRO_AXES",
+           "read_angles_csv", "write_angles_csv", "read_numeric_csv", "parse_number"]
+
+_NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)",
+                     re.IGNORECASE | re.ASCII)
+
+
+def parse_number(text: str) -> float | None:
+    """A plain ASCII decimal number (``1``, ``-2.5e-3``, ``nan``, ``inf``) or None.  Python's ``float``
+    also takes ``1_5`` (15) and fullwidth or other Unicode digits; in a data file those are typing or
+    encoding errors, so they are refused here."""
+    s = text.strip()
+    if _NUMBER.fullmatch(s) is None:
+        return None
+    return float(s)
+
+
+GYRO_AXES = ("gx", "gy", "gz")
+"""Suffixes of a unit's gyroscope columns: ``<unit>_gx, <unit>_gy, <unit>_gz`` (rad/s, unit frame)."""
 
 
 @dataclass
@@ -30,11 +49,17 @@ class Recording:
     f_g : (N, K, 3) specific force in g, each unit in its own frame; NaN marks a missing value
         (only files written by a live source may contain it; CSV files must not).
     unit_names : K names, in model order.
+    omega_radps : optional (N, K, 3) angular velocity in rad/s, each unit in its own frame (the
+        gyroscope reading); ``None`` when no unit has a gyroscope.  Rows of units without one are NaN.
+    has_gyro : optional (K,) bool, which units carry a gyroscope.  Default: none when
+        ``omega_radps`` is None, else every unit whose ``omega_radps`` is not all NaN.
     """
 
     time_s: np.ndarray
     f_g: np.ndarray
     unit_names: list[str]
+    omega_radps: np.ndarray | None = None
+    has_gyro: np.ndarray | None = None
 
     def __post_init__(self):
         self.time_s = np.asarray(self.time_s, float)
@@ -44,6 +69,27 @@ class Recording:
             raise RecordingFormatError(
                 f"recording arrays disagree: time {self.time_s.shape}, f_g {self.f_g.shape}, "
                 f"{len(self.unit_names)} unit names; expected f_g of shape (N, K, 3)")
+        k = len(self.unit_names)
+        if self.omega_radps is None:
+            if self.has_gyro is not None and np.any(self.has_gyro):
+                raise RecordingFormatError("recording: has_gyro marks units with a gyroscope but omega_radps "
+                                           "is None; give the (N, K, 3) angular velocities")
+            self.has_gyro = np.zeros(k, bool)
+            return
+        self.omega_radps = np.array(self.omega_radps, float)
+        if self.omega_radps.shape != self.f_g.shape:
+            raise RecordingFormatError(
+                f"recording arrays disagree: f_g {self.f_g.shape}, omega_radps {self.omega_radps.shape}; "
+                "expected omega_radps of the same shape (N, K, 3), NaN for units without a gyroscope")
+        if self.has_gyro is None:
+            self.has_gyro = ~np.isnan(self.omega_radps).all(axis=(0, 2)) if len(self.time_s) \
+                else np.ones(k, bool)
+        self.has_gyro = np.asarray(self.has_gyro, bool).reshape(-1)
+        if self.has_gyro.shape != (k,):
+            raise RecordingFormatError(f"recording: has_gyro has {self.has_gyro.size} entries for {k} units")
+        self.omega_radps[:, ~self.has_gyro] = np.nan
+        if not self.has_gyro.any():
+            self.omega_radps = None
 
     def __len__(self):
         return len(self.time_s)
@@ -52,8 +98,15 @@ class Recording:
     def rate_hz(self) -> float:
         return float(1.0 / np.median(np.diff(self.time_s))) if len(self.time_s) > 1 else float("nan")
 
+    @property
+    def gyro_units(self) -> list[str]:
+        """Names of the units that carry a gyroscope (model order)."""
+        return [n for n, h in zip(self.unit_names, self.has_gyro) if h]
+
     def slice(self, start: int, stop: int) -> "Recording":
-        return Recording(self.time_s[start:stop], self.f_g[start:stop], list(self.unit_names))
+        om = None if self.omega_radps is None else self.omega_radps[start:stop]
+        return Recording(self.time_s[start:stop], self.f_g[start:stop], list(self.unit_names), om,
+                         self.has_gyro.copy())
 
     def check_against(self, model: BodyModel, source: str = "recording") -> None:
         """Raise if the units do not match the model's (names and order)."""
@@ -61,6 +114,55 @@ class Recording:
             raise RecordingFormatError(
                 f"{source}: units {', '.join(self.unit_names)} do not match model '{model.name}' "
                 f"units {', '.join(model.unit_names)}")
+
+
+def recording_columns(unit_names: list[str], has_gyro=None) -> list[str]:
+    """The recording CSV header: ``time``, then per unit ``<u>_x,_y,_z`` and, for a unit with a
+    gyroscope, ``<u>_gx,_gy,_gz`` right after them."""
+    has = np.zeros(len(unit_names), bool) if has_gyro is None else np.asarray(has_gyro, bool)
+    cols = ["time"]
+    for u, h in zip(unit_names, has):
+        cols += [f"{u}_{a}" for a in "xyz"]
+        if h:
+            cols += [f"{u}_{a}" for a in GYRO_AXES]
+    return cols
+
+
+def split_gyro_columns(header: list[str], unit_names: list[str], *, path: str | None = None,
+                       what: str = "recording"):
+    """Find the gyroscope columns of ``header`` (0-based positions, time at 0).
+
+    Returns ``(rest, gyro)``: ``rest`` the positions of every other column, in order; ``gyro`` a dict
+    unit index -> the 3 positions of its ``_gx, _gy, _gz`` columns.  A unit's three gyroscope
+    columns must all be present, in the order gx, gy, gz and next to each other.
+    """
+    names = {f"{u}_{a}": (k, i) for k, u in enumerate(unit_names) for i, a in enumerate(GYRO_AXES)}
+    found: dict[int, dict[int, int]] = {}
+    rest = []
+    for pos, h in enumerate(header):
+        if h in names:
+            k, i = names[h]
+            if i in found.setdefault(k, {}):
+                raise RecordingFormatError(f"column {pos + 1} '{h}' appears twice; each gyroscope column once",
+                                           path=path, row=1, column=h)
+            found[k][i] = pos
+        else:
+            rest.append(pos)
+    gyro = {}
+    for k, axes in sorted(found.items()):
+        u = unit_names[k]
+        missing = [f"{u}_{GYRO_AXES[i]}" for i in range(3) if i not in axes]
+        if missing:
+            raise RecordingFormatError(
+                f"{what} has gyroscope column(s) of unit '{u}' but not {', '.join(missing)}; a unit's gyroscope "
+                f"needs all three columns {u}_gx,{u}_gy,{u}_gz (or none)", path=path, row=1)
+        p = [axes[0], axes[1], axes[2]]
+        if p != list(range(p[0], p[0] + 3)):
+            raise RecordingFormatError(
+                f"gyroscope columns of unit '{u}' are at columns {p[0] + 1}, {p[1] + 1}, {p[2] + 1}; write them "
+                f"next to each other in the order {u}_gx,{u}_gy,{u}_gz", path=path, row=1, column=f"{u}_gx")
+        gyro[k] = p
+    return rest, gyro
 
 
 @dataclass
@@ -87,6 +189,49 @@ class AnglesTable:
             cols += [f"{n}_sd" for n in self.dof_names]
         return cols + list(self.extra)
 
+    def to_pandas(self, *, sd: bool = True, extra: bool = True):
+        """A ``pandas.DataFrame`` in degrees, indexed by time (``time_s``, seconds).
+
+        Columns: one per DOF (degrees), ``<dof>_sd`` (degrees) when the table has sd and ``sd``,
+        then the extra columns when ``extra``: flags and status as integer bit fields, a free
+        root's translation (``<joint>_tx`` ...) in metres, others as they are.  ``df.attrs["units"]``
+        names each column's unit.  Needs pandas (``pip install 'accmocap[notebook]'``).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise MissingDependencyError("AnglesTable.to_pandas needs pandas: pip install pandas "
+                              "(or pip install 'accmocap[notebook]')") from None
+        cols: dict[str, np.ndarray] = {d: np.degrees(self.q_rad[:, k]) for k, d in enumerate(self.dof_names)}
+        units = {d: "deg" for d in self.dof_names}
+        if sd and self.sd_rad is not None:
+            for k, d in enumerate(self.dof_names):
+                cols[f"{d}_sd"] = np.degrees(self.sd_rad[:, k])
+                units[f"{d}_sd"] = "deg"
+        if extra:
+            for name, v in self.extra.items():
+                v = np.asarray(v)
+                if name.endswith(("_flags", "_status")):
+                    units[name] = "bit field"
+                    if v.dtype.kind == "f" and np.all(np.isfinite(v)) and np.all(v == np.round(v)):
+                        v = v.astype(np.int64)      # read back from a CSV as floats
+                elif name[-3:] in ("_tx", "_ty", "_tz"):
+                    units[name] = "m"               # a free root's translation, world frame
+                else:
+                    units[name] = ""
+                cols[name] = v
+        df = pd.DataFrame(cols, index=pd.Index(np.asarray(self.time_s, float), name="time_s"))
+        df.attrs["units"] = {"time_s": "s"} | units
+        return df
+
+    def plot(self, truth: "AnglesTable | None" = None, *, label: str = "estimate", dofs: list[str] | None = None,
+             title: str = "", band_sd: float = 1.96):
+        """Draw the angles (degrees) with their +-``band_sd`` sd bands, and ``truth`` if given; one
+        panel per DOF, the demo's figure style.  Returns the matplotlib ``Figure`` (the active
+        backend draws it: inline in a notebook)."""
+        from .figures import angles_figure
+        return angles_figure({label: self}, truth, title=title, dofs=dofs, band_sd=band_sd)
+
 
 # ---------------------------------------------------------------------------- numeric CSV core
 def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, what: str = "file",
@@ -94,7 +239,8 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
     """Read a header + numeric CSV; return ``(header, data (N, C))``.
 
     ``expected`` (optional): the exact column names in order (or, with ``allow_extra``, a prefix
-    of the header).  Errors name the line and column of the first bad cell.
+    of the header), or a function ``check(header, path)`` that raises on a wrong header.  Errors
+    name the line and column of the first bad cell.
     """
     p = Path(path)
     text = read_text_file(p, what, encoding="utf-8-sig")   # a spreadsheet's byte-order mark is not part of "time"
@@ -102,7 +248,9 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
     if not first_line.strip():
         raise RecordingFormatError(f"{what} is empty; expected a header row and data rows", path=str(p))
     header = [c.strip() for c in next(csv.reader([first_line]))]
-    if expected is not None:
+    if callable(expected):
+        expected(header, str(p))
+    elif expected is not None:
         _check_header(header, expected, str(p), what, allow_extra)
     if not body.strip():
         raise RecordingFormatError(f"{what} has a header but no data rows", path=str(p))
@@ -112,6 +260,11 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
         data = _slow_parse(body, header, str(p), allow_nan)
     if header[0] == "time":
         t = data[:, 0]
+        nonfinite = np.flatnonzero(~np.isfinite(t))
+        if len(nonfinite):
+            k = int(nonfinite[0])
+            raise RecordingFormatError(f"time is {float(t[k])!r}; every time must be a finite number of seconds",
+                                       path=str(p), row=k + 2, column="time")
         bad = np.nonzero(np.diff(t) <= 0)[0]
         if len(bad):
             k = int(bad[0])
@@ -136,14 +289,14 @@ def _fast_parse(body: str, ncol: int, allow_nan: bool):
     return data
 
 
-def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
+def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool, first_line: int = 2):
     rows = list(csv.reader(_io.StringIO(body)))
     while rows and not any(c.strip() for c in rows[-1]):
         rows.pop()
     ncol = len(header)
     data = np.empty((len(rows), ncol))
     for i, row in enumerate(rows):
-        line = i + 2
+        line = i + first_line
         if len(row) != ncol:
             raise RecordingFormatError(
                 f"has {len(row)} values, the header has {ncol}; every row needs one value per column",
@@ -153,11 +306,10 @@ def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
             if s == "":
                 raise RecordingFormatError("is empty; every cell needs a number", path=p, row=line,
                                            column=header[c])
-            try:
-                v = float(s)
-            except ValueError:
-                raise RecordingFormatError(f"'{s}' is not a number", path=p, row=line,
-                                           column=header[c]) from None
+            v = parse_number(s)
+            if v is None:
+                raise RecordingFormatError(f"'{s[:40]}' is not a number (plain ASCII digits, e.g. 1.5 or -2e-3)",
+                                           path=p, row=line, column=header[c])
             if not np.isfinite(v) and not allow_nan:
                 raise RecordingFormatError(f"is '{s}'; values must be finite numbers (remove or fill the "
                                            "sample)", path=p, row=line, column=header[c])
@@ -187,16 +339,70 @@ def _check_header(header, expected, path, what, allow_extra):
 
 # ---------------------------------------------------------------------------- recordings
 def read_recording_csv(path: str | Path, model: BodyModel) -> Recording:
-    """Read a recording CSV whose units must match ``model`` (see ``docs/formats.md``)."""
+    """Read a recording CSV whose units must match ``model`` (see ``docs/formats.md``).
+
+    Units may carry gyroscope columns ``<unit>_gx, _gy, _gz`` (rad/s); the recording then has
+    ``omega_radps`` and ``has_gyro``.  Without them it is accelerometer-only, as before.
+    """
+    layout = {}
+    header, data = read_numeric_csv(path, lambda h, p: layout.update(recording_layout(h, model, p)),
+                                    what="recording")
+    return recording_from_rows(data, layout, model)
+
+
+def recording_layout(header: list[str], model: BodyModel, p: str) -> dict:
+    """Check a recording header against ``model``; return its layout ``{"rest": positions of time and the
+    accelerometer columns, "gyro": unit index -> its 3 gyroscope column positions}``."""
     expected = model.recording_columns
-    header, data = read_numeric_csv(path, expected, what="recording")
+    rest, gyro = split_gyro_columns(header, model.unit_names, path=p)
+    if not gyro:
+        _check_header(header, expected, p, "recording", False)
+        return {"rest": rest, "gyro": gyro}
+    # the accelerometer columns, with the gyroscope columns taken out, must be the model's;
+    # positions in messages are those of the file
+    accel = [header[i] for i in rest]
+    try:
+        _check_header(accel, expected, p, "recording", False)
+    except RecordingFormatError:
+        for k, (got, exp) in enumerate(zip(accel, expected)):
+            if got != exp:
+                raise RecordingFormatError(
+                    f"column {rest[k] + 1} is '{got}'; expected '{exp}' (the accelerometer columns are the "
+                    f"model's {', '.join(expected)}, each unit's gyroscope columns <unit>_gx,_gy,_gz "
+                    "may follow its own)", path=p, row=1, column=got) from None
+        raise
+    return {"rest": rest, "gyro": gyro}
+
+
+def recording_from_rows(data: np.ndarray, layout: dict, model: BodyModel) -> Recording:
+    """The :class:`Recording` of parsed rows ``data`` (N, C) with the ``layout`` of :func:`recording_layout`."""
     k = len(model.units)
-    return Recording(data[:, 0], data[:, 1:].reshape(-1, k, 3), model.unit_names)
+    f = data[:, layout["rest"][1:]].reshape(-1, k, 3)
+    if not layout["gyro"]:
+        return Recording(data[:, 0], f, model.unit_names)
+    omega = np.full_like(f, np.nan)
+    has = np.zeros(k, bool)
+    for u, cols in layout["gyro"].items():
+        omega[:, u] = data[:, cols]
+        has[u] = True
+    return Recording(data[:, 0], f, model.unit_names, omega, has)
 
 
 def write_recording_csv(path: str | Path, rec: Recording) -> None:
-    cols = ["time"] + [f"{u}_{a}" for u in rec.unit_names for a in "xyz"]
-    data = np.column_stack([rec.time_s, rec.f_g.reshape(len(rec.time_s), -1)])
+    """Write ``rec`` as a recording CSV; units with a gyroscope get ``<u>_gx,_gy,_gz`` (rad/s)
+    after their accelerometer columns.  An accelerometer-only recording is written as before."""
+    n = len(rec.time_s)
+    if rec.omega_radps is None or not rec.has_gyro.any():
+        cols = ["time"] + [f"{u}_{a}" for u in rec.unit_names for a in "xyz"]
+        data = np.column_stack([rec.time_s, rec.f_g.reshape(n, -1)])
+    else:
+        cols = recording_columns(rec.unit_names, rec.has_gyro)
+        parts = [rec.time_s[:, None]]
+        for k, h in enumerate(rec.has_gyro):
+            parts.append(rec.f_g[:, k])
+            if h:
+                parts.append(rec.omega_radps[:, k])
+        data = np.hstack(parts)
     _write(path, cols, data, fmts=["%.6f"] + ["%.9g"] * (data.shape[1] - 1))
 
 
@@ -232,6 +438,13 @@ def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names:
 
 def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
     cols = table.column_names()
+    data, fmts = angles_rows(table)
+    _write(path, cols, data, fmts)
+
+
+def angles_rows(table: AnglesTable):
+    """``(data (N, C), fmts)``: the rows of an angles CSV for ``table`` (degrees) and each column's
+    ``%`` format, as :func:`write_angles_csv` writes them (also used to append blocks)."""
     parts = [table.time_s[:, None], np.degrees(table.q_rad)]
     fmts = ["%.6f"] + ["%.6f"] * table.q_rad.shape[1]
     if table.sd_rad is not None:
@@ -241,7 +454,7 @@ def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
         v = np.asarray(v)
         parts.append(v[:, None].astype(float))
         fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
-    _write(path, cols, np.hstack(parts) if parts else np.empty((0, 0)), fmts)
+    return (np.hstack(parts) if parts else np.empty((0, 0))), fmts
 
 
 def _write(path, cols, data, fmts):

@@ -15,16 +15,21 @@ import numpy as np
 from ..errors import CalibrationError, InputFileError
 from ..io.files import replacing
 from ..model.body import BodyModel
-from .result import CalibrationResult
-from .unit import UnitCalibration, check_matrix
+from ..model.calibration_result import CalibrationResult
+from ..model.unit_calibration import UnitCalibration, check_matrix
 
 __all__ = ["FORMAT", "VERSION", "CalibrationSet", "write_calibration", "read_calibration", "load_calibrations",
            "calibration_to_dict"]
 
 FORMAT = "accmocap-calibration"
 VERSION = 1
+_TOP_KEYS = {"format", "version", "method", "model", "source", "units", "report"}
 _UNIT_KEYS = {"K", "bias_g", "R_attach", "noise_cov_g2", "range_g", "method", "date_utc", "residuals",
               "std_errors", "warnings"}
+# optional gyroscope and timing fields (docs/formats.md); a file without them reads as before
+_GYRO_KEYS = {"gyro_K", "gyro_bias_radps", "gyro_g_sensitivity_radps_per_g", "gyro_noise_cov_radps2",
+              "time_offset_s"}
+_UNIT_KEYS |= _GYRO_KEYS
 
 
 def _jsonable(x):
@@ -51,6 +56,10 @@ def calibration_to_dict(units: dict[str, UnitCalibration], *, method: str, model
             "K": c.K, "bias_g": c.bias_g, "R_attach": c.R_attach, "noise_cov_g2": c.noise_cov_g2,
             "range_g": c.range_g, "method": c.method, "date_utc": c.date_utc, "residuals": c.residuals,
             "std_errors": c.std_errors, "warnings": list(c.warnings)})
+        for key in sorted(_GYRO_KEYS):       # written only when set: an accelerometer file is unchanged
+            v = getattr(c, key)
+            if v is not None:
+                out["units"][name][key] = _jsonable(v)
     if report:
         out["report"] = _jsonable(report)
     return out
@@ -74,8 +83,13 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
     p = Path(path)
     if not p.exists():
         raise InputFileError(f"calibration file '{p}' does not exist")
+    if p.is_dir():
+        raise InputFileError(f"calibration file '{p}' is a folder, not a JSON file")
     try:
-        data = json.loads(p.read_text())
+        data = json.loads(p.read_text(encoding="utf-8"), parse_constant=_no_constant)
+    except _NonFinite as exc:
+        raise CalibrationError(f"{p}: '{exc}' is not valid JSON (JSON has no NaN or Infinity); write null "
+                               "for a field that is not known") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputFileError(f"cannot read calibration file '{p}': {exc}") from None
     except json.JSONDecodeError as exc:
@@ -86,12 +100,18 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
     if data.get("version") != VERSION:
         raise CalibrationError(f"{p}: field 'version' is {data.get('version')!r}; this accmocap reads version "
                                f"{VERSION}. Re-run `accmocap calibrate` or upgrade accmocap")
+    unknown = sorted(set(data) - _TOP_KEYS)
+    if unknown:
+        raise CalibrationError(f"{p}: unknown top-level field(s) {', '.join(map(repr, unknown))}; "
+                               f"allowed: {', '.join(sorted(_TOP_KEYS))}")
     units = data.get("units")
     if not isinstance(units, dict) or not units:
         raise CalibrationError(f"{p}: field 'units' must be an object with one entry per unit name")
     out = {}
     for name, u in units.items():
         where = f"{p}, units.{name}"
+        if u is None:          # documented: null means "not calibrated by this file"
+            continue
         if not isinstance(u, dict):
             raise CalibrationError(f"{where}: must be an object with fields K, bias_g, R_attach, ...")
         unknown = sorted(set(u) - _UNIT_KEYS)
@@ -100,22 +120,65 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
 
         def mat(key, shape, **kw):
             v = u.get(key)
-            return None if v is None else check_matrix(v, shape, where, key, **kw)
+            if v is None:
+                return None
+            if not _plain_numbers(v):
+                raise CalibrationError(f"{where}: field '{key}' must be numbers (not strings or booleans) of "
+                                       f"shape {shape}, got {v!r}"[:300])
+            return check_matrix(v, shape, where, key, **kw)
 
         rng = u.get("range_g")
-        if rng is not None and (not isinstance(rng, (int, float)) or rng <= 0):
-            raise CalibrationError(f"{where}: field 'range_g' must be a positive number of g or null, got {rng!r}")
+        if rng is not None and (isinstance(rng, bool) or not isinstance(rng, (int, float)) or not rng > 0
+                                or not np.isfinite(rng)):
+            raise CalibrationError(f"{where}: field 'range_g' must be a positive finite number of g or null, "
+                                   f"got {rng!r}")
+        for key, typ, what in (("residuals", dict, "an object"), ("std_errors", dict, "an object"),
+                               ("warnings", list, "a list of strings"), ("method", str, "a string"),
+                               ("date_utc", str, "a string")):
+            v = u.get(key)
+            if v is not None and not isinstance(v, typ):
+                raise CalibrationError(f"{where}: field '{key}' must be {what} or null, got {v!r}"[:300])
+        if u.get("warnings") is not None and not all(isinstance(w, str) for w in u["warnings"]):
+            raise CalibrationError(f"{where}: field 'warnings' must be a list of strings"[:300])
         cov = mat("noise_cov_g2", (3, 3))
         if cov is not None and (not np.allclose(cov, cov.T, atol=1e-12) or np.linalg.eigvalsh(cov).min() < -1e-15):
             raise CalibrationError(f"{where}: field 'noise_cov_g2' must be a symmetric positive semi-definite 3x3 "
                                    "matrix in g^2")
+        gcov = mat("gyro_noise_cov_radps2", (3, 3))
+        if gcov is not None and (not np.allclose(gcov, gcov.T, atol=1e-15) or np.linalg.eigvalsh(gcov).min() < -1e-18):
+            raise CalibrationError(f"{where}: field 'gyro_noise_cov_radps2' must be a symmetric positive semi-definite "
+                                   "3x3 matrix in (rad/s)^2")
+        toff = u.get("time_offset_s")
+        if toff is not None and (isinstance(toff, bool) or not isinstance(toff, (int, float)) or not np.isfinite(toff)):
+            raise CalibrationError(f"{where}: field 'time_offset_s' must be a number of seconds or null, got {toff!r}")
         out[name] = UnitCalibration(
+            gyro_K=mat("gyro_K", (3, 3), invertible=True), gyro_bias_radps=mat("gyro_bias_radps", (3,)),
+            gyro_g_sensitivity_radps_per_g=mat("gyro_g_sensitivity_radps_per_g", (3, 3)),
+            gyro_noise_cov_radps2=gcov, time_offset_s=None if toff is None else float(toff),
             name=name, K=mat("K", (3, 3), invertible=True), bias_g=mat("bias_g", (3,)),
             R_attach=mat("R_attach", (3, 3), rotation=True), noise_cov_g2=cov,
             range_g=None if rng is None else float(rng), method=str(u.get("method", "")),
             date_utc=str(u.get("date_utc", "")), residuals=dict(u.get("residuals") or {}),
             std_errors=dict(u.get("std_errors") or {}), warnings=tuple(u.get("warnings") or ()))
     return out
+
+
+def _plain_numbers(v) -> bool:
+    """``v`` is a JSON number or (nested) list of them, each within float range (no strings, booleans)."""
+    if isinstance(v, list):
+        return all(_plain_numbers(x) for x in v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    return not isinstance(v, int) or abs(v) < 1e300
+
+
+class _NonFinite(ValueError):
+    pass
+
+
+def _no_constant(name: str):
+    """``json.loads`` takes NaN, Infinity and -Infinity by default; the format does not."""
+    raise _NonFinite(name)
 
 
 class CalibrationSet:
@@ -141,6 +204,22 @@ class CalibrationSet:
             if c is not None and c.has_intrinsics:
                 f[:, k] = c.apply(f[:, k])
         return f
+
+    def apply_gyro(self, omega_radps: np.ndarray, f_g: np.ndarray, unit_names) -> np.ndarray:
+        """Gyroscope readings (N, K, 3) rad/s -> angular velocities: ``K_g^-1 (reading - b - G f)`` per
+        unit with a gyroscope calibration (``f_g`` (N, K, 3) the calibrated specific force, g)."""
+        w = np.array(omega_radps, dtype=float, copy=True)
+        for k, name in enumerate(unit_names):
+            c = self.units.get(name)
+            if c is not None and c.has_gyro:
+                w[:, k] = c.apply_gyro(w[:, k], f_g[:, k])
+        return w
+
+    def time_offsets_s(self, unit_names) -> dict | None:
+        """``{unit: time_offset_s}`` for the units whose calibration gives one."""
+        d = {n: self.units[n].time_offset_s for n in unit_names
+             if n in self.units and self.units[n].time_offset_s is not None}
+        return d or None
 
     def apply_mounting(self, model: BodyModel) -> BodyModel:
         if not any(c.R_attach is not None for c in self.units.values()):

@@ -21,7 +21,8 @@ import warnings
 import numpy as np
 from dataclasses import replace
 from accmocap.model.load import load_model, model_from_toml, preset_path
-from accmocap.simulate import IDEAL, REALISTIC, SinusoidMotion, make_motion, simulate
+from accmocap.motions import make_motion
+from accmocap.simulate import IDEAL, REALISTIC, SinusoidMotion, simulate
 from accmocap.capture import CapturePipeline, METHODS
 warnings.simplefilter("ignore")
 

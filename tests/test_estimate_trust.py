@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from accmocap.angles import FLAG_DISAGREE, FLAG_RESET
-from accmocap.angles.gravity import MethodOutput
+from accmocap.methods.gravity import MethodOutput
 from accmocap.capture import METHODS, STATUS_IMPLAUSIBLE, STATUS_MISSING, CapturePipeline
 from accmocap.estimate import ModelBasedMethod
 from accmocap.io.tables import Recording
 from accmocap.model import load_model
-from accmocap.simulate import IDEAL, PiecewiseStaticMotion, StaticMotion, make_motion, simulate
+from accmocap.motions import make_motion
+from accmocap.simulate import IDEAL, PiecewiseStaticMotion, StaticMotion, simulate
 
 ARM = load_model("arm")
 NOISE = replace(IDEAL, noise_mg=5.0)

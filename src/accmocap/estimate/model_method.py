@@ -180,6 +180,9 @@ class ModelBasedMethod:
         self._robust_p = float(p.robust_p)
         self._lock_frames = int(p.lockloss_frames)
         self._lock_p = float(p.lockloss_p)
+        self._adapt_q = bool(p.adapt_process)
+        self._q_memory_s = float(p.process_memory_s)
+        self._q_min, self._q_max = float(p.process_scale_min), float(p.process_scale_max)
         self._raw_weight = 10.0     # the sd scaling sees a downweighted unit's NIS, at most 10x the robust one
         var0 = np.concatenate([np.full(d, self._init_sd[0] ** 2), np.full(d, self._init_sd[1] ** 2),
                                np.full(d, self._init_sd[2] ** 2), np.full(self.n - 3 * d, 1.0)])
@@ -447,7 +450,31 @@ class ModelBasedMethod:
                 "bad": 0, "q_good": None, "restart": False, "restarts": 0,
                 "alpha": np.ones(len(self.model.units)), "n_alpha": 0,
                 "win": np.zeros((max(self._lock_frames, 1), 2)), "win_i": 0, "lost": False, "reset_left": 0,
-                "dis": 0, "mon": None if self.monitor is None else self.monitor.init_state()}
+                "dis": 0, "mon": None if self.monitor is None else self.monitor.init_state(),
+                "beta": np.ones(self.ndof), "rho": np.ones(self.ndof)}
+
+    def _adapt_process(self, beta, rho, x_prior, x_post, P_prior, P_post, dt, n_frames):
+        """Process noise that follows the motion: a scale ``beta_j`` on each DOF's white-jerk PSD.
+
+        The update moves a DOF's acceleration by ``delta = (K v)_j``, whose variance the filter
+        expects to be ``(P_prior - P_post)_jj``.  Corrections smaller than that (slow, smooth motion)
+        say the assumed jerk is too large: the filter follows noise and its sd is too wide; larger
+        ones say it is too small.  ``rho_j`` is the exponentially weighted mean of the ratio over
+        ``process_memory_s`` (each frame's ratio clipped at 25), and ``beta_j`` moves by the factor
+        ``rho_j`` per ``process_memory_s`` (``beta *= rho ** (1 - lambda)`` per frame), within
+        ``[process_scale_min, process_scale_max]``; it settles where the corrections are as large as
+        expected."""
+        d = self.ndof
+        sl = slice(2 * d, 3 * d)
+        delta = x_post[sl] - x_prior[sl]
+        expect = np.diagonal(P_prior)[sl] - np.diagonal(P_post)[sl]
+        r = np.minimum(delta * delta / np.maximum(expect, 1e-300), 25.0)
+        r[self._unobs] = 1.0
+        lam = math.exp(-(dt if dt else 0.01) / self._q_memory_s)
+        lam_r = min(lam, n_frames / (n_frames + 1.0))
+        rho = lam_r * rho + (1.0 - lam_r) * r
+        beta = np.clip(beta * rho ** (1.0 - lam), self._q_min, self._q_max)
+        return beta, rho
 
     def _static_residuals(self, q_cf, f_g, valid):
         """(N, K) each unit's squared Mahalanobis distance (nominal noise) between its reading and the
@@ -614,6 +641,8 @@ class ModelBasedMethod:
         K_units = len(self.model.units)
         alpha = np.array(state.get("alpha", np.ones(K_units)), float)      # noise scale per unit (adapted)
         n_alpha = int(state.get("n_alpha", 0))
+        beta = np.array(state.get("beta", np.ones(d)), float)             # process-noise scale per DOF
+        rho = np.array(state.get("rho", np.ones(d)), float)
         W = self._lock_frames
         win = np.array(state.get("win", np.zeros((max(W, 1), 2))), float)  # (nis, m) ring buffer
         win_i = int(state.get("win_i", 0))
@@ -650,6 +679,9 @@ class ModelBasedMethod:
                 if not gap and dt > 0:
                     dt_reg = dt
                 F, Q = self._FQ(dt)
+                if self._adapt_q and np.any(beta != 1.0):
+                    sq = np.concatenate([np.sqrt(beta)] * 3 + [np.ones(n - 3 * d)])
+                    Q = Q * sq[:, None] * sq[None, :]
                 x, P = predict(x, P, F, Q)
                 if self._nis_gate > 0 and nis > self._nis_gate:
                     P = P * min(nis / self._nis_gate, self._max_inflate)
@@ -705,6 +737,7 @@ class ModelBasedMethod:
                     seen = {}
                     gate = self._robust_gate
                     P_prior = P
+                    x_prior_q = x[0]
 
                     def reweight(innov, Pzz0, Rm, seen=seen, gate=gate):
                         S_inv = np.linalg.inv(Pzz0[0] + Rm)
@@ -726,6 +759,9 @@ class ModelBasedMethod:
                     if self._nis_gate > 0:
                         nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
                     inconsistent, bad, restart = self.policy.observe(seen["nis_raw"], m, bad)
+                    if self._adapt_q:
+                        beta, rho = self._adapt_process(beta, rho, x_prior_q, up.x[0], P_prior[0], up.P[0], dt_reg,
+                                                        n_alpha)
                     if self._adapt:
                         # the excess beyond what the estimate's own scatter explains (its sd is about
                         # sqrt(2 / (3 N)) over the N frames it averages): a consistent unit adds nothing
@@ -800,7 +836,7 @@ class ModelBasedMethod:
                      "dt": dt_reg, "bad": bad, "q_good": None if q_good is None else q_good.copy(),
                      "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
                      "win": win.copy(), "win_i": win_i, "lost": lost, "reset_left": reset_left, "dis": dis,
-                     "mon": mon_state}
+                     "mon": mon_state, "beta": beta.copy(), "rho": rho.copy()}
         return MethodOutput(q_out, sd_out, flags), new_state
 
     def _flags(self, flags, q_out, sd_out, valid):

@@ -78,6 +78,10 @@ class ModelParams:
     lockloss_frames: int = 50
     lockloss_p: float = 1e-6
     monitor_sigma: float = 3.0
+    adapt_process: bool = False
+    process_memory_s: float = 2.0
+    process_scale_min: float = 0.01
+    process_scale_max: float = 10.0
 
     def __post_init__(self):
         jerk = np.asarray(self.jerk_psd, float) if not isinstance(self.jerk_psd, str) else np.array(np.nan)
@@ -108,6 +112,10 @@ class ModelParams:
         if int(self.lockloss_frames) < 0 or not 0.0 < float(self.lockloss_p) < 1.0:
             raise EstimatorError(f"lockloss_frames must be >= 0 (0: off) and lockloss_p in (0, 1), got "
                                  f"{self.lockloss_frames!r}, {self.lockloss_p!r}")
+        _positive("process_memory_s", self.process_memory_s, "s")
+        if not 0 < float(self.process_scale_min) <= 1.0 <= float(self.process_scale_max):
+            raise EstimatorError("process_scale_min and process_scale_max must bracket 1 (factors on jerk_psd), got "
+                                 f"{self.process_scale_min!r}, {self.process_scale_max!r}")
         _positive("monitor_sigma", self.monitor_sigma, "joint sd; 0: off", allow_zero=True)
         if not float(self.gap_frames) >= 0.0:
             raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {self.gap_frames!r}")

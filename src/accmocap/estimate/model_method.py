@@ -175,7 +175,10 @@ class ModelBasedMethod:
         self._honest_sd = bool(p.honest_sd)
         self._adapt = bool(p.adapt_noise)
         self._noise_memory_s = float(p.noise_memory_s)
-        self._noise_scale_max = float(p.noise_scale_max)
+        # the largest noise scale: the adapted noise never exceeds noise_max_mg per axis (a filter
+        # that lost lock must not explain its innovations away as noise)
+        tr0 = np.trace(self.R_unit, axis1=1, axis2=2) / 3.0
+        self._alpha_max = np.maximum((float(p.noise_max_mg) / 1000.0) ** 2 / tr0, 1.0)
         self._robust_gate = chi2_isf(3, p.robust_p) if p.robust_p > 0 else 0.0
         self._robust_p = float(p.robust_p)
         self._lock_frames = int(p.lockloss_frames)
@@ -449,7 +452,7 @@ class ModelBasedMethod:
         return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0, "k0": 0, "dt": None,
                 "bad": 0, "q_good": None, "restart": False, "restarts": 0,
                 "alpha": np.ones(len(self.model.units)), "n_alpha": 0,
-                "win": np.zeros((max(self._lock_frames, 1), 2)), "win_i": 0, "lost": False, "reset_left": 0,
+                "win": np.zeros((max(self._lock_frames, 1), 2)), "win_i": 0, "lost": False, "lost_mon": False, "reset_left": 0,
                 "dis": 0, "mon": None if self.monitor is None else self.monitor.init_state(),
                 "beta": np.ones(self.ndof), "rho": np.ones(self.ndof)}
 
@@ -497,9 +500,10 @@ class ModelBasedMethod:
         square root of how far the frame is from the chain at rest, per measurement), the joint gets
         ``FLAG_DISAGREE`` and an sd of ``sqrt((diff/2)^2 + max sd^2)``.  Its value is decided by
         evidence: the filter's where its recent innovations are consistent (``consistent``) or the
-        disagreement is younger than ``recover_frames`` frames, the
-        closed form's where they are not and the frame is the chain at rest (where the closed form is
-        exact), else the midpoint.  Returns ``(consecutive disagreeing frames, at_rest)``."""
+        disagreement is younger than ``recover_frames`` frames, else the closed form's (a direct
+        measurement; the midpoint was tried and was worse than either).  (Preferring the closed
+        form wherever the frame looks like rest, and restarting there, was tried: a 3-segment chain
+        in motion was then restarted on a wrong gravity branch, 4.9 -> 97 deg.)  Returns ``(consecutive disagreeing frames, at_rest)``."""
         q_cf, sd_cf, usable, e_static = mon
         u = usable[i]
         if not u.any() or not vrow.any():
@@ -520,10 +524,8 @@ class ModelBasedMethod:
         half = 0.5 * diff[off]
         if consistent or dis + 1 < self._persist:
             pass                                     # the filter explains the data (or one frame says little)
-        elif at_rest:
-            q_out[i, off] = q_cf[i, off]             # it does not, and the closed form is exact here
         else:
-            q_out[i, off] = q_out[i, off] - half     # neither can be preferred: the midpoint
+            q_out[i, off] = q_cf[i, off]             # it does not: the closed form, a direct measurement
         sd_out[i, off] = np.sqrt(half ** 2 + np.maximum(sd_out[i, off], sd_c[off]) ** 2)
         for ji, dofs in enumerate(self._joint_dofs):
             if off[dofs].any():
@@ -571,10 +573,10 @@ class ModelBasedMethod:
         c = np.minimum(np.maximum(tr_m / tr_r0, 0.0), 16.0 * np.maximum(a, 1.0))
         lam = min(math.exp(-(dt if dt else 0.01) / self._noise_memory_s), n_alpha / (n_alpha + 1.0))
         alpha = alpha.copy()
-        alpha[idx] = np.minimum(lam * a + (1.0 - lam) * c, self._noise_scale_max)
+        alpha[idx] = np.minimum(lam * a + (1.0 - lam) * c, self._alpha_max[idx])
         return alpha, n_alpha + 1
 
-    def _static_output(self, f, vrow, x_best, sd_best=None):
+    def _static_output(self, f, vrow, x_best, sd_best=None, alpha=None):
         """The closed-form (gravity) angles and sd of this frame if the frame is consistent with the
         chain at rest in that pose (its rest readings within the assumed noise, chi-square test at
         1e-3) and, where ``sd_best`` is given, with the filter's estimate (every observable angle
@@ -595,12 +597,15 @@ class ModelBasedMethod:
             if np.any(np.abs(q_cf[ok] - x_best[:d][ok]) > 1.5 * sd_best[ok]):
                 return None
         idx, R = self._rows(vrow)
+        if alpha is not None:                        # the adapted noise (per unit, never below nominal)
+            sq = np.repeat(np.sqrt(np.maximum(alpha[idx], 1.0)), 3)
+            R = R * sq[:, None] * sq[None, :]
         r = (f[idx] - self._predict_readings(X)[0, idx]).reshape(-1)
         if float(r @ np.linalg.solve(R, r)) > chi2_isf(len(r), 1e-3):
             return None
         return q, sd_cf
 
-    def _should_restart(self, gap, pending, P_pred, f, vrow, prev_q) -> bool:
+    def _should_restart(self, gap, pending, P_pred, f, vrow, prev_q, alpha=None) -> bool:
         """Restart the filter at this frame?  At a time gap where the prediction knows less about an
         observable angle than the start-up prior; or after ``recover_frames`` frames of inconsistent
         innovations, at a frame the closed-form solution explains as the chain at rest (where it is
@@ -613,7 +618,7 @@ class ModelBasedMethod:
         if pending and vrow.any():
             x = np.zeros(self.n)
             x[:self.ndof] = prev_q
-            return self._static_output(f, vrow, x) is not None
+            return self._static_output(f, vrow, x, alpha=alpha) is not None
         return False
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record: list | None = None,
@@ -647,6 +652,7 @@ class ModelBasedMethod:
         win = np.array(state.get("win", np.zeros((max(W, 1), 2))), float)  # (nis, m) ring buffer
         win_i = int(state.get("win_i", 0))
         lost = bool(state.get("lost", False))
+        lost_mon = bool(state.get("lost_mon", False))
         reset_left = int(state.get("reset_left", 0))
         dis = int(state.get("dis", 0))
         mon_state = state.get("mon")
@@ -695,13 +701,14 @@ class ModelBasedMethod:
                 prev = q_good if q_good is not None else x[int(np.argmax(ll)) if len(x) > 1 else 0, :d]
                 # lock lost: the window of innovations is inconsistent, and (with a monitor) the
                 # closed form disagrees with the filter too; the restart waits for a frame at rest
-                lost_now = lost and (mon is None or dis > 0)
-                if self._should_restart(gap, restart or lost_now, P, f_g[i], vrow, prev):
+                lost_now = lost_mon or (lost and (mon is None or dis > 0))
+                if self._should_restart(gap, restart or lost_now, P, f_g[i], vrow, prev,
+                                        None):
                     restarted = True
                     restarts += 1
                     x = None
                     reset_left = max(self.policy.startup_frames, 1)
-                    lost = False
+                    lost = lost_mon = False
                     win[:] = 0.0
                     win_i = 0
                 elif record is not None and len(x) == 1:
@@ -814,14 +821,14 @@ class ModelBasedMethod:
                 consistent = not (win_i >= W > 0 and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), 1e-2))
                 dis, at_rest = self._compare(i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent)
                 if dis >= max(self._lock_frames, 1) and at_rest and not consistent:
-                    lost, dis = True, 0
+                    lost_mon, dis = True, 0
                     q_good = np.where(np.isfinite(mon[0][i]), mon[0][i], q_out[i])
             if k0 > 0 and H > 1:
                 flags[i] |= FLAG_AMBIGUOUS          # a restarted bank: the branch was chosen by continuity
             if reset_left > 0:
                 flags[i] |= FLAG_RESET              # lock lost: restarted from the closed-form solution
                 reset_left -= 1
-            if bad == 0 and not lost:
+            if bad == 0 and not lost and not lost_mon:
                 q_good = q_out[i].copy()
             if record is not None:
                 record.append((pred, x[best].copy(), P[best].copy()))
@@ -835,7 +842,7 @@ class ModelBasedMethod:
                      "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis, "k0": k0,
                      "dt": dt_reg, "bad": bad, "q_good": None if q_good is None else q_good.copy(),
                      "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
-                     "win": win.copy(), "win_i": win_i, "lost": lost, "reset_left": reset_left, "dis": dis,
+                     "win": win.copy(), "win_i": win_i, "lost": lost, "lost_mon": lost_mon, "reset_left": reset_left, "dis": dis,
                      "mon": mon_state, "beta": beta.copy(), "rho": rho.copy()}
         return MethodOutput(q_out, sd_out, flags), new_state
 

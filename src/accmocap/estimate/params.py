@@ -73,7 +73,7 @@ class ModelParams:
     honest_sd: bool = True
     adapt_noise: bool = True
     noise_memory_s: float = 5.0
-    noise_scale_max: float = 1.0e4
+    noise_max_mg: float = 50.0
     robust_p: float = 1e-6
     lockloss_frames: int = 50
     lockloss_p: float = 1e-6
@@ -105,8 +105,7 @@ class ModelParams:
             raise EstimatorError(f"recover_frames must be >= 0 (0: off) and recover_p in (0, 1), got "
                                  f"{self.recover_frames!r}, {self.recover_p!r}")
         _positive("noise_memory_s", self.noise_memory_s, "s")
-        if not float(self.noise_scale_max) >= 1.0:
-            raise EstimatorError(f"noise_scale_max must be >= 1 (a factor on the noise variance), got {self.noise_scale_max!r}")
+        _positive("noise_max_mg", self.noise_max_mg, "mg per axis, the largest adapted noise")
         if not 0.0 <= float(self.robust_p) < 1.0:
             raise EstimatorError(f"robust_p must be in [0, 1) (0: no robust update), got {self.robust_p!r}")
         if int(self.lockloss_frames) < 0 or not 0.0 < float(self.lockloss_p) < 1.0:

@@ -134,18 +134,24 @@ def test_recording_checks_shapes(arm):
 
 # ---------------------------------------------------------------------------- stream protocol
 def test_protocol_headerless_all_units_gyro(arm):
-    p = LineParser(arm)
     f = [0.1 * i for i in range(12)]
     w = [1.0 + i for i in range(12)]
+    # one parser per layout: a stream's first data line fixes its layout (issue 14)
     for seq, bad in ((None, None), (3, None), (4, 5)):
+        p = LineParser(arm)
         fr = p.parse(format_line(0.5, f, seq=seq, bad_mask=bad, gyro_radps=w))
         assert fr is not None, p.examples
         np.testing.assert_allclose(fr.values_g, f, atol=1e-5)     # 5 decimals in g
         np.testing.assert_allclose(fr.gyro_radps, w, atol=1e-6)   # 6 decimals in rad/s
         assert fr.seq == seq and fr.bad_mask == (bad or 0)
+        assert p.malformed == 0
     # an accelerometer-only line has no gyroscope values
+    p = LineParser(arm)
     assert p.parse(format_line(0.6, f)).gyro_radps is None
-    assert p.malformed == 0
+    # and once a stream sent gyroscope lines, an accelerometer-only line does not fit its layout
+    p = LineParser(arm)
+    p.parse(format_line(0.5, f, gyro_radps=w))
+    assert p.parse(format_line(0.6, f)) is None and p.malformed == 1
 
 
 def test_protocol_mixed_needs_and_follows_the_header(arm):

@@ -197,6 +197,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
                 t_last = float(tab.time_s[-1])
                 if progress is not None:
                     progress(len(tab))
+            del block, status          # not alive while the next block is read
     summary = dict(counts)
     summary["noise"] = noise
     summary["method"] = pipeline.method.name

@@ -33,7 +33,7 @@ def iter_recording_blocks(path: str | Path, model: BodyModel, block_rows: int = 
     if p.is_dir():
         raise InputFileError(f"{what} '{p}' is a folder, not a CSV file")
     try:
-        fh = open(p, encoding="utf-8-sig", newline="")
+        fh = open(p, encoding="utf-8-sig")      # universal newlines: \r\n reads as \n, as read_text does
     except FileNotFoundError:
         raise InputFileError(f"{what} '{p}' does not exist") from None
     except OSError as exc:
@@ -60,7 +60,7 @@ def iter_recording_blocks(path: str | Path, model: BodyModel, block_rows: int = 
             except (OSError, UnicodeDecodeError) as exc:
                 raise InputFileError(f"cannot read {what} '{p}' near line {line_no}: {exc}") from None
             at_end = len(new) < block_rows
-            lines = carried + [ln.rstrip("\r\n") for ln in new]
+            lines = carried + new        # each line with its newline (the last one of the file may lack it)
             start_line = line_no - len(carried)
             line_no += len(new)
             carried = []
@@ -73,10 +73,14 @@ def iter_recording_blocks(path: str | Path, model: BodyModel, block_rows: int = 
                     break
                 continue
             any_rows = True
-            body = "\n".join(lines) + "\n"
+            body = "".join(lines)
+            if not body.endswith("\n"):
+                body += "\n"
+            del new, lines             # the text is held once, not twice, while it is parsed
             data = _fast_parse(body, ncol, False)
             if data is None:
                 data = _slow_parse(body, header, str(p), False, first_line=start_line)
+            del body                   # and not at all while the block is captured and the next one read
             t = data[:, 0]
             if last_t is not None and not t[0] > last_t:
                 raise RecordingFormatError(

@@ -73,7 +73,7 @@ def test_manifest_rows_resolve_relative_paths_and_take_defaults(tmp_path):
     ("path\na.csv\n", r"row 1: manifest has no 'recording' column"),
     ("recording\na.csv\nb/a.csv\n", r"row 3, column 'name': recording name 'a' is also used by row 2"),
     ("recording,model\n,arm\n", r"row 2, column 'recording': is empty"),
-    ("recording,model\na.csv,\n", r"row 2, column 'model': has no model and the command gave no --model"),
+    ("recording,model\na.csv,\n", r"row 2, column 'model': has no model and none was given for all rows"),
     ("recording,name\na.csv,../up\n", r"row 2, column 'name': .*cannot be used as an output folder name"),
     ("recording\n", r"manifest has a header but no rows"),
 ])
@@ -81,7 +81,7 @@ def test_manifest_errors_name_row_and_column(tmp_path, text, match):
     p = tmp_path / "list.csv"
     p.write_text(text)
     with pytest.raises(RecordingFormatError, match=match):
-        discover_jobs(p, model=None if "no --model" in match else "arm")
+        discover_jobs(p, model=None if "none was given" in match else "arm")
 
 
 def test_bad_usage_exits_2(tmp_path, capsys):

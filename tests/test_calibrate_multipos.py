@@ -105,10 +105,10 @@ def test_sensor_csv_errors(shared_data, tmp_path):
     d = shared_data / "imucal_ferraris"
     with pytest.raises(RecordingFormatError, match="column 'acc_q'.*no such column"):
         read_sensor_csv(d / "annotated_session.csv", columns=["acc_x", "acc_y", "acc_q"], rate_hz=204.8)
-    with pytest.raises(RecordingFormatError, match="--counts-per-g"):
+    with pytest.raises(RecordingFormatError, match="counts_per_g"):
         read_sensor_csv(d / "annotated_session.csv", columns=["acc_x", "acc_y", "acc_z"], rate_hz=204.8,
                         units="counts")
-    with pytest.raises(RecordingFormatError, match="--time-column NAME .* or --rate"):
+    with pytest.raises(RecordingFormatError, match="time_column .* or rate_hz"):
         read_sensor_csv(d / "annotated_session.csv", columns=["acc_x", "acc_y", "acc_z"])
     p = tmp_path / "bad.csv"
     p.write_text("time,u_x,u_y,u_z\n0,0,0,1\n0.1,0,x,1\n")

@@ -3,8 +3,13 @@
 Every error raised on purpose derives from :class:`AccmocapError` and from the built-in exception
 a caller would naturally catch (``ValueError``, ``FileNotFoundError``), so that both
 ``except AccmocapError`` and ``except ValueError`` work.  Messages say what was wrong, where
-(file, row, column, field) and how to fix it.  The CLI turns these into a one-line message and
-exit status 2.
+(file, row, column, field) and how to fix it in the library's own terms (a keyword argument, a
+method name); advice about command-line options is the CLI's: an error may name the library option
+that fixes it in ``option`` (``raise SeparationError(..., option="method")``), and the CLI adds the
+matching flag to its one-line message (exit status 2).
+
+Every exception and warning class of accmocap is defined here; the modules that raise them
+import them from here (and some re-export them under their old import paths).
 """
 
 from __future__ import annotations
@@ -19,7 +24,18 @@ __all__ = [
     "RecordingFormatError",
     "CalibrationError",
     "SourceError",
+    "MotionFileError",
+    "MethodError",
+    "FusionError",
+    "NoiseModelError",
+    "SimulationError",
+    "SeparationError",
+    "EstimatorError",
+    "StateError",
+    "BatchError",
+    "SchedulerError",
     "AccmocapWarning",
+    "GeometryWarning",
     "SingularityWarning",
     "ObservabilityWarning",
     "warn",
@@ -27,7 +43,14 @@ __all__ = [
 
 
 class AccmocapError(Exception):
-    """Root of every error accmocap raises on purpose."""
+    """Root of every error accmocap raises on purpose.
+
+    ``option``: the name of the library option (keyword argument) whose value is wrong or would fix
+    it, where there is one; the CLI uses it to name its own flag."""
+
+    def __init__(self, *args, option: str | None = None):
+        super().__init__(*args)
+        self.option = option
 
 
 class ModelError(AccmocapError, ValueError):
@@ -46,7 +69,7 @@ class RecordingFormatError(AccmocapError, ValueError):
     """A recording or angles table has the wrong columns or values (names file, row, column)."""
 
     def __init__(self, message: str, *, path: str | None = None, row: int | None = None,
-                 column: str | None = None):
+                 column: str | None = None, option: str | None = None):
         where = []
         if path is not None:
             where.append(f"{path}")
@@ -55,7 +78,7 @@ class RecordingFormatError(AccmocapError, ValueError):
         if column is not None:
             where.append(f"column '{column}'")
         prefix = (", ".join(where) + ": ") if where else ""
-        super().__init__(prefix + message)
+        super().__init__(prefix + message, option=option)
         self.path = path
         self.row = row
         self.column = column
@@ -69,6 +92,53 @@ class SourceError(AccmocapError, ValueError):
     """A live source specification or connection is invalid."""
 
 
+class MotionFileError(AccmocapError, ValueError):
+    """A motion file (BVH, OpenSim .mot) is malformed: names the file and the line."""
+
+    def __init__(self, message: str, *, path: str | None = None, line: int | None = None):
+        where = ", ".join(x for x in (str(path) if path is not None else None,
+                                      f"line {line}" if line is not None else None) if x)
+        super().__init__((where + ": " if where else "") + message)
+        self.path = path
+        self.line = line
+
+
+class MethodError(AccmocapError, ValueError):
+    """A capture method name or option is unknown, or the method cannot run on the model."""
+
+
+class FusionError(AccmocapError, ValueError):
+    """A fusion option is invalid."""
+
+
+class NoiseModelError(AccmocapError, ValueError):
+    """A noise covariance (``noise_cov_g2``) or a static interval is invalid."""
+
+
+class SimulationError(AccmocapError, ValueError):
+    """Sizes of the simulated error sources are invalid (names the option and the fix)."""
+
+
+class SeparationError(AccmocapError, ValueError):
+    """Options of the separation (mode, noise covariance) are invalid, or the units do not allow it."""
+
+
+class EstimatorError(AccmocapError, ValueError):
+    """An option of the model-based estimator is invalid."""
+
+
+class StateError(AccmocapError, ValueError):
+    """A saved state cannot be used (another model or method, another version, damaged file)."""
+
+
+class BatchError(AccmocapError, ValueError):
+    """A batch run was asked for something impossible (no workers, two jobs with one output name)."""
+
+
+class SchedulerError(AccmocapError, ConnectionError):
+    """The Dask scheduler given (``scheduler``) cannot be reached."""
+
+
 class AccmocapWarning(UserWarning):
     """Root of accmocap's warnings (degenerate but legal situations)."""
 
@@ -79,6 +149,10 @@ class SingularityWarning(AccmocapWarning):
 
 class ObservabilityWarning(AccmocapWarning):
     """A degree of freedom cannot be observed by the chosen method."""
+
+
+class GeometryWarning(AccmocapWarning):
+    """Units are not where separation needs them (off the line through the joint, unused units)."""
 
 
 def warn(message: str, category: type[Warning] = AccmocapWarning) -> None:

@@ -24,20 +24,13 @@ import math
 
 import numpy as np
 
-from ..model.body import Joint
+from ..flags import (FLAG_AMBIGUOUS, FLAG_MOTION, FLAG_NAMES, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,  # noqa: F401 (re-exported)
+                     FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
 from ..kinematics.rotations import AXIS_INDEX
+from ..model.body import Joint
 
 __all__ = ["FLAG_SINGULAR", "FLAG_AMBIGUOUS", "FLAG_OUT_OF_LIMITS", "FLAG_UNIT_EXCLUDED", "FLAG_NO_DATA",
            "FLAG_MOTION", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "wrap_pi", "held_dof"]
-
-FLAG_SINGULAR = 1       # near a singular pose: an angle is poorly determined
-FLAG_AMBIGUOUS = 2      # two solutions within the limits; chosen by continuity
-FLAG_OUT_OF_LIMITS = 4  # no solution within the limits; the nearest was taken
-FLAG_UNIT_EXCLUDED = 8  # at least one unit on the segment was left out for this sample
-FLAG_NO_DATA = 16       # no usable unit: the previous angles are held
-FLAG_MOTION = 32        # |reading| far from 1 g: motion acceleration violates the gravity-only assumption
-FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_OF_LIMITS: "out_of_limits",
-              FLAG_UNIT_EXCLUDED: "unit_excluded", FLAG_NO_DATA: "no_data", FLAG_MOTION: "motion"}
 
 _E = np.eye(3)
 _BRANCH_SIGN = np.array([1.0, -1.0])

@@ -19,19 +19,12 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import AccmocapError
+from ..errors import SchedulerError, BatchError  # noqa: F401 (defined in errors.py, importable here too)
 from .jobs import Job
 from .summary import write_summary
 from .worker import failed_row, process_job
 
 __all__ = ["BatchResult", "BatchError", "SchedulerError", "run_batch", "dask_client", "default_workers"]
-
-
-class SchedulerError(AccmocapError, ConnectionError):
-    """The Dask scheduler given with ``--scheduler`` cannot be reached."""
-
-
-class BatchError(AccmocapError, ValueError):
-    """A batch run was asked for something impossible (no workers, two jobs with one output name)."""
 
 
 @dataclass
@@ -103,8 +96,8 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise SchedulerError(f"cannot reach the Dask scheduler at '{scheduler}': {exc}; start one "
-                                 "(`dask scheduler` and `dask worker ADDRESS`) or leave out --scheduler to use "
-                                 "a local cluster") from None
+                                 "(`dask scheduler` and `dask worker ADDRESS`) or leave out the scheduler to use "
+                                 "a local cluster", option="scheduler") from None
         try:
             n = len(client.scheduler_info().get("workers", {}))
             echo(f"using the Dask cluster at {scheduler} ({n} worker{'s' if n != 1 else ''}); "
@@ -115,7 +108,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
         return
     n = default_workers() if workers is None else int(workers)
     if n < 1:
-        raise BatchError(f"--workers must be at least 1, got {n}")
+        raise BatchError(f"workers must be at least 1, got {n}", option="workers")
     dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787
     with dask.config.set(_local_worker_config()), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",

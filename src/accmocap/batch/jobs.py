@@ -147,8 +147,8 @@ def jobs_from_manifest(path: str | Path, *, model: str | None, calibrations=(), 
         rec = (base / cells["recording"]).resolve()
         row_model = cells.get("model") or model
         if not row_model:
-            raise RecordingFormatError("has no model and the command gave no --model; fill the 'model' cell "
-                                       "or pass --model", path=str(p), row=i, column="model")
+            raise RecordingFormatError("has no model and none was given for all rows; fill the 'model' cell "
+                                       "or pass model", path=str(p), row=i, column="model", option="model")
         cals = tuple(str((base / c.strip()).resolve()) for c in cells.get("calibration", "").split(";") if c.strip())
         name = cells.get("name") or _name_for(rec)
         try:
@@ -185,7 +185,8 @@ def discover_jobs(input_path: str | Path, *, model: str | None, calibrations=(),
     cals = tuple(str(Path(c).resolve()) for c in calibrations)
     if p.is_dir():
         if model is None:
-            raise InputFileError("a folder of recordings needs --model (only a manifest can name a model per row)")
+            raise InputFileError("a folder of recordings needs a model (only a manifest can name a model per row)",
+                                 option="model")
         jobs, notes = jobs_from_folder(p, model=model, calibrations=cals, method=method, exclude=exclude)
         if not jobs:
             raise InputFileError(f"no recordings in folder '{p}': expected *.csv files or subfolders with a "

@@ -56,7 +56,7 @@ def simulate_study(model: str, n: int, out_dir: str | Path, *, motions=("swing",
     amp_scale, freq_scale`` (``batch`` uses the first four and carries the rest into its summary).
     """
     if n < 1:
-        raise BatchError(f"--n must be at least 1, got {n}")
+        raise BatchError(f"n must be at least 1, got {n}", option="n")
     if not motions:
         raise BatchError("give at least one motion")
     m = load_model(model)

@@ -169,7 +169,7 @@ def calibrate_multi_position(recording: Recording, *, params: str = "auto", wind
                 f"unit {name}: found {len(st)} static stretch(es) in {n_dir} distinct orientation(s); the "
                 f"reference-free calibration needs at least {MIN_ORIENTATIONS['bias-scale']} (bias and scales) or "
                 f"{MIN_ORIENTATIONS['full']} (also non-orthogonality), {RECOMMENDED_ORIENTATIONS}+ recommended. "
-                "Hold the unit still (>= 1 s) in more orientations, or loosen --static-tol-g")
+                "Hold the unit still (>= 1 s) in more orientations, or loosen tol_g", option="tol_g")
         sd = np.array([s.sd_g[0] for s in st])
         sigma = float(np.sqrt(np.mean(sd ** 2)))            # per-axis reading noise, g
         w = np.sqrt(n) / max(sigma, 1e-6)                    # 1 / sd of |mean reading|
@@ -180,7 +180,7 @@ def calibrate_multi_position(recording: Recording, *, params: str = "auto", wind
                        f"and non-orthogonality need >= {MIN_ORIENTATIONS['full']}, {RECOMMENDED_ORIENTATIONS}+ "
                        "recommended)")
                 if params == "full":
-                    raise CalibrationError(msg + "; use --params bias-scale or record more orientations")
+                    raise CalibrationError(msg + "; use params='bias-scale' or record more orientations", option="params")
                 note(msg + "; fitted bias and scales only (non-orthogonality not estimated)")
                 chosen = "bias-scale"
             else:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Callable
 
 from ..errors import AccmocapError
+from ..errors import MethodError  # noqa: F401 (defined in errors.py, importable here too)
 from ..model.body import BodyModel
 
 __all__ = ["METHODS", "register_method", "make_method", "default_method"]
@@ -18,10 +19,6 @@ METHODS: dict[str, tuple] = {}  # name -> (factory, description, applies, rank)
 MODEL_MAX_DOF = 12
 """Largest model (DOF) the model-based estimator takes: on the 27-DOF fullbody preset it runs at about
 16 frames/s and does not converge, where the closed-form chain methods work (measured 2026-12-13)."""
-
-
-class MethodError(AccmocapError, ValueError):
-    pass
 
 
 def register_method(name: str, factory: Callable, description: str, applies=None, rank: int = 0) -> None:

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AccmocapError
+from ..flags import STATUS_FLAGGED, STATUS_MISSING, STATUS_OK, STATUS_SATURATED  # noqa: F401 (re-exported)
+from ..flags import Flag, FlagCounter, Status
 from ..io.tables import AnglesTable, Recording
 from ..model.body import BodyModel
 from .methods import make_method
@@ -34,10 +36,6 @@ SD_MAX_RAD = float(np.pi / np.sqrt(3.0))
 """Largest standard deviation reported (104 deg, that of an angle uniform on the circle): an sd at this
 cap means the angle is not determined at all (e.g. at a singular pose)."""
 
-STATUS_OK = 0
-STATUS_SATURATED = 1   # an axis at (or beyond) the unit's range
-STATUS_MISSING = 2     # a value is missing (NaN)
-STATUS_FLAGGED = 4     # the source flagged the sample bad
 
 
 @dataclass
@@ -210,37 +208,28 @@ def concat_tables(tables: list[AnglesTable]) -> AnglesTable:
                        first.dof_names, sd, {k: np.concatenate([t.extra[k] for t in tables]) for k in first.extra})
 
 
+def summary_counter(model: BodyModel) -> FlagCounter:
+    """The counter of a model's ``<unit>_status`` and ``<joint>_flags`` columns."""
+    return FlagCounter({**{f"{u}_status": Status for u in model.unit_names},
+                        **{f"{j.name}_flags": Flag for j in model.joints}})
+
+
+def counts_summary(counter: FlagCounter, model: BodyModel, frames_in: int, frames_out: int) -> dict:
+    """The capture summary from a :func:`summary_counter`: frames, unit exclusions by reason, joint flags
+    by kind (columns a table did not have are left out)."""
+    counts = counter.counts()
+    seen = counter.seen
+    units = {u: counts[f"{u}_status"] for u in model.unit_names if f"{u}_status" in seen}
+    joints = {j.name: counts[f"{j.name}_flags"] for j in model.joints if f"{j.name}_flags" in seen}
+    return {"frames_in": int(frames_in), "frames_out": int(frames_out), "units_excluded": units,
+            "joint_flags": joints}
+
+
 def summarise(angles: AnglesTable, model: BodyModel, frames_in: int) -> dict:
     """Counts of frames, unit exclusions by reason, and joint flags by kind."""
-    from ..angles.solve import FLAG_NAMES
-    units = {}
-    for u in model.unit_names:
-        s = angles.extra.get(f"{u}_status")
-        if s is None:
-            continue
-        c = _bit_counts(s, (STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED))
-        units[u] = {"saturated": c[0], "missing": c[1], "flagged": c[2]}
-    joints = {}
-    for j in model.joints:
-        fl = angles.extra.get(f"{j.name}_flags")
-        if fl is None:
-            continue
-        joints[j.name] = dict(zip(FLAG_NAMES.values(), _bit_counts(fl, tuple(FLAG_NAMES))))
-    return {"frames_in": int(frames_in), "frames_out": len(angles), "units_excluded": units, "joint_flags": joints}
-
-
-def _bit_counts(x: np.ndarray, bits: tuple[int, ...]) -> list[int]:
-    """How many entries of the non-negative int array x have each bit set (one pass: a histogram of the
-    values, which are small bit fields)."""
-    x = np.asarray(x)
-    if x.size == 0:
-        return [0] * len(bits)
-    mask = 0
-    for b in bits:
-        mask |= b
-    hist = np.bincount((x & mask).ravel())
-    values = np.arange(len(hist))
-    return [int(hist[(values & b) > 0].sum()) for b in bits]
+    counter = summary_counter(model)
+    counter.add(angles.extra)
+    return counts_summary(counter, model, frames_in, len(angles))
 
 
 def capture(model: BodyModel, recording: Recording, method="auto", calibration=None, **options) -> CaptureResult:

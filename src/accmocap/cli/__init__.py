@@ -42,6 +42,20 @@ from . import batch  # noqa: E402,F401
 from . import export  # noqa: E402,F401
 
 
+def _cli_advice(exc: AccmocapError, argv) -> str:
+    """The command-line flag of the library option an error names (``exc.option``), if the command has one."""
+    if not getattr(exc, "option", None):
+        return ""
+    words = [a for a in argv if not str(a).startswith("-")]
+    command = cli
+    while isinstance(command, click.Group) and words:
+        command = command.commands.get(words.pop(0))
+    for param in getattr(command, "params", []):
+        if param.name == exc.option and isinstance(param, click.Option):
+            return f" (command line: {param.opts[0]})"
+    return ""
+
+
 def main(argv=None) -> int:
     warnings.showwarning = _show_warning
     try:
@@ -55,7 +69,7 @@ def main(argv=None) -> int:
     except click.exceptions.Exit as exc:
         return exc.exit_code
     except AccmocapError as exc:
-        click.echo(f"error: {exc}", err=True)
+        click.echo(f"error: {exc}{_cli_advice(exc, sys.argv[1:] if argv is None else argv)}", err=True)
         return 2
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)

@@ -78,6 +78,7 @@ from ..angles.observability import unobservable_dofs
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
                            FLAG_UNIT_EXCLUDED)
 from ..errors import AccmocapError, ObservabilityWarning, warn
+from ..errors import EstimatorError  # noqa: F401 (defined in errors.py, importable here too)
 from ..model.body import BodyModel
 from .fastmodel import SpecificForceModel
 
@@ -100,10 +101,6 @@ def _cholesky_psd(P: np.ndarray) -> np.ndarray:
     floor = 1e-12 * np.maximum(lam[..., -1:], 1e-300)
     lam = np.maximum(lam, floor)
     return np.linalg.cholesky((V * lam[..., None, :]) @ np.swapaxes(V, -1, -2))
-
-
-class EstimatorError(AccmocapError, ValueError):
-    """An option of the model-based estimator is invalid."""
 
 
 class ModelBasedMethod:

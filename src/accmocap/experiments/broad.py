@@ -136,7 +136,8 @@ def run_broad(data_dir: Path | None = None, out: Path | None = None, trials: lis
     from ..capture.methods import METHODS
     d = Path(data_dir) if data_dir is not None else BROAD_DIR
     if not d.is_dir():
-        raise InputFileError(f"BROAD folder '{d}' does not exist; pass --data DIR (the folder with the .npz trials)")
+        raise InputFileError(f"BROAD folder '{d}' does not exist; pass data_dir (the folder with the .npz trials)",
+                             option="data_dir")
     files = sorted(d.glob("*.npz"))
     if trials:
         files = [f for f in files if any(f.stem.startswith(t) or f.stem == t for t in trials)]

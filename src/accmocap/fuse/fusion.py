@@ -39,6 +39,7 @@ from ..angles.solve import _F0, _TINY, _all, joint_plan
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, sq_norms, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
+from ..errors import FusionError  # noqa: F401 (defined in errors.py, importable here too)
 from ..model.body import Joint
 
 __all__ = ["MODES", "DEFAULT_MODE", "VAR_CAP_RAD2", "FusionError", "SegmentFusion", "fuse_readings",
@@ -56,10 +57,6 @@ _CAP0.setflags(write=False)
 
 _E = np.eye(3)
 _EYES = {d: np.eye(d) for d in (1, 2, 3)}
-
-
-class FusionError(AccmocapError, ValueError):
-    """A fusion option is invalid."""
 
 
 def check_mode(mode: str) -> str:

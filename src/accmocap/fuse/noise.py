@@ -34,6 +34,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ..errors import AccmocapError, AccmocapWarning, warn
+from ..errors import NoiseModelError  # noqa: F401 (defined in errors.py, importable here too)
 
 __all__ = ["DEFAULT_NOISE_SD_MG", "NoiseModelError", "NoiseEstimate", "default_noise_cov_g2", "find_static",
            "estimate_noise_cov", "resolve_noise_cov", "static_mask_from_intervals"]
@@ -48,10 +49,6 @@ NOISE_LEVEL_SAMPLES = 10_000
 """Most samples per axis used for the white-noise level (the median of absolute second differences):
 its relative standard error is then about 1.2 % (the static test has a 99.9 % bound: a few % in
 the level moves it by little), and a long recording costs no more than a short one."""
-
-
-class NoiseModelError(AccmocapError, ValueError):
-    """A noise covariance (``noise_cov_g2``) or a static interval is invalid."""
 
 
 def default_noise_cov_g2() -> np.ndarray:

@@ -73,7 +73,8 @@ def find_data_dir(data_dir: str | Path | None = None) -> Path:
         if c is not None and Path(c).is_dir():
             return Path(c)
     raise MotionError(f"real-data folder not found (tried {', '.join(str(c) for c in cands)}); pass data_dir= "
-                      "(CLI: --data DIR) or set ACCMOCAP_DATA to the folder holding cmu_bvh/ and opensim_opensense/")
+                      "or set ACCMOCAP_DATA to the folder holding cmu_bvh/ and opensim_opensense/",
+                      option="data_dir")
 
 
 def lowpass(time_s: np.ndarray, q: np.ndarray, cutoff_hz: float | None) -> np.ndarray:

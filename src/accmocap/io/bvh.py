@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AccmocapError
+from ..errors import MotionFileError  # noqa: F401 (defined in errors.py, importable here too)
 from ..kinematics.rotations import axis_rotation
 from .files import read_text_file
 
@@ -39,17 +40,6 @@ __all__ = ["MotionFileError", "BvhJoint", "BvhData", "read_bvh", "parse_bvh"]
 
 _ROT = {"Xrotation": "x", "Yrotation": "y", "Zrotation": "z"}
 _POS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
-
-
-class MotionFileError(AccmocapError, ValueError):
-    """A motion file (BVH, OpenSim .mot) is malformed: names the file and the line."""
-
-    def __init__(self, message: str, *, path: str | None = None, line: int | None = None):
-        where = ", ".join(x for x in (str(path) if path is not None else None,
-                                      f"line {line}" if line is not None else None) if x)
-        super().__init__((where + ": " if where else "") + message)
-        self.path = path
-        self.line = line
 
 
 @dataclass(frozen=True)

@@ -42,8 +42,8 @@ def read_sensor_csv(path: str | Path, *, columns: list[str] | None = None, time_
     if units not in UNITS:
         raise RecordingFormatError(f"unknown units '{units}'; use one of {', '.join(UNITS)}", path=str(p))
     if units == "counts" and not counts_per_g:
-        raise RecordingFormatError("readings in counts need their scale: give --counts-per-g (counts for 1 g, "
-                                   "e.g. 2048 for a 16-bit +-16 g sensor)", path=str(p))
+        raise RecordingFormatError("readings in counts need their scale: give counts_per_g (counts for 1 g, "
+                                   "e.g. 2048 for a 16-bit +-16 g sensor)", path=str(p), option="counts_per_g")
     try:
         table = pacsv.read_csv(p)
     except Exception as exc:  # pyarrow raises its own ArrowInvalid with the line
@@ -56,10 +56,11 @@ def read_sensor_csv(path: str | Path, *, columns: list[str] | None = None, time_
                 columns += [h, f"{h[:-2]}_y", f"{h[:-2]}_z"]
         if not columns:
             raise RecordingFormatError("no '<name>_x, <name>_y, <name>_z' columns found; name the reading columns "
-                                       f"with --columns (header: {', '.join(header)})", path=str(p), row=1)
+                                       f"with columns (header: {', '.join(header)})", path=str(p), row=1,
+                                       option="columns")
     if len(columns) % 3:
-        raise RecordingFormatError(f"--columns gives {len(columns)} names; give x, y, z for each unit "
-                                   "(a multiple of 3)", path=str(p))
+        raise RecordingFormatError(f"columns gives {len(columns)} names; give x, y, z for each unit "
+                                   "(a multiple of 3)", path=str(p), option="columns")
     for c in columns:
         if c not in header:
             raise RecordingFormatError(f"no such column; the header has {', '.join(header)}", path=str(p),
@@ -91,8 +92,8 @@ def read_sensor_csv(path: str | Path, *, columns: list[str] | None = None, time_
     elif rate_hz:
         t = np.arange(table.num_rows) / float(rate_hz)
     else:
-        raise RecordingFormatError("has no 'time' column: give --time-column NAME (seconds) or --rate HZ",
-                                   path=str(p))
+        raise RecordingFormatError("has no 'time' column: give time_column (its name; seconds) or rate_hz",
+                                   path=str(p), option="time_column")
     if units == "m/s2":
         f = f / G0_MPS2
     elif units == "counts":

@@ -16,16 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AccmocapError, InputFileError
+from ..errors import StateError  # noqa: F401 (defined in errors.py, importable here too)
 from ..io.files import replacing
 
 __all__ = ["save_state", "load_state", "StateError", "STATE_VERSION"]
 
 STATE_VERSION = 1
 _FORMAT = "accmocap-pipeline-state"
-
-
-class StateError(AccmocapError, ValueError):
-    """A saved state cannot be used (another model or method, another version, damaged file)."""
 
 
 def _encode(obj, arrays: dict, where: str):
@@ -106,7 +103,7 @@ def load_state(pipeline, path: str | Path) -> dict:
             manifest = json.loads(str(z["__manifest__"]))
             arrays = {k: z[k] for k in z.files if k != "__manifest__"}
     except (OSError, ValueError, KeyError) as exc:
-        raise StateError(f"state file '{p}' is not an accmocap state ({exc}); save one with --save-state") from None
+        raise StateError(f"state file '{p}' is not an accmocap state ({exc}); save one with CapturePipeline.save_state") from None
     if manifest.get("format") != _FORMAT:
         raise StateError(f"state file '{p}' is not an accmocap pipeline state")
     if manifest.get("version") != STATE_VERSION:

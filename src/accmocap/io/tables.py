@@ -16,10 +16,10 @@ import numpy as np
 
 from ..errors import RecordingFormatError
 from ..model.body import BodyModel
-from .files import read_text_file, write_text_table
+from .files import read_text_file, replacing, write_text_table
 
 __all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv",
-           "read_angles_csv", "write_angles_csv", "read_numeric_csv"]
+           "read_angles_csv", "write_angles_csv", "AnglesCsvWriter", "read_numeric_csv"]
 
 
 @dataclass
@@ -231,17 +231,61 @@ def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names:
 
 
 def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
-    cols = table.column_names()
-    parts = [table.time_s[:, None], np.degrees(table.q_rad)]
-    fmts = ["%.6f"] + ["%.6f"] * table.q_rad.shape[1]
-    if table.sd_rad is not None:
-        parts.append(np.degrees(table.sd_rad))
-        fmts += ["%.6g"] * table.sd_rad.shape[1]
-    for name, v in table.extra.items():
-        v = np.asarray(v)
-        parts.append(v[:, None].astype(float))
-        fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
-    _write(path, cols, np.hstack(parts) if parts else np.empty((0, 0)), fmts)
+    """Write an angles CSV (docs/formats.md): time s, angles and sds in degrees, extra columns as they are.
+    The file appears whole or not at all (written to ``<name>.part``, then renamed)."""
+    with replacing(path) as tmp:
+        writer = AnglesCsvWriter(tmp)
+        try:
+            writer.write(table)
+        finally:
+            writer.close()
+
+
+class AnglesCsvWriter:
+    """Writes an angles CSV chunk by chunk (the one writer of the format; :func:`write_angles_csv`
+    writes one table with it), flushing after each chunk so that a reader sees whole rows.
+
+    Columns as :meth:`AnglesTable.column_names`: ``time`` (s, ``%.6f``), angles (degrees, ``%.6f``),
+    sds (degrees, ``%.6g``), extra columns (``%d`` for int and bool arrays, else ``%.6g``).  Every chunk
+    must have the columns of the first one."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.fh = open(self.path, "w", newline="\n")
+        self._row = None
+        self._cols = None
+        self.rows = 0
+
+    def write(self, table: AnglesTable) -> None:
+        if self._cols is None:
+            self._cols = table.column_names()
+            fmts = ["%.6f"] * (1 + table.q_rad.shape[1])
+            if table.sd_rad is not None:
+                fmts += ["%.6g"] * table.sd_rad.shape[1]
+            for v in table.extra.values():
+                v = np.asarray(v)
+                fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
+            self._row = ",".join(fmts) + "\n"
+            self.fh.write(",".join(self._cols) + "\n")
+        elif table.column_names() != self._cols:
+            raise RecordingFormatError(f"angles columns changed while writing: {', '.join(table.column_names())} "
+                                       f"after {', '.join(self._cols)}; every chunk needs the same columns",
+                                       path=str(self.path))
+        if len(table):
+            parts = [table.time_s[:, None], np.degrees(table.q_rad)]
+            if table.sd_rad is not None:
+                parts.append(np.degrees(table.sd_rad))
+            numbers = np.hstack(parts).tolist()
+            extra = [np.asarray(v).tolist() for v in table.extra.values()]
+            rows = [tuple(r) + tuple(e) for r, e in zip(numbers, zip(*extra))] if extra else map(tuple, numbers)
+            self.fh.write("".join([self._row % r for r in rows]))
+            self.rows += len(table)
+        self.fh.flush()
+
+    def close(self) -> None:
+        if not self.fh.closed:
+            self.fh.close()
 
 
 def _write(path, cols, data, fmts):

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import MotionError
 from ..model.body import WORLD, BodyModel, Joint
 from .rotations import AXIS_INDEX, axis_rotation
 
@@ -35,7 +36,7 @@ def _as_2d(q: np.ndarray, ndof: int, name: str) -> np.ndarray:
     if q.ndim == 1:
         q = q[None, :]
     if q.ndim != 2 or q.shape[1] != ndof:
-        raise ValueError(f"{name} must have shape (N, {ndof}) (time first, one column per DOF), got {q.shape}")
+        raise MotionError(f"{name} must have shape (N, {ndof}) (time first, one column per DOF), got {q.shape}")
     return q
 
 

@@ -91,7 +91,7 @@ class LiveServer:
         self._ready.wait(30)
         if self._error is not None:
             raise SourceError(f"cannot serve the live view on {self.host}:{self.port}: {self._error}; "
-                              "pick another --port (0 = any free port)") from None
+                              "pick another port (0 = any free port)", option="port") from None
         return self
 
     def _serve(self):

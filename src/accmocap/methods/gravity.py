@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ObservabilityWarning, warn
+from ..errors import MethodError, ObservabilityWarning, warn
 from ..fuse.fusion import DEFAULT_MODE, check_mode, fuse_segment, segment_noise_cov
 from ..fuse.noise import resolve_noise_cov
 from ..model.body import WORLD, BodyModel
@@ -89,8 +89,8 @@ class GravityMethod:
         self._fixed = {j.name: [k for k, dn in enumerate(j.dof_names) if dn in self.unobservable] for j in model.joints}
         for j in model.joints:
             if not self._units_by_seg[j.segment]:
-                raise ValueError(f"segment '{j.segment}' has no units; the gravity method needs at least one "
-                                 "unit per segment (use --method model)")
+                raise MethodError(f"segment '{j.segment}' has no units; the gravity method needs at least one "
+                                  "unit per segment (method 'model' takes any layout)", option="method")
         self._up = model.up_world
         # per joint, in order: everything step() looks up, once
         self._joint_steps = [(ji, j, j.parent == WORLD, j.parent, j.segment, j.dof_slice, self._unit_sel[j.segment],

@@ -28,16 +28,13 @@ from itertools import combinations
 import numpy as np
 
 from ..errors import AccmocapError
+from ..errors import SeparationError  # noqa: F401 (defined in errors.py, importable here too)
 from ..kinematics.forward import G0_MPS2
 from ..model.body import BodyModel
 
 __all__ = ["SeparationError", "affine_weights", "QueryWeights", "SegmentPlan", "plan_segments", "choose_pair",
            "length_error_bias_g", "offset_bias_g", "DEFAULT_NOISE_G", "TYPICAL_RATE_RADPS",
            "TYPICAL_ACCEL_RADPS2"]
-
-class SeparationError(AccmocapError, ValueError):
-    """Options of the separation (mode, noise covariance) are invalid."""
-
 
 DEFAULT_NOISE_G = 0.005
 """Default white noise per axis of a unit, g (5 mg), when no covariance is given."""

@@ -29,15 +29,12 @@ from ..angles.jacobian import angle_jacobian
 from ..angles.observability import unobservable_dofs
 from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, solve_joint, sq_norms
 from ..errors import AccmocapWarning, ObservabilityWarning, warn
+from ..errors import GeometryWarning  # noqa: F401 (defined in errors.py, importable here too)
 from ..model.body import WORLD, BodyModel
 from .geometry import (TYPICAL_ACCEL_RADPS2, TYPICAL_RATE_RADPS, SeparationError, offset_bias_g,
                        plan_segments)
 
 __all__ = ["SeparationMethod", "GeometryWarning", "separation_applies"]
-
-
-class GeometryWarning(AccmocapWarning):
-    """Units are not where separation needs them (off the line through the joint, unused units)."""
 
 
 def separation_applies(model: BodyModel, min_spread_m: float = 0.01, min_units: int = 2) -> bool:
@@ -100,7 +97,7 @@ class SeparationMethod:
             raise SeparationError(
                 f"method '{mode}' needs at least two units at least {min_spread_m * 1000:g} mm apart on every "
                 f"segment; segment(s) {', '.join(bad)} of model '{model.name}' have fewer. Add a unit or use "
-                "--method gravity (or the model-based method)")
+                "method 'gravity' (or 'model')", option="method")
         self.singular_deg = float(singular_deg)
         self.root_tol_g = float(root_tol_g)
         self.with_sd = bool(with_sd)

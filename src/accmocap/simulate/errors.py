@@ -19,13 +19,10 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from ..errors import AccmocapError
+from ..errors import SimulationError  # noqa: F401 (defined in errors.py, importable here too)
 from ..kinematics.rotations import axis_rotation, rotation_from_rpy_deg
 
 __all__ = ["UnitErrors", "ErrorModel", "SimulationError", "psi_from_angles", "IDEAL", "REALISTIC"]
-
-
-class SimulationError(AccmocapError, ValueError):
-    """Sizes of the simulated error sources are invalid (names the option and the fix)."""
 
 
 def psi_from_angles(angles_rad) -> np.ndarray:

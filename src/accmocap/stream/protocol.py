@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+from ..errors import SourceError
 from ..model.body import BodyModel
 
 __all__ = ["LineParser", "ParsedFrame", "format_line"]
@@ -170,7 +171,7 @@ def format_line(time_s: float, values_g, seq: int | None = None, bad_mask: int |
     """One protocol line (what firmware would print), values in g with 5 decimals, NaN as empty.
     A bad mask needs a sequence number (the 3K + 3 layout)."""
     if bad_mask is not None and seq is None:
-        raise ValueError("format_line: a bad mask needs a sequence number (layout seq,t,values,bad)")
+        raise SourceError("format_line: a bad mask needs a sequence number (layout seq,t,values,bad)")
     parts = [] if seq is None else [str(int(seq))]
     parts.append(f"{time_s:.6f}")
     parts.extend("" if v != v else f"{v:.5f}" for v in values_g)

@@ -16,8 +16,6 @@ just before it).  The summary balances: ``frames_in = frames_out + dropped + unp
 from __future__ import annotations
 
 import collections
-import gc
-import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -25,63 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.pipeline import CapturePipeline
-from ..io.tables import AnglesTable, Recording
+from ..capture.pipeline import CapturePipeline, counts_summary, summary_counter
+from ..flags import STREAM_FLAG_NAMES, STREAM_GAP, STREAM_REJECTED_BEFORE, STREAM_UNIT_MISSING  # noqa: F401
+from ..io.tables import AnglesCsvWriter, AnglesTable, Recording  # noqa: F401 (AnglesCsvWriter re-exported)
 from .sources import Frames, Source
 
 __all__ = ["StreamRunner", "StreamSummary", "AnglesCsvWriter", "STREAM_GAP", "STREAM_REJECTED_BEFORE",
            "STREAM_UNIT_MISSING", "STREAM_FLAG_NAMES"]
-
-STREAM_GAP = 1              # frames were lost just before this one (see stream_missed)
-STREAM_REJECTED_BEFORE = 2  # input was rejected (malformed, repeated or out of order) since the previous row
-STREAM_UNIT_MISSING = 4     # at least one unit sent no (or NaN) values for this frame
-STREAM_FLAG_NAMES = {STREAM_GAP: "gap", STREAM_REJECTED_BEFORE: "rejected_before", STREAM_UNIT_MISSING: "unit_missing"}
-
-
-class AnglesCsvWriter:
-    """Appends angle tables to a CSV (the format of ``write_angles_csv``), flushing after each chunk."""
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.fh = open(self.path, "w", newline="")
-        self._row = None
-        self._cols = None
-        self.rows = 0
-
-    def write(self, table: AnglesTable) -> None:
-        # the columns are those of column_names(), which follow from these three (cheaper to compare)
-        key = (tuple(table.dof_names), table.sd_rad is not None, tuple(table.extra))
-        if self._cols is None:
-            self._cols = table.column_names()
-            self._key = key
-            fmts = ["%.6f"] * (1 + table.q_rad.shape[1])
-            if table.sd_rad is not None:
-                fmts += ["%.6g"] * table.sd_rad.shape[1]
-            for v in table.extra.values():
-                v = np.asarray(v)
-                fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
-            self._row = ",".join(fmts) + "\n"
-            self.fh.write(",".join(self._cols) + "\n")
-        elif key != self._key:
-            raise ValueError("angles columns changed during the stream")
-        n = len(table)
-        if n:
-            parts = [table.time_s[:, None], np.degrees(table.q_rad)]
-            if table.sd_rad is not None:
-                parts.append(np.degrees(table.sd_rad))
-            head = np.hstack(parts).tolist()
-            # the extra columns as Python numbers, column by column (ints and bools print with %d as before)
-            cols = [np.asarray(v).tolist() for v in table.extra.values()]
-            extra = zip(*cols) if cols else itertools.repeat((), n)
-            row = self._row
-            self.fh.write("".join([row % (*h, *e) for h, e in zip(head, extra)]))
-            self.rows += n
-        self.fh.flush()
-
-    def close(self) -> None:
-        if not self.fh.closed:
-            self.fh.close()
 
 
 @dataclass
@@ -166,16 +114,7 @@ class StreamRunner:
         self._last_lat_s = 0.0
         self._stop = False
         self._stop_reason = "stopped"
-        from ..angles.solve import FLAG_NAMES
-        from ..capture.pipeline import STATUS_FLAGGED, STATUS_MISSING, STATUS_SATURATED
-        model = pipeline.model
-        self._status_cols = [f"{u}_status" for u in model.unit_names]
-        self._flag_cols = [f"{j.name}_flags" for j in model.joints]
-        self._status_bits = np.array([STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED])
-        self._flag_bits = np.array(list(FLAG_NAMES))
-        self._pending_counts: list = []
-        self._status_counts = np.zeros((len(self._status_cols), 3), np.int64)
-        self._flag_counts = np.zeros((len(self._flag_cols), len(self._flag_bits)), np.int64)
+        self._counter = summary_counter(pipeline.model)
         self._progress = collections.deque(maxlen=256)   # (perf_counter, frames_out) for the recent rate
         self.t_first = None
 
@@ -274,9 +213,6 @@ class StreamRunner:
         """Until the source ends, ``stop()``, Ctrl-C, ``max_frames`` rows or ``duration_s`` seconds of
         data time; returns the summary (also on Ctrl-C, which is re-raised after)."""
         s = self.summary
-        # objects alive now (the model, the pipeline, imported modules) need no more garbage-collector
-        # scans: fewer millisecond pauses in the per-frame loop
-        gc.freeze()
         t0 = time.perf_counter()
         reason = "end of source"
         interrupted = None
@@ -316,7 +252,6 @@ class StreamRunner:
             reason = "interrupted (Ctrl-C)"
             interrupted = exc
         finally:
-            gc.unfreeze()
             s.wall_s = time.perf_counter() - t0
             s.stop_reason = reason
             self.finish()
@@ -325,33 +260,12 @@ class StreamRunner:
         return s
 
     def _count(self, table: AnglesTable) -> None:
-        """Keep the chunk's unit-status and joint-flag columns; they are counted 256 chunks at a time."""
-        ex = table.extra
-        self._pending_counts.append(([ex[c] for c in self._status_cols], [ex[c] for c in self._flag_cols]))
-        if len(self._pending_counts) >= 256:
-            self._flush_counts()
-
-    def _flush_counts(self) -> None:
-        pend, self._pending_counts = self._pending_counts, []
-        if not pend:
-            return
-        if self._status_cols:
-            st = np.concatenate([np.column_stack(p[0]) for p in pend])
-            self._status_counts += ((st[:, :, None] & self._status_bits) > 0).sum(axis=0)
-        fl = np.concatenate([np.column_stack(p[1]) for p in pend])
-        self._flag_counts += ((fl[:, :, None] & self._flag_bits) > 0).sum(axis=0)
+        """Count the chunk's unit-status and joint-flag bits (the capture summary's counter)."""
+        self._counter.add(table.extra)
 
     def _capture_summary(self) -> dict:
-        from ..angles.solve import FLAG_NAMES
-        self._flush_counts()
-        model = self.pipeline.model
-        sc, fc = self._status_counts, self._flag_counts
-        units = {u: {"saturated": int(sc[k, 0]), "missing": int(sc[k, 1]), "flagged": int(sc[k, 2])}
-                 for k, u in enumerate(model.unit_names)}
-        joints = {j.name: {name: int(fc[i, b]) for b, name in enumerate(FLAG_NAMES.values())}
-                  for i, j in enumerate(model.joints)}
-        return {"frames_in": self.summary.frames_out, "frames_out": self.summary.frames_out,
-                "units_excluded": units, "joint_flags": joints}
+        out = self.summary.frames_out
+        return counts_summary(self._counter, self.pipeline.model, frames_in=out, frames_out=out)
 
     def finish(self) -> None:
         s = self.summary

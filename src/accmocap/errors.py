@@ -36,6 +36,7 @@ __all__ = [
     "SchedulerError",
     "AccmocapWarning",
     "GeometryWarning",
+    "ModelWarning",
     "SingularityWarning",
     "ObservabilityWarning",
     "warn",
@@ -153,6 +154,11 @@ class ObservabilityWarning(AccmocapWarning):
 
 class GeometryWarning(AccmocapWarning):
     """Units are not where separation needs them (off the line through the joint, unused units)."""
+
+
+class ModelWarning(AccmocapWarning):
+    """Said when a model is loaded: a choice the model file left to a default (e.g. the branch rule
+    of a 3-DOF joint without limits)."""
 
 
 def warn(message: str, category: type[Warning] = AccmocapWarning) -> None:

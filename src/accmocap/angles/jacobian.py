@@ -202,7 +202,7 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
     if plan.framed:
         # R = C Rc C^T F: u_seg = F^T C (Rc^T (C^T u_P)); computed in the axes frame, then turned back
         u_c, M_P_c, M_q_c = reference_jacobian(_axes_frame_joint(joint), up @ plan.C, q, parent)
-        FtC = plan.FtC.T                                       # F^T C
+        FtC = plan.FtC                                         # F^T C
         return (u_c @ FtC.T, None if M_P_c is None else FtC @ M_P_c @ plan.C.T,
                 np.einsum("ij,njk->nik", FtC, M_q_c))
 

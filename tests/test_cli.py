@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from accmocap import load_model, read_angles_csv, read_recording_csv
+from accmocap import capture, load_model, read_angles_csv, read_recording_csv
 from accmocap.cli import main
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
@@ -135,14 +135,21 @@ def test_capture_fusion_option(tmp_path, capsys):
     assert rc == 0, err
     rec = str(tmp_path / "s" / "recording.csv")
     m = load_model("link2dof")
-    means = {}
+    means, libs = {}, {}
     for mode in ("measurement", "information"):
         rc, _, err = run(capsys, "capture", "link2dof", rec, "--out", str(tmp_path / mode), "--method", "gravity",
                          "--fusion", mode)
         assert rc == 0, err
-        means[mode] = np.degrees(read_angles_csv(tmp_path / mode / "angles.csv", m).q_rad).mean(axis=0)
+        got = read_angles_csv(tmp_path / mode / "angles.csv", m).q_rad
+        means[mode] = np.degrees(got).mean(axis=0)
         np.testing.assert_allclose(means[mode], [20, 10], atol=0.05)
-    assert not np.array_equal(means["measurement"], means["information"])   # two different estimators
+        # the option reaches the method: the file holds that fusion's angles (the CSV's 6 decimals of a
+        # degree round by 5e-7 deg)
+        lib = capture(m, read_recording_csv(rec, m), method="gravity", fusion=mode).angles.q_rad
+        np.testing.assert_allclose(np.degrees(got), np.degrees(lib), atol=6e-7, rtol=0)
+        libs[mode] = np.degrees(lib)
+    # which the comparison above can tell apart: the two fusions differ by far more than the rounding
+    assert np.abs(libs["measurement"] - libs["information"]).max() > 1e-4
     rc, _, err = run(capsys, "capture", "link2dof", rec, "--out", str(tmp_path / "d"), "--method", "dual",
                      "--fusion", "information")
     assert rc == 2 and "method 'dual' has no option 'fusion'" in err and "Traceback" not in err

@@ -88,7 +88,9 @@ def test_sd_is_consistent_with_errors(arm_swing):
     res = CapturePipeline(model, method="model").run(sim.recording)
     err = np.abs(res.angles.q_rad - sim.truth.q_rad)
     inside = (err < 2 * res.angles.sd_rad).mean(axis=0)
-    assert np.all(inside > 0.85) and np.all(inside <= 1.0), inside   # Gaussian: 95 %; measured 0.91-0.99
+    # Gaussian: 95.4 % inside 2 sd; measured 0.915-0.988 over the three DOFs (400 strongly correlated
+    # samples: a handful of independent ones, so a few per cent either way is sampling, not a bias)
+    assert np.all(inside > 0.90) and np.all(inside <= 1.0), inside
 
 
 def test_chunked_equals_batch(arm_swing):

@@ -130,7 +130,7 @@ def test_model_estimator_on_real_human_arm_motion(shared_data, name):
     sim = simulate(ARM, motion, duration_s=4.0, rate_hz=100.0, errors=replace(IDEAL, noise_mg=5.0), seed=3)
     res = CapturePipeline(ARM, method="model").run(sim.recording)
     rmse = np.degrees(np.sqrt(np.mean((res.angles.q_rad - sim.truth.q_rad) ** 2, axis=0)))
-    assert rmse.max() < 1.5, rmse                 # measured 0.11-0.22 deg on the full takes
+    assert rmse.max() < 0.25, rmse    # measured 0.09-0.17 deg on these 4 s (seed 3); 0.25 deg as in docs/human-motion.md
 
 
 def test_running_with_pelvis_as_moving_root(shared_data):

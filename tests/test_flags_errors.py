@@ -175,3 +175,28 @@ def test_cli_adds_the_flag_of_the_option_an_error_names(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2
     assert "pass data_dir" in err and err.rstrip().endswith("(command line: --data)")
+
+
+@pytest.mark.parametrize("range_g", [None, 2.0, {"ua_near": 1.5}])
+def test_unit_status_by_its_definition(range_g):
+    """Per reading, by the rule of docs/formats.md: NaN on any axis -> missing; |axis| >= 99.9 % of the
+    unit's range (an infinite axis too) -> saturated; the source's bad mask -> flagged."""
+    from accmocap import CapturePipeline, load_model
+    m = load_model("arm")
+    pipe = CapturePipeline(m, method="gravity", range_g=range_g)
+    rng = np.random.default_rng(5)
+    f = rng.normal(scale=1.2, size=(60, len(m.units), 3))
+    f[3, 0, 1] = np.nan
+    f[4, 1] = [np.inf, -np.inf, 0.0]
+    f[5, 2] = [np.nan, 5.0, 0.0]
+    f[6, 3, 2] = -np.inf
+    bad = rng.random((60, len(m.units))) < 0.1
+    for b in (None, bad):
+        got = pipe.unit_status(f, b)
+        for n in range(60):
+            for k in range(len(m.units)):
+                x = f[n, k]
+                want = (Status.MISSING if any(v != v for v in x) else 0) \
+                    | (Status.SATURATED if any(abs(v) >= 0.999 * pipe.range_g[k] for v in x if v == v) else 0) \
+                    | (Status.FLAGGED if b is not None and b[n, k] else 0)
+                assert got[n, k] == want, (n, k, x, got[n, k], want)

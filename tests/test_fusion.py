@@ -74,9 +74,12 @@ def test_fused_variance_reaches_the_bound_for_independent_units(table1_big):
 
 
 def test_noise_fit_resembles_the_paper_single_unit_variances(table1_big):
-    for r in table1_big["rows"]:
-        for u in ("A", "B"):
-            assert 0.4 < r[f"var_{u}_theory"] / r[f"paper_{u}"] < 2.5
+    """Three per-axis noise sds per unit, fitted (NNLS) to the paper's six single-unit variances, give
+    back each of those within the fit's residual: theory/paper measured 0.48-1.32 (the worst is unit B's
+    beta at 50 deg).  The ratio is deterministic (no sampling), so the bounds are the measured extremes
+    with 5 % room for a change of the fit's solver."""
+    ratios = [r[f"var_{u}_theory"] / r[f"paper_{u}"] for r in table1_big["rows"] for u in ("A", "B")]
+    assert 0.45 < min(ratios) and max(ratios) < 1.40, ratios
 
 
 def test_paper_fused_figures_are_below_the_independent_bound():

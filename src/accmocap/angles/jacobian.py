@@ -36,14 +36,14 @@ import functools
 
 import numpy as np
 
+from ..kinematics.rotations import axis_rotation
 from ..model.body import Joint
-from .solve import _F0, _TINY, joint_plan
+from .solve import TINY, joint_plan
 from .solve import sq_norms as _sq_norms
 
 __all__ = ["angle_jacobian", "angle_gain2", "propagate_cov", "reference_jacobian"]
 
 _E = np.eye(3)
-_E_COLS = [_E[r][:, None] for r in range(3)]           # the rows of the identity as (3, 1)
 
 
 def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
@@ -72,63 +72,39 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
     n = len(uP)
     n2P = _sq_norms(uP) if sq_norms[0] is None else sq_norms[0]
     n2S = _sq_norms(uS) if sq_norms[1] is None else sq_norms[1]
-    nP = np.sqrt(np.maximum(n2P, _TINY))
-    nS = np.sqrt(np.maximum(n2S, _TINY))
-    Pc = [uP[:, c] / nP for c in range(3)]       # P = uP / |uP| and S, as contiguous components
-    Sc = [uS[:, c] / nS for c in range(3)]
+    nP = np.sqrt(np.maximum(n2P, TINY))[:, None]
+    nS = np.sqrt(np.maximum(n2S, TINY))[:, None]
+    P, S = uP / nP, uS / nS                                         # (N, 3) unit vectors
     plan = joint_plan(joint, hold)
-    idx = plan.idx
-    # each Jacobian row as its three components, (N,) arrays or None for an exact zero: the same
-    # numbers as the (N, m, 3) array form, with fewer and smaller temporaries
+    # the rows of J_hat (derivatives with respect to the unit vectors), one (N, 3) array per solved DOF
     if len(plan.ax_sub) == 1:
-        i = plan.ax_sub[0]
-        j, k = (i + 1) % 3, (i + 2) % 3
-        dP = 1.0 - Pc[i] ** 2 + reg
-        dS = 1.0 - Sc[i] ** 2 + reg
-        rowP, rowS = [None] * 3, [None] * 3
-        rowP[j], rowP[k] = -Pc[k] / dP, Pc[j] / dP            # (a x P) / |P_perp|^2
-        rowS[j], rowS[k] = Sc[k] / dS, -Sc[j] / dS            # -(a x S) / |S_perp|^2
-        rowsP, rowsS = [rowP], [rowS]
+        a = _E[plan.ax_sub[0]]
+        dP = (1.0 - P @ a) * (1.0 + P @ a) + reg                          # |P_perp|^2 + reg
+        dS = (1.0 - S @ a) * (1.0 + S @ a) + reg
+        rowsP = [np.cross(a, P) / dP[:, None]]                           # (a x P) / |P_perp|^2
+        rowsS = [-np.cross(a, S) / dS[:, None]]                          # -(a x S) / |S_perp|^2
     else:
-        i1, i2, i3 = plan.i1, plan.i2, plan.i3                            # a3 = a1 x a2 = ps e_i3
-        c1, c2 = Pc[i1], Sc[i2]
-        ja, ka = plan.next1                                               # (R_a1(q1)^T P) . a3, one component
-        q1 = q[:, idx[0]]
-        cq, sq = np.cos(q1), np.sin(q1)
-        w3 = (cq * Pc[ja] + sq * Pc[ka] if i3 == ja else -sq * Pc[ja] + cq * Pc[ka]) * plan.ps
-        sign = np.where(w3 >= 0, 1.0, -1.0)
+        a1, a2, a3 = _E[plan.i1], _E[plan.i2], plan.ps * _E[plan.i3]      # a3 = a1 x a2
+        c1, c2 = P @ a1, S @ a2
+        # the branch: the sign of c3 = (R_a1(q1)^T P) . a3
+        w = np.einsum("nji,nj->ni", axis_rotation(plan.sub[0], q[:, plan.idx[0]]), P)
+        sign = np.where(w @ a3 >= 0, 1.0, -1.0)
         s1sq = 1.0 - c1 ** 2
-        c2sq = c2 ** 2
-        c3 = sign * np.sqrt(np.maximum(s1sq - c2sq, _F0) + reg)
-        d1 = s1sq + reg
-        d2 = 1.0 - c2sq + reg
-        kk = c1 * c2 / c3
-        inv_c3 = 1.0 / c3
-        j1, k1 = ja, ka
-        j2, k2 = plan.next2
-        r0P, r0S, r1P, r1S = [None] * 3, [None] * 3, [None] * 3, [None] * 3
-        r0P[j1], r0P[k1] = -Pc[k1] / d1, Pc[j1] / d1
-        r0P[i1] = kk / d1
-        r0S[i2] = inv_c3
-        r1P[i1] = inv_c3
-        r1S[j2], r1S[k2] = Sc[k2] / d2, -Sc[j2] / d2
-        r1S[i2] = kk / d2
-        rowsP, rowsS = [r0P, r1P], [r0S, r1S]
+        c3 = sign * np.sqrt(np.maximum(s1sq - c2 ** 2, 0.0) + reg)
+        d1 = (s1sq + reg)[:, None]
+        d2 = (1.0 - c2 ** 2 + reg)[:, None]
+        kk = (c1 * c2 / c3)[:, None]
+        inv_c3 = (1.0 / c3)[:, None]
+        rowsP = [np.cross(a1, P) / d1 + kk / d1 * a1, inv_c3 * a1]       # dq1/dP, dq2/dP
+        rowsS = [inv_c3 * a2, kk / d2 * a2 - np.cross(a2, S) / d2]       # dq1/dS, dq2/dS
     # through the normalisation: J_raw = J_hat (I - u u^T) / |u|
     J_P = np.zeros((n, plan.ndof, 3)) if parent else None
     J_S = np.zeros((n, plan.ndof, 3))
-    for J, rows, u, norm in ((J_P, rowsP, Pc, nP), (J_S, rowsS, Sc, nS)):
+    for J, rows, u, norm in ((J_P, rowsP, P, nP), (J_S, rowsS, S, nS)):
         if J is None:
             continue
-        inv = 1.0 / norm
-        for r, row in zip(idx, rows):
-            Ju = None
-            for c in range(3):
-                if row[c] is not None:
-                    Ju = row[c] * u[c] if Ju is None else Ju + row[c] * u[c]
-            for c in range(3):
-                Jc = -(Ju * u[c]) if row[c] is None else row[c] - Ju * u[c]
-                np.multiply(Jc, inv, out=J[:, r, c])
+        for r, row in zip(plan.idx, rows):
+            J[:, r] = (row - np.einsum("ni,ni->n", row, u)[:, None] * u) / norm
     return J_P, J_S
 
 
@@ -148,8 +124,8 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     """
     uP = np.asarray(u_parent, float)
     uS = np.asarray(u_segment, float)
-    n2P = np.maximum(_sq_norms(uP) if sq_norms[0] is None else sq_norms[0], _TINY)
-    n2S = np.maximum(_sq_norms(uS) if sq_norms[1] is None else sq_norms[1], _TINY)
+    n2P = np.maximum(_sq_norms(uP) if sq_norms[0] is None else sq_norms[0], TINY)
+    n2S = np.maximum(_sq_norms(uS) if sq_norms[1] is None else sq_norms[1], TINY)
     plan = joint_plan(joint, hold)
     if plan.framed:     # in the joint's axes frame (rotations keep the norms)
         uP, uS = uP @ plan.C, uS @ plan.FtC
@@ -168,7 +144,7 @@ def angle_gain2(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np
     else:
         c1sq = (uP[:, plan.i1] / np.sqrt(n2P)) ** 2
         c2sq = (uS[:, plan.i2] / np.sqrt(n2S)) ** 2
-        c3sq = np.maximum(1.0 - c1sq - c2sq, _F0) + reg
+        c3sq = np.maximum(1.0 - c1sq - c2sq, 0.0) + reg
         d2 = 1.0 - c2sq + reg
         k2 = c1sq * c2sq / c3sq
         gS[:, idx[0]] = d2 / c3sq
@@ -189,15 +165,12 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
 
     ``parent=False``: ``M_P`` is not computed (None), e.g. where ``u_P`` is exact.
 
-    Computed on (N,) components (scalars where a component is still a constant 0 or 1), with the same
-    products and sums as the matrix form.
     """
     q = np.asarray(q, float)
     n = len(q)
     plan = joint_plan(joint, None)
     ax = plan.ax
     ndof = len(ax)
-    cs = [(np.cos(q[:, k]), np.sin(q[:, k])) for k in range(ndof)]
     up = np.asarray(u_parent, float)
     if plan.framed:
         # R = C Rc C^T F: u_seg = F^T C (Rc^T (C^T u_P)); computed in the axes frame, then turned back
@@ -205,47 +178,25 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
         FtC = plan.FtC                                         # F^T C
         return (u_c @ FtC.T, None if M_P_c is None else FtC @ M_P_c @ plan.C.T,
                 np.einsum("ij,njk->nik", FtC, M_q_c))
-
-    def rot_t(i, v, c, s):                      # R_ei^T v on components
-        j, k = (i + 1) % 3, (i + 2) % 3
-        out = list(v)
-        out[j] = c * v[j] + s * v[k]
-        out[k] = -s * v[j] + c * v[k]
-        return out
-
-    x = [up[:, 0], up[:, 1], up[:, 2]]
+    Rs = [axis_rotation(joint.axes[k], q[:, k]) for k in range(ndof)]     # R_a1(q1), ..., (N, 3, 3)
+    x = up
     cols = []
-    for k, i in enumerate(ax):
-        x = rot_t(i, x, *cs[k])
-        j, kk = (i + 1) % 3, (i + 2) % 3
-        col = [-0.0, -0.0, -0.0]                # -(e_i x x)
-        col[j], col[kk] = -(-x[kk]), -x[j]
-        cols.append(col)
+    for k in range(ndof):
+        x = np.einsum("nji,nj->ni", Rs[k], x)                  # (R_1 .. R_k)^T u_P
+        cols.append(-np.cross(_E[ax[k]], x))                   # d/dq_k of R_k^T applied to it
     M_q = np.empty((n, 3, ndof))
     for k in range(ndof):
         c = cols[k]
-        for r in range(k + 1, ndof):
-            c = rot_t(ax[r], c, *cs[r])
-        for r in range(3):
-            M_q[:, r, k] = c[r]
-    u_seg = np.empty((n, 3))
-    for r in range(3):
-        u_seg[:, r] = x[r]
+        for r in range(k + 1, ndof):                           # then the later rotations
+            c = np.einsum("nji,nj->ni", Rs[r], c)
+        M_q[:, :, k] = c
+    u_seg = x
     if not parent:
         return u_seg, None, M_q
-    # M_P = R^T = R_am^T ... R_a1^T: rotate the three rows of the identity at once, each row a (3, N)
-    # array (a constant (3, 1) row of the identity until an axis turns it): the same products and sums
-    rows = [_E_COLS[0], _E_COLS[1], _E_COLS[2]]
-    for k, i in enumerate(ax):
-        j2, k2 = (i + 1) % 3, (i + 2) % 3
-        c, s = cs[k]
-        rj, rk = rows[j2], rows[k2]
-        rows[j2] = c * rj + s * rk
-        rows[k2] = -s * rj + c * rk
-    M_P = np.empty((n, 3, 3))
-    for r in range(3):
-        M_P[:, r] = rows[r].T
-    return u_seg, M_P, M_q
+    R = Rs[0]
+    for Rk in Rs[1:]:
+        R = R @ Rk
+    return u_seg, np.swapaxes(R, 1, 2), M_q
 
 
 def propagate_cov(J: np.ndarray, Q: np.ndarray) -> np.ndarray:

@@ -33,14 +33,11 @@ __all__ = ["FLAG_SINGULAR", "FLAG_AMBIGUOUS", "FLAG_OUT_OF_LIMITS", "FLAG_UNIT_E
            "FLAG_MOTION", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "wrap_pi", "held_dof"]
 
 _E = np.eye(3)
-_BRANCH_SIGN = np.array([1.0, -1.0])
-# numbers as 0-d arrays: an operand that is already an array saves numpy a conversion (~0.2 us a call,
-# which is most of a call's cost for one frame); the arithmetic is the same
-_F0, _TINY, _F1E3, _F1EM6, _F1EM12 = (np.array(x) for x in (0.0, 1e-300, 1e3, 1e-6, 1e-12))
-for _c in (_F0, _TINY, _F1E3, _F1EM6, _F1EM12):
-    _c.setflags(write=False)
-_BRANCH_ZERO = _BRANCH_SIGN * 0.0        # [0, -0]: c3 (+-1) 0 for c3 >= 0
-_BRANCH_SIGN_PS = {1.0: _BRANCH_SIGN, -1.0: -_BRANCH_SIGN}
+TINY = 1e-300
+"""Floor of a squared norm before a division (a zero vector stays zero instead of giving NaN)."""
+IN_LIMITS_TOL_RAD = 1e-12
+"""An angle this close outside its limits counts as inside (roundoff of the wrap by 2 pi)."""
+_BRANCHES = np.array([1.0, -1.0])       # the sign of c3 on the '+' and '-' branch
 _NEXT = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
 _SHIFTS = 2 * np.pi * np.array([-1.0, 0.0, 1.0])
 _PERM_SIGN = {("x", "y"): 1.0, ("y", "z"): 1.0, ("z", "x"): 1.0, ("y", "x"): -1.0, ("z", "y"): -1.0, ("x", "z"): -1.0}
@@ -50,24 +47,13 @@ def _angle_about(i, v_from, v_to):
     """Signed angle about the coordinate axis ``i`` (0, 1, 2 = x, y, z) turning the projection of
     v_from (..., 3) onto v_to (..., 3) (arrays broadcast); also the product of the projections' lengths.
 
-    Written out per component: projecting on the plane normal to a coordinate axis drops that
-    component, and ``(f x t) . e_i = f_j t_k - f_k t_j`` (i, j, k cyclic); the same numbers as the
-    general vector form, without its ~15 small numpy calls."""
+    Projecting on the plane normal to a coordinate axis drops that component, so with (i, j, k)
+    cyclic the angle is ``atan2((f x t) . e_i, f_perp . t_perp) = atan2(f_j t_k - f_k t_j, f_j t_j + f_k t_k)``."""
     j, k = _NEXT[i]
     fj, fk, tj, tk = v_from[..., j], v_from[..., k], v_to[..., j], v_to[..., k]
     s = fj * tk - fk * tj
     c = fj * tj + fk * tk
     return np.arctan2(s, c), np.sqrt((fj * fj + fk * fk) * (tj * tj + tk * tk))
-
-
-def _any(b):
-    """``b.any()`` for a bool array; a few elements through a list (a numpy reduction costs ~1 us)."""
-    return any(b.ravel().tolist()) if b.size <= 16 else bool(b.any())
-
-
-def _all(b):
-    """``b.all()`` for a bool array, as :func:`_any`."""
-    return all(b.ravel().tolist()) if b.size <= 16 else bool(b.all())
 
 
 def sq_norms(v):
@@ -78,7 +64,7 @@ def sq_norms(v):
 
 def _unit_rows(v, n2=None):
     """Rows of v (N, 3) scaled to unit length (zero rows stay zero); n2: their squared norms, if known."""
-    return v / np.maximum(np.sqrt(sq_norms(v) if n2 is None else n2), _TINY)[:, None]
+    return v / np.maximum(np.sqrt(sq_norms(v) if n2 is None else n2), TINY)[:, None]
 
 
 def held_dof(joint: Joint, up_parent: np.ndarray) -> int | None:
@@ -141,58 +127,24 @@ def joint_plan(joint: Joint, hold: int | None = None) -> JointPlan:
 def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None = None) -> np.ndarray:
     """Shift angles (N, D) by multiples of 2 pi into ``limits`` (D, 2); nearest to the limits if none fits.
 
-    Each angle is scored for the shifts -2 pi, 0, +2 pi (``1e3 *`` distance outside the limits, plus
-    the distance to ``prev``, or ``1e-6 *`` the size of the shift) and the lowest score wins (the first
-    on a tie).  Done per shift on (N, D) arrays, without an (N, D, 3) candidate array."""
+    Each angle is scored for the shifts -2 pi, 0, +2 pi: ``1e3 *`` its distance outside the limits,
+    plus its distance to ``prev`` (or, without ``prev``, ``1e-6 *`` the size of the shift); the lowest
+    score wins, the smaller shift on a tie (a NaN angle stays NaN)."""
     q = np.asarray(q, float)
     lo, hi = limits[:, 0], limits[:, 1]                                   # (D,), broadcast
+    shifted = q + 2 * np.pi * np.array([-1.0, 0.0, 1.0]).reshape((3,) + (1,) * q.ndim)   # (3, N, D)
+    outside = np.maximum(lo - shifted, 0.0) + np.maximum(shifted - hi, 0.0)
     if prev is None:
-        # each angle is scored on its own, and one already inside the limits scores exactly 0 unshifted
-        # (> 0 shifted): only the angles outside need the scores
-        out = ~((q >= lo) & (q <= hi))
-        if not _any(out):
-            return q + 0.0
-        if q.size > 64 and q.ndim == 2:
-            idx = np.flatnonzero(out)                  # flat positions of the angles outside
-            if len(idx) < 0.5 * q.size:                # (a few: scoring all costs less)
-                res = q + 0.0
-                d = q.shape[1]
-                col = idx % d if d > 1 else 0
-                flat = res.reshape(-1)
-                flat[idx] = _wrap_scored(q.reshape(-1)[idx], lo[col], hi[col], None)
-                return res
-    return _wrap_scored(q, lo, hi, prev)
+        closeness = 1e-6 * np.abs(shifted - q)
+    else:
+        closeness = np.abs(shifted - np.asarray(prev, float))
+    best = np.argmin(1e3 * outside + closeness, axis=0)
+    return np.take_along_axis(shifted, best[None], axis=0)[0]
 
 
-def _wrap_scored(q, lo, hi, prev):
-    """The scored choice of :func:`wrap_into_limits` for every angle of q: the three shifts at once,
-    on a (3, ...) stack (the same numbers per element as one shift at a time, a third of the calls)."""
-    ref = q if prev is None else np.asarray(prev, float)
-    c = q + _SHIFTS.reshape((3,) + (1,) * q.ndim)
-    sc = np.maximum(lo - c, _F0)
-    sc += np.maximum(c - hi, _F0)
-    sc *= _F1E3
-    d = np.abs(c - ref)
-    if prev is None:
-        d *= _F1EM6
-    sc += d
-    s0, s1, s2 = sc
-    # argmin over (s0, s1, s2) with the first index on ties: 0 -> -2 pi, 1 -> 0, 2 -> +2 pi
-    k = np.where((s0 <= s1) & (s0 <= s2), -1.0, np.where(s1 <= s2, 0.0, 1.0))
-    if not _all(np.isfinite(q)):   # only a NaN or infinite angle gives a NaN score; np.argmin returns the first NaN
-        nan = np.isnan(s0) | np.isnan(s1) | np.isnan(s2)
-        k = np.where(nan, np.where(np.isnan(s0), -1.0, np.where(np.isnan(s1), 0.0, 1.0)), k)
-    return q + 2 * np.pi * k
-
-
-def _dist_to_limits(q, limits, lo=None, hi=None):
-    """Summed distance (..., ) of the angles (..., D) outside their limits (D, 2) (lo, hi: its columns)."""
-    e = np.maximum((limits[:, 0] if lo is None else lo) - q, _F0)
-    e += np.maximum(q - (limits[:, 1] if hi is None else hi), _F0)
-    out = e[..., 0]
-    for i in range(1, e.shape[-1]):     # the sum over D written out: the same order as np.sum for D <= 3
-        out = out + e[..., i]
-    return out
+def _dist_to_limits(q, lo, hi):
+    """Summed distance (...,) of the angles (..., D) outside their limits ``lo``, ``hi`` (D,)."""
+    return (np.maximum(lo - q, 0.0) + np.maximum(q - hi, 0.0)).sum(axis=-1)
 
 
 def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_q: np.ndarray | None,
@@ -226,8 +178,8 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         if h is None:
             # one angle, both 'branches' the same: wrap once; no choice, no ambiguity
             q = wrap_into_limits(q1[:, None], lim)
-            dl = _dist_to_limits(q, lim, lo, hi)
-            flags |= np.where(~(dl <= 1e-12), FLAG_OUT_OF_LIMITS, 0)
+            inside = _dist_to_limits(q, lo, hi) <= IN_LIMITS_TOL_RAD
+            flags |= np.where(inside, 0, FLAG_OUT_OF_LIMITS)
             return q, flags, np.repeat(q[:, None, :], 2, axis=1)
         cands = q1[:, None, None] * np.ones((1, 2, 1))
     else:
@@ -236,29 +188,20 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         c2 = uS[:, i2]
         s1sq = 1.0 - c1 ** 2
         s2sq = 1 - c2 ** 2
-        c3 = np.sqrt(np.maximum(s1sq - c2 ** 2, _F0))
-        # both branches at once: w = c1 a1 + c2 a2 +- c3 a3, per component (N, 2 branches), with the
-        # same sums as the vector form (the zero terms kept, so even the signs of zeros agree);
-        # c3 (+-1) (+-1) and c3 (+-1) 0 are exact, so the signs fold into constants
-        c3c = c3[:, None]
-        z3 = c3c * _BRANCH_ZERO
-        z1, z2 = c1 * _F0, c2 * _F0
-        w = [None, None, None]
-        w[i1] = (c1 + z2)[:, None] + z3
-        w[i2] = (z1 + c2)[:, None] + z3
-        w[i3] = (z1 + z2)[:, None] + c3c * _BRANCH_SIGN_PS[plan.ps]
+        c3 = np.sqrt(np.maximum(s1sq - c2 ** 2, 0.0))
+        # the intermediate vector on both branches: w = c1 a1 + c2 a2 +- c3 a3, with a1 x a2 = ps e_i3
+        w = np.zeros((n, 2, 3))
+        w[:, :, i1] = c1[:, None]
+        w[:, :, i2] = c2[:, None]
+        w[:, :, i3] = c3[:, None] * (plan.ps * _BRANCHES)
         cands = np.empty((n, 2, 2))
-        j, k = plan.next1                                       # q1: about a1 from w to u_P
-        tj, tk = uP[:, j, None], uP[:, k, None]
-        cands[:, :, 0] = np.arctan2(w[j] * tk - w[k] * tj, w[j] * tj + w[k] * tk)
-        j, k = plan.next2                                       # q2: about a2 from u_S to w
-        fj, fk = uS[:, j, None], uS[:, k, None]
-        cands[:, :, 1] = np.arctan2(fj * w[k] - fk * w[j], fj * w[j] + fk * w[k])
+        cands[:, :, 0] = _angle_about(i1, w, uP[:, None, :])[0]       # q1: about a1 from w to u_P
+        cands[:, :, 1] = _angle_about(i2, uS[:, None, :], w)[0]       # q2: about a2 from u_S to w
         # sensitivity: q1 is ill-determined where u_P // a1, q2 where u_S // a2, and both where the two
         # branches meet (w in the a1-a2 plane, c3 -> 0: d c3 / d c = -c / c3 grows without bound).  For a
         # root joint with u_P = up, c1 = 0 and c3 = sin2, so for zx all three say cos(alpha) -> 0.
-        sin1 = np.sqrt(np.maximum(s1sq, _F0))   # np.maximum: same values as np.clip, less overhead
-        sin2 = np.sqrt(np.maximum(s2sq, _F0))
+        sin1 = np.sqrt(np.maximum(s1sq, 0.0))
+        sin2 = np.sqrt(np.maximum(s2sq, 0.0))
         flags = np.where((sin1 < sing_sin) | (sin2 < sing_sin) | (c3 < sing_sin), FLAG_SINGULAR, 0)
     if h is not None:  # put the held DOF back at zero
         full = np.zeros((n, 2, 3))
@@ -266,36 +209,26 @@ def solve_joint(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, prev_
         cands = full
     # wrap each candidate into the limits
     cands = wrap_into_limits(cands.reshape(2 * n, d), lim).reshape(n, 2, d)
-    dl = _dist_to_limits(cands, lim, lo, hi)   # (N, 2)
-    in_lim = dl <= _F1EM12
-    in0, in1 = in_lim[:, 0], in_lim[:, 1]
-    if _all(in0):
-        # the first branch inside the limits in every sample (the usual case): it is the one taken, and
-        # nothing is out of the limits
-        q = cands[:, 0].copy()
-        both = in1
-    else:
-        flags |= np.where(~(in0 | in1), FLAG_OUT_OF_LIMITS, 0)
-        # the first branch inside the limits, else the one nearer to them (the first on a tie)
-        d0, d1 = dl[:, 0], dl[:, 1]
-        second = np.where(in0, False, np.where(in1, True, (d1 < d0) | (np.isnan(d1) & ~np.isnan(d0))))
-        q = np.where(second[:, None], cands[:, 1], cands[:, 0])
-        both = in0 & in1
-    if _any(both):
-        # both branches inside the limits: ambiguous unless they are the same
-        diff = np.abs(cands[:, 0] - cands[:, 1])
-        same = (np.maximum(diff[:, 0], diff[:, 1]) if d == 2 else np.max(diff, axis=1)) < 1e-9
-        ambiguous = both & ~same
-        flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
-        # continuity with the previous frame: sequential over the ambiguous samples only
-        for i in np.nonzero(ambiguous)[0]:
-            p = q[i - 1] if i > 0 else (None if prev_q is None else np.asarray(prev_q, float))
-            if p is None:
-                if not plan.zero_first:
-                    continue  # very first frame: keep the '+' branch (branch rule 'plus')
-                p = np.zeros(d)   # branch rule 'nearest-zero': the solution nearest to zero angles
-            dd = np.abs(wrap_pi(cands[i] - p)).sum(axis=1)
-            q[i] = cands[i, int(np.argmin(dd))]
+    dl = _dist_to_limits(cands, lo, hi)   # (N, 2)
+    in0, in1 = dl[:, 0] <= IN_LIMITS_TOL_RAD, dl[:, 1] <= IN_LIMITS_TOL_RAD
+    flags |= np.where(in0 | in1, 0, FLAG_OUT_OF_LIMITS)
+    # the first branch inside the limits, else the one nearer to them (the first on a tie)
+    d0, d1 = dl[:, 0], dl[:, 1]
+    second = np.where(in0, False, np.where(in1, True, (d1 < d0) | (np.isnan(d1) & ~np.isnan(d0))))
+    q = np.where(second[:, None], cands[:, 1], cands[:, 0])
+    # both branches inside the limits: ambiguous unless they are the same
+    same = np.abs(cands[:, 0] - cands[:, 1]).max(axis=1) < 1e-9
+    ambiguous = in0 & in1 & ~same
+    flags |= np.where(ambiguous, FLAG_AMBIGUOUS, 0)
+    # continuity with the previous frame: sequential over the ambiguous samples only
+    for i in np.nonzero(ambiguous)[0]:
+        p = q[i - 1] if i > 0 else (None if prev_q is None else np.asarray(prev_q, float))
+        if p is None:
+            if not plan.zero_first:
+                continue  # very first frame: keep the '+' branch (branch rule 'plus')
+            p = np.zeros(d)   # branch rule 'nearest-zero': the solution nearest to zero angles
+        dd = np.abs(wrap_pi(cands[i] - p)).sum(axis=1)
+        q[i] = cands[i, int(np.argmin(dd))]
     return q, flags, cands
 
 

@@ -97,23 +97,9 @@ class CapturePipeline:
     def unit_status(self, f_g: np.ndarray, bad: np.ndarray | None = None) -> np.ndarray:
         """(N, K) status bits for raw readings (N, K, 3) and an optional (N, K) bad mask."""
         f = np.asarray(f_g)
-        # the sum of the three axes is finite unless an axis is NaN or infinite: only those few rows are
-        # looked at axis by axis (missing: NaN; saturated with no range given: infinite)
-        status = np.zeros(f.shape[:2], dtype=np.int64)
-        lim = self.range_g * 0.999
-        with np.errstate(invalid="ignore", over="ignore"):   # inf + -inf; an overflow only looks closer
-            some = not np.isfinite(f.sum())                   # (one pass: nothing to look at in most recordings)
-            if some:
-                nonfinite = ~np.isfinite(f[..., 0] + f[..., 1] + f[..., 2])
-                some = nonfinite.any()
-        if some:
-            rows = np.nonzero(nonfinite)
-            status[rows] = np.where(np.isnan(f[rows]).any(axis=1), STATUS_MISSING, 0)
-        if not np.isinf(lim).all():
-            a = np.abs(f)
-            status |= (a[..., 0] >= lim) | (a[..., 1] >= lim) | (a[..., 2] >= lim)    # STATUS_SATURATED = 1
-        elif some:
-            status[rows] |= np.isinf(f[rows]).any(axis=1)
+        with np.errstate(invalid="ignore"):
+            saturated = (np.abs(f) >= 0.999 * self.range_g[:, None]).any(axis=2)   # (an infinite axis too)
+        status = np.where(np.isnan(f).any(axis=2), STATUS_MISSING, 0) | np.where(saturated, STATUS_SATURATED, 0)
         if bad is not None:
             status |= np.where(bad, STATUS_FLAGGED, 0)
         return status

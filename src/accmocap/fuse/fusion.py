@@ -30,12 +30,13 @@ and samples near a singular pose, or near the fold where the two 2-DOF branches 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..angles.jacobian import angle_gain2, angle_jacobian, reference_jacobian
-from ..angles.solve import _F0, _TINY, _all, joint_plan
+from ..angles.jacobian import angle_gain2, angle_jacobian, propagate_cov, reference_jacobian
+from ..angles.solve import TINY, joint_plan
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, sq_norms, wrap_into_limits, wrap_pi)
 from ..errors import AccmocapError
@@ -52,11 +53,6 @@ away from singularities, better near them, and cheaper (one solve instead of K).
 
 VAR_CAP_RAD2 = np.pi ** 2 / 3.0
 """Largest reported angle variance, rad^2: an angle uniform on the circle (sd = 104 deg)."""
-_CAP0 = np.array(VAR_CAP_RAD2)      # as a 0-d array (a cheaper operand)
-_CAP0.setflags(write=False)
-
-_E = np.eye(3)
-_EYES = {d: np.eye(d) for d in (1, 2, 3)}
 
 
 def check_mode(mode: str) -> str:
@@ -93,60 +89,6 @@ def inv_small(A: np.ndarray) -> np.ndarray:
     return np.linalg.inv(A)
 
 
-def _sandwich(J, Q):
-    """``J Q J^T`` for J (N, a, b) and a symmetric Q (b, b) or (N, b, b), by explicit sums over the
-    small axes (several times faster than einsum or stacked matmul for b <= 3, and no BLAS threads):
-    ``(J Q)[:, :, j] = sum_i J[:, :, i] Q[i, j]``, ``V[:, r, c] = sum_j (J Q)[:, r, j] J[:, c, j]``, each
-    sum in index order.  Few samples: all entries at once (fewer numpy calls); many: entry by entry on
-    contiguous (N,) arrays (2-3x faster than (N, a) column slices), leaving out the products with an
-    exact zero of a constant Q where J is finite.  The two give the same numbers (up to the sign of an
-    exact zero)."""
-    b = J.shape[-1]
-    if len(J) <= 32:
-        # all products of a sum in one broadcast multiply, then the sum over its last axis in index order
-        P = J[:, :, :, None] * (Q if Q.ndim == 2 else Q[:, None])      # (N, a, i, j): J[:, r, i] Q[i, j]
-        JQ = P[:, :, 0]
-        for i in range(1, b):
-            JQ = JQ + P[:, :, i]
-        P = JQ[:, :, None, :] * J[:, None, :, :]                        # (N, r, c, j): JQ[:, r, j] J[:, c, j]
-        V = P[..., 0]
-        for j in range(1, b):
-            V = V + P[..., j]
-        return V
-    n, a = J.shape[:2]
-    Jc = [[J[:, r, i].copy() for i in range(b)] for r in range(a)]          # contiguous (N,) entries
-    if Q.ndim == 2:
-        Qc = lambda i, j: Q[i, j]                                           # noqa: E731
-    elif a > 1:                                   # each entry of a per-sample Q is read a times: contiguous
-        Qe = [[Q[:, i, j].copy() for j in range(b)] for i in range(b)]
-        Qc = lambda i, j: Qe[i][j]                                          # noqa: E731
-    else:
-        Qc = lambda i, j: Q[:, i, j]                                        # noqa: E731
-    # a constant Q's exact zeros (a diagonal Q: six of nine) add only zeros where J is finite: skipped
-    skip = Q.ndim == 2 and (Q == 0).any() and np.isfinite(J.sum())
-    JQ = []
-    for r in range(a):
-        row = []
-        for j in range(b):
-            terms = [i for i in range(b) if not (skip and Q[i, j] == 0)]
-            if not terms:
-                row.append(np.zeros(n))
-                continue
-            x = Jc[r][terms[0]] * Qc(terms[0], j)
-            for i in terms[1:]:
-                x = x + Jc[r][i] * Qc(i, j)
-            row.append(x)
-        JQ.append(row)
-    V = np.empty((n, a, a))
-    for r in range(a):
-        for c in range(a):      # the full matrix, not a mirrored triangle: V[r, c] and V[c, r] round alike
-            x = JQ[r][0] * Jc[c][0]
-            for j in range(1, b):
-                x = x + JQ[r][j] * Jc[c][j]
-            V[:, r, c] = x
-    return V
-
-
 def segment_noise_cov(R_segment_unit: np.ndarray, Q_unit_g2: np.ndarray) -> np.ndarray:
     """Each unit's reading covariance in its segment frame: ``R Q R^T``, (K, 3, 3) g^2."""
     return np.einsum("kij,kjl,kml->kim", R_segment_unit, Q_unit_g2, R_segment_unit)
@@ -165,7 +107,9 @@ def fuse_readings(v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray):
 
 
 def _fuse_readings(v_seg, Q_seg, valid):
-    """fuse_readings plus the smallest eigenvalue (N,) of the fused covariance."""
+    """fuse_readings plus the smallest eigenvalue (N,) of the fused covariance.  The samples are grouped
+    by which units are valid (one group when all are); per group the weights ``W_u = Qf Q_u^-1`` and
+    ``Qf = (sum_u Q_u^-1)^-1`` are constants."""
     n, k, _ = v_seg.shape
     valid = np.asarray(valid, bool)
     Qinv = inv_small(Q_seg)
@@ -173,77 +117,18 @@ def _fuse_readings(v_seg, Q_seg, valid):
     count = valid.sum(axis=1)
     v = np.zeros((n, 3))
     Q = np.zeros((n, 3, 3))
-    if valid.all():
-        patterns, inverse = np.ones((1, k), bool), None
-    else:
-        codes = valid.astype(np.int64) @ (1 << np.arange(k, dtype=np.int64))
-        ucodes, inverse = np.unique(codes, return_inverse=True)
-        patterns = ((ucodes[:, None] >> np.arange(k)) & 1).astype(bool)
-    for p, pat in enumerate(patterns):
-        if not pat.any():
+    codes = valid.astype(np.int64) @ (1 << np.arange(k, dtype=np.int64))     # which units, as bits
+    for code in np.unique(codes):
+        units = np.nonzero((code >> np.arange(k)) & 1)[0]
+        if not len(units):
             continue
-        Qf = inv_small(Qinv[pat].sum(axis=0))
-        sel = slice(None) if inverse is None else (inverse == p)
-        units = np.nonzero(pat)[0]
-        v[sel] = _weighted_sum(v_seg[sel], {u: Qf @ Qinv[u] for u in units}, units)
+        sel = codes == code
+        Qf = inv_small(Qinv[units].sum(axis=0))
+        W = Qf @ Qinv[units]                                                  # (u, 3, 3)
+        v[sel] = np.einsum("uic,nuc->ni", W, v_seg[sel][:, units])
         Q[sel] = Qf
         lam[sel] = np.linalg.eigvalsh(Qf)[0]
     return v, Q, count, lam
-
-
-_ALL_VALID_CACHE: dict = {}
-
-
-def _all_valid_fusion(Q_seg):
-    """Constants of the measurement-level fusion when every unit is valid, for covariances (K, 3, 3):
-    ``(W (K, 3, 3), Qf (3, 3), lam_min)``, the weights ``W_u = Qf Q_u^-1`` of the weighted mean, the
-    fused covariance and its smallest eigenvalue: the same numbers as the per-pattern loop of
-    :func:`_fuse_readings`, cached per covariance (they are per-model constants)."""
-    key = (Q_seg.shape, Q_seg.tobytes())
-    hit = _ALL_VALID_CACHE.get(key)
-    if hit is None:
-        Qinv = inv_small(Q_seg)
-        Qf = inv_small(Qinv.sum(axis=0))
-        W = np.stack([Qf @ Qinv[u] for u in range(len(Q_seg))])
-        hit = (W, Qf, float(np.linalg.eigvalsh(Qf)[0]))
-        if len(_ALL_VALID_CACHE) > 256:
-            _ALL_VALID_CACHE.clear()
-        _ALL_VALID_CACHE[key] = hit
-    return hit
-
-
-def _weighted_sum(v_seg, W, units):
-    """``sum_u W_u v_u`` (N, 3) over the given units (finite readings), component by component on (N,)
-    arrays; each component is summed in the same order for any N (no BLAS), so a chunk gives the same
-    numbers as the whole recording (few or many samples: the same up to the sign of an exact zero)."""
-    if v_seg.shape[0] <= 32:   # few samples: every product in one broadcast multiply, then the same sums
-        units = list(units)
-        if isinstance(W, np.ndarray) and units == list(range(v_seg.shape[1])) == list(range(len(W))):
-            x, Wu = v_seg, W                                     # every unit (the all-valid path)
-        else:
-            x, Wu = v_seg[:, units], np.stack([W[u] for u in units])
-        P = x[:, :, None, :] * Wu                                # (N, u, i, c): v_u[c] W_u[i, c]
-        T = P[..., 0] + P[..., 1] + P[..., 2]                    # (N, u, i), summed over c in order
-        acc = T[:, 0]
-        for m in range(1, len(units)):
-            acc = acc + T[:, m]
-        return acc
-    out = np.empty((v_seg.shape[0], 3))
-    x = [[v_seg[:, u, c].copy() for c in range(3)] for u in units]     # contiguous: faster sums
-    for i in range(3):
-        acc = None
-        for xu, u in zip(x, units):
-            # exact zero weights (units square to their segment with diagonal noise: six of nine) are
-            # left out: the readings here are finite, so they add only zeros
-            cs = [c for c in range(3) if W[u][i, c] != 0]
-            if not cs:
-                continue
-            t = xu[cs[0]] * W[u][i, cs[0]]
-            for c in cs[1:]:
-                t = t + xu[c] * W[u][i, c]
-            acc = t if acc is None else acc + t
-        out[:, i] = 0.0 if acc is None else acc
-    return out
 
 
 def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
@@ -289,25 +174,6 @@ class SegmentFusion:
         return np.sqrt(np.diagonal(self.cov_rad2, axis1=1, axis2=2))
 
 
-def _row_norm(x):
-    """``np.linalg.norm(x, axis=1, keepdims=True)`` for x (N, 3), the same sum written out (less overhead)."""
-    return _row_norm1(x)[:, None]
-
-
-def _row_norm1(x):
-    """:func:`_row_norm` as (N,)."""
-    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
-    return np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-
-
-@functools.lru_cache(maxsize=64)
-def _sin2_deg(deg: float) -> float:
-    """``sin(deg)^2`` as numpy computes it (the fold threshold), once per angle."""
-    out = np.array(np.sin(np.radians(deg)) ** 2)       # (0-d: a cheaper operand than a numpy scalar)
-    out.setflags(write=False)
-    return out
-
-
 def _fold_flags(joint, uP, v, hold, singular_deg):
     """FLAG_SINGULAR where a 2-DOF solution is near the fold (c3 small: the two branches merge)."""
     plan = joint_plan(joint, hold)
@@ -315,41 +181,29 @@ def _fold_flags(joint, uP, v, hold, singular_deg):
         return 0
     if plan.framed:     # in the joint's axes frame (see accmocap.angles.solve.JointPlan)
         uP, v = uP @ plan.C, v @ plan.FtC
-    c1 = uP[:, plan.i1] / _row_norm1(uP)                       # the used components of P and S only
-    c2 = v[:, plan.i2] / np.maximum(_row_norm1(v), _TINY)
+    c1 = uP[:, plan.i1] / np.linalg.norm(uP, axis=1)
+    c2 = v[:, plan.i2] / np.maximum(np.linalg.norm(v, axis=1), TINY)
     c3sq = 1.0 - c1 ** 2 - c2 ** 2
-    return np.where(c3sq < _sin2_deg(singular_deg), FLAG_SINGULAR, 0)
+    return np.where(c3sq < math.sin(math.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
 
 
 def _cap(V):
-    """Scale rows/columns so that no variance exceeds VAR_CAP_RAD2 (correlations kept)."""
-    dg = V.diagonal(0, -2, -1)
-    # (a finite sum means every entry is finite; an overflow to inf only takes the general path, which
-    # then scales by exactly 1)
-    if _all(dg <= _CAP0) and np.isfinite(V.sum()):
-        return V
+    """Scale rows/columns so that no variance exceeds VAR_CAP_RAD2 (correlations kept; a non-finite
+    entry becomes the cap)."""
     V = np.where(np.isfinite(V), V, VAR_CAP_RAD2)
     dg = np.diagonal(V, axis1=-2, axis2=-1)
     s = np.sqrt(np.minimum(1.0, VAR_CAP_RAD2 / np.maximum(dg, 1e-300)))
     return V * s[..., :, None] * s[..., None, :]
 
 
-def _floor_and_cap(V, floor, fix, floor_is_new=False):
-    """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), then cap.
-    ``floor_is_new``: floor is the caller's own temporary (changed here instead of copied)."""
+def _floor_and_cap(V, floor, fix):
+    """Raise each variance to at least ``floor`` (N, d) (diagonal increments keep V PSD), except the
+    DOFs ``fix``; then cap."""
+    floor = np.array(floor, float)
     if fix:
-        if not floor_is_new:
-            floor = floor.copy()
         floor[:, fix] = 0.0
-    V = V.copy()                        # (C-contiguous)
-    d = V.shape[-1]
-    dg = V.reshape(len(V), d * d)[:, ::d + 1]      # a writeable view of the diagonals
-    inc = np.maximum(floor - dg, _F0)
-    if np.isfinite(inc.sum()):          # only the diagonal changes (what + I * inc gives, up to the sign of zeros)
-        dg += inc
-    else:                               # NaN / inf: the full expression, which spreads them as before
-        V = V + _EYES[V.shape[-1]] * inc[:, None, :]
-    return _cap(V)
+    inc = np.maximum(floor - np.diagonal(V, axis1=-2, axis2=-1), 0.0)
+    return _cap(V + np.eye(V.shape[-1]) * inc[:, None, :])
 
 
 def _hold_previous(q, missing, prev):
@@ -387,30 +241,16 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     d = plan.ndof
     valid = np.asarray(valid, bool)
     uP = np.asarray(u_parent, float)
-    uP = uP / _row_norm(uP)
-    # (a finite sum means every reading is finite; an overflow to inf only sends us down the general path)
-    all_valid = bool(k and _all(valid) and np.isfinite(v_seg.sum()))
-    if all_valid:
-        # every unit valid in every sample (the common case): constant weights, one matrix product
-        W, Qf, lam = _all_valid_fusion(Q_seg)
-        v = _weighted_sum(v_seg, W, range(k))
-        count = np.empty(n, np.int64)         # np.full(n, k), in fewer steps
-        count.fill(k)
-        none = None
-        use, vv = valid, v_seg
-    else:
-        valid = valid & np.isfinite(v_seg).all(axis=2)
-        count = valid.sum(axis=1)
-        none = count == 0
-        use = valid.copy()
-        use[none, 0] = True                       # defined arithmetic where nothing is valid; overwritten below
-        vv = np.where(use[..., None], v_seg, 0.0)
-        if none.any():
-            vv[none, 0] = u_parent[none]
-        else:
-            none = None
-        v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
-        lam = lam[:, None]
+    uP = uP / np.linalg.norm(uP, axis=1, keepdims=True)
+    valid = valid & np.isfinite(v_seg).all(axis=2)
+    count = valid.sum(axis=1)
+    none = count == 0
+    use = valid.copy()
+    use[none, 0] = True                       # defined arithmetic where nothing is valid; overwritten below
+    vv = np.where(use[..., None], v_seg, 0.0)
+    vv[none, 0] = u_parent[none]
+    v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
+    lam = lam[:, None]
     free, fix = _free_fixed(d, plan.h, tuple(fixed_dofs))
     lim = plan.lim
     n2 = (sq_norms(uP), sq_norms(v))                  # |u_P|^2, |v|^2: computed once for every kernel below
@@ -422,7 +262,7 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
             if JP is not None:
                 JP[:, fix] = 0.0
             JS[:, fix] = 0.0
-        V_own = _sandwich(JS, Qf)
+        V_own = propagate_cov(JS, Qf)
     else:
         sols = []
         for u in range(k):
@@ -444,8 +284,8 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
             JPk[:, fix] = 0.0
             xs[:, u] = xk
             JPs[:, u] = JPk
-            Vk = _floor_and_cap(_sandwich(JSk, Qsk[u]), lam_k[u] * angle_gain2(joint, uP, vk, xk, hold, parent=False)[1],
-                                 fix)
+            Vk = _floor_and_cap(propagate_cov(JSk, Qsk[u]),
+                                lam_k[u] * angle_gain2(joint, uP, vk, xk, hold, parent=False)[1], fix)
             Vs[:, u] = Vk[:, free][:, :, free]
         xf, Vf, W = fuse_information(xs[:, :, free], Vs, use)
         x = ref.copy()
@@ -460,15 +300,13 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     flags = flags | _fold_flags(joint, uP, v, hold, singular_deg)
     # floor: var_k >= lambda_min(Q) |J_k|^2 holds for the true Jacobian; the closed-form gains keep it
     # large at a singular point, where the projected (regularised) Jacobian can collapse to zero.
-    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False, sq_norms=n2)[1], fix,
-                           floor_is_new=True)
+    V_own = _floor_and_cap(V_own, lam * angle_gain2(joint, uP, v, q, hold, parent=False, sq_norms=n2)[1], fix)
     if cov_u_parent is not None:
-        V = _cap(V_own + _sandwich(JP, cov_u_parent))
+        V = _cap(V_own + propagate_cov(JP, cov_u_parent))
     else:
         V = V_own
-    if not all_valid:
-        flags = flags | np.where(count < k, FLAG_UNIT_EXCLUDED, 0)
-    if none is not None:
+    flags = flags | np.where(count < k, FLAG_UNIT_EXCLUDED, 0)
+    if none.any():
         q = _hold_previous(q, none, prev_q)
         V = V.copy()
         V[none] = np.eye(d) * VAR_CAP_RAD2
@@ -481,10 +319,10 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     u_seg, M_P, M_q = reference_jacobian(joint, uP, q, parent=cov_u_parent is not None)
     if fix:
         M_q[:, :, fix] = 0.0
-    cov_u = _sandwich(M_q, V_own)
+    cov_u = propagate_cov(M_q, V_own)
     if cov_u_parent is not None:
-        B = M_P + np.einsum("nik,nkj->nij", M_q, JP)
-        cov_u = cov_u + _sandwich(B, cov_u_parent)
+        B = M_P + M_q @ JP
+        cov_u = cov_u + propagate_cov(B, cov_u_parent)
     return SegmentFusion(q, V, flags.astype(np.int64, copy=False), count, norm_g, u_seg, cov_u)
 
 

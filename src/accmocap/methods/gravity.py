@@ -15,6 +15,8 @@ the default :data:`accmocap.fuse.DEFAULT_NOISE_SD_MG` per axis), ``fusion`` ("me
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..errors import MethodError, ObservabilityWarning, warn
@@ -27,20 +29,25 @@ from ..angles.solve import FLAG_MOTION, held_dof
 __all__ = ["GravityMethod", "MethodOutput", "rotate_units"]
 
 
-def rotate_units(R: np.ndarray, f: np.ndarray, identity: bool | None = None) -> np.ndarray:
-    """``R_k f_k`` for every unit: R (K, 3, 3), f (N, K, 3) -> (N, K, 3).  Written out per component
-    (an einsum over such small axes is several times slower); ``identity``: every R_k is the identity
-    (units mounted square to their segment), the readings are returned as they are."""
-    f = np.asarray(f, float)
-    if identity is None:
-        identity = bool(np.array_equal(R, np.broadcast_to(np.eye(3), R.shape)))
-    if identity:
-        return f
-    f0, f1, f2 = f[..., 0], f[..., 1], f[..., 2]
-    out = np.empty(f.shape)
-    for i in range(3):
-        out[..., i] = R[:, i, 0] * f0 + R[:, i, 1] * f1 + R[:, i, 2] * f2
-    return out
+def rotate_units(R: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``R_k f_k`` for every unit: R (K, 3, 3), f (N, K, 3) -> (N, K, 3)."""
+    return np.einsum("kij,nkj->nki", R, np.asarray(f, float))
+
+
+class JointStep(NamedTuple):
+    """What :meth:`GravityMethod.step` needs of one joint, worked out once at construction."""
+
+    index: int                  # the joint's position in model.joints
+    joint: object               # the Joint
+    is_root: bool               # its parent is the world
+    parent: str                 # parent segment
+    segment: str
+    dofs: slice                 # its columns in q
+    units: object               # the segment's units (a slice where consecutive, else a list of indices)
+    Q_seg: np.ndarray           # (K, 3, 3) their reading covariances in the segment frame, g^2
+    hold: int | None            # held DOF of a 3-DOF joint
+    fixed: list                 # DOFs (within the joint) gravity cannot observe
+    has_children: bool          # whether its segment's reference vector is needed below
 
 
 class MethodOutput:
@@ -76,7 +83,6 @@ class GravityMethod:
         self._unobs_idx = [model.dof_names.index(d) for d in self.unobservable]
         self._units_by_seg = {s: [u.index for u in model.units_on(s)] for s in model.segments}
         self._R_su = np.stack([u.R_segment_unit for u in model.units]) if model.units else np.zeros((0, 3, 3))
-        self._R_identity = bool(np.array_equal(self._R_su, np.broadcast_to(np.eye(3), self._R_su.shape)))
         self.noise_cov_g2_units, self.noise_defaulted = resolve_noise_cov(model.unit_names, noise_cov_g2)
         self._Q_seg = segment_noise_cov(self._R_su, self.noise_cov_g2_units) if model.units else np.zeros((0, 3, 3))
         # per segment: its units as a slice where they are consecutive (a view, no copy), and their covariances
@@ -92,10 +98,10 @@ class GravityMethod:
                 raise MethodError(f"segment '{j.segment}' has no units; the gravity method needs at least one "
                                   "unit per segment (method 'model' takes any layout)", option="method")
         self._up = model.up_world
-        # per joint, in order: everything step() looks up, once
-        self._joint_steps = [(ji, j, j.parent == WORLD, j.parent, j.segment, j.dof_slice, self._unit_sel[j.segment],
-                       self._Q_by_seg[j.segment], self._hold[j.name], self._fixed[j.name], self._has_children[j.name])
-                      for ji, j in enumerate(model.joints)]
+        self._joint_steps = [JointStep(ji, j, j.parent == WORLD, j.parent, j.segment, j.dof_slice,
+                                       self._unit_sel[j.segment], self._Q_by_seg[j.segment], self._hold[j.name],
+                                       self._fixed[j.name], self._has_children[j.name])
+                             for ji, j in enumerate(model.joints)]
 
     def init_state(self) -> dict:
         return {"prev_q": None}
@@ -108,26 +114,24 @@ class GravityMethod:
         sd = np.zeros((n, model.ndof))
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
         norm_g = np.empty((n, len(model.joints)))
-        f_seg = rotate_units(self._R_su, f_g, self._R_identity)   # each unit's reading in its segment frame
+        f_seg = rotate_units(self._R_su, f_g)   # each unit's reading in its segment frame
         up_seg: dict[str, tuple] = {}
-        up = self._up
-        mode, sing, tol = self.fusion, self.singular_deg, self.motion_tol_g
-        for ji, j, root, parent, seg, dsl, idx, Q, hold, fixed, children in self._joint_steps:
-            if root:
-                u_P, C_P = np.broadcast_to(up, (n, 3)).copy(), None
+        for js in self._joint_steps:
+            if js.is_root:
+                u_P, C_P = np.tile(self._up, (n, 1)), None
             else:
-                u_P, C_P = up_seg[parent]
-            res = fuse_segment(j, u_P, f_seg[:, idx], Q, valid[:, idx], None if prev is None else prev[dsl],
-                               cov_u_parent=C_P, mode=mode, hold=hold, singular_deg=sing, fixed_dofs=fixed,
-                               need_reference=children)
-            q[:, dsl] = res.q_rad
-            sd[:, dsl] = res.cov_rad2.diagonal(0, 1, 2)        # variances; sd after the loop
-            flags[:, ji] = res.flags
-            norm_g[:, ji] = res.norm_g
-            up_seg[seg] = (res.u_seg, res.cov_u_seg)
-        # for every joint at once: sd = res.sd_rad, and the motion flag from the fused readings' norms
-        sd = np.sqrt(sd)
-        flags |= np.where(np.abs(norm_g - 1.0) > tol, FLAG_MOTION, 0)
+                u_P, C_P = up_seg[js.parent]
+            res = fuse_segment(js.joint, u_P, f_seg[:, js.units], js.Q_seg, valid[:, js.units],
+                               None if prev is None else prev[js.dofs], cov_u_parent=C_P, mode=self.fusion,
+                               hold=js.hold, singular_deg=self.singular_deg, fixed_dofs=js.fixed,
+                               need_reference=js.has_children)
+            q[:, js.dofs] = res.q_rad
+            sd[:, js.dofs] = res.sd_rad
+            flags[:, js.index] = res.flags
+            norm_g[:, js.index] = res.norm_g
+            up_seg[js.segment] = (res.u_seg, res.cov_u_seg)
+        # the motion flag from the fused readings' norms (1 g at rest)
+        flags |= np.where(np.abs(norm_g - 1.0) > self.motion_tol_g, FLAG_MOTION, 0)
         new_state = {"prev_q": q[-1].copy() if n else (None if prev is None else prev.copy())}
         if self._unobs_idx:
             q[:, self._unobs_idx] = np.nan

@@ -287,13 +287,7 @@ class SeparationMethod:
 
 def _quad(J, C):
     """Diagonal of ``J C J^T``: J (N, d, 3), C (3, 3) or (N, 3, 3) -> (N, d)."""
-    cols = [J[:, :, i] for i in range(3)]
-    Cc = (lambda i, j: C[i, j]) if C.ndim == 2 else (lambda i, j: C[:, i, j][:, None])
-    out = 0.0
-    for j in range(3):   # written out over the small axes: several times faster than the einsum
-        JCj = cols[0] * Cc(0, j) + cols[1] * Cc(1, j) + cols[2] * Cc(2, j)
-        out = out + JCj * cols[j]
-    return out
+    return np.einsum("nai,ij,naj->na" if C.ndim == 2 else "nai,nij,naj->na", J, C, J)
 
 
 def _col(s):

@@ -34,7 +34,7 @@ def add_corrupt(root: Path, manifest: Path) -> dict[str, str]:
     bad["wrong_model"] = "recording has 4 columns, expected 13"
     with open(manifest, "a", newline="") as fh:
         w = csv.writer(fh)
-        ncol = len(next(csv.reader(open(manifest))))
+        ncol = len(next(csv.reader(Path(manifest).read_text().splitlines())))
         for name in bad:
             w.writerow([f"{name}/recording.csv", "", "", name] + [""] * (ncol - 4))
     return bad

@@ -4,6 +4,7 @@ completion marker, the summary table, and synthetic studies."""
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 import json
 
 import numpy as np
@@ -191,7 +192,7 @@ def test_simulate_study_is_reproducible_and_varies_each_recording(tmp_path):
     biases = [json.loads((tmp_path / "a" / f"rec_{i:04d}" / "errors.json").read_text())["units"]["ua_near"]["bias_g"]
               for i in range(3)]
     assert biases[0] != biases[1]
-    rows = list(csv.DictReader(open(m1)))
+    rows = list(csv.DictReader(Path(m1).read_text().splitlines()))
     assert [r["name"] for r in rows] == ["rec_0000", "rec_0001", "rec_0002"] and rows[0]["model"] == "arm"
     jobs, _ = discover_jobs(m1, model=None)
     assert jobs[0].truth == str((tmp_path / "a" / "rec_0000" / "truth.csv").resolve())

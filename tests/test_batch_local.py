@@ -30,7 +30,7 @@ def test_cli_local_cluster_on_a_simulated_study_folder(tmp_path):
     assert "started a local Dask cluster: 2 worker processes, 1 thread each" in r.stdout
     assert "dashboard" in r.stdout
     assert "note: skipped manifest.csv: it is a manifest" in r.stderr
-    rows = list(csv.DictReader(open(tmp_path / "study" / "results" / "batch_summary.csv")))
+    rows = list(csv.DictReader((tmp_path / "study" / "results" / "batch_summary.csv").read_text().splitlines()))
     assert [(x["name"], x["status"]) for x in rows] == [("broken", "failed"), ("rec_0000", "ok"),
                                                          ("rec_0001", "ok"), ("rec_0002", "ok")]
     assert "recording has 2 columns, expected 13" in rows[0]["error"]
@@ -89,7 +89,7 @@ def test_a_run_killed_mid_recording_restarts_and_redoes_only_the_unfinished(tmp_
 
     r = _run("batch", str(manifest), "--out", str(out), "--workers", "1", cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
-    rows = {x["name"]: x for x in csv.DictReader(open(out / "batch_summary.csv"))}
+    rows = {x["name"]: x for x in csv.DictReader((out / "batch_summary.csv").read_text().splitlines())}
     assert {n for n, x in rows.items() if x["reused"] == "true"} == set(done_before)
     assert jobs[-1].name not in done_before
     assert len(done_before) >= 1, "nothing had finished before the kill: the restart path was not exercised"

@@ -157,9 +157,9 @@ def test_unobservable_dof_reported_nan_with_growing_sd():
                           [{"name": "u", "segment": "thigh", "position": [0.05, -0.3, 0.0]},
                            {"name": "v", "segment": "thigh", "position": [0.0, -0.1, 0.02]}])
     sim = simulate(yaw, make_motion("static:20,30", yaw), duration_s=1.0, errors=NOISE_ONLY, seed=0)
-    with pytest.warns(Warning, match="hip_1"):
+    with pytest.warns(Warning, match="hip_1"):   # said when the method is made (run makes it again)
         pipe = CapturePipeline(yaw, method="model")
-    res = pipe.run(sim.recording)
+        res = pipe.run(sim.recording)
     assert np.all(np.isnan(res.angles.q_rad[:, 0]))
     assert np.all(np.degrees(res.angles.sd_rad[:, 0]) > 90)
     assert np.all(res.angles.extra["hip_flags"] & FLAG_SINGULAR)

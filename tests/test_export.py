@@ -5,6 +5,7 @@ values (and a real OpenSim file read by our reader); CSV and Parquet round trips
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import os
 
 import numpy as np
@@ -41,6 +42,7 @@ parent = "world"
 segment = "thigh"
 origin = [0.1, 0.9, 0.05]
 axes = "yxz"
+branch = "plus"
 [[joints]]
 name = "knee"
 parent = "thigh"
@@ -88,7 +90,7 @@ def _angles(model, n=40, seed=0):
 def _positions_from_parsed_bvh(path, scale=1.0):
     """World positions of every joint and end site, per frame, from the file alone: BVH semantics
     (channels composed in listed order about moving axes, degrees), scipy for the rotations."""
-    doc = bvh.Bvh(open(path).read())
+    doc = bvh.Bvh(Path(path).read_text())
     out = {}
 
     def walk(node, R_parent, p_parent, frame_vals):
@@ -154,7 +156,7 @@ def test_bvh_nan_dofs_become_zero_with_a_warning(tmp_path, bvh_parser):
     table.q_rad[:, 1] = np.nan
     with pytest.warns(AccmocapWarning, match=r"5 NaN angle samples written as 0 \(shoulder_2 5\)"):
         path = write_bvh(tmp_path / "x.bvh", table, model)
-    doc = bvh.Bvh(open(path).read())
+    doc = bvh.Bvh(Path(path).read_text())
     assert doc.frames_joint_channels("upper_arm", ["Xrotation"]) == [[0.0]] * 5
     np.testing.assert_allclose(np.array(doc.frames_joint_channels("upper_arm", ["Zrotation"]))[:, 0],
                                np.degrees(table.q_rad[:, 0]), atol=1e-6)

@@ -11,7 +11,7 @@ import warnings
 
 import click
 
-from ..errors import AccmocapError
+from ..errors import AccmocapError, AccmocapWarning
 
 __all__ = ["cli", "main"]
 
@@ -57,7 +57,15 @@ def _cli_advice(exc: AccmocapError, argv) -> str:
 
 
 def main(argv=None) -> int:
-    warnings.showwarning = _show_warning
+    # the library's warnings are shown as one "warning: ..." line each (once per place in the code),
+    # whatever filters the caller has set; other warnings follow the caller's filters
+    with warnings.catch_warnings():
+        warnings.simplefilter("default", AccmocapWarning)
+        warnings.showwarning = _show_warning
+        return _main(argv)
+
+
+def _main(argv) -> int:
     try:
         rc = cli.main(args=argv, prog_name="accmocap", standalone_mode=False)  # ctx.exit(n) returns n here
     except click.exceptions.Abort:

@@ -22,12 +22,13 @@ SRC = Path(accmocap.__file__).parent
 def test_flag_values_are_those_of_the_file_formats():
     # the numbers are written into angles CSVs (docs/formats.md): they must never change
     assert {m.name: m.value for m in Flag} == {"SINGULAR": 1, "AMBIGUOUS": 2, "OUT_OF_LIMITS": 4,
-                                               "UNIT_EXCLUDED": 8, "NO_DATA": 16, "MOTION": 32}
-    assert {m.name: m.value for m in Status} == {"SATURATED": 1, "MISSING": 2, "FLAGGED": 4}
+                                               "UNIT_EXCLUDED": 8, "NO_DATA": 16, "MOTION": 32, "RESET": 64,
+                                               "DISAGREE": 128}
+    assert {m.name: m.value for m in Status} == {"SATURATED": 1, "MISSING": 2, "FLAGGED": 4, "IMPLAUSIBLE": 8}
     assert Status.OK == 0
     assert {m.name: m.value for m in StreamFlag} == {"GAP": 1, "REJECTED_BEFORE": 2, "UNIT_MISSING": 4}
     doc = (SRC.parents[1] / "docs" / "formats.md").read_text()
-    for m in Flag:
+    for m in list(Flag) + [m for m in Status if m.value]:
         assert m.name.lower() in doc, f"docs/formats.md does not name the flag {m.name.lower()}"
 
 
@@ -48,9 +49,9 @@ def test_old_constant_names_still_import(module, names):
 
 def test_flag_names_follow_the_enum():
     assert flags.FLAG_NAMES == {1: "singular", 2: "ambiguous", 4: "out_of_limits", 8: "unit_excluded",
-                                16: "no_data", 32: "motion"}
+                                16: "no_data", 32: "motion", 64: "reset", 128: "disagree"}
     assert flags.STREAM_FLAG_NAMES == {1: "gap", 2: "rejected_before", 4: "unit_missing"}
-    assert flags.flag_names(Status) == {1: "saturated", 2: "missing", 4: "flagged"}
+    assert flags.flag_names(Status) == {1: "saturated", 2: "missing", 4: "flagged", 8: "implausible"}
 
 
 @pytest.mark.parametrize("batch", [1, 3, 256])
@@ -190,6 +191,8 @@ def test_unit_status_by_its_definition(range_g):
     f[4, 1] = [np.inf, -np.inf, 0.0]
     f[5, 2] = [np.nan, 5.0, 0.0]
     f[6, 3, 2] = -np.inf
+    f[7, 0] = [30.0, 0.0, 0.0]              # beyond the plausible 20 g, and saturated
+    f[8, 1] = [1e300, 0.0, 0.0]
     bad = rng.random((60, len(m.units))) < 0.1
     for b in (None, bad):
         got = pipe.unit_status(f, b)
@@ -198,5 +201,7 @@ def test_unit_status_by_its_definition(range_g):
                 x = f[n, k]
                 want = (Status.MISSING if any(v != v for v in x) else 0) \
                     | (Status.SATURATED if any(abs(v) >= 0.999 * pipe.range_g[k] for v in x if v == v) else 0) \
+                    | (Status.IMPLAUSIBLE if sum(float(v) ** 2 for v in x if abs(v) < 1e150) > pipe.plausible_g ** 2
+                       or any(1e150 <= abs(v) for v in x) else 0) \
                     | (Status.FLAGGED if b is not None and b[n, k] else 0)
                 assert got[n, k] == want, (n, k, x, got[n, k], want)

@@ -31,9 +31,12 @@ __all__ = [
     "SimulationError",
     "SeparationError",
     "EstimatorError",
+    "InclinationParamsError",
     "StateError",
     "BatchError",
     "SchedulerError",
+    "MissingDependencyError",
+    "OutputFileError",
     "AccmocapWarning",
     "GeometryWarning",
     "ModelWarning",
@@ -124,6 +127,10 @@ class SeparationError(AccmocapError, ValueError):
     """Options of the separation (mode, noise covariance) are invalid, or the units do not allow it."""
 
 
+class InclinationParamsError(AccmocapError, ValueError):
+    """A parameter of the inclination filter is out of range (names it and the fix)."""
+
+
 class EstimatorError(AccmocapError, ValueError):
     """An option of the model-based estimator is invalid."""
 
@@ -138,6 +145,12 @@ class BatchError(AccmocapError, ValueError):
 
 class SchedulerError(AccmocapError, ConnectionError):
     """The Dask scheduler given (``scheduler``) cannot be reached."""
+class OutputFileError(AccmocapError, OSError):
+    """An output file or folder cannot be written (read-only, a file where a folder should be, ...)."""
+
+
+class MissingDependencyError(AccmocapError, ImportError):
+    """An optional dependency is not installed: the message gives the ``pip install`` line."""
 
 
 class AccmocapWarning(UserWarning):

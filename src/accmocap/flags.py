@@ -20,7 +20,7 @@ import numpy as np
 
 __all__ = ["Flag", "Status", "StreamFlag", "flag_names", "FlagCounter",
            "FLAG_SINGULAR", "FLAG_AMBIGUOUS", "FLAG_OUT_OF_LIMITS", "FLAG_UNIT_EXCLUDED", "FLAG_NO_DATA",
-           "FLAG_MOTION", "FLAG_NAMES", "STATUS_OK", "STATUS_SATURATED", "STATUS_MISSING", "STATUS_FLAGGED",
+           "FLAG_MOTION", "FLAG_RESET", "FLAG_DISAGREE", "FLAG_NAMES", "STATUS_OK", "STATUS_SATURATED", "STATUS_MISSING", "STATUS_FLAGGED", "STATUS_IMPLAUSIBLE",
            "STREAM_GAP", "STREAM_REJECTED_BEFORE", "STREAM_UNIT_MISSING", "STREAM_FLAG_NAMES"]
 
 
@@ -33,6 +33,8 @@ class Flag(enum.IntFlag):
     UNIT_EXCLUDED = 8   # at least one unit on the segment was left out for this sample
     NO_DATA = 16        # no usable unit: the previous angles are held
     MOTION = 32         # |reading| far from 1 g: motion acceleration violates the gravity-only assumption
+    RESET = 64          # the model-based filter lost lock and restarted from the closed-form solution here
+    DISAGREE = 128      # the model-based filter and the closed-form monitor disagree beyond their joint sd
 
 
 class Status(enum.IntFlag):
@@ -42,6 +44,7 @@ class Status(enum.IntFlag):
     SATURATED = 1       # an axis at (or beyond) the unit's range
     MISSING = 2         # a value is missing (NaN)
     FLAGGED = 4         # the source flagged the sample bad
+    IMPLAUSIBLE = 8     # a reading no body can produce: |f| beyond the pipeline's plausible_g (a spike, 1e300)
 
 
 class StreamFlag(enum.IntFlag):
@@ -68,12 +71,15 @@ FLAG_OUT_OF_LIMITS = Flag.OUT_OF_LIMITS
 FLAG_UNIT_EXCLUDED = Flag.UNIT_EXCLUDED
 FLAG_NO_DATA = Flag.NO_DATA
 FLAG_MOTION = Flag.MOTION
+FLAG_RESET = Flag.RESET
+FLAG_DISAGREE = Flag.DISAGREE
 FLAG_NAMES = flag_names(Flag)
 
 STATUS_OK = Status.OK
 STATUS_SATURATED = Status.SATURATED
 STATUS_MISSING = Status.MISSING
 STATUS_FLAGGED = Status.FLAGGED
+STATUS_IMPLAUSIBLE = Status.IMPLAUSIBLE
 
 STREAM_GAP = StreamFlag.GAP
 STREAM_REJECTED_BEFORE = StreamFlag.REJECTED_BEFORE

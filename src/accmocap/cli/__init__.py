@@ -24,6 +24,15 @@ def cli():
     Start with `accmocap demo`.  Models: a preset (pendulum, link2dof, arm, fullbody) or a TOML file.
     Conventions: docs/conventions.md; file formats: docs/formats.md.
     """
+    _show_library_warnings(click.get_current_context())
+
+
+def _show_library_warnings(ctx: click.Context) -> None:
+    """While a command runs, the library's warnings are shown as one "warning: ..." line each (once per
+    place in the code), whatever filters the caller has set; other warnings follow the caller's filters."""
+    ctx.with_resource(warnings.catch_warnings())
+    warnings.simplefilter("default", AccmocapWarning)
+    warnings.showwarning = _show_warning
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
@@ -40,6 +49,9 @@ from . import separate  # noqa: E402,F401
 from . import stream  # noqa: E402,F401
 from . import batch  # noqa: E402,F401
 from . import export  # noqa: E402,F401
+from . import gyro  # noqa: E402,F401
+from . import trust  # noqa: E402,F401
+from . import model  # noqa: E402,F401
 
 
 def _cli_advice(exc: AccmocapError, argv) -> str:
@@ -57,15 +69,6 @@ def _cli_advice(exc: AccmocapError, argv) -> str:
 
 
 def main(argv=None) -> int:
-    # the library's warnings are shown as one "warning: ..." line each (once per place in the code),
-    # whatever filters the caller has set; other warnings follow the caller's filters
-    with warnings.catch_warnings():
-        warnings.simplefilter("default", AccmocapWarning)
-        warnings.showwarning = _show_warning
-        return _main(argv)
-
-
-def _main(argv) -> int:
     try:
         rc = cli.main(args=argv, prog_name="accmocap", standalone_mode=False)  # ctx.exit(n) returns n here
     except click.exceptions.Abort:

@@ -28,7 +28,7 @@ about ``h(x)`` (not the points' mean, which carries the spread's second-order te
 offset), so the true state is a fixed point of exact data at any assumed noise.  The covariance
 update is written as a sum of Gram matrices (the sigma-point Joseph form), positive
 semi-definite however small the noise; a Cholesky factorisation that still fails from rounding
-is repaired with floored eigenvalues (:func:`_cholesky_psd`), never raised.
+is repaired with floored eigenvalues (:func:`accmocap.estimate.kalman.cholesky_psd`), never raised.
 
 Start-up: the first frame is initialised from the gravity method's solution (or a grid search
 where a segment has no unit) with a Gauss-Newton (MAP) update, and that frame's likelihood
@@ -69,38 +69,25 @@ same order; tested to 1e-12).
 
 from __future__ import annotations
 
+import copy
 import warnings
+from dataclasses import replace
 
 import numpy as np
 
 from ..methods.gravity import GravityMethod, MethodOutput
 from ..angles.observability import unobservable_dofs
-from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
-                           FLAG_UNIT_EXCLUDED)
+from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,
+                           FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
 from ..errors import AccmocapError, ObservabilityWarning, warn
-from ..errors import EstimatorError  # noqa: F401 (defined in errors.py, importable here too)
 from ..model.body import BodyModel
 from .fastmodel import SpecificForceModel
+from .kalman import cholesky_psd, cubature_update, huber_noise, predict
+from .kalman import cholesky_psd as _cholesky_psd  # noqa: F401  (the name the tests import)
+from .params import EstimatorError, ModelParams
+from .policy import RestartPolicy, chi2_isf
 
-__all__ = ["ModelBasedMethod", "EstimatorError"]
-
-
-def _cholesky_psd(P: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factors of a stack of covariances (..., n, n) that should be positive definite.
-
-    The update keeps them so (a sum of Gram matrices); should rounding still leave one with a
-    non-positive pivot (eigenvalues near ``eps`` times the largest), that matrix is rebuilt from
-    its eigen-decomposition with the eigenvalues floored at ``1e-12`` times the largest, a
-    relative change far below any variance the filter can resolve, instead of raising."""
-    try:
-        return np.linalg.cholesky(P)
-    except np.linalg.LinAlgError:
-        pass
-    P = 0.5 * (P + np.swapaxes(P, -1, -2))
-    lam, V = np.linalg.eigh(P)
-    floor = 1e-12 * np.maximum(lam[..., -1:], 1e-300)
-    lam = np.maximum(lam, floor)
-    return np.linalg.cholesky((V * lam[..., None, :]) @ np.swapaxes(V, -1, -2))
+__all__ = ["ModelBasedMethod", "EstimatorError", "ModelParams"]
 
 
 class ModelBasedMethod:
@@ -134,35 +121,32 @@ class ModelBasedMethod:
     """
 
     name = "model"
+    Params = ModelParams          # the options, as a frozen dataclass (the capture registry checks names against it)
 
-    def __init__(self, model: BodyModel, *, noise_cov_g2: dict | None = None, jerk_psd=2.0e3,
-                 moving_root: bool = False, root_accel_psd: float = 50.0, init_sd_deg: float = 20.0,
-                 init_rate_sd_degps: float = 60.0, init_accel_sd_degps2: float = 600.0,
-                 init_root_sd_mps2: float = 1.0, singular_sd_deg: float = 5.0,
-                 unobservable_sd_cap_deg: float = 180.0, startup_frames: int = 25,
-                 startup_rate_degps: float = 150.0, nis_gate: float = 3.0, nis_memory: float = 0.9,
-                 max_inflate: float = 1.5, estimate_bias: bool = False, init_bias_sd_mg: float = 20.0,
-                 bias_psd_g2ps: float = 1e-8, warn_unobservable: bool = True, recover_frames: int = 5,
-                 recover_p: float = 1e-6, gap_frames: float = 5.0, static_startup: bool = True,
-                 honest_sd: bool = True):
+    def __init__(self, model: BodyModel, params: ModelParams | None = None, *, monitor=None, **options):
+        if params is None:
+            params = ModelParams.from_options(options)
+        elif options:
+            ModelParams.from_options(options)                 # names checked
+            params = replace(params, **options)
+        self.params = params
+        p = params
         if not model.units:
             raise EstimatorError(f"model '{model.name}' has no units; the model-based estimator needs at least one")
         self.model = model
         d = model.ndof
         self.ndof = d
-        self.moving_root = bool(moving_root)
-        self.estimate_bias = bool(estimate_bias)
+        self.moving_root = bool(p.moving_root)
+        self.estimate_bias = bool(p.estimate_bias)
         self._b0 = 3 * d + (3 if self.moving_root else 0)          # first bias state
         self.n = self._b0 + (3 * len(model.units) if self.estimate_bias else 0)
-        self.bias_psd = float(bias_psd_g2ps)
-        self._init_bias_var = (float(init_bias_sd_mg) / 1000.0) ** 2
-        jerk = np.broadcast_to(np.asarray(jerk_psd, float), (d,)).copy()
-        if np.any(~np.isfinite(jerk)) or np.any(jerk <= 0):
-            raise EstimatorError(f"jerk_psd must be positive (rad^2/s^5), got {jerk_psd!r}")
+        self.bias_psd = float(p.bias_psd_g2ps)
+        self._init_bias_var = (float(p.init_bias_sd_mg) / 1000.0) ** 2
+        jerk = np.broadcast_to(np.asarray(p.jerk_psd, float), (d,)).copy()
         self.jerk_psd = jerk
-        if not root_accel_psd > 0:
-            raise EstimatorError(f"root_accel_psd must be positive ((m/s^2)^2/s), got {root_accel_psd!r}")
-        self.root_accel_psd = float(root_accel_psd)
+        self.root_accel_psd = float(p.root_accel_psd)
+        noise_cov_g2, warn_unobservable = p.noise_cov_g2, p.warn_unobservable
+        unobservable_sd_cap_deg, singular_sd_deg = p.unobservable_sd_cap_deg, p.singular_sd_deg
         self.R_unit = self._noise(noise_cov_g2)
         self.h = SpecificForceModel(model)
         self.unobservable = unobservable_dofs(model)
@@ -174,29 +158,31 @@ class ModelBasedMethod:
         self._cap_var = np.radians(unobservable_sd_cap_deg) ** 2
         self._sing_sd = np.radians(singular_sd_deg)
         self._limits = model.limits_rad()
-        self._init_sd = np.array([np.radians(init_sd_deg), np.radians(init_rate_sd_degps),
-                                  np.radians(init_accel_sd_degps2), init_root_sd_mps2], float)
+        self._init_sd = np.array([np.radians(p.init_sd_deg), np.radians(p.init_rate_sd_degps),
+                                  np.radians(p.init_accel_sd_degps2), p.init_root_sd_mps2], float)
         self._joint_dofs = [np.arange(j.dof_offset, j.dof_offset + j.ndof) for j in model.joints]
         seg_units = {s: [u.index for u in model.units_on(s)] for s in model.segments}
         self._joint_units = [seg_units[j.segment] for j in model.joints]
-        self._nis_gate = float(nis_gate)
-        self._nis_memory = float(nis_memory)
-        self._max_inflate = float(max_inflate)
-        self._startup_frames = int(startup_frames)
-        self._startup_rate = np.radians(float(startup_rate_degps))
+        self._nis_gate = float(p.nis_gate)
+        self._nis_memory = float(p.nis_memory)
+        self._max_inflate = float(p.max_inflate)
+        self.policy = RestartPolicy(p.startup_frames, np.radians(float(p.startup_rate_degps)), p.recover_frames,
+                                    p.recover_p, p.gap_frames)
         self._FQ_cache: dict = {}
         self._rows_cache: dict = {}
-        if int(recover_frames) < 0 or not 0.0 < float(recover_p) < 1.0:
-            raise EstimatorError(f"recover_frames must be >= 0 (0: off) and recover_p in (0, 1), got "
-                                 f"{recover_frames!r}, {recover_p!r}")
-        if not float(gap_frames) >= 0.0:
-            raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {gap_frames!r}")
-        self._recover_frames = int(recover_frames)
-        self._recover_p = float(recover_p)
-        self._gap_frames = float(gap_frames)
-        self._static_startup = bool(static_startup)
-        self._honest_sd = bool(honest_sd)
-        self._chi2_cache: dict = {}
+        self._static_startup = bool(p.static_startup)
+        self._honest_sd = bool(p.honest_sd)
+        self._adapt = bool(p.adapt_noise)
+        self._noise_memory_s = float(p.noise_memory_s)
+        self._noise_scale_max = float(p.noise_scale_max)
+        self._robust_gate = chi2_isf(3, p.robust_p) if p.robust_p > 0 else 0.0
+        self._robust_p = float(p.robust_p)
+        self._lock_frames = int(p.lockloss_frames)
+        self._lock_p = float(p.lockloss_p)
+        self._raw_weight = 10.0     # the sd scaling sees a downweighted unit's NIS, at most 10x the robust one
+        var0 = np.concatenate([np.full(d, self._init_sd[0] ** 2), np.full(d, self._init_sd[1] ** 2),
+                               np.full(d, self._init_sd[2] ** 2), np.full(self.n - 3 * d, 1.0)])
+        self._P0_inv = np.diag(1.0 / var0)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -204,6 +190,11 @@ class ModelBasedMethod:
                                            noise_cov_g2={u: self.R_unit[i] for i, u in enumerate(model.unit_names)})
         except (ValueError, AccmocapError):
             self._grav = None           # a segment without units: no closed-form solution
+        # the closed-form monitor (a capture method object: init_state/step), or None
+        self.monitor = monitor if p.monitor_sigma > 0 else None
+        self._R_inv_unit = np.linalg.inv(self.R_unit)
+        self._persist = max(int(p.recover_frames), 1)     # frames of disagreement before the value changes
+        self._mon_sigma = float(p.monitor_sigma)
 
     # ------------------------------------------------------------------ set-up
     def _noise(self, noise_cov_g2) -> np.ndarray:
@@ -257,8 +248,7 @@ class ModelBasedMethod:
 
     def _rows(self, valid_row: np.ndarray, chol: bool = False):
         """Measurement selector and noise for one frame's valid units (cached by pattern); with
-        ``chol``, also ``Lr^T / sqrt(w)`` where ``Lr Lr^T = R`` and ``w = 1/(2n)`` the cubature
-        weight (for the covariance update)."""
+        ``chol``, also ``Lr^T`` where ``Lr Lr^T = R`` (for the covariance update)."""
         key = valid_row.tobytes()
         hit = self._rows_cache.get(key)
         if hit is None:
@@ -266,7 +256,7 @@ class ModelBasedMethod:
             R = np.zeros((3 * len(idx), 3 * len(idx)))
             for i, k in enumerate(idx):
                 R[3 * i:3 * i + 3, 3 * i:3 * i + 3] = self.R_unit[k]
-            hit = (idx, R, np.linalg.cholesky(R).T * np.sqrt(2.0 * self.n))
+            hit = (idx, R, np.linalg.cholesky(R).T)
             self._rows_cache[key] = hit
         return hit if chol else hit[:2]
 
@@ -329,6 +319,10 @@ class ModelBasedMethod:
         cost = ((Z - f0[valid0][None]) ** 2).sum(axis=(1, 2))
         spacing = max(float(np.max((hi - lo) / m)), 1e-3)
         return Q[int(np.argmin(cost))], max(self._init_sd[0], 0.5 * spacing)
+
+    def _h_rows(self, idx):
+        """The measurement function of the units ``idx``: state points (N, n) -> readings (N, 3 len(idx)), g."""
+        return lambda X: self._predict_readings(X)[:, idx].reshape(len(X), -1)
 
     def _predict_readings(self, X: np.ndarray) -> np.ndarray:
         """Readings (N, K, 3) in g for state points X (N, n): sensor model plus estimated bias."""
@@ -430,15 +424,10 @@ class ModelBasedMethod:
         start-up the bank collapses to the hypothesis with the largest likelihood.
         """
         d = self.ndof
-        r = self._startup_rate
-        if r <= 0 or self._startup_frames <= 1:
+        r = self.policy.startup_rate
+        if not self.policy.uses_bank():
             return x0[None], P0[None]
-        if 3 ** d <= 81:
-            grid = np.array(np.meshgrid(*([[0.0, -r, r]] * d), indexing="ij")).reshape(d, -1).T
-        else:
-            grid = np.zeros((2 * d + 1, d))
-            for k in range(d):
-                grid[1 + 2 * k, k], grid[2 + 2 * k, k] = -r, r
+        grid = self.policy.rate_grid(d)
         X = np.repeat(x0[None], len(grid), axis=0)
         X[:, d:2 * d] = grid
         P = np.repeat(P0[None], len(grid), axis=0)
@@ -454,16 +443,107 @@ class ModelBasedMethod:
         ``q_good`` the angles at the last consistent frame; ``restart`` whether the next frame
         restarts; ``restarts`` restarts so far."""
         return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0, "k0": 0, "dt": None,
-                "bad": 0, "q_good": None, "restart": False, "restarts": 0}
+                "bad": 0, "q_good": None, "restart": False, "restarts": 0,
+                "alpha": np.ones(len(self.model.units)), "n_alpha": 0,
+                "win": np.zeros((max(self._lock_frames, 1), 2)), "win_i": 0, "lost": False, "reset_left": 0,
+                "dis": 0, "mon": None if self.monitor is None else self.monitor.init_state()}
 
-    def _chi2(self, m: int, p: float) -> float:
-        """Upper ``p`` quantile of the chi-square distribution with ``m`` degrees of freedom (cached)."""
-        key = (m, p)
-        v = self._chi2_cache.get(key)
-        if v is None:
-            from scipy.stats import chi2
-            v = self._chi2_cache[key] = float(chi2.isf(p, m))
-        return v
+    def _static_residuals(self, q_cf, f_g, valid):
+        """(N, K) each unit's squared Mahalanobis distance (nominal noise) between its reading and the
+        reading of the chain at rest in the closed-form pose (one vectorised sensor-model call for the
+        chunk); 0 for invalid units.  Small where the closed form is exact (the chain at rest), large
+        where motion makes it wrong."""
+        N = len(q_cf)
+        X = np.zeros((N, self.n))
+        X[:, :self.ndof] = np.nan_to_num(q_cf)
+        Z = self.h(X[:, :self.ndof], X[:, self.ndof:2 * self.ndof], X[:, 2 * self.ndof:3 * self.ndof], None)
+        with np.errstate(invalid="ignore", over="ignore"):
+            r = np.where(valid[..., None], f_g - Z, 0.0)
+            r = np.nan_to_num(r, nan=0.0, posinf=0.0, neginf=0.0)
+        return np.einsum("nki,kij,nkj->nk", r, self._R_inv_unit, r)
+
+    def _compare(self, i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent):
+        """The frame's filter output against the closed-form monitor: where an angle the monitor can
+        trust (finite, not flagged motion, singular or no data) differs from the filter's by more than
+        ``monitor_sigma`` joint sd (``sqrt(sd_f^2 + sd_cf^2)``, the closed form's sd widened by the
+        square root of how far the frame is from the chain at rest, per measurement), the joint gets
+        ``FLAG_DISAGREE`` and an sd of ``sqrt((diff/2)^2 + max sd^2)``.  Its value is decided by
+        evidence: the filter's where its recent innovations are consistent (``consistent``) or the
+        disagreement is younger than ``recover_frames`` frames, the
+        closed form's where they are not and the frame is the chain at rest (where the closed form is
+        exact), else the midpoint.  Returns ``(consecutive disagreeing frames, at_rest)``."""
+        q_cf, sd_cf, usable, e_static = mon
+        u = usable[i]
+        if not u.any() or not vrow.any():
+            return dis, False
+        # the closed form's sd, widened by how far the frame is from the chain at rest (its model)
+        es = float((e_static[i][vrow] / np.maximum(alpha[vrow], 1.0)).sum())
+        m = 3 * int(vrow.sum())
+        at_rest = es <= chi2_isf(m, 1e-3)
+        sd_c = sd_cf[i] * np.sqrt(max(1.0, es / m))
+        diff = (q_out[i] - q_cf[i] + np.pi) % (2 * np.pi) - np.pi
+        joint_sd = np.sqrt(sd_out[i] ** 2 + sd_c ** 2)
+        off = u & (np.abs(diff) > self._mon_sigma * joint_sd)
+        if not off.any():
+            return 0, at_rest
+        half = 0.5 * diff[off]
+        if consistent or dis + 1 < self._persist:
+            pass                                     # the filter explains the data (or one frame says little)
+        elif at_rest:
+            q_out[i, off] = q_cf[i, off]             # it does not, and the closed form is exact here
+        else:
+            q_out[i, off] = q_out[i, off] - half     # neither can be preferred: the midpoint
+        sd_out[i, off] = np.sqrt(half ** 2 + np.maximum(sd_out[i, off], sd_c[off]) ** 2)
+        for ji, dofs in enumerate(self._joint_dofs):
+            if off[dofs].any():
+                flags[i, ji] |= FLAG_DISAGREE
+        return dis + 1, at_rest
+
+    def _mismatch_var(self, P_prior, Pxz, R0, excess):
+        """Angle variance (D,) that the units' excess noise (``excess_k R0_k``, the part of the adapted
+        noise above the nominal) causes if it does not average out over time (a fixed geometry or
+        mounting error, soft tissue): the variance of a one-frame estimate of the state from that
+        noise alone, ``(H^T R_ex^-1 H + P0^-1)^-1`` with ``H = Pxz^T P^-1`` the statistical
+        linearisation of this frame's update and ``P0`` the start-up prior (which bounds what one
+        frame cannot determine).  (Its angle block alone, with the rates known, was too small: 84 %
+        coverage on an uncalibrated arm swing against 98 %.)  The filter's own covariance averages the noise over time, which
+        is right for white noise only; the reported variance adds this term."""
+        d = self.ndof
+        sc = np.sqrt(np.repeat(excess, 3))
+        try:
+            Hm = np.linalg.solve(P_prior, Pxz).T                              # (m, n)
+            Rex_inv = np.linalg.inv(R0 * sc[:, None] * sc[None, :])
+            C = np.linalg.inv(Hm.T @ Rex_inv @ Hm + self._P0_inv)
+        except np.linalg.LinAlgError:
+            return None
+        return np.maximum(np.diagonal(C)[:d], 0.0)
+
+    def _adapt_noise(self, alpha, n_alpha, idx, innov, Pzz0, R, R0, dt):
+        """Covariance matching (Sage-Husa, post-fit form) of each valid unit's noise scale.
+
+        With the post-fit residual ``e = R S^-1 v`` (``v`` the innovation, ``S = Pzz0 + R``) and the
+        updated prediction spread ``Pzz0 - Pzz0 S^-1 Pzz0``, ``E[e e^T] + Pzz0 - Pzz0 S^-1 Pzz0 = R``
+        when R is right, in every direction (the pre-fit form ``v v^T - Pzz0`` is dominated by the
+        directions the state explains, and stayed at zero on mismatched data).  So
+        ``c_k = tr(that, unit k's block) / tr(R0_k)`` estimates the unit's noise relative to the
+        nominal ``R0_k``; ``alpha_k`` is its exponentially weighted mean over ``noise_memory_s`` (a
+        plain mean over the first frames), each frame's term clipped to ``[0, 16 alpha_k]`` so that
+        one outlier moves it by a bounded amount.  The update uses ``max(alpha_k, 1) R0_k``: the noise
+        never drops below the nominal (calibrated or estimated) one."""
+        k = len(idx)
+        S = Pzz0 + R
+        Sinv_v = np.linalg.solve(S, innov)
+        e = R @ Sinv_v
+        M = np.outer(e, e) + Pzz0 - Pzz0 @ np.linalg.solve(S, Pzz0)
+        ar = np.arange(k)
+        tr_m = np.trace(M.reshape(k, 3, k, 3)[ar, :, ar, :], axis1=1, axis2=2)
+        tr_r0 = np.trace(R0.reshape(k, 3, k, 3)[ar, :, ar, :], axis1=1, axis2=2)
+        c = np.clip(tr_m / tr_r0, 0.0, 16.0 * np.maximum(alpha[idx], 1.0))
+        lam = np.exp(-(dt if dt else 0.01) / self._noise_memory_s)
+        lam = min(lam, n_alpha / (n_alpha + 1.0))
+        alpha = alpha.copy()
+        alpha[idx] = np.minimum(lam * alpha[idx] + (1.0 - lam) * c, self._noise_scale_max)
+        return alpha, n_alpha + 1
 
     def _static_output(self, f, vrow, x_best, sd_best=None):
         """The closed-form (gravity) angles and sd of this frame if the frame is consistent with the
@@ -487,7 +567,7 @@ class ModelBasedMethod:
                 return None
         idx, R = self._rows(vrow)
         r = (f[idx] - self._predict_readings(X)[0, idx]).reshape(-1)
-        if float(r @ np.linalg.solve(R, r)) > self._chi2(len(r), 1e-3):
+        if float(r @ np.linalg.solve(R, r)) > chi2_isf(len(r), 1e-3):
             return None
         return q, sd_cf
 
@@ -529,12 +609,34 @@ class ModelBasedMethod:
         q_good = None if q_good is None else np.array(q_good, float)
         restart = bool(state.get("restart", False))
         restarts = int(state.get("restarts", 0))
+        K_units = len(self.model.units)
+        alpha = np.array(state.get("alpha", np.ones(K_units)), float)      # noise scale per unit (adapted)
+        n_alpha = int(state.get("n_alpha", 0))
+        W = self._lock_frames
+        win = np.array(state.get("win", np.zeros((max(W, 1), 2))), float)  # (nis, m) ring buffer
+        win_i = int(state.get("win_i", 0))
+        lost = bool(state.get("lost", False))
+        reset_left = int(state.get("reset_left", 0))
+        dis = int(state.get("dis", 0))
+        mon_state = state.get("mon")
+        mon = None
+        if self.monitor is not None:
+            if mon_state is None:
+                mon_state = self.monitor.init_state()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                mon_out, mon_state = self.monitor.step(copy.deepcopy(mon_state), time_s, f_g, valid)
+            q_cf = mon_out.q_rad
+            sd_cf = mon_out.sd_rad if mon_out.sd_rad is not None else np.zeros_like(q_cf)
+            bad_cf = (mon_out.joint_flags & (FLAG_MOTION | FLAG_NO_DATA | FLAG_SINGULAR)) != 0
+            usable = np.isfinite(q_cf) & np.isfinite(sd_cf)
+            for ji, dofs in enumerate(self._joint_dofs):
+                usable[:, dofs] &= ~bad_cf[:, ji:ji + 1]
+            mon = (q_cf, sd_cf, usable, self._static_residuals(q_cf, f_g, valid))
         x = None if x is None else np.array(x, float)
         P = None if P is None else np.array(P, float)
         ll = None if ll is None else np.array(ll, float)
         unobs = self._unobs
-        sqrt_n = np.sqrt(n)
-        w = 1.0 / (2 * n)
         for i in range(n_frames):
             t = float(time_s[i])
             vrow = np.asarray(valid[i], bool)
@@ -542,12 +644,11 @@ class ModelBasedMethod:
             restarted = False
             if x is not None:
                 dt = t - t_prev
-                gap = self._gap_frames > 0 and dt_reg is not None and dt > self._gap_frames * dt_reg
+                gap = self.policy.is_gap(dt, dt_reg)
                 if not gap and dt > 0:
                     dt_reg = dt
                 F, Q = self._FQ(dt)
-                x = x @ F.T
-                P = F @ P @ F.T + Q
+                x, P = predict(x, P, F, Q)
                 if self._nis_gate > 0 and nis > self._nis_gate:
                     P = P * min(nis / self._nis_gate, self._max_inflate)
                 if len(unobs):
@@ -558,10 +659,17 @@ class ModelBasedMethod:
                         sc[:, unobs] = np.where(big, np.sqrt(self._cap_var / np.maximum(v, 1e-300)), 1.0)
                         P = P * sc[:, :, None] * sc[:, None, :]
                 prev = q_good if q_good is not None else x[int(np.argmax(ll)) if len(x) > 1 else 0, :d]
-                if self._should_restart(gap, restart, P, f_g[i], vrow, prev):
+                # lock lost: the window of innovations is inconsistent, and (with a monitor) the
+                # closed form disagrees with the filter too; the restart waits for a frame at rest
+                lost_now = lost and (mon is None or dis > 0)
+                if self._should_restart(gap, restart or lost_now, P, f_g[i], vrow, prev):
                     restarted = True
                     restarts += 1
                     x = None
+                    reset_left = max(self.policy.startup_frames, 1)
+                    lost = False
+                    win[:] = 0.0
+                    win_i = 0
                 elif record is not None and len(x) == 1:
                     pred = (F, x[0].copy(), P[0].copy())
             first = x is None
@@ -574,52 +682,60 @@ class ModelBasedMethod:
             H = len(x)
             nis_m = np.nan
             inconsistent = False
+            extra_var = None
             if first and vrow.any():
                 x, P, ll = self._first_update(x, P, f_g[i], vrow)
             elif vrow.any():
-                idx, R, Lr_tw = self._rows(vrow, chol=True)
-                Lt = np.swapaxes(_cholesky_psd(P), 1, 2) * sqrt_n                # (H, n, n)
-                # the 2n points of every hypothesis and its mean, in one call
-                dX = np.concatenate([Lt, -Lt], axis=1)                              # (H, 2n, n)
-                pts = np.empty((H, 2 * n + 1, n))
-                np.add(dX, x[:, None, :], out=pts[:, :2 * n])
-                pts[:, 2 * n] = x
-                Zall = self._predict_readings(pts.reshape(-1, n))[:, idx].reshape(H, 2 * n + 1, -1)
-                Z = Zall[:, :2 * n]
-                z_mean = Z.mean(axis=1)
-                dZ = Z - z_mean[:, None, :]
-                Pzz = w * (np.swapaxes(dZ, 1, 2) @ dZ) + R
-                Pxz = w * (np.swapaxes(dX, 1, 2) @ dZ)
-                # the innovation is taken about the reading at the mean, h(x), not the points'
-                # mean: that one differs from h(x) by the spread's second-order terms (the
-                # centripetal term of the rate variance, sigma_qd^2 r: some 1e-5 g at a 1.4 deg/s sd),
-                # a fixed offset that the filter fitted as if it were data, the more tightly the
-                # smaller R: 0.005-0.02 deg off on an exact rest recording, for good.  About h(x)
-                # the true state is a fixed point wherever the data are exact.
-                innov = f_g[i, idx].reshape(-1)[None, :] - Zall[:, 2 * n]           # (H, m)
-                c = np.linalg.cholesky(Pzz)
-                Kt = np.linalg.solve(Pzz, np.swapaxes(Pxz, 1, 2))                    # (H, m, n) = K^T
-                x = x + np.einsum("hmn,hm->hn", Kt, innov)
-                # P - K Pzz K^T written as the spread of the updated points plus the noise term,
-                # w [sum_i (dX_i - K dZ_i)(dX_i - K dZ_i)^T + K (R / w) K^T] (equal in exact
-                # arithmetic): one Gram matrix C^T C, positive semi-definite however small R is.
-                # The plain difference cancels to ~ eps cond(Pzz) and went indefinite below ~0.1 mg.
-                C = np.concatenate([dX - dZ @ Kt, Lr_tw @ Kt], axis=1)              # (H, 2n + m, n)
-                P = w * (np.swapaxes(C, 1, 2) @ C)
-                P = 0.5 * (P + np.swapaxes(P, 1, 2))
-                y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
-                eps = np.einsum("hm,hm->h", y, y)
-                m = innov.shape[1]
+                idx, R0, R_chol_T = self._rows(vrow, chol=True)
+                z = f_g[i, idx].reshape(-1)
                 if H > 1:
-                    ll = ll - 0.5 * eps - np.log(np.diagonal(c, axis1=1, axis2=2)).sum(axis=1)
+                    up = cubature_update(x, P, z, self._h_rows(idx), R0, R_chol_T)
+                    x, P, eps = up.x, up.P, up.nis
+                    ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
                 else:
-                    nis_m = float(eps[0]) / m
+                    R = R0
+                    if self._adapt:
+                        a = np.maximum(alpha[idx], 1.0)
+                        if np.any(a != 1.0):
+                            sq = np.repeat(np.sqrt(a), 3)
+                            R = R0 * sq[:, None] * sq[None, :]
+                            R_chol_T = R_chol_T * sq[None, :]
+                    seen = {}
+                    gate = self._robust_gate
+                    P_prior = P
+
+                    def reweight(innov, Pzz0, Rm, seen=seen, gate=gate):
+                        seen["Pzz0"] = Pzz0
+                        seen["nis_raw"] = float(innov[0] @ np.linalg.solve(Pzz0[0] + Rm, innov[0]))
+                        if gate <= 0:
+                            return Rm
+                        R2, _ = huber_noise(innov, Pzz0, Rm, gate)
+                        return Rm if R2 is Rm else R2[0]
+
+                    up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
+                    x, P, eps = up.x, up.P, up.nis
+                    m = up.innov.shape[1]
+                    # consistency is judged on the innovation before the robust reweighting (which
+                    # hides what it downweights): the sd scaling and the restart counters see it all
+                    nis_m = min(seen["nis_raw"], float(eps[0]) * self._raw_weight) / m
                     if self._nis_gate > 0:
                         nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
-                    if self._recover_frames > 0:
-                        inconsistent = float(eps[0]) > self._chi2(m, self._recover_p)
-                        bad = bad + 1 if inconsistent else 0
-                        restart = bad >= self._recover_frames
+                    inconsistent, bad, restart = self.policy.observe(seen["nis_raw"], m, bad)
+                    if self._adapt:
+                        # the excess beyond what the estimate's own scatter explains (its sd is about
+                        # sqrt(2 / (3 N)) over the N frames it averages): a consistent unit adds nothing
+                        n_eff = min(n_alpha + 1.0, 2.0 * self._noise_memory_s / (dt_reg if dt_reg else 0.01))
+                        ex = np.maximum(alpha[idx] - 1.0 - 3.0 * np.sqrt(2.0 / (3.0 * n_eff)), 0.0)
+                        if ex.max() > 1e-3:
+                            extra_var = self._mismatch_var(P_prior[0], up.Pxz[0], R0, ex)
+                        alpha, n_alpha = self._adapt_noise(alpha, n_alpha, idx, up.innov[0], seen["Pzz0"][0], R, R0,
+                                                           dt_reg)
+                    if W > 0:
+                        # each frame's term capped at 4 m (four times its expectation): one outlier,
+                        # which the robust update already handled, cannot fail the window alone
+                        win[win_i % W] = (min(seen["nis_raw"], 4.0 * m), m)
+                        win_i += 1
+                        lost = win_i >= W and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), self._lock_p)
             else:
                 flags[i] |= FLAG_NO_DATA
             k += 1
@@ -633,7 +749,10 @@ class ModelBasedMethod:
                 var = np.diagonal(P, axis1=1, axis2=2)[:, :d] + (x[:, :d] - x[best, :d]) ** 2
                 sd_out[i] = np.sqrt(np.maximum(wts @ var, 0.0))
             else:
-                sd_out[i] = np.sqrt(np.maximum(np.diagonal(P[best])[:d], 0.0))
+                var_i = np.diagonal(P[best])[:d]
+                if extra_var is not None:
+                    var_i = var_i + extra_var
+                sd_out[i] = np.sqrt(np.maximum(var_i, 0.0))
             closed = False
             if H > 1 and self._static_startup:
                 st = self._static_output(f_g[i], vrow, x[best], None if first else sd_out[i])
@@ -641,7 +760,7 @@ class ModelBasedMethod:
                     closed = True
                     q_out[i] = st[0]
                     sd_out[i] = np.where(np.isfinite(st[1]), st[1], sd_out[i])
-            if H > 1 and k - k0 >= self._startup_frames:
+            if H > 1 and self.policy.collapses(k - k0):
                 x, P, ll = x[best:best + 1], P[best:best + 1], ll[best:best + 1]
                 best = 0
             if H == 1 and self._honest_sd:
@@ -650,9 +769,18 @@ class ModelBasedMethod:
                 scale = max(nis, nis_m) if np.isfinite(nis_m) else nis
                 if scale > 1.0:
                     sd_out[i] *= np.sqrt(scale)
+            if mon is not None and H == 1:
+                consistent = not (win_i >= W > 0 and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), 1e-2))
+                dis, at_rest = self._compare(i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent)
+                if dis >= max(self._lock_frames, 1) and at_rest and not consistent:
+                    lost, dis = True, 0
+                    q_good = np.where(np.isfinite(mon[0][i]), mon[0][i], q_out[i])
             if k0 > 0 and H > 1:
                 flags[i] |= FLAG_AMBIGUOUS          # a restarted bank: the branch was chosen by continuity
-            if bad == 0:
+            if reset_left > 0:
+                flags[i] |= FLAG_RESET              # lock lost: restarted from the closed-form solution
+                reset_left -= 1
+            if bad == 0 and not lost:
                 q_good = q_out[i].copy()
             if record is not None:
                 record.append((pred, x[best].copy(), P[best].copy()))
@@ -665,7 +793,9 @@ class ModelBasedMethod:
         new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
                      "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis, "k0": k0,
                      "dt": dt_reg, "bad": bad, "q_good": None if q_good is None else q_good.copy(),
-                     "restart": restart, "restarts": restarts}
+                     "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
+                     "win": win.copy(), "win_i": win_i, "lost": lost, "reset_left": reset_left, "dis": dis,
+                     "mon": mon_state}
         return MethodOutput(q_out, sd_out, flags), new_state
 
     def _flags(self, flags, q_out, sd_out, valid):

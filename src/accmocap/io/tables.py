@@ -9,18 +9,32 @@ from __future__ import annotations
 
 import csv
 import io as _io
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingFormatError
+from ..errors import MissingDependencyError, RecordingFormatError
 from ..model.body import BodyModel
-from .files import read_text_file, replacing, write_text_table
+from .files import make_output_dir, output_error, read_text_file, replacing, write_text_table
 
 __all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv", "recording_columns",
            "split_gyro_columns", "GYRO_AXES",
-           "read_angles_csv", "write_angles_csv", "AnglesCsvWriter", "read_numeric_csv"]
+           "read_angles_csv", "write_angles_csv", "AnglesCsvWriter", "read_numeric_csv", "parse_number"]
+
+_NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)",
+                     re.IGNORECASE | re.ASCII)
+
+
+def parse_number(text: str) -> float | None:
+    """A plain ASCII decimal number (``1``, ``-2.5e-3``, ``nan``, ``inf``) or None.  Python's ``float``
+    also takes ``1_5`` (15) and fullwidth or other Unicode digits; in a data file those are typing or
+    encoding errors, so they are refused here."""
+    s = text.strip()
+    if _NUMBER.fullmatch(s) is None:
+        return None
+    return float(s)
 
 
 GYRO_AXES = ("gx", "gy", "gz")
@@ -175,6 +189,49 @@ class AnglesTable:
             cols += [f"{n}_sd" for n in self.dof_names]
         return cols + list(self.extra)
 
+    def to_pandas(self, *, sd: bool = True, extra: bool = True):
+        """A ``pandas.DataFrame`` in degrees, indexed by time (``time_s``, seconds).
+
+        Columns: one per DOF (degrees), ``<dof>_sd`` (degrees) when the table has sd and ``sd``,
+        then the extra columns when ``extra``: flags and status as integer bit fields, a free
+        root's translation (``<joint>_tx`` ...) in metres, others as they are.  ``df.attrs["units"]``
+        names each column's unit.  Needs pandas (``pip install 'accmocap[notebook]'``).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise MissingDependencyError("AnglesTable.to_pandas needs pandas: pip install pandas "
+                              "(or pip install 'accmocap[notebook]')") from None
+        cols: dict[str, np.ndarray] = {d: np.degrees(self.q_rad[:, k]) for k, d in enumerate(self.dof_names)}
+        units = {d: "deg" for d in self.dof_names}
+        if sd and self.sd_rad is not None:
+            for k, d in enumerate(self.dof_names):
+                cols[f"{d}_sd"] = np.degrees(self.sd_rad[:, k])
+                units[f"{d}_sd"] = "deg"
+        if extra:
+            for name, v in self.extra.items():
+                v = np.asarray(v)
+                if name.endswith(("_flags", "_status")):
+                    units[name] = "bit field"
+                    if v.dtype.kind == "f" and np.all(np.isfinite(v)) and np.all(v == np.round(v)):
+                        v = v.astype(np.int64)      # read back from a CSV as floats
+                elif name[-3:] in ("_tx", "_ty", "_tz"):
+                    units[name] = "m"               # a free root's translation, world frame
+                else:
+                    units[name] = ""
+                cols[name] = v
+        df = pd.DataFrame(cols, index=pd.Index(np.asarray(self.time_s, float), name="time_s"))
+        df.attrs["units"] = {"time_s": "s"} | units
+        return df
+
+    def plot(self, truth: "AnglesTable | None" = None, *, label: str = "estimate", dofs: list[str] | None = None,
+             title: str = "", band_sd: float = 1.96):
+        """Draw the angles (degrees) with their +-``band_sd`` sd bands, and ``truth`` if given; one
+        panel per DOF, the demo's figure style.  Returns the matplotlib ``Figure`` (the active
+        backend draws it: inline in a notebook)."""
+        from .figures import angles_figure
+        return angles_figure({label: self}, truth, title=title, dofs=dofs, band_sd=band_sd)
+
 
 # ---------------------------------------------------------------------------- numeric CSV core
 def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, what: str = "file",
@@ -203,6 +260,11 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
         data = _slow_parse(body, header, str(p), allow_nan)
     if header[0] == "time":
         t = data[:, 0]
+        nonfinite = np.flatnonzero(~np.isfinite(t))
+        if len(nonfinite):
+            k = int(nonfinite[0])
+            raise RecordingFormatError(f"time is {float(t[k])!r}; every time must be a finite number of seconds",
+                                       path=str(p), row=k + 2, column="time")
         bad = np.nonzero(np.diff(t) <= 0)[0]
         if len(bad):
             k = int(bad[0])
@@ -227,14 +289,14 @@ def _fast_parse(body: str, ncol: int, allow_nan: bool):
     return data
 
 
-def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
+def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool, first_line: int = 2):
     rows = list(csv.reader(_io.StringIO(body)))
     while rows and not any(c.strip() for c in rows[-1]):
         rows.pop()
     ncol = len(header)
     data = np.empty((len(rows), ncol))
     for i, row in enumerate(rows):
-        line = i + 2
+        line = i + first_line
         if len(row) != ncol:
             raise RecordingFormatError(
                 f"has {len(row)} values, the header has {ncol}; every row needs one value per column",
@@ -244,11 +306,10 @@ def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
             if s == "":
                 raise RecordingFormatError("is empty; every cell needs a number", path=p, row=line,
                                            column=header[c])
-            try:
-                v = float(s)
-            except ValueError:
-                raise RecordingFormatError(f"'{s}' is not a number", path=p, row=line,
-                                           column=header[c]) from None
+            v = parse_number(s)
+            if v is None:
+                raise RecordingFormatError(f"'{s[:40]}' is not a number (plain ASCII digits, e.g. 1.5 or -2e-3)",
+                                           path=p, row=line, column=header[c])
             if not np.isfinite(v) and not allow_nan:
                 raise RecordingFormatError(f"is '{s}'; values must be finite numbers (remove or fill the "
                                            "sample)", path=p, row=line, column=header[c])
@@ -283,30 +344,38 @@ def read_recording_csv(path: str | Path, model: BodyModel) -> Recording:
     Units may carry gyroscope columns ``<unit>_gx, _gy, _gz`` (rad/s); the recording then has
     ``omega_radps`` and ``has_gyro``.  Without them it is accelerometer-only, as before.
     """
-    expected = model.recording_columns
     layout = {}
+    header, data = read_numeric_csv(path, lambda h, p: layout.update(recording_layout(h, model, p)),
+                                    what="recording")
+    return recording_from_rows(data, layout, model)
 
-    def check(header, p):
-        rest, gyro = split_gyro_columns(header, model.unit_names, path=p)
-        layout["rest"], layout["gyro"] = rest, gyro
-        if not gyro:
-            _check_header(header, expected, p, "recording", False)
-            return
-        # the accelerometer columns, with the gyroscope columns taken out, must be the model's;
-        # positions in messages are those of the file
-        accel = [header[i] for i in rest]
-        try:
-            _check_header(accel, expected, p, "recording", False)
-        except RecordingFormatError:
-            for k, (got, exp) in enumerate(zip(accel, expected)):
-                if got != exp:
-                    raise RecordingFormatError(
-                        f"column {rest[k] + 1} is '{got}'; expected '{exp}' (the accelerometer columns are the "
-                        f"model's {', '.join(expected)}, each unit's gyroscope columns <unit>_gx,_gy,_gz "
-                        "may follow its own)", path=p, row=1, column=got) from None
-            raise
 
-    header, data = read_numeric_csv(path, check, what="recording")
+def recording_layout(header: list[str], model: BodyModel, p: str) -> dict:
+    """Check a recording header against ``model``; return its layout ``{"rest": positions of time and the
+    accelerometer columns, "gyro": unit index -> its 3 gyroscope column positions}``."""
+    expected = model.recording_columns
+    rest, gyro = split_gyro_columns(header, model.unit_names, path=p)
+    if not gyro:
+        _check_header(header, expected, p, "recording", False)
+        return {"rest": rest, "gyro": gyro}
+    # the accelerometer columns, with the gyroscope columns taken out, must be the model's;
+    # positions in messages are those of the file
+    accel = [header[i] for i in rest]
+    try:
+        _check_header(accel, expected, p, "recording", False)
+    except RecordingFormatError:
+        for k, (got, exp) in enumerate(zip(accel, expected)):
+            if got != exp:
+                raise RecordingFormatError(
+                    f"column {rest[k] + 1} is '{got}'; expected '{exp}' (the accelerometer columns are the "
+                    f"model's {', '.join(expected)}, each unit's gyroscope columns <unit>_gx,_gy,_gz "
+                    "may follow its own)", path=p, row=1, column=got) from None
+        raise
+    return {"rest": rest, "gyro": gyro}
+
+
+def recording_from_rows(data: np.ndarray, layout: dict, model: BodyModel) -> Recording:
+    """The :class:`Recording` of parsed rows ``data`` (N, C) with the ``layout`` of :func:`recording_layout`."""
     k = len(model.units)
     f = data[:, layout["rest"][1:]].reshape(-1, k, 3)
     if not layout["gyro"]:
@@ -388,8 +457,11 @@ class AnglesCsvWriter:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.fh = open(self.path, "w", newline="\n")
+        make_output_dir(self.path.parent)
+        try:
+            self.fh = open(self.path, "w", newline="\n")
+        except OSError as exc:
+            raise output_error(self.path, exc) from None
         self._row = None
         self._cols = None
         self.rows = 0

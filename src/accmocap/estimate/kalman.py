@@ -1,0 +1,144 @@
+"""Pure Kalman-filter steps of the model-based estimator: state and covariance in, state and covariance out.
+
+* :func:`predict`: the linear prediction ``x F^T``, ``F P F^T + Q`` for a bank of H hypotheses.
+* :func:`cubature_update`: the cubature (unscented, alpha = 1, beta = 0, kappa = 0) measurement
+  update for a bank, with any measurement function ``h``.  On a linear ``h(x) = H x`` the cubature
+  rule integrates the first two moments exactly, so it is the textbook linear Kalman update
+  (``tests/test_estimate_kalman.py`` checks that to 1e-10).
+* :func:`cholesky_psd`: Cholesky factors that never raise for a covariance rounding made
+  slightly indefinite.
+
+Nothing here holds state or looks at the body model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["predict", "cubature_update", "cholesky_psd", "UpdateResult", "block_nis", "huber_noise"]
+
+
+def cholesky_psd(P: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factors of a stack of covariances (..., n, n) that should be positive definite.
+
+    The update keeps them so (a sum of Gram matrices); should rounding still leave one with a
+    non-positive pivot (eigenvalues near ``eps`` times the largest), that matrix is rebuilt from
+    its eigen-decomposition with the eigenvalues floored at ``1e-12`` times the largest, a
+    relative change far below any variance the filter can resolve, instead of raising."""
+    try:
+        return np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        pass
+    P = 0.5 * (P + np.swapaxes(P, -1, -2))
+    lam, V = np.linalg.eigh(P)
+    floor = 1e-12 * np.maximum(lam[..., -1:], 1e-300)
+    lam = np.maximum(lam, floor)
+    return np.linalg.cholesky((V * lam[..., None, :]) @ np.swapaxes(V, -1, -2))
+
+
+def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
+    """``(x F^T, F P F^T + Q)`` for x (H, n), P (H, n, n), F and Q (n, n)."""
+    return x @ F.T, F @ P @ F.T + Q
+
+
+@dataclass
+class UpdateResult:
+    """One cubature update of a bank of H hypotheses with m measurements.
+
+    x (H, n), P (H, n, n): the updated state and covariance; innov (H, m): the innovation ``z - h(x)``
+    (about the reading at the prior mean); S_chol (H, m, m): lower Cholesky factor of the innovation
+    covariance; nis (H,): the normalised innovation squared ``innov^T S^-1 innov``; Pzz_noiseless
+    (H, m, m): the points' spread in measurement space, without R (``S - R``); Pxz (H, n, m): the
+    cross covariance of state and measurement (``P H^T`` for a linear model)."""
+
+    x: np.ndarray
+    P: np.ndarray
+    innov: np.ndarray
+    S_chol: np.ndarray
+    nis: np.ndarray
+    Pzz_noiseless: np.ndarray
+    Pxz: np.ndarray
+
+
+def cubature_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, h, R: np.ndarray,
+                    R_chol_T: np.ndarray | None = None, reweight=None) -> UpdateResult:
+    """The cubature measurement update of a bank.
+
+    x (H, n), P (H, n, n): prior; z (m,): the measurement; ``h(points (N, n)) -> (N, m)``: the
+    measurement function, called ONCE with the ``2n`` points of every hypothesis and its mean
+    (``H (2n + 1)`` rows; points ``x +- sqrt(n) L e_i``, ``L L^T = P``, weights ``1/(2n)``);
+    R (m, m) or (H, m, m): the measurement noise; ``R_chol_T``: ``Lr^T`` with ``Lr Lr^T = R``
+    (computed if not given); ``reweight(innov (H, m), Pzz_noiseless (H, m, m), R) -> R'``: called
+    once the innovation is known, returns the noise the update then uses (a robust update, see
+    :func:`huber_noise`; ``R_chol_T`` is then recomputed).
+
+    The innovation is taken about ``h(x)`` (not the points' mean, which carries the spread's
+    second-order terms as a fixed offset), so the true state is a fixed point of exact data at any
+    assumed noise.  The covariance update is ``w [sum_i (dX_i - K dZ_i)(dX_i - K dZ_i)^T + K (R / w) K^T]``
+    (the sigma-point Joseph form, equal to ``P - K S K^T`` in exact arithmetic): one Gram matrix,
+    positive semi-definite however small R is.  For a linear ``h`` this is the textbook update."""
+    H, n = x.shape
+    sqrt_n = np.sqrt(n)
+    w = 1.0 / (2 * n)
+    if R_chol_T is None:
+        R_chol_T = np.swapaxes(np.linalg.cholesky(R), -1, -2)
+    Lr_tw = R_chol_T * np.sqrt(2.0 * n)                                     # Lr^T / sqrt(w)
+    Lt = np.swapaxes(cholesky_psd(P), 1, 2) * sqrt_n                        # (H, n, n)
+    # the 2n points of every hypothesis and its mean, in one call
+    dX = np.concatenate([Lt, -Lt], axis=1)                                  # (H, 2n, n)
+    pts = np.empty((H, 2 * n + 1, n))
+    np.add(dX, x[:, None, :], out=pts[:, :2 * n])
+    pts[:, 2 * n] = x
+    Zall = h(pts.reshape(-1, n)).reshape(H, 2 * n + 1, -1)
+    Z = Zall[:, :2 * n]
+    z_mean = Z.mean(axis=1)
+    dZ = Z - z_mean[:, None, :]
+    Pzz0 = w * (np.swapaxes(dZ, 1, 2) @ dZ)
+    innov = z[None, :] - Zall[:, 2 * n]                                     # (H, m)
+    if reweight is not None:
+        R2 = reweight(innov, Pzz0, R)
+        if R2 is not R:
+            R = R2
+            Lr_tw = np.swapaxes(np.linalg.cholesky(R), -1, -2) * np.sqrt(2.0 * n)
+    Pzz = Pzz0 + R
+    Pxz = w * (np.swapaxes(dX, 1, 2) @ dZ)
+    c = np.linalg.cholesky(Pzz)
+    Kt = np.linalg.solve(Pzz, np.swapaxes(Pxz, 1, 2))                       # (H, m, n) = K^T
+    x_new = x + np.einsum("hmn,hm->hn", Kt, innov)
+    C = np.concatenate([dX - dZ @ Kt, Lr_tw @ Kt], axis=1)                  # (H, 2n + m, n)
+    P_new = w * (np.swapaxes(C, 1, 2) @ C)
+    P_new = 0.5 * (P_new + np.swapaxes(P_new, 1, 2))
+    y = np.linalg.solve(c, innov[:, :, None])[:, :, 0]
+    eps = np.einsum("hm,hm->h", y, y)
+    return UpdateResult(x_new, P_new, innov, c, eps, Pzz0, Pxz)
+
+
+def block_nis(innov: np.ndarray, S: np.ndarray, block: int = 3) -> np.ndarray:
+    """Normalised innovation squared of each ``block``-sized group of measurements (one unit's three
+    axes) against the group's own block of the innovation covariance: innov (H, m), S (H, m, m) ->
+    (H, m / block)."""
+    H, m = innov.shape
+    k = m // block
+    v = innov.reshape(H, k, block)
+    Sb = np.stack([S[:, i * block:(i + 1) * block, i * block:(i + 1) * block] for i in range(k)], axis=1)
+    y = np.linalg.solve(Sb, v[..., None])[..., 0]
+    return np.einsum("hkb,hkb->hk", v, y)
+
+
+def huber_noise(innov: np.ndarray, Pzz0: np.ndarray, R: np.ndarray, gate: float, block: int = 3):
+    """A robust update's noise: each unit whose own normalised innovation squared ``e_k`` (against
+    ``Pzz0 + R``, :func:`block_nis`) exceeds ``gate`` gets its noise block scaled by ``e_k / gate``
+    (the Huber weight ``gate / e_k`` of an M-estimator on the squared Mahalanobis distance; one
+    iteration).  Its weight then falls as ``1 / e_k``: a reading 1000 sd off moves the state by
+    about ``gate / 1000`` of what it would have.  Returns ``(R', e)`` with R' (H, m, m) (``R`` itself
+    when no unit is above the gate) and ``e`` (H, m / block)."""
+    e = block_nis(innov, Pzz0 + R, block)
+    over = e > gate
+    if not over.any():
+        return R, e
+    sc = np.repeat(np.where(over, e / gate, 1.0), block, axis=1)              # (H, m)
+    sq = np.sqrt(sc)
+    return R * sq[:, :, None] * sq[:, None, :], e
+

@@ -158,7 +158,15 @@ def test_library_raises_only_its_own_errors_and_gives_no_cli_advice():
         rel = path.relative_to(SRC)
         if rel.parts[0] == "cli":
             continue
-        for node in _raises(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        warns = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", getattr(n.func, "attr", ""))
+                 in ("warn", "note")]
+        for node in warns:
+            for sub in ast.walk(node):
+                if isinstance(sub, ast.Constant) and isinstance(sub.value, str) and " --" in f" {sub.value}" \
+                        and any(f"--{c}" in sub.value for c in "abcdefghijklmnopqrstuvwxyz"):
+                    advice.append(f"{rel}:{node.lineno} (warning) {sub.value!r}")
+        for node in _raises(tree):
             func = node.exc.func
             if isinstance(func, ast.Name) and func.id in builtin:
                 bare.append(f"{rel}:{node.lineno} {func.id}")

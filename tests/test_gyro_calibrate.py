@@ -13,7 +13,7 @@ from accmocap.calibrate import load_calibrations, write_calibration
 from accmocap.calibrate.gyro import (FERRARIS_TURNS, accel_from_labelled_poses, apply_time_offset, calibrate_gyro,
                                      labels_from_sections, mounting_from_gyro, read_imu_csv,
                                      time_offset_by_rate_norm)
-from accmocap.model.calibration_result import CalibrationResult
+from accmocap.io.calibration import CalibrationResult
 from accmocap.capture import CapturePipeline
 from accmocap.errors import ObservabilityWarning, RecordingFormatError
 from accmocap.simulate.gyro import GYRO_IDEAL, FerrarisMotion, GyroErrorModel, ferraris_model

@@ -16,7 +16,7 @@ Unit model: ``reading = K ideal + b`` (g); applying: ``ideal = K^-1 (reading - b
 """
 
 from .check import CheckFinding, check_recording
-from ..io.calibration import FORMAT, VERSION, CalibrationSet, load_calibrations, read_calibration, write_calibration
+from ..io.calibration import FORMAT, VERSION, CalibrationResult, CalibrationSet, load_calibrations, read_calibration, write_calibration
 from .gyro import (FERRARIS_POSES, FERRARIS_TURNS, accel_from_labelled_poses, apply_time_offset, calibrate_gyro,
                    compare_with_imucal, labels_from_sections, mounting_from_gyro, read_imu_csv,
                    time_offset_by_rate_norm)
@@ -24,7 +24,6 @@ from .mounting import calibrate_mounting
 from .multipos import calibrate_multi_position, g_norm_spread
 from ..io.sensor_csv import read_sensor_csv
 from .reference import calibrate_reference_poses, ideal_static_readings
-from ..model.calibration_result import CalibrationResult
 from .static import Stretch, find_static_stretches
 from ..model.unit_calibration import (UnitCalibration, axis_angle_errors_deg, axis_directions, canonical_lower, procrustes_rotation,
                    rotation_angle_deg)

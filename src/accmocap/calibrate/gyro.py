@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import CalibrationError, ObservabilityWarning, RecordingFormatError
 from ..io.tables import Recording
 from ..kinematics.forward import G0_MPS2
-from ..model.calibration_result import CalibrationResult, utc_now
+from ..io.calibration import CalibrationResult, utc_now
 from ..model.unit_calibration import UnitCalibration, procrustes_rotation, rotation_angle_deg
 from .static import moving_mean_var, true_runs
 

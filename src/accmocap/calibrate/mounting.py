@@ -33,7 +33,7 @@ from ..io.tables import AnglesTable, Recording
 from ..kinematics.forward import forward_kinematics, joint_rotation
 from ..model.body import WORLD, BodyModel
 from .reference import ideal_static_readings, reference_stretches
-from ..model.calibration_result import CalibrationResult, utc_now
+from ..io.calibration import CalibrationResult, utc_now
 from .static import true_runs
 from ..model.unit_calibration import UnitCalibration
 
@@ -127,7 +127,7 @@ def calibrate_mounting(model: BodyModel, recording: Recording, reference: Angles
     for k in np.flatnonzero(off > 0.02):
         warn(f"unit {model.unit_names[k]} reads |f| up to {1 + off[k]:.3f} g (or down to {1 - off[k]:.3f}) at rest "
              f"{'after the given intrinsics' if calibration is not None else 'without intrinsics'}: bias/scale "
-             "errors bias the mounting estimate; calibrate the intrinsics first (--calibration)", ObservabilityWarning)
+             "errors bias the mounting estimate; calibrate the intrinsics first (calibration=)", ObservabilityWarning)
     P = len(stretches)
     # functional stretches: one DOF moving alone
     func = []

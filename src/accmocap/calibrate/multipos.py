@@ -31,7 +31,7 @@ from scipy.optimize import least_squares
 
 from ..errors import CalibrationError, ObservabilityWarning, warn
 from ..io.tables import Recording
-from ..model.calibration_result import CalibrationResult, utc_now
+from ..io.calibration import CalibrationResult, utc_now
 from .static import Stretch, distinct_directions, find_static_stretches
 from ..model.unit_calibration import UnitCalibration
 

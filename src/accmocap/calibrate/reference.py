@@ -27,7 +27,7 @@ from ..io.tables import AnglesTable, Recording
 from ..kinematics.forward import unit_world_poses
 from ..model.body import BodyModel
 from ..simulate.errors import psi_from_angles
-from ..model.calibration_result import CalibrationResult, utc_now
+from ..io.calibration import CalibrationResult, utc_now
 from .static import find_static_stretches
 from ..model.unit_calibration import UnitCalibration, axis_directions
 

@@ -1,13 +1,18 @@
-"""The calibration file (versioned JSON, ``docs/formats.md``) and the object the pipeline uses.
+"""The calibration file (versioned JSON, ``docs/formats.md``) and the objects that hold calibrations.
 
-:func:`load_calibrations` reads one or more files (e.g. intrinsics from a bench session, mounting
-from a body session) and merges them, later files overriding the fields they define, into one
-:class:`CalibrationSet` with the interface :class:`accmocap.capture.CapturePipeline` expects.
+* :class:`CalibrationResult` -- what a calibration run returns (``accmocap.calibrate``): per-unit
+  calibrations and a report; ``save(path)``, ``CalibrationResult.load(path)``, ``apply(recording)``.
+* :class:`CalibrationSet` -- what :class:`accmocap.capture.CapturePipeline` applies: one or more files
+  (e.g. intrinsics from a bench session, mounting from a body session) merged, later files overriding
+  the fields they define; ``CalibrationSet.load(paths, model)``, ``save(path)``, ``apply(recording)``,
+  ``apply_mounting(model)``.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -15,11 +20,45 @@ import numpy as np
 from ..errors import CalibrationError, InputFileError
 from ..io.files import replacing
 from ..model.body import BodyModel
-from ..model.calibration_result import CalibrationResult
 from ..model.unit_calibration import UnitCalibration, check_matrix
+from .tables import Recording
 
-__all__ = ["FORMAT", "VERSION", "CalibrationSet", "write_calibration", "read_calibration", "load_calibrations",
-           "calibration_to_dict"]
+__all__ = ["FORMAT", "VERSION", "CalibrationResult", "CalibrationSet", "write_calibration", "read_calibration",
+           "load_calibrations", "calibration_to_dict", "utc_now"]
+
+
+def utc_now() -> str:
+    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+@dataclass
+class CalibrationResult:
+    """The result of a calibration run.  units: name -> :class:`UnitCalibration`; report: what was
+    used and found (plain JSON); warnings: the warnings issued (also sent through :mod:`warnings`)."""
+
+    method: str
+    units: dict[str, UnitCalibration]
+    report: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def save(self, path: str | Path, *, model: str | None = None, source: dict | None = None) -> Path:
+        """Write the calibration file (atomically); ``model``: the model's name, recorded in the file."""
+        return write_calibration(path, self, model=model, source=source)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "CalibrationResult":
+        """Read a calibration file back (validated as :func:`read_calibration` does)."""
+        units = read_calibration(path)
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        return cls(str(data.get("method", "")), units, dict(data.get("report") or {}))
+
+    def as_set(self) -> "CalibrationSet":
+        """The :class:`CalibrationSet` the capture pipeline applies (``capture(..., calibration=...)``)."""
+        return CalibrationSet(self.units)
+
+    def apply(self, recording: Recording) -> Recording:
+        """The recording with each unit's intrinsics (and gyroscope calibration) applied."""
+        return self.as_set().apply(recording)
 
 FORMAT = "accmocap-calibration"
 VERSION = 1
@@ -190,6 +229,25 @@ class CalibrationSet:
 
     def __repr__(self):
         return f"CalibrationSet(units={sorted(self.units)}, sources={self.sources})"
+
+    @classmethod
+    def load(cls, paths, model: BodyModel | None = None) -> "CalibrationSet":
+        """:func:`load_calibrations`: one file or several, merged, checked against ``model``."""
+        return load_calibrations(paths, model)
+
+    def save(self, path: str | Path, *, model: str | None = None, source: dict | None = None) -> Path:
+        """Write the merged calibration as one file (method ``combined``)."""
+        return write_calibration(path, self.units, model=model, source=source)
+
+    def apply(self, recording: Recording) -> Recording:
+        """The recording with each unit's intrinsics applied (``ideal = K^-1 (reading - b)``), and its
+        gyroscope calibration where the recording has gyroscope readings.  The mounting (R_attach)
+        applies to the model instead: :meth:`apply_mounting`."""
+        f = self.apply_intrinsics(recording.f_g, recording.unit_names)
+        om = recording.omega_radps
+        if om is not None:
+            om = self.apply_gyro(om, f, recording.unit_names)
+        return Recording(recording.time_s, f, list(recording.unit_names), om, recording.has_gyro.copy())
 
     def apply_intrinsics(self, f_g: np.ndarray, unit_names) -> np.ndarray:
         f = np.array(f_g, dtype=float, copy=True)

@@ -329,3 +329,24 @@ def test_invalid_units_get_no_weight_and_no_data_holds():
     np.testing.assert_array_equal(c.q_rad[30], c.q_rad[29])
     assert c.flags[30] & Flag.NO_DATA
     np.testing.assert_allclose(np.diag(c.cov_rad2[30]), np.pi ** 2 / 3)
+
+
+def test_gravity_method_on_a_chain_of_framed_joints():
+    """A static pose of two 2-DOF joints about vector axes with frame rotations, read by ideal units:
+    the gravity method returns the pose exactly (to 1e-9 rad).  The child's reference vector comes
+    from reference_jacobian; with C^T F in place of F^T C there (before this test) the child was off
+    by 10.5 and 11.9 deg."""
+    from accmocap.simulate.motions import PiecewiseStaticMotion
+    R = [Rotation.random(random_state=s).as_matrix() for s in (1, 2, 3, 5)]
+    lim = [[-90, 90], [-90, 90]]
+    m = BodyModel.build("framed_chain", [
+        {"name": "j0", "parent": "world", "segment": "s0", "origin": [0, 0, 0], "limits": lim,
+         "axes": [R[0][:, 0].tolist(), R[0][:, 1].tolist()], "frame_rotation": R[1].tolist()},
+        {"name": "j1", "parent": "s0", "segment": "s1", "origin": [0, -0.3, 0], "limits": lim,
+         "axes": [R[2][:, 0].tolist(), R[2][:, 1].tolist()], "frame_rotation": R[3].tolist()}],
+        [{"name": "u0", "segment": "s0", "position": [0.05, -0.1, 0]},
+         {"name": "u1", "segment": "s1", "position": [0.05, -0.1, 0]}])
+    q = np.radians([[20.0, 15.0, -30.0, 25.0]])
+    sim = am.simulate(m, PiecewiseStaticMotion(q, hold_s=0.2), errors=am.IDEAL, rate_hz=50)
+    got = am.capture(m, sim.recording, method="gravity").angles.q_rad
+    np.testing.assert_allclose(wrap_pi(got - q), 0.0, atol=1e-9)

@@ -87,7 +87,7 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         a1, a2, a3 = _E[plan.i1], _E[plan.i2], plan.ps * _E[plan.i3]      # a3 = a1 x a2
         c1, c2 = P @ a1, S @ a2
         # the branch: the sign of c3 = (R_a1(q1)^T P) . a3
-        w = np.einsum("nji,nj->ni", axis_rotation(plan.sub[0], q[:, plan.idx[0]]), P)
+        w = np.matmul(P[:, None, :], axis_rotation(plan.sub[0], q[:, plan.idx[0]]))[:, 0]     # R^T P
         sign = np.where(w @ a3 >= 0, 1.0, -1.0)
         s1sq = 1.0 - c1 ** 2
         c3 = sign * np.sqrt(np.maximum(s1sq - c2 ** 2, 0.0) + reg)
@@ -104,7 +104,7 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         if J is None:
             continue
         for r, row in zip(plan.idx, rows):
-            J[:, r] = (row - np.einsum("ni,ni->n", row, u)[:, None] * u) / norm
+            J[:, r] = (row - (row * u).sum(axis=1, keepdims=True) * u) / norm
     return J_P, J_S
 
 
@@ -182,13 +182,13 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
     x = up
     cols = []
     for k in range(ndof):
-        x = np.einsum("nji,nj->ni", Rs[k], x)                  # (R_1 .. R_k)^T u_P
+        x = np.matmul(x[:, None, :], Rs[k])[:, 0]              # (R_1 .. R_k)^T u_P
         cols.append(-np.cross(_E[ax[k]], x))                   # d/dq_k of R_k^T applied to it
     M_q = np.empty((n, 3, ndof))
     for k in range(ndof):
         c = cols[k]
         for r in range(k + 1, ndof):                           # then the later rotations
-            c = np.einsum("nji,nj->ni", Rs[r], c)
+            c = np.matmul(c[:, None, :], Rs[r])[:, 0]
         M_q[:, :, k] = c
     u_seg = x
     if not parent:

@@ -132,14 +132,16 @@ def wrap_into_limits(q: np.ndarray, limits: np.ndarray, prev: np.ndarray | None 
     score wins, the smaller shift on a tie (a NaN angle stays NaN)."""
     q = np.asarray(q, float)
     lo, hi = limits[:, 0], limits[:, 1]                                   # (D,), broadcast
+    if prev is None and ((q >= lo) & (q <= hi)).all():
+        return q.copy()                               # every angle inside: the unshifted one scores 0
     shifted = q + 2 * np.pi * np.array([-1.0, 0.0, 1.0]).reshape((3,) + (1,) * q.ndim)   # (3, N, D)
     outside = np.maximum(lo - shifted, 0.0) + np.maximum(shifted - hi, 0.0)
     if prev is None:
         closeness = 1e-6 * np.abs(shifted - q)
     else:
         closeness = np.abs(shifted - np.asarray(prev, float))
-    best = np.argmin(1e3 * outside + closeness, axis=0)
-    return np.take_along_axis(shifted, best[None], axis=0)[0]
+    best = np.argmin(1e3 * outside + closeness, axis=0)       # 0, 1, 2: the shift -2 pi, 0, +2 pi
+    return q + 2 * np.pi * (best - 1.0)
 
 
 def _dist_to_limits(q, lo, hi):

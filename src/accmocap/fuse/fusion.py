@@ -117,15 +117,18 @@ def _fuse_readings(v_seg, Q_seg, valid):
     count = valid.sum(axis=1)
     v = np.zeros((n, 3))
     Q = np.zeros((n, 3, 3))
-    codes = valid.astype(np.int64) @ (1 << np.arange(k, dtype=np.int64))     # which units, as bits
-    for code in np.unique(codes):
-        units = np.nonzero((code >> np.arange(k)) & 1)[0]
+    if valid.all():
+        groups = [(np.arange(k), slice(None))]                                # one group: every unit
+    else:
+        codes = valid.astype(np.int64) @ (1 << np.arange(k, dtype=np.int64))  # which units, as bits
+        groups = [(np.nonzero((code >> np.arange(k)) & 1)[0], codes == code) for code in np.unique(codes)]
+    for units, sel in groups:
         if not len(units):
             continue
-        sel = codes == code
         Qf = inv_small(Qinv[units].sum(axis=0))
         W = Qf @ Qinv[units]                                                  # (u, 3, 3)
-        v[sel] = np.einsum("uic,nuc->ni", W, v_seg[sel][:, units])
+        x = v_seg[sel] if len(units) == k else v_seg[sel][:, units]
+        v[sel] = np.matmul(W, x[..., None]).sum(axis=1)[..., 0]              # sum_u W_u v_u
         Q[sel] = Qf
         lam[sel] = np.linalg.eigvalsh(Qf)[0]
     return v, Q, count, lam

@@ -31,7 +31,7 @@ __all__ = ["GravityMethod", "MethodOutput", "rotate_units"]
 
 def rotate_units(R: np.ndarray, f: np.ndarray) -> np.ndarray:
     """``R_k f_k`` for every unit: R (K, 3, 3), f (N, K, 3) -> (N, K, 3)."""
-    return np.einsum("kij,nkj->nki", R, np.asarray(f, float))
+    return np.matmul(R, np.asarray(f, float)[..., None])[..., 0]
 
 
 class JointStep(NamedTuple):

@@ -18,13 +18,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..errors import AccmocapError
+from ..errors import EstimatorError  # noqa: F401 (defined in errors.py, importable here too)
 
 __all__ = ["ModelParams", "EstimatorError"]
-
-
-class EstimatorError(AccmocapError, ValueError):
-    """An option of the model-based estimator is invalid."""
 
 
 def _positive(name: str, value, unit: str, allow_zero: bool = False) -> float:

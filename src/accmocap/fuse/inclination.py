@@ -37,12 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import AccmocapError
+from ..errors import InclinationParamsError  # noqa: F401 (defined in errors.py, importable here too)
 
 __all__ = ["InclinationParams", "InclinationFilter", "InclinationParamsError"]
-
-
-class InclinationParamsError(AccmocapError, ValueError):
-    """A parameter of the inclination filter is out of range (names it and the fix)."""
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import MotionError
 from ..model.body import WORLD, BodyModel, Joint
 from .rotations import AXIS_INDEX, axis_rotation
 
@@ -35,7 +36,7 @@ def _as_2d(q: np.ndarray, ndof: int, name: str) -> np.ndarray:
     if q.ndim == 1:
         q = q[None, :]
     if q.ndim != 2 or q.shape[1] != ndof:
-        raise ValueError(f"{name} must have shape (N, {ndof}) (time first, one column per DOF), got {q.shape}")
+        raise MotionError(f"{name} must have shape (N, {ndof}) (time first, one column per DOF), got {q.shape}")
     return q
 
 
@@ -64,15 +65,15 @@ def _translation(model: BodyModel, translation_m, n: int, name: str) -> dict[str
     free = model.free_joints
     if translation_m is None or not free:
         if translation_m is not None and np.size(translation_m):
-            raise ValueError(f"{name} given, but model '{model.name}' has no free joint")
+            raise MotionError(f"{name} given, but model '{model.name}' has no free joint")
         return {}
     t = np.asarray(translation_m, dtype=float)
     if t.ndim == 1:
         t = t[None, :]
     t = np.broadcast_to(t, (n, t.shape[1])) if t.shape[0] == 1 else t
     if t.shape != (n, 3 * len(free)):
-        raise ValueError(f"{name} must have shape (N, {3 * len(free)}) (columns "
-                         f"{', '.join(model.translation_names)}), got {t.shape}")
+        raise MotionError(f"{name} must have shape (N, {3 * len(free)}) (columns "
+                          f"{', '.join(model.translation_names)}), got {t.shape}")
     return {j.name: t[:, 3 * i:3 * i + 3] for i, j in enumerate(free)}
 
 

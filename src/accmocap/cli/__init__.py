@@ -40,6 +40,7 @@ from . import separate  # noqa: E402,F401
 from . import stream  # noqa: E402,F401
 from . import batch  # noqa: E402,F401
 from . import export  # noqa: E402,F401
+from . import import_  # noqa: E402,F401
 
 
 def main(argv=None) -> int:

@@ -196,10 +196,10 @@ def _err(source, msg):
 
 def _keys(table, allowed, source, where):
     if not isinstance(table, dict):
-        raise _err(source, f"[{where}] must be a table")
+        raise _err(source, f"{where} must be a table")
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise _err(source, f"[{where}]: unknown field(s) {', '.join(map(repr, unknown))}; allowed: "
+        raise _err(source, f"{where}: unknown field(s) {', '.join(map(repr, unknown))}; allowed: "
                            f"{', '.join(sorted(allowed))}")
 
 
@@ -224,8 +224,8 @@ def parse_import_spec(text: str, source: str = "<string>") -> ImportSpec:
         raise _err(source, f"malformed TOML: {exc}") from None
     _keys(d, _SPEC_KEYS, source, "top level")
     rd, tm, ac, gy, rw = (d.get(k, {}) for k in ("read", "time", "acc", "gyro", "rows"))
-    for t, allowed, w in ((rd, _READ_KEYS, "read"), (tm, _TIME_KEYS, "time"), (ac, _ACC_KEYS, "acc"),
-                          (gy, _GYRO_KEYS, "gyro"), (rw, _ROWS_KEYS, "rows")):
+    for t, allowed, w in ((rd, _READ_KEYS, "[read]"), (tm, _TIME_KEYS, "[time]"), (ac, _ACC_KEYS, "[acc]"),
+                          (gy, _GYRO_KEYS, "[gyro]"), (rw, _ROWS_KEYS, "[rows]")):
         _keys(t, allowed, source, w)
     sp = ImportSpec(name=str(d.get("name", Path(source).stem)), source=source,
                     description=str(d.get("description", "")), model=d.get("model"))
@@ -580,7 +580,7 @@ def _repeated(sp, t, x, tab, rows_idx, report, path):
     back = np.flatnonzero(d < 0)
     if len(back):
         i = int(back[0]) + 1
-        raise RecordingFormatError(f"time {t[i]!r} s goes back (previous row {t[i - 1]!r} s); the rows must be in "
+        raise RecordingFormatError(f"time {float(t[i])!r} s goes back (previous row {float(t[i - 1])!r} s); the rows must be in "
                                    "time order", path=path, row=_line_of(tab, int(rows_idx[i])))
     rep = np.flatnonzero(d == 0) + 1
     if not len(rep):
@@ -589,7 +589,7 @@ def _repeated(sp, t, x, tab, rows_idx, report, path):
     if sp.repeated == "error":
         i = int(rep[0])
         raise RecordingFormatError(
-            f"time {t[i]!r} s repeats the previous row's ({len(rep)} such rows); set rows.repeated = \"merge\" "
+            f"time {float(t[i])!r} s repeats the previous row's ({len(rep)} such rows); set rows.repeated = \"merge\" "
             "(mean) or \"drop\" (first kept) in the spec", path=path, row=_line_of(tab, int(rows_idx[i])))
     start = np.ones(len(t), bool)
     start[rep] = False

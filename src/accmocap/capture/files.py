@@ -59,6 +59,8 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     """
     m = load_model(model)
     rec = read_recording_csv(recording, m)
+    from ..calibrate.door import check_at_the_door
+    check_at_the_door(m, rec, source=str(recording))       # m/s^2, counts, a unit upside down: one line
     cal = None
     if calibrations:
         from ..calibrate import load_calibrations

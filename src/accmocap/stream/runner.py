@@ -253,9 +253,16 @@ class StreamRunner:
             return None
         s.missed += int(missed.sum())
         s.gaps += int((missed > 0).sum())
+        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names)
+        if not getattr(self, "_door_checked", False):
+            # units at the door (m/s^2, counts; a unit upside down where the first chunk spans >= 1.5 s)
+            from ..calibrate.door import check_at_the_door
+            span = float(kept.time_s[-1] - kept.time_s[0]) if len(kept) > 1 else 0.0
+            check_at_the_door(self.pipeline.model, rec, source=getattr(self.source, "name", "stream"),
+                              directions=span >= 1.5)
+            self._door_checked = True
         if self.t_first is None:
             self.t_first = float(kept.time_s[0])
-        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names)
         table, self.state = self.pipeline.step(self.state, rec, kept.bad)
         table.extra["stream_flags"] = fl
         table.extra["stream_missed"] = missed

@@ -237,7 +237,8 @@ class StreamRunner:
             kept = fr
         else:
             idx = np.array(keep, dtype=np.int64)
-            kept = Frames(fr.time_s[idx], fr.f_g[idx], fr.bad[idx], fr.seq[idx], fr.arrival_s[idx], fr.rejected[idx])
+            kept = Frames(fr.time_s[idx], fr.f_g[idx], fr.bad[idx], fr.seq[idx], fr.arrival_s[idx], fr.rejected[idx],
+                          None if fr.omega_radps is None else fr.omega_radps[idx])
         return kept, np.array(flags, dtype=np.int64), np.array(missed, dtype=np.int64)
 
     # ------------------------------------------------------------------ the loop
@@ -253,7 +254,7 @@ class StreamRunner:
             return None
         s.missed += int(missed.sum())
         s.gaps += int((missed > 0).sum())
-        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names)
+        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names, kept.omega_radps)
         if not getattr(self, "_door_checked", False):
             # units at the door (m/s^2, counts; a unit upside down where the first chunk spans >= 1.5 s)
             from ..calibrate.door import check_at_the_door
@@ -406,4 +407,5 @@ class StreamRunner:
 
 
 def _slice(fr: Frames, a: int, b: int) -> Frames:
-    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b])
+    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b], None,
+                  None if fr.omega_radps is None else fr.omega_radps[a:b])

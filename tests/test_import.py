@@ -99,8 +99,11 @@ def test_cli_writes_a_recording_the_pipeline_reads_with_and_without_gyro(tmp_pat
                                                    {"name": "b", "segment": "link", "position": [0, -0.2, 0]}])
     rec = read_recording_csv(tmp_path / "rec.csv", model)
     np.testing.assert_allclose(rec.f_g, f, atol=5e-9)            # 9 significant digits in the file
+    np.testing.assert_allclose(rec.omega_radps, w, atol=5e-8)     # gyroscope columns by default, rad/s
     rep = json.loads((tmp_path / "rep.json").read_text())
     assert rep["format"] == "accmocap-import-report" and rep["samples_out"] == len(f)
+    assert main(["import", str(spec), str(tmp_path / "log.txt"), "--out", str(tmp_path / "acc.csv"), "--no-gyro"]) == 0
+    assert (tmp_path / "acc.csv").read_text().splitlines()[0] == "time,a_x,a_y,a_z,b_x,b_y,b_z"
     assert main(["import", str(spec), str(tmp_path / "log.txt"), "--out", str(tmp_path / "recg.csv"), "--gyro"]) == 0
     header = (tmp_path / "recg.csv").read_text().splitlines()[0].split(",")
     assert header[:7] == ["time", "a_x", "a_y", "a_z", "a_gx", "a_gy", "a_gz"]

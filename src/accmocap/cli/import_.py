@@ -26,9 +26,9 @@ from . import cli
               help="units of the acceleration columns, overriding the spec")
 @click.option("--counts-per-g", type=click.FloatRange(min=0, min_open=True), default=None,
               help="with --units counts: the reading of 1 g")
-@click.option("--gyro/--no-gyro", default=False, show_default=True,
-              help="also write <unit>_gx,_gy,_gz (rad/s, unit frame) where the spec maps gyroscope columns; "
-                   "only recording readers that accept gyroscope columns read such a file")
+@click.option("--gyro/--no-gyro", default=True, show_default=True,
+              help="write <unit>_gx,_gy,_gz (rad/s, unit frame) for the units whose gyroscope columns the spec "
+                   "maps (--no-gyro: accelerometer columns only)")
 @click.option("--list", "list_specs", is_flag=True, help="list the import specs that ship with accmocap")
 def import_(spec, inputs, out, model_out, report_path, delimiter, resample_hz, units, counts_per_g, gyro, list_specs):
     """Import SPEC-described files INPUTS (a folder or files) into a recording CSV.
@@ -52,8 +52,6 @@ def import_(spec, inputs, out, model_out, report_path, delimiter, resample_hz, u
     for line in res.report.lines():
         click.echo(line)
     click.echo(f"  wrote {out}" + (" (with gyroscope columns)" if gyro and res.gyro_radps is not None else ""))
-    if gyro and res.gyro_radps is None:
-        click.echo("warning: --gyro: the spec maps no gyroscope columns for every unit; none written", err=True)
     if report_path:
         write_report(report_path, res.report)
         click.echo(f"  wrote {report_path}")

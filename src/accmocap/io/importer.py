@@ -105,7 +105,7 @@ class ImportSpec:
     units: list[UnitMap] = field(default_factory=list)
 
     @property
-    def has_gyro(self) -> bool:
+    def all_gyro(self) -> bool:
         return all(u.gyro is not None for u in self.units) and bool(self.units)
 
     def model_path(self):
@@ -140,6 +140,7 @@ class ImportReport:
     resampled: str = "no"                               # e.g. "linear interpolation onto 25 Hz"
     acc_unit_in: str = "g"
     gyro: bool = False
+    gyro_units: list = field(default_factory=list)
     static_norm_g: float | None = None                  # median |f| of the quietest second, for a sanity line
 
     def lines(self) -> list[str]:
@@ -284,7 +285,7 @@ def parse_import_spec(text: str, source: str = "<string>") -> ImportSpec:
             raise _err(source, f"units[{i}]: unit name '{u['name']}' is used twice")
         names.add(u["name"])
         g = [u.get(k) for k in ("gx", "gy", "gz")]
-        if any(v is not None for v in g) and not all(v is not None for v in g):
+        if any(v is not None for v in g) and not all(v is not None for v in g):  # per unit: all three or none
             raise _err(source, f"units[{i}] ('{u['name']}'): give all of gx, gy, gz or none")
         cols = [u["x"], u["y"], u["z"]] + [v for v in g if v is not None]
         if not all(isinstance(c, str) and c.strip("+-") for c in cols):
@@ -484,7 +485,9 @@ def import_recording(spec: ImportSpec, inputs: list[str | Path], *, delimiter: s
             col[u.name] = (blk[:, k:k + 3], None if u.gyro is None else blk[:, k + 3:k + 6])
             k += 3 + (3 if u.gyro is not None else 0)
     acc = np.stack([col[u.name][0] for u in sp.units], axis=1)
-    gyro = np.stack([col[u.name][1] for u in sp.units], axis=1) if sp.has_gyro else None
+    has_gyro = np.array([u.gyro is not None for u in sp.units])
+    gyro = (np.stack([col[u.name][1] if u.gyro is not None else np.full((len(t), 3), np.nan) for u in sp.units],
+                     axis=1) if has_gyro.any() else None)
     # sample-and-hold rows
     same = np.zeros((len(t), len(sp.units)), bool)
     same[1:] = np.all(acc[1:] == acc[:-1], axis=2)
@@ -516,10 +519,12 @@ def import_recording(spec: ImportSpec, inputs: list[str | Path], *, delimiter: s
     if gyro is not None:
         gyro = gyro * _GYRO_UNITS[sp.gyro_unit]
     report.gyro = gyro is not None
+    report.gyro_units = [u.name for u, h in zip(sp.units, has_gyro) if h]
     report.samples_out = int(len(t))
     report.duration_s = float(t[-1] - t[0])
     report.static_norm_g = _quietest_norm(t, f_g)
-    return ImportResult(Recording(t, f_g, [u.name for u in sp.units]), gyro, report)
+    rec = Recording(t, f_g, [u.name for u in sp.units], gyro, has_gyro if gyro is not None else None)
+    return ImportResult(rec, gyro, report)
 
 
 def _assign_files(sp: ImportSpec, inputs: list[Path]) -> dict:
@@ -640,22 +645,14 @@ def _quietest_norm(t, f_g) -> float | None:
     return float(np.median(norm[where:where + w]))
 
 
-def write_imported_csv(path: str | Path, result: ImportResult, *, gyro: bool) -> None:
-    """The recording CSV (``docs/formats.md``): time, then ``<unit>_x,_y,_z`` in g; with ``gyro``, the
-    gyroscope columns ``<unit>_gx,_gy,_gz`` in rad/s (unit frame) after each unit's specific force."""
+def write_imported_csv(path: str | Path, result: ImportResult, *, gyro: bool = True) -> None:
+    """The recording CSV (``docs/formats.md``): time, then ``<unit>_x,_y,_z`` in g, and (``gyro``, where
+    the source has them) each unit's gyroscope columns ``<unit>_gx,_gy,_gz`` in rad/s, unit frame."""
+    from .tables import write_recording_csv
     rec = result.recording
-    if not gyro or result.gyro_radps is None:
-        from .tables import write_recording_csv
-        write_recording_csv(path, rec)
-        return
-    cols = ["time"]
-    parts = [rec.time_s[:, None]]
-    for k, u in enumerate(rec.unit_names):
-        cols += [f"{u}_{a}" for a in "xyz"] + [f"{u}_g{a}" for a in "xyz"]
-        parts += [rec.f_g[:, k], result.gyro_radps[:, k]]
-    data = np.hstack(parts)
-    from .files import write_text_table
-    write_text_table(path, ",".join(cols) + "\n", data, ["%.6f"] + ["%.9g"] * (data.shape[1] - 1), ",")
+    if not gyro and rec.omega_radps is not None:
+        rec = Recording(rec.time_s, rec.f_g, list(rec.unit_names))
+    write_recording_csv(path, rec)
 
 
 def write_report(path: str | Path, report: ImportReport) -> None:

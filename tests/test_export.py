@@ -232,4 +232,4 @@ def test_cli_export_csv_parquet_csv_is_lossless_and_bad_usage_exits_2(tmp_path, 
     assert main(["export", str(src), "--model", "arm", "--out", str(tmp_path / "a.xyz")]) == 2
     assert "cannot tell the format" in capsys.readouterr().err
     assert main(["export", str(src), "--model", "link2dof", "--out", str(tmp_path / "a.mot")]) == 2
-    assert "column 2 is 'shoulder_1'; expected 'joint_1'" in capsys.readouterr().err
+    assert "missing DOF column(s) of model 'link2dof': joint_1, joint_2" in capsys.readouterr().err

@@ -106,7 +106,9 @@ def test_empty_and_missing_files(tmp_path):
 
 def test_angles_file_columns(tmp_path):
     p = write(tmp_path, "time,hinge_2\n0,1\n0.1,2\n", "a.csv")
-    with pytest.raises(RecordingFormatError, match=r"column 2 is 'hinge_2'; expected 'hinge_1'"):
+    # columns are matched by name (any order): the missing DOF and the stray angle column are both named
+    with pytest.raises(RecordingFormatError, match=r"missing DOF column\(s\) of model 'pendulum': hinge_1; "
+                                                   r"column\(s\) not DOFs of model 'pendulum': hinge_2"):
         read_angles_csv(p, PEND)
     p = write(tmp_path, "time,hinge_1\n0,1\n0,2\n", "b.csv")
     with pytest.raises(RecordingFormatError, match=r"b.csv, row 3, column 'time': time 0.0 does not increase"):

@@ -334,3 +334,74 @@ position = [0.0, -0.1, 0.0]
     np.testing.assert_allclose(q[:, [0, 1, 3]], np.broadcast_to(pose_deg[[0, 1, 3]], (len(q), 3)), atol=1e-6)
     for c in ("base_tx", "base_ty", "base_tz"):
         assert np.isnan(res.angles.extra[c]).all()
+
+
+def _write_table(path, t, cols: dict):
+    names = list(cols)
+    data = np.column_stack([t] + [cols[n] for n in names])
+    np.savetxt(path, data, delimiter=",", header=",".join(["time"] + names), comments="", fmt="%.9f")
+
+
+def test_a_motion_table_in_any_column_order_simulates_the_same_as_in_model_order(tmp_path):
+    """The fullbody preset stores joints parents first; a table whose columns follow another order (here
+    reversed, with capture's diagnostic columns mixed in) gives the identical recording."""
+    from accmocap import load_model, make_motion, simulate
+    m = load_model("fullbody")
+    t = np.arange(60) / 30.0
+    rng = np.random.default_rng(2)
+    deg = {n: 10 * np.sin(2 * np.pi * rng.uniform(0.2, 1.0) * t + rng.uniform(0, 6)) for n in m.dof_names}
+    _write_table(tmp_path / "model_order.csv", t, deg)
+    shuffled = {n: deg[n] for n in reversed(m.dof_names)}
+    shuffled = {"pelvis_flags": np.zeros_like(t), **shuffled, "neck_1_sd": np.ones_like(t)}
+    _write_table(tmp_path / "any_order.csv", t, shuffled)
+    a = simulate(m, make_motion(str(tmp_path / "model_order.csv"), m), rate_hz=30.0, seed=4)
+    b = simulate(m, make_motion(str(tmp_path / "any_order.csv"), m), rate_hz=30.0, seed=4)
+    np.testing.assert_array_equal(a.recording.f_g, b.recording.f_g)
+    np.testing.assert_array_equal(a.truth.q_rad, b.truth.q_rad)
+
+
+def test_a_motion_table_names_its_missing_and_extra_columns(tmp_path):
+    from accmocap import RecordingFormatError, load_model, make_motion
+    m = load_model("arm")
+    t = np.arange(20) / 10.0
+    _write_table(tmp_path / "m.csv", t, {"elbow_1": t, "shoulder_1": t, "wrist_1": t})
+    with pytest.raises(RecordingFormatError, match=r"missing DOF column\(s\) of model 'arm': shoulder_2; "
+                                                   r"column\(s\) not DOFs of model 'arm': wrist_1"):
+        make_motion(str(tmp_path / "m.csv"), m)
+    _write_table(tmp_path / "x.csv", t, {"elbow_1": t, "shoulder_1": t, "shoulder_2": t, "wrist_1": t})
+    with pytest.raises(RecordingFormatError, match=r"column\(s\) not DOFs of model 'arm': wrist_1"):
+        make_motion(str(tmp_path / "x.csv"), m)
+
+
+def test_a_motion_table_with_a_free_root_translation_moves_the_root(tmp_path):
+    """<joint>_tx,_ty,_tz columns (metres) of a free root drive its translation: the readings change by
+    the translation's acceleration / g0 in the world frame (zero rotation here), checked against the
+    analytic second derivative of the table's sine."""
+    from accmocap import load_model, make_motion, simulate
+    m = model_from_toml('''
+[[joints]]
+name = "base"
+parent = "world"
+segment = "a"
+origin = [0.0, 1.0, 0.0]
+axes = "yzx"
+limits = [[-180, 180], [-90, 90], [-180, 180]]
+free = true
+
+[[units]]
+name = "u"
+segment = "a"
+position = [0.0, -0.1, 0.0]
+''')
+    t = np.arange(400) / 100.0
+    w = 2 * np.pi * 0.5
+    cols = {"base_1": 0 * t, "base_2": 0 * t, "base_3": 0 * t, "base_tx": 0.2 * np.sin(w * t),
+            "base_ty": 0 * t, "base_tz": 0 * t}
+    _write_table(tmp_path / "tr.csv", t, cols)
+    from accmocap.simulate.errors import IDEAL
+    sim = simulate(m, make_motion(str(tmp_path / "tr.csv"), m), rate_hz=100.0, errors=IDEAL, seed=0)
+    inner = slice(50, 350)          # away from the table's ends, where the spline is free
+    ax = -0.2 * w ** 2 * np.sin(w * sim.recording.time_s[inner]) / G0_MPS2
+    # 2e-3 g: the smoothing spline's second derivative of a 6-decimal table (measured ~1e-4 g)
+    np.testing.assert_allclose(sim.recording.f_g[inner, 0, 0], ax, atol=2e-3)
+    np.testing.assert_allclose(sim.recording.f_g[inner, 0, 1], 1.0, atol=2e-3)

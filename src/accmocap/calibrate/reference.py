@@ -60,8 +60,18 @@ def reference_stretches(model: BodyModel, recording: Recording, reference: Angle
     if t[0] < reference.time_s[0] - 1e-9 or t[-1] > reference.time_s[-1] + 1e-9:
         warn(f"the reference angles cover {reference.time_s[0]:g}..{reference.time_s[-1]:g} s but the recording "
              f"{t[0]:g}..{t[-1]:g} s; outside, the first/last reference pose is assumed", ObservabilityWarning)
-    q = np.column_stack([np.interp(t, reference.time_s, reference.q_rad[:, i]) for i in idx])
-    moved = np.r_[False, np.abs(np.diff(q, axis=0)).max(axis=1) > np.radians(pose_tol_deg)]
+    from ..report.metrics import resample_truth
+    from ..io.tables import AnglesTable
+    q = resample_truth(AnglesTable(t, np.zeros((len(t), model.ndof)), model.dof_names),
+                       AnglesTable(reference.time_s, reference.q_rad[:, idx], model.dof_names))
+    gap = ~np.isfinite(q).all(axis=1)       # a reference with gaps (NaN): those samples are left out, counted
+    if gap.any():
+        warn(f"the reference angles are NaN at {int(gap.sum())} of {len(t)} recording samples; those samples are "
+             "left out of the calibration", ObservabilityWarning)
+    with np.errstate(invalid="ignore"):
+        moved = np.r_[False, np.abs(np.diff(q, axis=0)).max(axis=1) > np.radians(pose_tol_deg)]
+    # each gap sample (and the sample after it) starts a new label: a stretch never contains a gap sample
+    moved |= gap | np.r_[False, gap[:-1]]
     labels = np.cumsum(moved)
     st = find_static_stretches(recording.f_g, recording.rate_hz, window_s=window_s, min_s=min_s, tol_g=tol_g,
                                split=labels)

@@ -71,7 +71,8 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     summary["method"] = pipeline.method.name
     if truth:
         from ..report.metrics import angle_errors
-        summary["errors_deg"] = angle_errors(result.angles, read_angles_csv(truth, m))
+        # a reference with gaps (NaN) is allowed: those samples are left out of every score and counted
+        summary["errors_deg"] = angle_errors(result.angles, read_angles_csv(truth, m, allow_nan=True))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"angles": out / "angles.csv", "summary": out / "summary.json"}

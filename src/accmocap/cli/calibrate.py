@@ -100,7 +100,7 @@ def calibrate(args, out_path, reference, multi_position, mounting, params, calib
         raise click.UsageError("give MODEL RECORDING")
     model = load_model(args[0])
     rec = read_recording_csv(args[1], model)
-    ref = read_angles_csv(reference, model)
+    ref = read_angles_csv(reference, model, allow_nan=True)   # gaps (NaN) are left out and counted
     if mounting:
         cal = load_calibrations(calibrations, model) if calibrations else None
         result = calibrate_mounting(model, rec, ref, cal, functional=not no_functional, **st_opts)

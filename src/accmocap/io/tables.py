@@ -8,6 +8,7 @@ is line 1) and the column, and says how to fix it.
 from __future__ import annotations
 
 import csv
+import re
 import io as _io
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -372,21 +373,42 @@ def write_recording_csv(path: str | Path, rec: Recording) -> None:
 
 
 # ---------------------------------------------------------------------------- angles
+_DIAGNOSTIC = re.compile(r"(_sd|_flags|_status|_t[xyz]|_count)$|^stream_")
+
+
 def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names: list[str] | None = None,
-                    *, allow_nan: bool = False) -> AnglesTable:
+                    *, allow_nan: bool = False, strict: bool = False) -> AnglesTable:
     """Read an angles CSV (time, then ``<joint>_<k>`` in degrees; extra columns kept in ``extra``).
 
-    ``allow_nan``: accept NaN angles (capture writes NaN for a DOF it cannot observe); by default a
-    NaN angle is an error naming its line and column (a motion or a truth table needs numbers).
+    The DOF columns are matched **by name, in any order** (returned in the model's order); a missing
+    DOF is an error naming every missing one (and the columns that look like angles of another model).
+    ``strict``: also refuse angle-like columns (``<name>_<k>``) that are not DOFs of the model (a motion
+    table must describe this model; capture's diagnostic columns are always allowed).
+    ``allow_nan``: accept NaN angles (capture writes NaN for a DOF it cannot observe; a truth or reference
+    file may have gaps); by default a NaN angle is an error naming its line and column.
     """
     names = model.dof_names if model is not None else dof_names
-    expected = None if names is None else ["time"] + list(names)
-    header, data = read_numeric_csv(path, expected, what="angles file", allow_nan=True, allow_extra=True)
+    header, data = read_numeric_csv(path, None, what="angles file", allow_nan=True)
     if header[0] != "time":
-        raise RecordingFormatError(f"first column is '{header[0]}'; expected 'time'", path=str(path), row=1)
+        raise RecordingFormatError(f"column 1 is '{header[0]}'; expected 'time'", path=str(path), row=1)
+    dup = sorted({h for h in header if header.count(h) > 1})
+    if dup:
+        raise RecordingFormatError(f"column(s) {', '.join(dup)} appear more than once; each column once",
+                                   path=str(path), row=1)
     if names is None:
-        names = [h for h in header[1:] if not h.endswith("_sd") and not h.endswith("_flags")
-                 and "_" in h]
+        names = [h for h in header[1:] if not _DIAGNOSTIC.search(h) and "_" in h]
+    else:
+        names = list(names)
+        angle_like = [h for h in header[1:] if re.search(r"_\d+$", h) and not _DIAGNOSTIC.search(h)]
+        missing = [n for n in names if n not in header]
+        extra = [h for h in angle_like if h not in names]
+        if missing or (strict and extra):
+            whose = f" of model '{model.name}'" if model is not None else ""
+            parts = ([f"missing DOF column(s){whose}: {', '.join(missing)}"] if missing else []) + \
+                    ([f"column(s) not DOFs{whose}: {', '.join(extra)}"] if extra else [])
+            raise RecordingFormatError(
+                "angles file: " + "; ".join(parts) + f" (the DOFs are {', '.join(names)}, in any order)",
+                path=str(path), row=1)
     idx = [header.index(n) for n in names]
     q = np.radians(data[:, idx])
     if not allow_nan and np.isnan(q).any():

@@ -12,10 +12,33 @@ __all__ = ["angle_errors", "angle_error_rad", "error_stats_deg", "format_summary
 
 
 def resample_truth(estimate: AnglesTable, truth: AnglesTable) -> np.ndarray:
-    """True angles (N, D) radians at the estimate's times (linear interpolation of the unwrapped truth)."""
+    """True angles (N, D) radians at the estimate's times (linear interpolation of the unwrapped truth).
+
+    NaN in the truth (a reference with gaps, e.g. optical markers lost) stays a gap: an estimate time
+    whose bracketing truth samples include a NaN gets NaN (an exact hit on a finite sample keeps it),
+    so such samples are left out of every score and counted."""
     idx = [truth.dof_names.index(n) for n in estimate.dof_names]
-    q = np.unwrap(truth.q_rad[:, idx], axis=0)
-    return np.column_stack([np.interp(estimate.time_s, truth.time_s, q[:, k]) for k in range(len(idx))])
+    tt = np.asarray(truth.time_s, float)
+    t = np.asarray(estimate.time_s, float)
+    out = np.empty((len(t), len(idx)))
+    j = np.clip(np.searchsorted(tt, t, side="right") - 1, 0, len(tt) - 1)
+    j1 = np.minimum(j + 1, len(tt) - 1)
+    exact = tt[j] == t
+    for c, i in enumerate(idx):
+        q = np.asarray(truth.q_rad[:, i], float)
+        ok = np.isfinite(q)
+        if ok.all():
+            out[:, c] = np.interp(t, tt, np.unwrap(q))
+            continue
+        if not ok.any():
+            out[:, c] = np.nan
+            continue
+        qu = q.copy()
+        qu[ok] = np.unwrap(q[ok])
+        v = np.interp(t, tt[ok], qu[ok])
+        gap = ~ok[j] | (~exact & ~ok[j1])
+        out[:, c] = np.where(gap, np.nan, v)
+    return out
 
 
 def angle_error_rad(estimate_rad: np.ndarray, true_rad: np.ndarray) -> np.ndarray:
@@ -36,9 +59,14 @@ def error_stats_deg(err_deg: np.ndarray) -> dict:
 
 
 def angle_errors(estimate: AnglesTable, truth: AnglesTable) -> dict:
-    """Per DOF: RMSE, maximum absolute error and mean error, degrees (NaN estimates skipped and counted)."""
-    err = np.degrees(angle_error_rad(estimate.q_rad, resample_truth(estimate, truth)))
-    return {name: error_stats_deg(err[:, k]) for k, name in enumerate(estimate.dof_names)}
+    """Per DOF: RMSE, maximum absolute error and mean error, degrees.  Samples where the estimate or
+    the truth is NaN are left out and counted: ``skipped`` (either), ``truth_missing`` (the truth's)."""
+    true = resample_truth(estimate, truth)
+    err = np.degrees(angle_error_rad(estimate.q_rad, true))
+    out = {}
+    for k, name in enumerate(estimate.dof_names):
+        out[name] = error_stats_deg(err[:, k]) | {"truth_missing": int(np.isnan(true[:, k]).sum())}
+    return out
 
 
 def format_summary(summary: dict, model: BodyModel) -> str:

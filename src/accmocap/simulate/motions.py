@@ -126,6 +126,9 @@ class TableMotion(Motion):
     time_s: np.ndarray
     q_rad: np.ndarray
     smoothing: str = "cv"
+    root_p_m: np.ndarray | None = None
+    """Optional (N, 3) translation of the (single, free) root in the world, metres: ``root(t)`` then
+    gives its spline and second derivative (a free root's ``<joint>_tx, _ty, _tz`` columns)."""
     _splines: list = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -138,12 +141,29 @@ class TableMotion(Motion):
         if self.smoothing == "cv":
             if len(t) < 10:
                 raise MotionError(f"a motion table needs at least 10 rows for a smoothing spline, got {len(t)}")
-            self._splines = [_smoothing_spline_cv(t, q[:, k]) for k in range(q.shape[1])]
+            fit = _smoothing_spline_cv
         elif self.smoothing == "interpolate":
-            self._splines = [CubicSpline(t, q[:, k]) for k in range(q.shape[1])]
+            fit = CubicSpline
         else:
             raise MotionError(f"smoothing must be 'cv' or 'interpolate', got {self.smoothing!r}")
+        self._splines = [fit(t, q[:, k]) for k in range(q.shape[1])]
+        self._root_splines = None
+        if self.root_p_m is not None:
+            p = np.asarray(self.root_p_m, float)
+            if p.shape != (len(t), 3) or not np.isfinite(p).all():
+                raise MotionError(f"motion table root translation must be (N, 3) finite metres, got {p.shape}")
+            self._root_splines = [fit(t, p[:, k]) for k in range(3)]
         self.time_s, self.q_rad = t, q
+
+    def root(self, t_s):
+        if self._root_splines is None:
+            return None
+        t = np.atleast_1d(np.asarray(t_s, float)) + self.time_s[0]
+        inside = (t >= self.time_s[0]) & (t <= self.time_s[-1])
+        tc = np.clip(t, self.time_s[0], self.time_s[-1])
+        p = np.column_stack([s(tc) for s in self._root_splines])
+        a = np.column_stack([s(tc, 2) for s in self._root_splines]) * inside[:, None]
+        return p, a
 
     def _spline(self, t, nu=0):
         return np.column_stack([s(t, nu) for s in self._splines])
@@ -248,6 +268,15 @@ def builtin_motion(spec: str, model: BodyModel) -> Motion:
     p = Path(spec)
     if p.suffix.lower() == ".csv" or p.exists():
         from ..io.tables import read_angles_csv
-        table = read_angles_csv(p, model=model)
-        return TableMotion(table.time_s, table.q_rad)
+        # columns by name in any order; a column that names a DOF the model lacks is an error
+        table = read_angles_csv(p, model=model, strict=True)
+        root_p = None
+        tn = model.translation_names
+        if tn and all(c in table.extra for c in tn):
+            roots = [j for j in model.joints if j.parent == "world"]
+            if len(roots) != 1 or not roots[0].free:
+                raise MotionError(f"motion table '{spec}' has translation columns {', '.join(tn)}; a translated "
+                                  "motion needs a model whose only root joint is free")
+            root_p = np.column_stack([table.extra[c] for c in tn])
+        return TableMotion(table.time_s, table.q_rad, root_p_m=root_p)
     raise MotionError(f"unknown motion '{spec}': use one of {', '.join(BUILTIN_MOTIONS)} or an angles CSV path")

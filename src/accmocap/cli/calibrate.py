@@ -27,6 +27,8 @@ def _csv_list(s):
               help="angles CSV (truth.csv format) of the known poses: reference-pose or mounting calibration")
 @click.option("--multi-position", is_flag=True, help="reference-free: the unit held still in many orientations")
 @click.option("--mounting", is_flag=True, help="mounting rotations R_attach from body poses of known angles")
+@click.option("--geometry", is_flag=True,
+              help="joint centres and unit lever arms from free motion (needs gyroscope columns), with standard errors")
 @click.option("--params", default=None,
               help="reference-pose: full (K and b, default) or psi (the seed's 6 angles); "
                    "multi-position: auto (default), full or bias-scale")
@@ -46,7 +48,7 @@ def _csv_list(s):
 @click.option("--min-static-s", type=float, default=1.0, show_default=True, help="shortest static stretch used, s")
 @click.option("--static-tol-g", type=float, default=None,
               help="largest moving sd counted as still, g (default: max(0.01, 3 x quietest noise))")
-def calibrate(args, out_path, reference, multi_position, mounting, params, calibrations, no_functional, columns,
+def calibrate(args, out_path, reference, multi_position, mounting, geometry, params, calibrations, no_functional, columns,
               time_column, rate, units, counts_per_g, unit_names, compare_imucal, static_window_s, min_static_s,
               static_tol_g):
     """Find calibration parameters and write them to --out (read by `capture --calibration`).
@@ -55,12 +57,36 @@ def calibrate(args, out_path, reference, multi_position, mounting, params, calib
     accmocap calibrate MODEL RECORDING --reference ANGLES.csv --out CAL     (seed IV: known poses)
     accmocap calibrate RECORDING --multi-position --out CAL                 (reference-free)
     accmocap calibrate MODEL RECORDING --mounting --reference ANGLES.csv [--calibration CAL] --out CAL2
+    accmocap calibrate MODEL RECORDING --geometry --out GEOM                 (joint centres, lever arms)
     """
     modes = [m for m, on in (("--multi-position", multi_position), ("--mounting", mounting),
+                             ("--geometry", geometry),
                              ("--reference", reference is not None and not mounting)) if on]
     if len(modes) != 1:
         raise click.UsageError("choose one of: --reference ANGLES.csv (reference poses), --multi-position, "
-                               "or --mounting --reference ANGLES.csv")
+                               "--mounting --reference ANGLES.csv, or --geometry")
+    if geometry:
+        if len(args) != 2:
+            raise click.UsageError("--geometry takes MODEL RECORDING")
+        from ..calibrate.geometry import calibrate_geometry
+        model = load_model(args[0])
+        rec = read_recording_csv(args[1], model)
+        result = calibrate_geometry(model, rec)
+        write_calibration(out_path, result, model=model.name, source={"recording": args[1]})
+        for jn, r in result.report["joints"].items():
+            if "skipped" in r:
+                click.echo(f"joint {jn}: skipped ({r['skipped']})")
+                continue
+            sd = r.get("origin_sd_m")
+            click.echo(f"joint {jn}: origin {np.round(r['origin_m'], 4).tolist()} m"
+                       + (f" +- {np.round(sd, 4).tolist()}" if sd else " (fixed base)")
+                       + f"; {r['samples']} samples, rms residual {r['rms_residual_mps2']:.3f} m/s^2"
+                       + ("" if r["axial"] else "; along the hinge axis: not observable (nearest point)"))
+        for name, c in result.units.items():
+            click.echo(f"  unit {name}: position {np.round(c.position_m, 4).tolist()} m +- "
+                       f"{np.round(c.std_errors['position_m'], 4).tolist()}")
+        click.echo(f"wrote {out_path}")
+        return
     if mounting and reference is None:
         raise click.UsageError("--mounting needs --reference ANGLES.csv (the known joint angles of the body poses)")
     st_opts = dict(window_s=static_window_s, min_s=min_static_s, tol_g=static_tol_g)

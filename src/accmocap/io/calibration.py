@@ -19,12 +19,12 @@ from ..model.calibration_result import CalibrationResult
 from ..model.unit_calibration import UnitCalibration, check_matrix
 
 __all__ = ["FORMAT", "VERSION", "CalibrationSet", "write_calibration", "read_calibration", "load_calibrations",
-           "calibration_to_dict"]
+           "calibration_to_dict", "read_joint_origins"]
 
 FORMAT = "accmocap-calibration"
 VERSION = 1
-_UNIT_KEYS = {"K", "bias_g", "R_attach", "noise_cov_g2", "range_g", "method", "date_utc", "residuals",
-              "std_errors", "warnings"}
+_UNIT_KEYS = {"K", "bias_g", "R_attach", "noise_cov_g2", "range_g", "position_m", "method", "date_utc",
+              "residuals", "std_errors", "warnings"}
 
 
 def _jsonable(x):
@@ -47,12 +47,19 @@ def calibration_to_dict(units: dict[str, UnitCalibration], *, method: str, model
     out = {"format": FORMAT, "version": VERSION, "method": method, "model": model, "source": source or {},
            "units": {}}
     for name, c in units.items():
-        out["units"][name] = _jsonable({
-            "K": c.K, "bias_g": c.bias_g, "R_attach": c.R_attach, "noise_cov_g2": c.noise_cov_g2,
-            "range_g": c.range_g, "method": c.method, "date_utc": c.date_utc, "residuals": c.residuals,
-            "std_errors": c.std_errors, "warnings": list(c.warnings)})
+        d = {"K": c.K, "bias_g": c.bias_g, "R_attach": c.R_attach, "noise_cov_g2": c.noise_cov_g2,
+             "range_g": c.range_g, "method": c.method, "date_utc": c.date_utc, "residuals": c.residuals,
+             "std_errors": c.std_errors, "warnings": list(c.warnings)}
+        if c.position_m is not None:        # geometry calibration only (older files have no such field)
+            d["position_m"] = c.position_m
+        out["units"][name] = _jsonable(d)
     if report:
         out["report"] = _jsonable(report)
+        joints = {j: {"origin_m": r["origin_m"], "origin_sd_m": r.get("origin_sd_m")}
+                  for j, r in (report.get("joints") or {}).items()
+                  if isinstance(r, dict) and r.get("origin_m") is not None and r.get("origin_sd_m") is not None}
+        if joints:
+            out["joints"] = _jsonable(joints)
     return out
 
 
@@ -67,6 +74,27 @@ def write_calibration(path: str | Path, result: CalibrationResult | dict[str, Un
     with replacing(path) as tmp:
         tmp.write_text(json.dumps(data, indent=1, allow_nan=False))
     return Path(path)
+
+
+def read_joint_origins(path: str | Path) -> dict[str, np.ndarray]:
+    """The ``joints`` field of a calibration file (geometry calibration): joint name -> origin (3,), metres
+    in the parent's frame; ``{}`` where the file has none."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return {}
+    joints = data.get("joints") if isinstance(data, dict) else None
+    if joints is None:
+        return {}
+    if not isinstance(joints, dict):
+        raise CalibrationError(f"{p}: field 'joints' must be an object: joint name -> {{\"origin_m\": [x, y, z]}}")
+    out = {}
+    for name, j in joints.items():
+        if not isinstance(j, dict) or "origin_m" not in j:
+            raise CalibrationError(f"{p}, joints.{name}: needs 'origin_m' (3 numbers, metres)")
+        out[name] = check_matrix(j["origin_m"], (3,), f"{p}, joints.{name}", "origin_m")
+    return out
 
 
 def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
@@ -112,7 +140,8 @@ def read_calibration(path: str | Path) -> dict[str, UnitCalibration]:
         out[name] = UnitCalibration(
             name=name, K=mat("K", (3, 3), invertible=True), bias_g=mat("bias_g", (3,)),
             R_attach=mat("R_attach", (3, 3), rotation=True), noise_cov_g2=cov,
-            range_g=None if rng is None else float(rng), method=str(u.get("method", "")),
+            range_g=None if rng is None else float(rng), position_m=mat("position_m", (3,)),
+            method=str(u.get("method", "")),
             date_utc=str(u.get("date_utc", "")), residuals=dict(u.get("residuals") or {}),
             std_errors=dict(u.get("std_errors") or {}), warnings=tuple(u.get("warnings") or ()))
     return out
@@ -127,9 +156,11 @@ class CalibrationSet:
     Units without an entry are left as they are.
     """
 
-    def __init__(self, units: dict[str, UnitCalibration], sources: list[str] | None = None):
+    def __init__(self, units: dict[str, UnitCalibration], sources: list[str] | None = None,
+                 joint_origins: dict[str, np.ndarray] | None = None):
         self.units = dict(units)
         self.sources = list(sources or [])
+        self.joint_origins = dict(joint_origins or {})
 
     def __repr__(self):
         return f"CalibrationSet(units={sorted(self.units)}, sources={self.sources})"
@@ -143,15 +174,29 @@ class CalibrationSet:
         return f
 
     def apply_mounting(self, model: BodyModel) -> BodyModel:
-        if not any(c.R_attach is not None for c in self.units.values()):
+        """The model as the units sit: rotations ``R_segment_unit @ R_attach``; with a geometry
+        calibration also the units' positions and the joints' origins."""
+        geometry = bool(self.joint_origins) or any(c.position_m is not None for c in self.units.values())
+        if not geometry and not any(c.R_attach is not None for c in self.units.values()):
             return model
         units = []
         for u in model.units:
             c = self.units.get(u.name)
             R = u.R_segment_unit if c is None or c.R_attach is None else u.R_segment_unit @ c.R_attach
-            units.append({"name": u.name, "segment": u.segment, "position": u.position_m.tolist(),
+            p = u.position_m if c is None or c.position_m is None else np.asarray(c.position_m, float)
+            units.append({"name": u.name, "segment": u.segment, "position": p.tolist(),
                           "rotation": _orthonormal(R).tolist()})
-        return model.replace_units(units)
+        out = model.replace_units(units)
+        if self.joint_origins:
+            unknown = sorted(set(self.joint_origins) - {j.name for j in model.joints})
+            if unknown:
+                raise CalibrationError(f"calibration joints {', '.join(unknown)} are not in model '{model.name}'")
+            d = out.to_dict()
+            for j in d["joints"]:
+                if j["name"] in self.joint_origins:
+                    j["origin"] = np.asarray(self.joint_origins[j["name"]], float).tolist()
+            out = BodyModel.build(out.name, d["joints"], d["units"], d["gravity"], out.source, out.description)
+        return out
 
     def range_g(self, unit_names) -> dict | None:
         d = {n: self.units[n].range_g for n in unit_names if n in self.units and self.units[n].range_g is not None}
@@ -177,8 +222,10 @@ def load_calibrations(paths, model: BodyModel | None = None) -> CalibrationSet:
     if not paths:
         raise CalibrationError("no calibration file given")
     merged: dict[str, UnitCalibration] = {}
+    origins: dict[str, np.ndarray] = {}
     for p in paths:
         units = read_calibration(p)
+        origins.update(read_joint_origins(p))
         if model is not None:
             for name in units:
                 if name not in model.unit_names:
@@ -187,4 +234,4 @@ def load_calibrations(paths, model: BodyModel | None = None) -> CalibrationSet:
                                            "or rename the entry")
         for name, c in units.items():
             merged[name] = merged[name].merged(c) if name in merged else c
-    return CalibrationSet(merged, [str(p) for p in paths])
+    return CalibrationSet(merged, [str(p) for p in paths], origins)

@@ -28,6 +28,8 @@ class UnitCalibration:
     R_attach : (3, 3) or None -- the unit really sits at ``R_segment_unit @ R_attach`` on its segment.
     noise_cov_g2 : (3, 3) or None -- covariance of the reading noise, g^2 (after calibration).
     range_g : float or None -- measurement range, +-g.
+    position_m : (3,) or None -- the unit's position in its segment's frame, metres (its lever arm from the
+        segment's joint centre; geometry calibration), replacing the model's ``position``.
     method, date_utc : provenance (per unit, since files can be combined).
     residuals : dict of residual summaries (method-specific, plain JSON).
     std_errors : dict of parameter standard errors (plain JSON; names say the unit).
@@ -39,6 +41,7 @@ class UnitCalibration:
     R_attach: np.ndarray | None = None
     noise_cov_g2: np.ndarray | None = None
     range_g: float | None = None
+    position_m: np.ndarray | None = None
     method: str = ""
     date_utc: str = ""
     residuals: dict = field(default_factory=dict)
@@ -67,7 +70,7 @@ class UnitCalibration:
     def merged(self, other: "UnitCalibration") -> "UnitCalibration":
         """This calibration with the fields ``other`` defines taken from ``other``."""
         upd = {}
-        for f in ("K", "bias_g", "R_attach", "noise_cov_g2", "range_g"):
+        for f in ("K", "bias_g", "R_attach", "noise_cov_g2", "range_g", "position_m"):
             v = getattr(other, f)
             if v is not None:
                 upd[f] = v

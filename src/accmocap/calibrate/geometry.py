@@ -1,0 +1,216 @@
+"""Geometry from motion: joint centres and each unit's lever arm to its joint (``calibrate --geometry``).
+
+Method (Seel, Schauer & Raisch, "Joint axis and position estimation from inertial measurement data for
+motion analysis", IEEE ICRA 2012, in specific-force form).  For a point ``c`` fixed on a rigid segment and
+a unit on it at ``c - o`` (``o``: the vector from the unit to ``c``, in the unit's frame), the specific force
+at ``c`` is, in the unit's frame,
+
+    f_c = f_unit + (w x (w x o) + w' x o) / g0 = f_unit + K(w, w') o / g0
+
+with ``w`` the unit's angular rate (gyroscope, rad/s) and ``w'`` its derivative.  A joint centre belongs to
+both segments, so the vectors ``f_c`` the parent's and the child's units give are one vector in two
+frames: their **norms** are equal at every sample, whatever the joint angles are:
+
+    r_t = |g0 f_1 + K_1 o_1| - |g0 f_2 + K_2 o_2| = 0      (m/s^2)
+
+For a root joint on a fixed base (parent ``world``, not free) the joint centre does not accelerate, so
+``|g0 f_2 + K_2 o_2| = g0``.  The lever arms ``o`` of every unit of the joint's two segments are found
+together by least squares (Gauss-Newton from the model's nominal geometry).  Standard errors come from
+the Jacobian, with the residual variance inflated for the residuals' correlation in time (the effective
+number of samples ``n (1 - rho) / (1 + rho)``, ``rho`` their lag-1 autocorrelation).
+
+A hinge (1 DOF) leaves the position **along its axis** unobservable (moving every ``o`` along the axis
+changes no residual): that direction is found from the Jacobian's null space, the estimate is moved along
+it to the point nearest the units (Seel's rule: the smallest ``sum |o|^2``), and its standard error is
+reported for the observable directions only (``axial: null`` in the report).
+
+``w'`` is a Savitzky-Golay derivative (quadratic, ~0.1 s window) of the gyroscope.  The gyroscope is
+required: an accelerometer-only estimate needs the angular rates from the pose trajectory and is not
+implemented; :class:`~accmocap.errors.CalibrationError` says so.
+
+Results (metres): each unit's ``position_m`` in its segment's frame (minus ``R_segment_unit o``), and each
+joint's ``origin_m`` in its parent's frame (the parent units' positions plus ``R_segment_unit o``),
+written in the one calibration file format; ``capture --calibration`` applies them to the model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import savgol_filter
+
+from ..errors import CalibrationError
+from ..io.tables import Recording
+from ..kinematics.forward import G0_MPS2
+from ..model.body import WORLD, BodyModel
+from ..model.calibration_result import CalibrationResult, utc_now
+from ..model.unit_calibration import UnitCalibration
+
+__all__ = ["calibrate_geometry", "lever_arm_residuals", "angular_acceleration", "NULL_REL"]
+
+NULL_REL = 1e-2
+"""A direction of the lever arms whose singular value (of the residuals' Jacobian) is below this fraction
+of the largest is taken as unobservable (a hinge's axis: exactly null without noise, ~1e-3 with it)."""
+
+
+def angular_acceleration(omega: np.ndarray, rate_hz: float, window_s: float = 0.1) -> np.ndarray:
+    """``w'`` (N, 3) rad/s^2 of rates ``omega`` (N, 3) rad/s: Savitzky-Golay derivative, quadratic."""
+    n = len(omega)
+    w = max(5, int(round(window_s * rate_hz)) | 1)
+    if n < w:
+        raise CalibrationError(f"geometry needs at least {w} samples, got {n}")
+    return savgol_filter(omega, w, 2, deriv=1, delta=1.0 / rate_hz, axis=0)
+
+
+def _K_times(w, wd, o):
+    """K(w, w') o = w x (w x o) + w' x o, rows (N, 3)."""
+    return np.cross(w, np.cross(w, o)) + np.cross(wd, o)
+
+
+def lever_arm_residuals(f_mps2, w, wd, o, pairs, fixed):
+    """Residuals (m/s^2) for lever arms ``o`` (K, 3): per pair (i, k) ``|f_i + K_i o_i| - |f_k + K_k o_k|``,
+    per fixed-base unit ``|f_k + K_k o_k| - g0``; f (N, K, 3) in m/s^2."""
+    c = [np.linalg.norm(f_mps2[:, k] + _K_times(w[:, k], wd[:, k], o[k]), axis=1) for k in range(len(o))]
+    out = [c[i] - c[k] for i, k in pairs] + [c[k] - G0_MPS2 for k in fixed]
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def _eff_factor(r: np.ndarray, blocks: int) -> float:
+    """``(1 + rho) / (1 - rho)`` from the lag-1 autocorrelation of the residual blocks (>= 1)."""
+    rs = r.reshape(blocks, -1)
+    num = np.sum(rs[:, 1:] * rs[:, :-1])
+    den = np.sum(rs * rs)
+    rho = float(num / den) if den > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.99)
+    return (1 + rho) / (1 - rho)
+
+
+def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: float = 0.1,
+                       min_rate_radps: float = 0.0) -> CalibrationResult:
+    """Joint centres and unit lever arms of ``model`` from ``recording`` (accelerometer and gyroscope).
+
+    Returns a :class:`CalibrationResult` whose units carry ``position_m`` (and ``std_errors``) and whose
+    report has ``joints``: ``{name: {"origin_m", "origin_sd_m", "units", "rms_residual_mps2", ...}}``.
+    ``min_rate_radps``: samples where every unit of the joint turns slower than this are left out (they
+    carry no lever-arm information, only noise); 0 keeps all.
+    """
+    recording.check_against(model, "recording")
+    if recording.omega_radps is None or not np.any(recording.has_gyro):
+        raise CalibrationError(
+            "geometry calibration needs gyroscope columns (<unit>_gx,_gy,_gz, rad/s) for the units of each "
+            "joint; this recording has none (import them with `accmocap import`, which writes them where the "
+            "source has them). Geometry from accelerometers alone is not implemented")
+    rate = recording.rate_hz
+    f = recording.f_g * G0_MPS2
+    ok_rows = np.isfinite(f).all(axis=(1, 2))
+    units_by_seg = {s: [u for u in model.units_on(s) if recording.has_gyro[u.index]] for s in model.segments}
+    w_all = recording.omega_radps
+    wd_all = np.full_like(w_all, np.nan)
+    for u in model.units:
+        if recording.has_gyro[u.index]:
+            wd_all[:, u.index] = angular_acceleration(np.nan_to_num(w_all[:, u.index]), rate, window_s)
+    positions: dict[str, tuple[np.ndarray, np.ndarray]] = {}      # unit -> (p (3,), cov (3,3)) in segment frame
+    to_joint: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}   # (unit, joint) -> (o, cov) unit frame
+    joint_report: dict = {}
+    warnings: list[str] = []
+    for j in model.joints:
+        child = units_by_seg[j.segment]
+        if j.parent == WORLD and j.free:
+            joint_report[j.name] = {"skipped": "a free root has no fixed centre"}
+            continue
+        if not child:
+            joint_report[j.name] = {"skipped": f"no unit with a gyroscope on segment '{j.segment}'"}
+            continue
+        parent = [] if j.parent == WORLD else units_by_seg[j.parent]
+        if j.parent != WORLD and not parent:
+            joint_report[j.name] = {"skipped": f"no unit with a gyroscope on segment '{j.parent}'"}
+            continue
+        us = parent + child
+        idx = [u.index for u in us]
+        rows = ok_rows & np.isfinite(w_all[:, idx]).all(axis=(1, 2))
+        if min_rate_radps > 0:
+            rows &= np.linalg.norm(w_all[:, idx], axis=2).max(axis=1) >= min_rate_radps
+        n = int(rows.sum())
+        if n < 20:
+            joint_report[j.name] = {"skipped": f"only {n} usable samples"}
+            continue
+        fj, wj, wdj = f[rows][:, idx], w_all[rows][:, idx], wd_all[rows][:, idx]
+        npar = len(parent)
+        pairs = ([(0, npar + k) for k in range(len(child))] + [(i, npar) for i in range(1, npar)]) if parent else []
+        fixed = [] if parent else list(range(len(child)))
+        # start: the nominal geometry (unit -> joint centre, unit frame)
+        o0 = []
+        for u in parent:
+            p_nom = positions.get(u.name, (u.position_m, None))[0]
+            o0.append(u.R_segment_unit.T @ (j.origin_m - p_nom))
+        for u in child:
+            o0.append(-(u.R_segment_unit.T @ u.position_m))
+        x0 = np.concatenate(o0)
+
+        def fun(x):
+            return lever_arm_residuals(fj, wj, wdj, x.reshape(-1, 3), pairs, fixed)
+
+        sol = least_squares(fun, x0, method="lm" if len(fun(x0)) > len(x0) else "trf", x_scale=0.1)
+        x = sol.x
+        J = sol.jac
+        U, s, Vt = np.linalg.svd(J, full_matrices=False)
+        tol = s[0] * NULL_REL if len(s) else 0.0
+        joint_sv = (s / s[0]).tolist() if len(s) else []
+        null = Vt[s <= tol] if len(s) else np.zeros((0, len(x)))
+        axial = False
+        if len(null):
+            # unobservable directions (a hinge's axis): move to the smallest sum |o|^2 along them
+            for v in null:
+                x = x - (x @ v) / (v @ v) * v
+            axial = True
+        r = fun(x)
+        m = len(r)
+        dof = max(m - (len(x) - len(null)), 1)
+        blocks = max(len(pairs) + len(fixed), 1)
+        s2 = float(r @ r / dof) * _eff_factor(r, blocks)
+        s_inv = np.where(s > tol, 1.0 / np.where(s > tol, s, 1.0), 0.0)
+        cov = (Vt.T * s_inv ** 2) @ Vt * s2
+        o = x.reshape(-1, 3)
+        for k, u in enumerate(us):
+            ck = cov[3 * k:3 * k + 3, 3 * k:3 * k + 3]
+            to_joint[(u.name, j.name)] = (o[k], ck)
+            if k >= npar:        # a unit on the joint's own segment: its position is minus R o
+                R = u.R_segment_unit
+                positions[u.name] = (-(R @ o[k]), R @ ck @ R.T)
+        origins = []
+        for k, u in enumerate(parent):
+            p, pc = positions.get(u.name, (u.position_m, np.zeros((3, 3))))
+            R = u.R_segment_unit
+            ck = cov[3 * k:3 * k + 3, 3 * k:3 * k + 3]
+            origins.append((p + R @ o[k], pc + R @ ck @ R.T))
+        rep = {"units": [u.name for u in us], "samples": n, "singular_values_rel": joint_sv, "rms_residual_mps2": float(np.sqrt(np.mean(r ** 2))),
+               "axial": None if axial else "observed",
+               "lever_arms_m": {u.name: o[k].tolist() for k, u in enumerate(us)},
+               "lever_arms_sd_m": {u.name: np.sqrt(np.maximum(np.diag(cov)[3 * k:3 * k + 3], 0)).tolist()
+                                   for k, u in enumerate(us)}}
+        if axial:
+            rep["axial"] = None
+            rep["note"] = ("a hinge: the position along its axis is not observable; set to the point nearest the "
+                           "units (standard errors for the other directions)")
+        if origins:
+            # the parent units agree on one joint centre: their mean (covariance of the mean of the estimates)
+            po = np.mean([p for p, _ in origins], axis=0)
+            pcov = np.mean([c for _, c in origins], axis=0) / len(origins)
+            rep["origin_m"] = po.tolist()
+            rep["origin_sd_m"] = np.sqrt(np.maximum(np.diag(pcov), 0)).tolist()
+        else:
+            rep["origin_m"] = list(map(float, j.origin_m))     # a fixed base: the origin is the world's choice
+            rep["origin_sd_m"] = None
+        joint_report[j.name] = rep
+    if not positions:
+        raise CalibrationError("geometry: no joint could be estimated (each needs units with gyroscopes on its "
+                               f"segment and, for a child joint, on its parent): {joint_report}")
+    now = utc_now()
+    units = {}
+    for name, (p, c) in positions.items():
+        units[name] = UnitCalibration(
+            name=name, position_m=p, method="geometry", date_utc=now,
+            std_errors={"position_m": np.sqrt(np.maximum(np.diag(c), 0)).tolist()})
+    return CalibrationResult("geometry", units, report={"joints": joint_report, "rate_hz": rate,
+                                                        "method": "Seel 2012 norm equality, gyroscope"},
+                             warnings=warnings)

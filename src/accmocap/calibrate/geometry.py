@@ -46,7 +46,7 @@ from ..model.body import WORLD, BodyModel
 from ..model.calibration_result import CalibrationResult, utc_now
 from ..model.unit_calibration import UnitCalibration
 
-__all__ = ["calibrate_geometry", "lever_arm_residuals", "angular_acceleration", "NULL_REL"]
+__all__ = ["calibrate_geometry", "lever_arm_residuals", "angular_acceleration", "NULL_REL", "split_half_agreement"]
 
 NULL_REL = 1e-2
 """A direction of the lever arms whose singular value (of the residuals' Jacobian) is below this fraction
@@ -214,3 +214,40 @@ def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: floa
     return CalibrationResult("geometry", units, report={"joints": joint_report, "rate_hz": rate,
                                                         "method": "Seel 2012 norm equality, gyroscope"},
                              warnings=warnings)
+
+
+def split_half_agreement(model: BodyModel, recording: Recording, **options) -> list[dict]:
+    """Geometry from the first and the second half of ``recording``: per unit position and joint
+    origin, the two estimates, their difference and ``z = |diff| / sqrt(se1^2 + se2^2)`` per component.
+    For a hinge, the component along its axis (not observable) is left out (``z`` NaN there; for a hinge
+    about a coordinate axis of its segment, as in the shipped models)."""
+    n = len(recording)
+    h = n // 2
+    a, b = (calibrate_geometry(model, recording.slice(s, e), **options) for s, e in ((0, h), (h, n)))
+    rows = []
+
+    def axial_mask(joint):
+        if joint.ndof == 1:          # a hinge (also on a fixed base: its whole axis is still)
+            ax = joint.axis_vectors[0]
+            return np.abs(ax) > 0.9        # a hinge about a coordinate axis: that component
+        return np.zeros(3, bool)
+
+    for u in model.units:
+        if u.name not in a.units or u.name not in b.units:
+            continue
+        pa, pb = a.units[u.name].position_m, b.units[u.name].position_m
+        se = np.hypot(a.units[u.name].std_errors["position_m"], b.units[u.name].std_errors["position_m"])
+        z = np.abs(pa - pb) / np.maximum(se, 1e-12)
+        z[axial_mask(model.joint_of_segment(u.segment))] = np.nan
+        rows.append({"what": f"unit {u.name}", "half1_m": pa.tolist(), "half2_m": pb.tolist(), "se_m": se.tolist(),
+                     "z": z.tolist()})
+    for j in model.joints:
+        ra, rb = a.report["joints"][j.name], b.report["joints"][j.name]
+        if "skipped" in ra or "skipped" in rb or ra.get("origin_sd_m") is None or rb.get("origin_sd_m") is None:
+            continue
+        se = np.hypot(ra["origin_sd_m"], rb["origin_sd_m"])
+        z = np.abs(np.subtract(ra["origin_m"], rb["origin_m"])) / np.maximum(se, 1e-12)
+        z[axial_mask(j)] = np.nan
+        rows.append({"what": f"joint {j.name}", "half1_m": ra["origin_m"], "half2_m": rb["origin_m"],
+                     "se_m": se.tolist(), "z": z.tolist()})
+    return rows

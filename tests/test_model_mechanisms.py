@@ -405,3 +405,14 @@ position = [0.0, -0.1, 0.0]
     # 2e-3 g: the smoothing spline's second derivative of a 6-decimal table (measured ~1e-4 g)
     np.testing.assert_allclose(sim.recording.f_g[inner, 0, 0], ax, atol=2e-3)
     np.testing.assert_allclose(sim.recording.f_g[inner, 0, 1], 1.0, atol=2e-3)
+
+
+def test_bvh_export_refuses_a_joint_it_cannot_describe(tmp_path):
+    from accmocap import RecordingFormatError
+    from accmocap.io.bvh_writer import write_bvh
+    from accmocap.io.tables import AnglesTable
+    m = BodyModel.build("m", [{"name": "j", "parent": "world", "segment": "s", "origin": [0, 0, 0],
+                               "axes": [[0.1, 0.99, 0.0]]}], [])
+    t = AnglesTable(np.arange(3.0), np.zeros((3, 1)), m.dof_names)
+    with pytest.raises(RecordingFormatError, match=r"BVH cannot describe joint\(s\) j"):
+        write_bvh(tmp_path / "a.bvh", t, m)

@@ -60,6 +60,14 @@ def write_bvh(path: str | Path, table: AnglesTable, model: BodyModel, *, length_
     if list(table.dof_names) != list(model.dof_names):
         raise RecordingFormatError(f"angles have DOFs {', '.join(table.dof_names)}; model '{model.name}' has "
                                    f"{', '.join(model.dof_names)}: export with the model the angles came from")
+    framed = [j.name for j in model.joints if not (np.array_equal(j.R_parent_axes, np.eye(3))
+                                                  and np.array_equal(j.frame_rotation, np.eye(3)))]
+    if framed:
+        # BVH channels rotate about the parent's own x, y, z: a joint about other vectors, or with a
+        # frame rotation, has no channel list that says it
+        raise RecordingFormatError(
+            f"BVH cannot describe joint(s) {', '.join(framed)} of model '{model.name}' (axes given as vectors or a "
+            "frame_rotation); export to .mot/.sto or Parquet instead")
     n = len(table)
     if n == 0:
         raise RecordingFormatError("angles table has no rows: nothing to export")

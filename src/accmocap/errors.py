@@ -20,6 +20,7 @@ __all__ = [
     "CalibrationError",
     "SourceError",
     "MissingDependencyError",
+    "OutputFileError",
     "AccmocapWarning",
     "ModelWarning",
     "SingularityWarning",
@@ -69,6 +70,10 @@ class CalibrationError(AccmocapError, ValueError):
 
 class SourceError(AccmocapError, ValueError):
     """A live source specification or connection is invalid."""
+
+
+class OutputFileError(AccmocapError, OSError):
+    """An output file or folder cannot be written (read-only, a file where a folder should be, ...)."""
 
 
 class MissingDependencyError(AccmocapError, ImportError):

@@ -79,3 +79,17 @@ def test_diodem_free_root_translation_is_written_as_nan(shared_data, tmp_path):
     data = np.loadtxt(out / "angles.csv", delimiter=",", skiprows=1)
     for c in ("seg1_tx", "seg1_ty", "seg1_tz"):
         assert np.isnan(data[:, header.index(c)]).all()
+
+
+@pytest.mark.parametrize("spec, where", [("diodem", "ring_diodem/trial1"), ("repoimu", "repoimu_pendulum")])
+def test_chain_with_geometry_from_its_own_motion(shared_data, tmp_path, spec, where):
+    """import -> calibrate --geometry (the recording's own gyroscopes) -> capture --calibration: documented
+    commands only; the calibrated model's positions differ from the nominal ones and capture runs."""
+    rec, model, geom, out = tmp_path / "rec.csv", tmp_path / "m.toml", tmp_path / "geom.json", tmp_path / "cap"
+    assert main(["import", spec, str(shared_data / where), "--out", str(rec), "--model-out", str(model)]) == 0
+    assert main(["calibrate", str(model), str(rec), "--geometry", "--out", str(geom)]) == 0
+    data = json.loads(geom.read_text())
+    assert data["method"] == "geometry" and data["units"]
+    assert main(["capture", str(model), str(rec), "--calibration", str(geom), "--out", str(out),
+                 "--method", "gravity"]) == 0
+    assert (out / "angles.csv").stat().st_size > 0

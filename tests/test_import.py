@@ -236,7 +236,9 @@ BASE = '[time]\ncolumn = "time"\n[[units]]\nname = "a"\nx = "ax"\ny = "ay"\nz = 
 
 
 @pytest.mark.parametrize("spec, match", [
-    ("[[units]]\nname = 'a'\nx = 'ax'\ny = 'ay'\nz = 'az'\n", r"\[time\] needs a 'column' or a 'rate_hz'"),
+    ("[[units]]\nname = 'a'\nx = 'ax'\ny = 'ay'\nz = 'az'\n", r"\[time\] needs a 'column', a 'rate_hz' .* or a 'rate_pattern'"),
+    (BASE.replace('column = "time"', "rate_pattern = 'Rate (x'"), r"time.rate_pattern is not a regular expression"),
+    (BASE.replace('column = "time"', "rate_pattern = 'Rate'"), r"rate_pattern needs exactly one group"),
     (BASE.replace('column = "time"', 'column = "time"\nunit = "minutes"'), r"time.unit must be one of 's', 'ms'"),
     (BASE + "[acc]\nunit = 'counts'\n", r"acc.unit = 'counts' needs acc.counts_per_g"),
     (BASE + "[acc]\nunit = 'mg'\n", r"acc.unit must be one of 'g', 'm/s\^2', 'counts'"),
@@ -292,3 +294,21 @@ def test_every_shipped_spec_parses_and_its_model_loads_with_matching_units():
         assert mp is not None, name
         model = load_model(str(mp))
         assert model.unit_names == [u.name for u in sp.units], name
+
+
+def test_rate_read_from_a_metadata_line(tmp_path):
+    """'// Update Rate: 50.0Hz' (an Xsens-style comment) or a skipped metadata line gives the rate."""
+    f, _ = truth(n=10, k=1)
+    body = "ax;ay;az\n" + "\n".join(";".join(repr(float(v)) for v in f[i, 0]) for i in range(10))
+    (tmp_path / "c.txt").write_text("// Update Rate: 50.0Hz\n// other\n" + body)
+    spec = ("[read]\ndelimiter = ';'\ncomment = '//'\n[time]\nrate_pattern = 'Update Rate: ([0-9.]+) ?Hz'\n"
+            "[[units]]\nname = 'a'\nx = 'ax'\ny = 'ay'\nz = 'az'\n")
+    res = import_recording(parse_import_spec(spec), [tmp_path / "c.txt"])
+    np.testing.assert_allclose(res.recording.time_s, np.arange(10) / 50.0)
+    (tmp_path / "m.txt").write_text("Sample Rate:;128;Hz\n" + body)
+    spec2 = spec.replace("comment = '//'", "skip_rows = 1").replace("'Update Rate: ([0-9.]+) ?Hz'", "'Sample Rate:;([0-9.]+)'")
+    res = import_recording(parse_import_spec(spec2), [tmp_path / "m.txt"])
+    np.testing.assert_allclose(res.recording.time_s, np.arange(10) / 128.0)
+    (tmp_path / "n.txt").write_text(body)
+    with pytest.raises(RecordingFormatError, match=r"no metadata line matches time.rate_pattern"):
+        import_recording(parse_import_spec(spec), [tmp_path / "n.txt"])

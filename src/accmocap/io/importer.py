@@ -44,7 +44,7 @@ __all__ = ["ImportSpec", "ImportReport", "ImportResult", "load_import_spec", "im
 
 _SPEC_KEYS = {"name", "description", "model", "read", "time", "acc", "gyro", "rows", "units"}
 _READ_KEYS = {"format", "delimiter", "comment", "skip_rows", "header_rows", "name_rows", "file"}
-_TIME_KEYS = {"column", "unit", "rate_hz", "counter_wrap"}
+_TIME_KEYS = {"column", "unit", "rate_hz", "counter_wrap", "rate_pattern"}
 _ACC_KEYS = {"unit", "counts_per_g"}
 _GYRO_KEYS = {"unit"}
 _ROWS_KEYS = {"repeated", "held", "resample_hz", "missing"}
@@ -95,6 +95,7 @@ class ImportSpec:
     time_unit: str = "s"
     rate_hz: float | str | None = None
     counter_wrap: float | None = None
+    rate_pattern: str | None = None
     acc_unit: str = "g"
     counts_per_g: float | None = None
     gyro_unit: str = "rad/s"
@@ -255,12 +256,22 @@ def parse_import_spec(text: str, source: str = "<string>") -> ImportSpec:
     sp.time_unit = _choice(tm.get("unit", "s"), tuple(_TIME_UNITS) + ("counter",), source, "time.unit")
     if "rate_hz" in tm:
         sp.rate_hz = _positive(tm["rate_hz"], source, "time.rate_hz", allow_str=sp.fmt == "npz")
+    if "rate_pattern" in tm:
+        import re
+        try:
+            rx = re.compile(str(tm["rate_pattern"]))
+        except re.error as exc:
+            raise _err(source, f"time.rate_pattern is not a regular expression: {exc}") from None
+        if rx.groups != 1:
+            raise _err(source, "time.rate_pattern needs exactly one group, the rate in Hz, e.g. 'Rate: ([0-9.]+) ?Hz'")
+        sp.rate_pattern = str(tm["rate_pattern"])
     if "counter_wrap" in tm:
         sp.counter_wrap = _positive(tm["counter_wrap"], source, "time.counter_wrap")
-    if sp.time_column is None and sp.rate_hz is None:
-        raise _err(source, "[time] needs a 'column' or a 'rate_hz' (samples per second, t = row / rate)")
-    if sp.time_unit == "counter" and (sp.time_column is None or sp.rate_hz is None):
-        raise _err(source, "time.unit = 'counter' needs both 'column' and 'rate_hz' (counts per second)")
+    if sp.time_column is None and sp.rate_hz is None and sp.rate_pattern is None:
+        raise _err(source, "[time] needs a 'column', a 'rate_hz' (samples per second, t = row / rate) or a "
+                           "'rate_pattern' (the rate read from a metadata line)")
+    if sp.time_unit == "counter" and (sp.time_column is None or (sp.rate_hz is None and sp.rate_pattern is None)):
+        raise _err(source, "time.unit = 'counter' needs both 'column' and 'rate_hz' or 'rate_pattern' (counts per second)")
     sp.acc_unit = _choice(ac.get("unit", "g"), _ACC_UNITS, source, "acc.unit")
     if sp.acc_unit == "counts":
         if "counts_per_g" not in ac:
@@ -305,6 +316,7 @@ class _Table:
     names: list[str]
     lines: list[tuple[int, list[str]]] | None      # (file line number, cells) for text files
     arrays: dict | None                             # npz
+    meta: list[str] = field(default_factory=list)   # comment and skipped lines (for time.rate_pattern)
 
 
 def _sniff(sample: str, path: str) -> str:
@@ -335,6 +347,8 @@ def _read_table(path: Path, sp: ImportSpec, delimiter: str | None) -> _Table:
     raw = text.splitlines()
     kept = [(i + 1, ln) for i, ln in enumerate(raw)
             if ln.strip() and not any(ln.lstrip().startswith(c) for c in sp.comment)]
+    meta = [ln for ln in raw if any(ln.lstrip().startswith(c) for c in sp.comment)] + \
+        [ln for _, ln in kept[:sp.skip_rows]]
     kept = kept[sp.skip_rows:]
     if len(kept) <= sp.header_rows:
         raise RecordingFormatError(f"has {len(kept)} non-comment lines after skipping {sp.skip_rows}; expected "
@@ -360,7 +374,7 @@ def _read_table(path: Path, sp: ImportSpec, delimiter: str | None) -> _Table:
                 if c:
                     parts[i].append(c)
         names = ["/".join(p) if p else f"#{i}" for i, p in enumerate(parts)]
-    return _Table(str(path), names, body, None)
+    return _Table(str(path), names, body, None, meta)
 
 
 def _resolve(tab: _Table, ref: str, sp: ImportSpec):
@@ -573,6 +587,21 @@ def _time(sp: ImportSpec, tab: _Table, tcol, rows_idx, path) -> np.ndarray:
 
 def _rate(sp, tab) -> float:
     r = sp.rate_hz
+    if sp.rate_pattern is not None:
+        import re
+        rx = re.compile(sp.rate_pattern)
+        for ln in tab.meta:
+            m = rx.search(ln)
+            if m:
+                try:
+                    v = float(m.group(1))
+                except ValueError:
+                    continue
+                if np.isfinite(v) and v > 0:
+                    return v
+        if r is None:
+            raise RecordingFormatError(f"no metadata line matches time.rate_pattern '{sp.rate_pattern}' (the rate); "
+                                       "give time.rate_hz", path=tab.path)
     if isinstance(r, str):
         if tab.arrays is None or r not in tab.arrays:
             raise RecordingFormatError(f"time.rate_hz names '{r}', not an array of the file", path=tab.path)

@@ -231,7 +231,7 @@ def parse_import_spec(text: str, source: str = "<string>") -> ImportSpec:
         _keys(t, allowed, source, w)
     sp = ImportSpec(name=str(d.get("name", Path(source).stem)), source=source,
                     description=str(d.get("description", "")), model=d.get("model"))
-    sp.fmt = _choice(rd.get("format", "csv"), ("csv", "npz"), source, "read.format")
+    sp.fmt = _choice(rd.get("format", "csv"), ("csv", "npz", "gt3x"), source, "read.format")
     delim = rd.get("delimiter", "auto")
     if delim != "auto":
         if delim not in _DELIMS:
@@ -255,7 +255,7 @@ def parse_import_spec(text: str, source: str = "<string>") -> ImportSpec:
     sp.time_column = tm.get("column")
     sp.time_unit = _choice(tm.get("unit", "s"), tuple(_TIME_UNITS) + ("counter",), source, "time.unit")
     if "rate_hz" in tm:
-        sp.rate_hz = _positive(tm["rate_hz"], source, "time.rate_hz", allow_str=sp.fmt == "npz")
+        sp.rate_hz = _positive(tm["rate_hz"], source, "time.rate_hz", allow_str=sp.fmt in ("npz", "gt3x"))
     if "rate_pattern" in tm:
         import re
         try:
@@ -331,7 +331,28 @@ def _sniff(sample: str, path: str) -> str:
         return best
 
 
+def _read_gt3x(path: Path) -> _Table:
+    """An ActiGraph .gt3x file through ``pygt3x`` (optional extra ``loggers``): arrays ``time`` (s, Unix
+    time of each sample), ``X``, ``Y``, ``Z`` (g, the device's calibrated acceleration), ``rate`` (Hz)."""
+    try:
+        from pygt3x.reader import FileReader
+    except ImportError:
+        raise InputFileError("reading ActiGraph .gt3x needs the optional package pygt3x: "
+                             "pip install 'accmocap[loggers]' (or pip install pygt3x)") from None
+    try:
+        with FileReader(str(path)) as reader:
+            df = reader.to_pandas()
+            rate = float(reader.info.sample_rate)
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputFileError(f"cannot read '{path}' as an ActiGraph .gt3x file: {exc}") from None
+    arrays = {"time": np.asarray(df.index, float), "X": df["X"].to_numpy(float), "Y": df["Y"].to_numpy(float),
+              "Z": df["Z"].to_numpy(float), "rate": np.array(rate)}
+    return _Table(str(path), list(arrays), None, arrays)
+
+
 def _read_table(path: Path, sp: ImportSpec, delimiter: str | None) -> _Table:
+    if sp.fmt == "gt3x":
+        return _read_gt3x(path)
     if sp.fmt == "npz":
         try:
             z = np.load(path, allow_pickle=False)
@@ -553,8 +574,8 @@ def _assign_files(sp: ImportSpec, inputs: list[Path]) -> dict:
     for p in inputs:
         cands += sorted(q for q in p.iterdir() if q.is_file()) if p.is_dir() else [p]
     if not wanted:
-        if sp.fmt == "npz" and len(cands) > 1:
-            cands = [q for q in cands if q.suffix.lower() == ".npz"]
+        if sp.fmt in ("npz", "gt3x") and len(cands) > 1:
+            cands = [q for q in cands if q.suffix.lower() == "." + sp.fmt]
         if len(cands) != 1:
             raise InputFileError(f"spec '{sp.name}' reads one file; got {len(cands)} ({', '.join(map(str, cands[:5]))}"
                                  f"{', ...' if len(cands) > 5 else ''}); name the file")

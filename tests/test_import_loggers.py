@@ -19,7 +19,7 @@ def pygt3x():
     try:
         import pygt3x
     except ImportError:
-        if os.environ.get("CI") == "true":
+        if os.environ.get("CI") == "true" and not os.environ.get("ACCMOCAP_CORE_ONLY"):
             pytest.fail("CI=true but pygt3x (test extra) is not installed")
         pytest.skip("pygt3x (the .gt3x reader) is not installed: pip install 'accmocap[loggers]'")
     return pygt3x

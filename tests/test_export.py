@@ -5,6 +5,7 @@ values (and a real OpenSim file read by our reader); CSV and Parquet round trips
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import os
 
 import numpy as np
@@ -28,7 +29,7 @@ except ImportError:   # pragma: no cover - CI installs it
 def bvh_parser():
     """The PyPI ``bvh`` module; BVH read-back tests skip without it, except in CI (CI=true), where they fail."""
     if bvh is None:
-        if os.environ.get("CI") == "true":
+        if os.environ.get("CI") == "true" and not os.environ.get("ACCMOCAP_CORE_ONLY"):
             pytest.fail("CI=true but the 'bvh' package (test extra) is not installed")
         pytest.skip("the independent BVH parser is missing: pip install bvh")
     return bvh
@@ -41,6 +42,7 @@ parent = "world"
 segment = "thigh"
 origin = [0.1, 0.9, 0.05]
 axes = "yxz"
+branch = "plus"
 [[joints]]
 name = "knee"
 parent = "thigh"
@@ -88,7 +90,7 @@ def _angles(model, n=40, seed=0):
 def _positions_from_parsed_bvh(path, scale=1.0):
     """World positions of every joint and end site, per frame, from the file alone: BVH semantics
     (channels composed in listed order about moving axes, degrees), scipy for the rotations."""
-    doc = bvh.Bvh(open(path).read())
+    doc = bvh.Bvh(Path(path).read_text())
     out = {}
 
     def walk(node, R_parent, p_parent, frame_vals):
@@ -154,7 +156,7 @@ def test_bvh_nan_dofs_become_zero_with_a_warning(tmp_path, bvh_parser):
     table.q_rad[:, 1] = np.nan
     with pytest.warns(AccmocapWarning, match=r"5 NaN angle samples written as 0 \(shoulder_2 5\)"):
         path = write_bvh(tmp_path / "x.bvh", table, model)
-    doc = bvh.Bvh(open(path).read())
+    doc = bvh.Bvh(Path(path).read_text())
     assert doc.frames_joint_channels("upper_arm", ["Xrotation"]) == [[0.0]] * 5
     np.testing.assert_allclose(np.array(doc.frames_joint_channels("upper_arm", ["Zrotation"]))[:, 0],
                                np.degrees(table.q_rad[:, 0]), atol=1e-6)
@@ -194,7 +196,7 @@ def test_opensim_reader_reads_a_real_opensim_file(shared_data):
 
 
 def test_parquet_round_trip_keeps_values_types_and_units(tmp_path):
-    import pyarrow.parquet as pq
+    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet needs the optional pyarrow (pip install \"accmocap[parquet]\")")
     model = load_model("arm")
     table = _angles(model, n=50)
     table.sd_rad = np.abs(table.q_rad) * 0.01
@@ -217,6 +219,7 @@ def test_parquet_round_trip_keeps_values_types_and_units(tmp_path):
 
 
 def test_cli_export_csv_parquet_csv_is_lossless_and_bad_usage_exits_2(tmp_path, capsys):
+    pytest.importorskip("pyarrow", reason="Parquet needs the optional pyarrow (pip install \"accmocap[parquet]\")")
     model = load_model("arm")
     table = _angles(model, n=20)
     table.extra = {"shoulder_flags": np.arange(20) % 2, "elbow_flags": np.zeros(20, int)}
@@ -232,4 +235,4 @@ def test_cli_export_csv_parquet_csv_is_lossless_and_bad_usage_exits_2(tmp_path, 
     assert main(["export", str(src), "--model", "arm", "--out", str(tmp_path / "a.xyz")]) == 2
     assert "cannot tell the format" in capsys.readouterr().err
     assert main(["export", str(src), "--model", "link2dof", "--out", str(tmp_path / "a.mot")]) == 2
-    assert "column 2 is 'shoulder_1'; expected 'joint_1'" in capsys.readouterr().err
+    assert "missing DOF column(s) of model 'link2dof': joint_1, joint_2" in capsys.readouterr().err

@@ -56,13 +56,14 @@ def _parsed_recording(lines, model):
 
 # ---------------------------------------------------------------------------------------------- protocol
 def test_parser_layouts_header_and_errors(arm):
-    p = LineParser(arm, "test")
     vals = [0.1 * i for i in range(12)]
-    a = p.parse(format_line(1.5, vals))
-    b = p.parse(format_line(1.5, vals, seq=7))
-    c = p.parse(format_line(1.5, vals, seq=7, bad_mask=0b0101))
+    # each layout read by a parser of its own: the first data line fixes a stream's layout
+    a = LineParser(arm, "test").parse(format_line(1.5, vals))
+    b = LineParser(arm, "test").parse(format_line(1.5, vals, seq=7))
+    c = LineParser(arm, "test").parse(format_line(1.5, vals, seq=7, bad_mask=0b0101))
     assert a.time_s == b.time_s == c.time_s == 1.5 and a.seq is None and b.seq == 7
     assert np.allclose(a.values_g, vals) and c.bad_mask == 5
+    p = LineParser(arm, "test")
     assert p.parse("# a comment") is None and p.parse("") is None
     assert p.parse("1.0,2.0,3.0") is None                   # wrong field count
     assert p.parse("1.0," + ",".join(["x"] + ["0"] * 11)) is None   # not a number
@@ -167,7 +168,7 @@ def test_frames_and_duration_stop_and_count_the_rest(arm, arm_sim):
 
 # ---------------------------------------------------------------------------------------------- transports
 def test_serial_loopback(arm, arm_sim):
-    import serial
+    serial = pytest.importorskip("serial", reason="serial sources need the optional pyserial (pip install \"accmocap[live]\")")
     port = serial.serial_for_url("loop://", timeout=0.05)
     lines = _lines(arm_sim.recording)
     port.write(("seq,time," + ",".join(arm.recording_columns[1:]) + "\n").encode())
@@ -179,7 +180,7 @@ def test_serial_loopback(arm, arm_sim):
 
 
 def test_serial_garbage_is_counted_not_fatal(arm, arm_sim):
-    import serial
+    serial = pytest.importorskip("serial", reason="serial sources need the optional pyserial (pip install \"accmocap[live]\")")
     port = serial.serial_for_url("loop://", timeout=0.05)
     lines = _lines(arm_sim.recording)
     port.write(b"\xff\xfe binary noise\n" + b"x" * 1500 + b"\n" + ("\n".join(lines[:10]) + "\n").encode())
@@ -193,6 +194,7 @@ def test_serial_garbage_is_counted_not_fatal(arm, arm_sim):
 
 
 def test_serial_pty_device(arm, arm_sim, tmp_path):
+    pytest.importorskip("serial", reason="serial sources need the optional pyserial (pip install \"accmocap[live]\")")
     master, slave = os.openpty()
     try:
         src = SerialSource(arm, os.ttyname(slave), baud=115200)
@@ -257,6 +259,7 @@ def test_file_source_realtime_replays_every_frame(arm, arm_sim, tmp_path):
 
 
 def test_open_source_rejects_bad_specs(arm, tmp_path):
+    pytest.importorskip("serial", reason="serial sources need the optional pyserial (pip install \"accmocap[live]\")")
     with pytest.raises(am.AccmocapError, match="expected udp:HOST:PORT"):
         open_source("udp:nonsense", arm)
     with pytest.raises(am.AccmocapError, match="needs a motion"):

@@ -19,19 +19,12 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import AccmocapError
+from ..errors import SchedulerError, BatchError  # noqa: F401 (defined in errors.py, importable here too)
 from .jobs import Job
 from .summary import write_summary
 from .worker import failed_row, process_job
 
 __all__ = ["BatchResult", "BatchError", "SchedulerError", "run_batch", "dask_client", "default_workers"]
-
-
-class SchedulerError(AccmocapError, ConnectionError):
-    """The Dask scheduler given with ``--scheduler`` cannot be reached."""
-
-
-class BatchError(AccmocapError, ValueError):
-    """A batch run was asked for something impossible (no workers, two jobs with one output name)."""
 
 
 @dataclass
@@ -97,15 +90,17 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
     port) is echoed; without bokeh (the ``batch`` extra installs it) there is no dashboard and that
     is said instead.
     """
-    import dask
+    from .._optional import require
+    dask = require("dask", "dask[distributed]", "batch", "accmocap batch")
+    require("distributed", "dask[distributed]", "batch", "accmocap batch")
     from dask.distributed import Client, LocalCluster
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise SchedulerError(f"cannot reach the Dask scheduler at '{scheduler}': {exc}; start one "
-                                 "(`dask scheduler` and `dask worker ADDRESS`) or leave out --scheduler to use "
-                                 "a local cluster") from None
+                                 "(`dask scheduler` and `dask worker ADDRESS`) or leave out the scheduler to use "
+                                 "a local cluster", option="scheduler") from None
         try:
             n = len(client.scheduler_info().get("workers", {}))
             echo(f"using the Dask cluster at {scheduler} ({n} worker{'s' if n != 1 else ''}); "
@@ -116,12 +111,13 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
         return
     n = default_workers() if workers is None else int(workers)
     if n < 1:
-        raise BatchError(f"--workers must be at least 1, got {n}")
+        raise BatchError(f"workers must be at least 1, got {n}", option="workers")
     dash = _have_bokeh()   # the HTTP server (health, metrics) runs anyway: on a free port, not 8787,
     # and on the loopback interface only (the dashboard has no authentication)
     with dask.config.set(_local_worker_config()), \
-            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
-                         silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+            _started_ignoring_sigint(LocalCluster, n_workers=n, threads_per_worker=1, processes=True,
+                                     dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL) as cluster, \
+            Client(cluster) as client:
         if not dash:
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
                  "dashboard unavailable (bokeh is not installed: pip install bokeh)")
@@ -129,6 +125,24 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, echo: 
             echo(f"started a local Dask cluster: {n} worker process{'es' if n != 1 else ''}, 1 thread each; "
                  f"dashboard: {client.dashboard_link}")
         yield client
+
+
+def _started_ignoring_sigint(factory, **kwargs):
+    """``factory(**kwargs)`` (a local cluster) with SIGINT ignored while its worker processes start: they
+    inherit the ignored SIGINT, so Ctrl-C in the terminal (sent to the whole process group) stops only
+    this process, which then shuts the cluster down, and no worker prints a KeyboardInterrupt traceback.
+    The workers' own log is kept to CRITICAL (``silence_logs``): while the cluster shuts down they would
+    log lost-heartbeat tracebacks; a recording's failure is reported in its summary row, and a worker
+    that dies makes its task fail in this process, which reports it."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return factory(**kwargs)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return factory(**kwargs)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def run_batch(jobs: list[Job], out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,

@@ -47,6 +47,9 @@ def batch(ctx, input_path, model, out_dir, calibrations, method, workers, schedu
         jobs = [dataclasses.replace(j, settings=settings) for j in jobs]
     for note in notes:
         click.echo(f"note: {note}", err=True)
+    from .._optional import require
+    require("distributed", "dask[distributed]", "batch", "accmocap batch")
+    require("pyarrow", "pyarrow", "batch", "the batch summary's Parquet file")
     click.echo(f"{len(jobs)} recording{'s' if len(jobs) != 1 else ''} from {input_path}")
     res = run_batch(jobs, out_dir, workers=workers, scheduler=scheduler, progress=progress,
                     echo=lambda s: click.echo(s))

@@ -11,7 +11,7 @@ from ..capture import capture_files
 from ._method_options import method_option_flags, settings_from
 from ..report.metrics import format_summary
 from . import cli
-from ._progress import run_with_progress
+from ._progress import progress_bar
 
 
 def _model(spec):
@@ -86,9 +86,10 @@ def capture(model, recording, out_dir, method, calibrations, truth, range_g, fus
     OUT/noise.json (the measurement noise used: pass it to `stream --noise` for the same angles)."""
     settings = settings_from(options)
     m = _model(model)
-    done = capture_files(m, recording, out_dir, method=method, calibrations=calibrations, truth=truth,
-                         range_g=range_g, method_options={"fusion": fusion} if fusion else None,
-                         runner=run_with_progress, settings=settings)
+    with progress_bar() as bar:
+        done = capture_files(m, recording, out_dir, method=method, calibrations=calibrations, truth=truth,
+                             range_g=range_g, method_options={"fusion": fusion} if fusion else None,
+                             progress=bar.update, settings=settings)
     click.echo(format_summary(done.summary, m))
     click.echo(f"wrote {done.paths['angles']}")
     if "noise" in done.paths:

@@ -69,6 +69,8 @@ same order; tested to 1e-12).
 
 from __future__ import annotations
 
+import copy
+import math
 import warnings
 from dataclasses import replace
 
@@ -76,12 +78,12 @@ import numpy as np
 
 from ..methods.gravity import GravityMethod, MethodOutput
 from ..angles.observability import unobservable_dofs
-from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR,
-                           FLAG_UNIT_EXCLUDED)
+from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,
+                           FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
 from ..errors import AccmocapError, ObservabilityWarning, warn
 from ..model.body import BodyModel
 from .fastmodel import SpecificForceModel
-from .kalman import cholesky_psd, cubature_update, predict
+from .kalman import cholesky_psd, cubature_update, huber_noise, predict
 from .kalman import cholesky_psd as _cholesky_psd  # noqa: F401  (the name the tests import)
 from .params import EstimatorError, ModelParams
 from .policy import RestartPolicy, chi2_isf
@@ -122,7 +124,7 @@ class ModelBasedMethod:
     name = "model"
     Params = ModelParams          # the options, as a frozen dataclass (the capture registry checks names against it)
 
-    def __init__(self, model: BodyModel, params: ModelParams | None = None, **options):
+    def __init__(self, model: BodyModel, params: ModelParams | None = None, *, monitor=None, **options):
         if params is None:
             params = ModelParams.from_options(options)
         elif options:
@@ -171,6 +173,23 @@ class ModelBasedMethod:
         self._rows_cache: dict = {}
         self._static_startup = bool(p.static_startup)
         self._honest_sd = bool(p.honest_sd)
+        self._adapt = bool(p.adapt_noise)
+        self._noise_memory_s = float(p.noise_memory_s)
+        # the largest noise scale: the adapted noise never exceeds noise_max_mg per axis (a filter
+        # that lost lock must not explain its innovations away as noise)
+        tr0 = np.trace(self.R_unit, axis1=1, axis2=2) / 3.0
+        self._alpha_max = np.maximum((float(p.noise_max_mg) / 1000.0) ** 2 / tr0, 1.0)
+        self._robust_gate = chi2_isf(3, p.robust_p) if p.robust_p > 0 else 0.0
+        self._robust_p = float(p.robust_p)
+        self._lock_frames = int(p.lockloss_frames)
+        self._lock_p = float(p.lockloss_p)
+        self._adapt_q = bool(p.adapt_process)
+        self._q_memory_s = float(p.process_memory_s)
+        self._q_min, self._q_max = float(p.process_scale_min), float(p.process_scale_max)
+        self._raw_weight = 10.0     # the sd scaling sees a downweighted unit's NIS, at most 10x the robust one
+        var0 = np.concatenate([np.full(d, self._init_sd[0] ** 2), np.full(d, self._init_sd[1] ** 2),
+                               np.full(d, self._init_sd[2] ** 2), np.full(self.n - 3 * d, 1.0)])
+        self._P0_inv = np.diag(1.0 / var0)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -178,6 +197,11 @@ class ModelBasedMethod:
                                            noise_cov_g2={u: self.R_unit[i] for i, u in enumerate(model.unit_names)})
         except (ValueError, AccmocapError):
             self._grav = None           # a segment without units: no closed-form solution
+        # the closed-form monitor (a capture method object: init_state/step), or None
+        self.monitor = monitor if p.monitor_sigma > 0 else None
+        self._R_inv_unit = np.linalg.inv(self.R_unit)
+        self._persist = max(int(p.recover_frames), 1)     # frames of disagreement before the value changes
+        self._mon_sigma = float(p.monitor_sigma)
 
     # ------------------------------------------------------------------ set-up
     def _noise(self, noise_cov_g2) -> np.ndarray:
@@ -426,9 +450,133 @@ class ModelBasedMethod:
         ``q_good`` the angles at the last consistent frame; ``restart`` whether the next frame
         restarts; ``restarts`` restarts so far."""
         return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0, "k0": 0, "dt": None,
-                "bad": 0, "q_good": None, "restart": False, "restarts": 0}
+                "bad": 0, "q_good": None, "restart": False, "restarts": 0,
+                "alpha": np.ones(len(self.model.units)), "n_alpha": 0,
+                "win": np.zeros((max(self._lock_frames, 1), 2)), "win_i": 0, "lost": False, "lost_mon": False, "reset_left": 0,
+                "dis": 0, "mon": None if self.monitor is None else self.monitor.init_state(),
+                "beta": np.ones(self.ndof), "rho": np.ones(self.ndof)}
 
-    def _static_output(self, f, vrow, x_best, sd_best=None):
+    def _adapt_process(self, beta, rho, x_prior, x_post, P_prior, P_post, dt, n_frames):
+        """Process noise that follows the motion: a scale ``beta_j`` on each DOF's white-jerk PSD.
+
+        The update moves a DOF's acceleration by ``delta = (K v)_j``, whose variance the filter
+        expects to be ``(P_prior - P_post)_jj``.  Corrections smaller than that (slow, smooth motion)
+        say the assumed jerk is too large: the filter follows noise and its sd is too wide; larger
+        ones say it is too small.  ``rho_j`` is the exponentially weighted mean of the ratio over
+        ``process_memory_s`` (each frame's ratio clipped at 25), and ``beta_j`` moves by the factor
+        ``rho_j`` per ``process_memory_s`` (``beta *= rho ** (1 - lambda)`` per frame), within
+        ``[process_scale_min, process_scale_max]``; it settles where the corrections are as large as
+        expected."""
+        d = self.ndof
+        sl = slice(2 * d, 3 * d)
+        delta = x_post[sl] - x_prior[sl]
+        expect = np.diagonal(P_prior)[sl] - np.diagonal(P_post)[sl]
+        r = np.minimum(delta * delta / np.maximum(expect, 1e-300), 25.0)
+        r[self._unobs] = 1.0
+        lam = math.exp(-(dt if dt else 0.01) / self._q_memory_s)
+        lam_r = min(lam, n_frames / (n_frames + 1.0))
+        rho = lam_r * rho + (1.0 - lam_r) * r
+        beta = np.clip(beta * rho ** (1.0 - lam), self._q_min, self._q_max)
+        return beta, rho
+
+    def _static_residuals(self, q_cf, f_g, valid):
+        """(N, K) each unit's squared Mahalanobis distance (nominal noise) between its reading and the
+        reading of the chain at rest in the closed-form pose (one vectorised sensor-model call for the
+        chunk); 0 for invalid units.  Small where the closed form is exact (the chain at rest), large
+        where motion makes it wrong."""
+        N = len(q_cf)
+        X = np.zeros((N, self.n))
+        X[:, :self.ndof] = np.nan_to_num(q_cf)
+        Z = self.h(X[:, :self.ndof], X[:, self.ndof:2 * self.ndof], X[:, 2 * self.ndof:3 * self.ndof], None)
+        with np.errstate(invalid="ignore", over="ignore"):
+            r = np.where(valid[..., None], f_g - Z, 0.0)
+            r = np.nan_to_num(r, nan=0.0, posinf=0.0, neginf=0.0)
+        return np.einsum("nki,kij,nkj->nk", r, self._R_inv_unit, r)
+
+    def _compare(self, i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent):
+        """The frame's filter output against the closed-form monitor: where an angle the monitor can
+        trust (finite, not flagged motion, singular or no data) differs from the filter's by more than
+        ``monitor_sigma`` joint sd (``sqrt(sd_f^2 + sd_cf^2)``, the closed form's sd widened by the
+        square root of how far the frame is from the chain at rest, per measurement), the joint gets
+        ``FLAG_DISAGREE`` and an sd of ``sqrt((diff/2)^2 + max sd^2)``.  Its value is decided by
+        evidence: the filter's where its recent innovations are consistent (``consistent``) or the
+        disagreement is younger than ``recover_frames`` frames, else the closed form's (a direct
+        measurement; the midpoint was tried and was worse than either).  (Preferring the closed
+        form wherever the frame looks like rest, and restarting there, was tried: a 3-segment chain
+        in motion was then restarted on a wrong gravity branch, 4.9 -> 97 deg.)  Returns ``(consecutive disagreeing frames, at_rest)``."""
+        q_cf, sd_cf, usable, e_static = mon
+        u = usable[i]
+        if not u.any() or not vrow.any():
+            return dis, False
+        diff = (q_out[i] - q_cf[i] + np.pi) % (2 * np.pi) - np.pi
+        lim2 = self._mon_sigma ** 2
+        d2 = diff * diff
+        if not np.any(u & (d2 > lim2 * (sd_out[i] ** 2 + sd_cf[i] ** 2))):
+            return 0, False                          # agree even before the closed form's sd is widened
+        # the closed form's sd, widened by how far the frame is from the chain at rest (its model)
+        es = float((e_static[i][vrow] / np.maximum(alpha[vrow], 1.0)).sum())
+        m = 3 * int(vrow.sum())
+        at_rest = es <= chi2_isf(m, 1e-3)
+        sd_c = sd_cf[i] * np.sqrt(max(1.0, es / m))
+        off = u & (d2 > lim2 * (sd_out[i] ** 2 + sd_c ** 2))
+        if not off.any():
+            return 0, at_rest
+        half = 0.5 * diff[off]
+        if consistent or dis + 1 < self._persist:
+            pass                                     # the filter explains the data (or one frame says little)
+        else:
+            q_out[i, off] = q_cf[i, off]             # it does not: the closed form, a direct measurement
+        sd_out[i, off] = np.sqrt(half ** 2 + np.maximum(sd_out[i, off], sd_c[off]) ** 2)
+        for ji, dofs in enumerate(self._joint_dofs):
+            if off[dofs].any():
+                flags[i, ji] |= FLAG_DISAGREE
+        return dis + 1, at_rest
+
+    def _mismatch_var(self, P_prior, Pxz, R0, excess):
+        """Angle variance (D,) that the units' excess noise (``excess_k R0_k``, the part of the adapted
+        noise above the nominal) causes if it does not average out over time (a fixed geometry or
+        mounting error, soft tissue): the variance of a one-frame estimate of the state from that
+        noise alone, ``(H^T R_ex^-1 H + P0^-1)^-1`` with ``H = Pxz^T P^-1`` the statistical
+        linearisation of this frame's update and ``P0`` the start-up prior (which bounds what one
+        frame cannot determine).  (Its angle block alone, with the rates known, was too small: 84 %
+        coverage on an uncalibrated arm swing against 98 %.)  The filter's own covariance averages the noise over time, which
+        is right for white noise only; the reported variance adds this term."""
+        d = self.ndof
+        sc = np.sqrt(np.repeat(excess, 3))
+        try:
+            Hm = np.linalg.solve(P_prior, Pxz).T                              # (m, n)
+            Rex_inv = np.linalg.inv(R0 * sc[:, None] * sc[None, :])
+            C = np.linalg.inv(Hm.T @ Rex_inv @ Hm + self._P0_inv)
+        except np.linalg.LinAlgError:
+            return None
+        return np.maximum(np.diagonal(C)[:d], 0.0)
+
+    def _adapt_noise(self, alpha, n_alpha, idx, innov, Pzz0, S_inv, R, R0, dt):
+        """Covariance matching (Sage-Husa, post-fit form) of each valid unit's noise scale.
+
+        With the post-fit residual ``e = R S^-1 v`` (``v`` the innovation, ``S = Pzz0 + R``) and the
+        updated prediction spread ``Pzz0 - Pzz0 S^-1 Pzz0``, ``E[e e^T] + Pzz0 - Pzz0 S^-1 Pzz0 = R``
+        when R is right, in every direction (the pre-fit form ``v v^T - Pzz0`` is dominated by the
+        directions the state explains, and stayed at zero on mismatched data).  So
+        ``c_k = tr(that, unit k's block) / tr(R0_k)`` estimates the unit's noise relative to the
+        nominal ``R0_k``; ``alpha_k`` is its exponentially weighted mean over ``noise_memory_s`` (a
+        plain mean over the first frames), each frame's term clipped to ``[0, 16 alpha_k]`` so that
+        one outlier moves it by a bounded amount.  The update uses ``max(alpha_k, 1) R0_k``: the noise
+        never drops below the nominal (calibrated or estimated) one."""
+        k = len(idx)
+        e = R @ (S_inv @ innov)
+        # block traces of e e^T + Pzz0 - Pzz0 S^-1 Pzz0 (diagonals only)
+        diag = e * e + np.diagonal(Pzz0) - np.einsum("ij,ji->i", Pzz0, S_inv @ Pzz0)
+        tr_m = diag.reshape(k, 3).sum(axis=1)
+        tr_r0 = np.diagonal(R0).reshape(k, 3).sum(axis=1)
+        a = alpha[idx]
+        c = np.minimum(np.maximum(tr_m / tr_r0, 0.0), 16.0 * np.maximum(a, 1.0))
+        lam = min(math.exp(-(dt if dt else 0.01) / self._noise_memory_s), n_alpha / (n_alpha + 1.0))
+        alpha = alpha.copy()
+        alpha[idx] = np.minimum(lam * a + (1.0 - lam) * c, self._alpha_max[idx])
+        return alpha, n_alpha + 1
+
+    def _static_output(self, f, vrow, x_best, sd_best=None, alpha=None):
         """The closed-form (gravity) angles and sd of this frame if the frame is consistent with the
         chain at rest in that pose (its rest readings within the assumed noise, chi-square test at
         1e-3) and, where ``sd_best`` is given, with the filter's estimate (every observable angle
@@ -449,12 +597,15 @@ class ModelBasedMethod:
             if np.any(np.abs(q_cf[ok] - x_best[:d][ok]) > 1.5 * sd_best[ok]):
                 return None
         idx, R = self._rows(vrow)
+        if alpha is not None:                        # the adapted noise (per unit, never below nominal)
+            sq = np.repeat(np.sqrt(np.maximum(alpha[idx], 1.0)), 3)
+            R = R * sq[:, None] * sq[None, :]
         r = (f[idx] - self._predict_readings(X)[0, idx]).reshape(-1)
         if float(r @ np.linalg.solve(R, r)) > chi2_isf(len(r), 1e-3):
             return None
         return q, sd_cf
 
-    def _should_restart(self, gap, pending, P_pred, f, vrow, prev_q) -> bool:
+    def _should_restart(self, gap, pending, P_pred, f, vrow, prev_q, alpha=None) -> bool:
         """Restart the filter at this frame?  At a time gap where the prediction knows less about an
         observable angle than the start-up prior; or after ``recover_frames`` frames of inconsistent
         innovations, at a frame the closed-form solution explains as the chain at rest (where it is
@@ -467,7 +618,7 @@ class ModelBasedMethod:
         if pending and vrow.any():
             x = np.zeros(self.n)
             x[:self.ndof] = prev_q
-            return self._static_output(f, vrow, x) is not None
+            return self._static_output(f, vrow, x, alpha=alpha) is not None
         return False
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record: list | None = None,
@@ -492,6 +643,33 @@ class ModelBasedMethod:
         q_good = None if q_good is None else np.array(q_good, float)
         restart = bool(state.get("restart", False))
         restarts = int(state.get("restarts", 0))
+        K_units = len(self.model.units)
+        alpha = np.array(state.get("alpha", np.ones(K_units)), float)      # noise scale per unit (adapted)
+        n_alpha = int(state.get("n_alpha", 0))
+        beta = np.array(state.get("beta", np.ones(d)), float)             # process-noise scale per DOF
+        rho = np.array(state.get("rho", np.ones(d)), float)
+        W = self._lock_frames
+        win = np.array(state.get("win", np.zeros((max(W, 1), 2))), float)  # (nis, m) ring buffer
+        win_i = int(state.get("win_i", 0))
+        lost = bool(state.get("lost", False))
+        lost_mon = bool(state.get("lost_mon", False))
+        reset_left = int(state.get("reset_left", 0))
+        dis = int(state.get("dis", 0))
+        mon_state = state.get("mon")
+        mon = None
+        if self.monitor is not None:
+            if mon_state is None:
+                mon_state = self.monitor.init_state()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                mon_out, mon_state = self.monitor.step(copy.deepcopy(mon_state), time_s, f_g, valid)
+            q_cf = mon_out.q_rad
+            sd_cf = mon_out.sd_rad if mon_out.sd_rad is not None else np.zeros_like(q_cf)
+            bad_cf = (mon_out.joint_flags & (FLAG_MOTION | FLAG_NO_DATA | FLAG_SINGULAR)) != 0
+            usable = np.isfinite(q_cf) & np.isfinite(sd_cf)
+            for ji, dofs in enumerate(self._joint_dofs):
+                usable[:, dofs] &= ~bad_cf[:, ji:ji + 1]
+            mon = (q_cf, sd_cf, usable, self._static_residuals(q_cf, f_g, valid))
         x = None if x is None else np.array(x, float)
         P = None if P is None else np.array(P, float)
         ll = None if ll is None else np.array(ll, float)
@@ -507,6 +685,9 @@ class ModelBasedMethod:
                 if not gap and dt > 0:
                     dt_reg = dt
                 F, Q = self._FQ(dt)
+                if self._adapt_q and np.any(beta != 1.0):
+                    sq = np.concatenate([np.sqrt(beta)] * 3 + [np.ones(n - 3 * d)])
+                    Q = Q * sq[:, None] * sq[None, :]
                 x, P = predict(x, P, F, Q)
                 if self._nis_gate > 0 and nis > self._nis_gate:
                     P = P * min(nis / self._nis_gate, self._max_inflate)
@@ -518,10 +699,18 @@ class ModelBasedMethod:
                         sc[:, unobs] = np.where(big, np.sqrt(self._cap_var / np.maximum(v, 1e-300)), 1.0)
                         P = P * sc[:, :, None] * sc[:, None, :]
                 prev = q_good if q_good is not None else x[int(np.argmax(ll)) if len(x) > 1 else 0, :d]
-                if self._should_restart(gap, restart, P, f_g[i], vrow, prev):
+                # lock lost: the window of innovations is inconsistent, and (with a monitor) the
+                # closed form disagrees with the filter too; the restart waits for a frame at rest
+                lost_now = lost_mon or (lost and (mon is None or dis > 0))
+                if self._should_restart(gap, restart or lost_now, P, f_g[i], vrow, prev,
+                                        None):
                     restarted = True
                     restarts += 1
                     x = None
+                    reset_left = max(self.policy.startup_frames, 1)
+                    lost = lost_mon = False
+                    win[:] = 0.0
+                    win_i = 0
                 elif record is not None and len(x) == 1:
                     pred = (F, x[0].copy(), P[0].copy())
             first = x is None
@@ -534,20 +723,67 @@ class ModelBasedMethod:
             H = len(x)
             nis_m = np.nan
             inconsistent = False
+            extra_var = None
             if first and vrow.any():
                 x, P, ll = self._first_update(x, P, f_g[i], vrow)
             elif vrow.any():
-                idx, R, R_chol_T = self._rows(vrow, chol=True)
-                up = cubature_update(x, P, f_g[i, idx].reshape(-1), self._h_rows(idx), R, R_chol_T)
-                x, P, eps = up.x, up.P, up.nis
-                m = up.innov.shape[1]
+                idx, R0, R_chol_T = self._rows(vrow, chol=True)
+                z = f_g[i, idx].reshape(-1)
                 if H > 1:
+                    up = cubature_update(x, P, z, self._h_rows(idx), R0, R_chol_T)
+                    x, P, eps = up.x, up.P, up.nis
                     ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
                 else:
-                    nis_m = float(eps[0]) / m
+                    R = R0
+                    if self._adapt:
+                        a = np.maximum(alpha[idx], 1.0)
+                        if np.any(a != 1.0):
+                            sq = np.repeat(np.sqrt(a), 3)
+                            R = R0 * sq[:, None] * sq[None, :]
+                            R_chol_T = R_chol_T * sq[None, :]
+                    seen = {}
+                    gate = self._robust_gate
+                    P_prior = P
+                    x_prior_q = x[0]
+
+                    def reweight(innov, Pzz0, Rm, seen=seen, gate=gate):
+                        S_inv = np.linalg.inv(Pzz0[0] + Rm)
+                        seen["Pzz0"], seen["S_inv"] = Pzz0[0], S_inv
+                        seen["nis_raw"] = nis_raw = float(innov[0] @ S_inv @ innov[0])
+                        # a unit's own (marginal) statistic never exceeds the whole one's: below the
+                        # gate, no unit can be above it
+                        if gate <= 0 or nis_raw <= gate:
+                            return Rm
+                        R2, _ = huber_noise(innov, Pzz0, Rm, gate)
+                        return Rm if R2 is Rm else R2[0]
+
+                    up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
+                    x, P, eps = up.x, up.P, up.nis
+                    m = up.innov.shape[1]
+                    # consistency is judged on the innovation before the robust reweighting (which
+                    # hides what it downweights): the sd scaling and the restart counters see it all
+                    nis_m = min(seen["nis_raw"], float(eps[0]) * self._raw_weight) / m
                     if self._nis_gate > 0:
                         nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
-                    inconsistent, bad, restart = self.policy.observe(float(eps[0]), m, bad)
+                    inconsistent, bad, restart = self.policy.observe(seen["nis_raw"], m, bad)
+                    if self._adapt_q:
+                        beta, rho = self._adapt_process(beta, rho, x_prior_q, up.x[0], P_prior[0], up.P[0], dt_reg,
+                                                        n_alpha)
+                    if self._adapt:
+                        # the excess beyond what the estimate's own scatter explains (its sd is about
+                        # sqrt(2 / (3 N)) over the N frames it averages): a consistent unit adds nothing
+                        n_eff = min(n_alpha + 1.0, 2.0 * self._noise_memory_s / (dt_reg if dt_reg else 0.01))
+                        ex = np.maximum(alpha[idx] - 1.0 - 3.0 * np.sqrt(2.0 / (3.0 * n_eff)), 0.0)
+                        if ex.max() > 1e-3:
+                            extra_var = self._mismatch_var(P_prior[0], up.Pxz[0], R0, ex)
+                        alpha, n_alpha = self._adapt_noise(alpha, n_alpha, idx, up.innov[0], seen["Pzz0"], seen["S_inv"],
+                                                           R, R0, dt_reg)
+                    if W > 0:
+                        # each frame's term capped at 4 m (four times its expectation): one outlier,
+                        # which the robust update already handled, cannot fail the window alone
+                        win[win_i % W] = (min(seen["nis_raw"], 4.0 * m), m)
+                        win_i += 1
+                        lost = win_i >= W and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), self._lock_p)
             else:
                 flags[i] |= FLAG_NO_DATA
             k += 1
@@ -561,7 +797,10 @@ class ModelBasedMethod:
                 var = np.diagonal(P, axis1=1, axis2=2)[:, :d] + (x[:, :d] - x[best, :d]) ** 2
                 sd_out[i] = np.sqrt(np.maximum(wts @ var, 0.0))
             else:
-                sd_out[i] = np.sqrt(np.maximum(np.diagonal(P[best])[:d], 0.0))
+                var_i = np.diagonal(P[best])[:d]
+                if extra_var is not None:
+                    var_i = var_i + extra_var
+                sd_out[i] = np.sqrt(np.maximum(var_i, 0.0))
             closed = False
             if H > 1 and self._static_startup:
                 st = self._static_output(f_g[i], vrow, x[best], None if first else sd_out[i])
@@ -578,9 +817,18 @@ class ModelBasedMethod:
                 scale = max(nis, nis_m) if np.isfinite(nis_m) else nis
                 if scale > 1.0:
                     sd_out[i] *= np.sqrt(scale)
+            if mon is not None and H == 1:
+                consistent = not (win_i >= W > 0 and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), 1e-2))
+                dis, at_rest = self._compare(i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent)
+                if dis >= max(self._lock_frames, 1) and at_rest and not consistent:
+                    lost_mon, dis = True, 0
+                    q_good = np.where(np.isfinite(mon[0][i]), mon[0][i], q_out[i])
             if k0 > 0 and H > 1:
                 flags[i] |= FLAG_AMBIGUOUS          # a restarted bank: the branch was chosen by continuity
-            if bad == 0:
+            if reset_left > 0:
+                flags[i] |= FLAG_RESET              # lock lost: restarted from the closed-form solution
+                reset_left -= 1
+            if bad == 0 and not lost and not lost_mon:
                 q_good = q_out[i].copy()
             if record is not None:
                 record.append((pred, x[best].copy(), P[best].copy()))
@@ -593,7 +841,9 @@ class ModelBasedMethod:
         new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
                      "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis, "k0": k0,
                      "dt": dt_reg, "bad": bad, "q_good": None if q_good is None else q_good.copy(),
-                     "restart": restart, "restarts": restarts}
+                     "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
+                     "win": win.copy(), "win_i": win_i, "lost": lost, "lost_mon": lost_mon, "reset_left": reset_left, "dis": dis,
+                     "mon": mon_state, "beta": beta.copy(), "rho": rho.copy()}
         return MethodOutput(q_out, sd_out, flags), new_state
 
     def _flags(self, flags, q_out, sd_out, valid):

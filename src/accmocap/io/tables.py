@@ -8,19 +8,35 @@ is line 1) and the column, and says how to fix it.
 from __future__ import annotations
 
 import csv
+import re
 import io as _io
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import MissingDependencyError, RecordingFormatError
+from .._optional import require
+from ..errors import RecordingFormatError
 from ..model.body import BodyModel
-from .files import read_text_file, write_text_table
+from .files import make_output_dir, output_error, read_text_file, replacing, write_text_table
 
 __all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv", "recording_columns",
            "split_gyro_columns", "GYRO_AXES",
-           "read_angles_csv", "write_angles_csv", "read_numeric_csv"]
+           "read_angles_csv", "write_angles_csv", "AnglesCsvWriter", "read_numeric_csv", "parse_number"]
+
+_NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)",
+                     re.IGNORECASE | re.ASCII)
+
+
+def parse_number(text: str) -> float | None:
+    """A plain ASCII decimal number (``1``, ``-2.5e-3``, ``nan``, ``inf``) or None.  Python's ``float``
+    also takes ``1_5`` (15) and fullwidth or other Unicode digits; in a data file those are typing or
+    encoding errors, so they are refused here."""
+    s = text.strip()
+    if _NUMBER.fullmatch(s) is None:
+        return None
+    return float(s)
 
 
 GYRO_AXES = ("gx", "gy", "gz")
@@ -179,14 +195,11 @@ class AnglesTable:
         """A ``pandas.DataFrame`` in degrees, indexed by time (``time_s``, seconds).
 
         Columns: one per DOF (degrees), ``<dof>_sd`` (degrees) when the table has sd and ``sd``,
-        then the extra columns (flags, status) as they are when ``extra``.  ``df.attrs["units"]``
+        then the extra columns when ``extra``: flags and status as integer bit fields, a free
+        root's translation (``<joint>_tx`` ...) in metres, others as they are.  ``df.attrs["units"]``
         names each column's unit.  Needs pandas (``pip install 'accmocap[notebook]'``).
         """
-        try:
-            import pandas as pd
-        except ImportError:
-            raise MissingDependencyError("AnglesTable.to_pandas needs pandas: pip install pandas "
-                              "(or pip install 'accmocap[notebook]')") from None
+        pd = require("pandas", "pandas", "notebook", "AnglesTable.to_pandas")
         cols: dict[str, np.ndarray] = {d: np.degrees(self.q_rad[:, k]) for k, d in enumerate(self.dof_names)}
         units = {d: "deg" for d in self.dof_names}
         if sd and self.sd_rad is not None:
@@ -195,8 +208,16 @@ class AnglesTable:
                 units[f"{d}_sd"] = "deg"
         if extra:
             for name, v in self.extra.items():
-                cols[name] = np.asarray(v)
-                units[name] = "bit field" if name.endswith(("_flags", "_status")) else ""
+                v = np.asarray(v)
+                if name.endswith(("_flags", "_status")):
+                    units[name] = "bit field"
+                    if v.dtype.kind == "f" and np.all(np.isfinite(v)) and np.all(v == np.round(v)):
+                        v = v.astype(np.int64)      # read back from a CSV as floats
+                elif name[-3:] in ("_tx", "_ty", "_tz"):
+                    units[name] = "m"               # a free root's translation, world frame
+                else:
+                    units[name] = ""
+                cols[name] = v
         df = pd.DataFrame(cols, index=pd.Index(np.asarray(self.time_s, float), name="time_s"))
         df.attrs["units"] = {"time_s": "s"} | units
         return df
@@ -237,6 +258,11 @@ def read_numeric_csv(path: str | Path, expected: list[str] | None = None, *, wha
         data = _slow_parse(body, header, str(p), allow_nan)
     if header[0] == "time":
         t = data[:, 0]
+        nonfinite = np.flatnonzero(~np.isfinite(t))
+        if len(nonfinite):
+            k = int(nonfinite[0])
+            raise RecordingFormatError(f"time is {float(t[k])!r}; every time must be a finite number of seconds",
+                                       path=str(p), row=k + 2, column="time")
         bad = np.nonzero(np.diff(t) <= 0)[0]
         if len(bad):
             k = int(bad[0])
@@ -261,14 +287,14 @@ def _fast_parse(body: str, ncol: int, allow_nan: bool):
     return data
 
 
-def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
+def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool, first_line: int = 2):
     rows = list(csv.reader(_io.StringIO(body)))
     while rows and not any(c.strip() for c in rows[-1]):
         rows.pop()
     ncol = len(header)
     data = np.empty((len(rows), ncol))
     for i, row in enumerate(rows):
-        line = i + 2
+        line = i + first_line
         if len(row) != ncol:
             raise RecordingFormatError(
                 f"has {len(row)} values, the header has {ncol}; every row needs one value per column",
@@ -278,11 +304,10 @@ def _slow_parse(body: str, header: list[str], p: str, allow_nan: bool):
             if s == "":
                 raise RecordingFormatError("is empty; every cell needs a number", path=p, row=line,
                                            column=header[c])
-            try:
-                v = float(s)
-            except ValueError:
-                raise RecordingFormatError(f"'{s}' is not a number", path=p, row=line,
-                                           column=header[c]) from None
+            v = parse_number(s)
+            if v is None:
+                raise RecordingFormatError(f"'{s[:40]}' is not a number (plain ASCII digits, e.g. 1.5 or -2e-3)",
+                                           path=p, row=line, column=header[c])
             if not np.isfinite(v) and not allow_nan:
                 raise RecordingFormatError(f"is '{s}'; values must be finite numbers (remove or fill the "
                                            "sample)", path=p, row=line, column=header[c])
@@ -317,30 +342,38 @@ def read_recording_csv(path: str | Path, model: BodyModel) -> Recording:
     Units may carry gyroscope columns ``<unit>_gx, _gy, _gz`` (rad/s); the recording then has
     ``omega_radps`` and ``has_gyro``.  Without them it is accelerometer-only, as before.
     """
-    expected = model.recording_columns
     layout = {}
+    header, data = read_numeric_csv(path, lambda h, p: layout.update(recording_layout(h, model, p)),
+                                    what="recording")
+    return recording_from_rows(data, layout, model)
 
-    def check(header, p):
-        rest, gyro = split_gyro_columns(header, model.unit_names, path=p)
-        layout["rest"], layout["gyro"] = rest, gyro
-        if not gyro:
-            _check_header(header, expected, p, "recording", False)
-            return
-        # the accelerometer columns, with the gyroscope columns taken out, must be the model's;
-        # positions in messages are those of the file
-        accel = [header[i] for i in rest]
-        try:
-            _check_header(accel, expected, p, "recording", False)
-        except RecordingFormatError:
-            for k, (got, exp) in enumerate(zip(accel, expected)):
-                if got != exp:
-                    raise RecordingFormatError(
-                        f"column {rest[k] + 1} is '{got}'; expected '{exp}' (the accelerometer columns are the "
-                        f"model's {', '.join(expected)}, each unit's gyroscope columns <unit>_gx,_gy,_gz "
-                        "may follow its own)", path=p, row=1, column=got) from None
-            raise
 
-    header, data = read_numeric_csv(path, check, what="recording")
+def recording_layout(header: list[str], model: BodyModel, p: str) -> dict:
+    """Check a recording header against ``model``; return its layout ``{"rest": positions of time and the
+    accelerometer columns, "gyro": unit index -> its 3 gyroscope column positions}``."""
+    expected = model.recording_columns
+    rest, gyro = split_gyro_columns(header, model.unit_names, path=p)
+    if not gyro:
+        _check_header(header, expected, p, "recording", False)
+        return {"rest": rest, "gyro": gyro}
+    # the accelerometer columns, with the gyroscope columns taken out, must be the model's;
+    # positions in messages are those of the file
+    accel = [header[i] for i in rest]
+    try:
+        _check_header(accel, expected, p, "recording", False)
+    except RecordingFormatError:
+        for k, (got, exp) in enumerate(zip(accel, expected)):
+            if got != exp:
+                raise RecordingFormatError(
+                    f"column {rest[k] + 1} is '{got}'; expected '{exp}' (the accelerometer columns are the "
+                    f"model's {', '.join(expected)}, each unit's gyroscope columns <unit>_gx,_gy,_gz "
+                    "may follow its own)", path=p, row=1, column=got) from None
+        raise
+    return {"rest": rest, "gyro": gyro}
+
+
+def recording_from_rows(data: np.ndarray, layout: dict, model: BodyModel) -> Recording:
+    """The :class:`Recording` of parsed rows ``data`` (N, C) with the ``layout`` of :func:`recording_layout`."""
     k = len(model.units)
     f = data[:, layout["rest"][1:]].reshape(-1, k, 3)
     if not layout["gyro"]:
@@ -372,21 +405,42 @@ def write_recording_csv(path: str | Path, rec: Recording) -> None:
 
 
 # ---------------------------------------------------------------------------- angles
+_DIAGNOSTIC = re.compile(r"(_sd|_flags|_status|_t[xyz]|_count)$|^stream_")
+
+
 def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names: list[str] | None = None,
-                    *, allow_nan: bool = False) -> AnglesTable:
+                    *, allow_nan: bool = False, strict: bool = False) -> AnglesTable:
     """Read an angles CSV (time, then ``<joint>_<k>`` in degrees; extra columns kept in ``extra``).
 
-    ``allow_nan``: accept NaN angles (capture writes NaN for a DOF it cannot observe); by default a
-    NaN angle is an error naming its line and column (a motion or a truth table needs numbers).
+    The DOF columns are matched **by name, in any order** (returned in the model's order); a missing
+    DOF is an error naming every missing one (and the columns that look like angles of another model).
+    ``strict``: also refuse angle-like columns (``<name>_<k>``) that are not DOFs of the model (a motion
+    table must describe this model; capture's diagnostic columns are always allowed).
+    ``allow_nan``: accept NaN angles (capture writes NaN for a DOF it cannot observe; a truth or reference
+    file may have gaps); by default a NaN angle is an error naming its line and column.
     """
     names = model.dof_names if model is not None else dof_names
-    expected = None if names is None else ["time"] + list(names)
-    header, data = read_numeric_csv(path, expected, what="angles file", allow_nan=True, allow_extra=True)
+    header, data = read_numeric_csv(path, None, what="angles file", allow_nan=True)
     if header[0] != "time":
-        raise RecordingFormatError(f"first column is '{header[0]}'; expected 'time'", path=str(path), row=1)
+        raise RecordingFormatError(f"column 1 is '{header[0]}'; expected 'time'", path=str(path), row=1)
+    dup = sorted({h for h in header if header.count(h) > 1})
+    if dup:
+        raise RecordingFormatError(f"column(s) {', '.join(dup)} appear more than once; each column once",
+                                   path=str(path), row=1)
     if names is None:
-        names = [h for h in header[1:] if not h.endswith("_sd") and not h.endswith("_flags")
-                 and "_" in h]
+        names = [h for h in header[1:] if not _DIAGNOSTIC.search(h) and "_" in h]
+    else:
+        names = list(names)
+        angle_like = [h for h in header[1:] if re.search(r"_\d+$", h) and not _DIAGNOSTIC.search(h)]
+        missing = [n for n in names if n not in header]
+        extra = [h for h in angle_like if h not in names]
+        if missing or (strict and extra):
+            whose = f" of model '{model.name}'" if model is not None else ""
+            parts = ([f"missing DOF column(s){whose}: {', '.join(missing)}"] if missing else []) + \
+                    ([f"column(s) not DOFs{whose}: {', '.join(extra)}"] if extra else [])
+            raise RecordingFormatError(
+                "angles file: " + "; ".join(parts) + f" (the DOFs are {', '.join(names)}, in any order)",
+                path=str(path), row=1)
     idx = [header.index(n) for n in names]
     q = np.radians(data[:, idx])
     if not allow_nan and np.isnan(q).any():
@@ -402,17 +456,64 @@ def read_angles_csv(path: str | Path, model: BodyModel | None = None, dof_names:
 
 
 def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
-    cols = table.column_names()
-    parts = [table.time_s[:, None], np.degrees(table.q_rad)]
-    fmts = ["%.6f"] + ["%.6f"] * table.q_rad.shape[1]
-    if table.sd_rad is not None:
-        parts.append(np.degrees(table.sd_rad))
-        fmts += ["%.6g"] * table.sd_rad.shape[1]
-    for name, v in table.extra.items():
-        v = np.asarray(v)
-        parts.append(v[:, None].astype(float))
-        fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
-    _write(path, cols, np.hstack(parts) if parts else np.empty((0, 0)), fmts)
+    """Write an angles CSV (docs/formats.md): time s, angles and sds in degrees, extra columns as they are.
+    The file appears whole or not at all (written to ``<name>.part``, then renamed)."""
+    with replacing(path) as tmp:
+        writer = AnglesCsvWriter(tmp)
+        try:
+            writer.write(table)
+        finally:
+            writer.close()
+
+
+class AnglesCsvWriter:
+    """Writes an angles CSV chunk by chunk (the one writer of the format; :func:`write_angles_csv`
+    writes one table with it), flushing after each chunk so that a reader sees whole rows.
+
+    Columns as :meth:`AnglesTable.column_names`: ``time`` (s, ``%.6f``), angles (degrees, ``%.6f``),
+    sds (degrees, ``%.6g``), extra columns (``%d`` for int and bool arrays, else ``%.6g``).  Every chunk
+    must have the columns of the first one."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        make_output_dir(self.path.parent)
+        try:
+            self.fh = open(self.path, "w", newline="\n")
+        except OSError as exc:
+            raise output_error(self.path, exc) from None
+        self._row = None
+        self._cols = None
+        self.rows = 0
+
+    def write(self, table: AnglesTable) -> None:
+        if self._cols is None:
+            self._cols = table.column_names()
+            fmts = ["%.6f"] * (1 + table.q_rad.shape[1])
+            if table.sd_rad is not None:
+                fmts += ["%.6g"] * table.sd_rad.shape[1]
+            for v in table.extra.values():
+                v = np.asarray(v)
+                fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
+            self._row = ",".join(fmts) + "\n"
+            self.fh.write(",".join(self._cols) + "\n")
+        elif table.column_names() != self._cols:
+            raise RecordingFormatError(f"angles columns changed while writing: {', '.join(table.column_names())} "
+                                       f"after {', '.join(self._cols)}; every chunk needs the same columns",
+                                       path=str(self.path))
+        if len(table):
+            parts = [table.time_s[:, None], np.degrees(table.q_rad)]
+            if table.sd_rad is not None:
+                parts.append(np.degrees(table.sd_rad))
+            numbers = np.hstack(parts).tolist()
+            extra = [np.asarray(v).tolist() for v in table.extra.values()]
+            rows = [tuple(r) + tuple(e) for r, e in zip(numbers, zip(*extra))] if extra else map(tuple, numbers)
+            self.fh.write("".join([self._row % r for r in rows]))
+            self.rows += len(table)
+        self.fh.flush()
+
+    def close(self) -> None:
+        if not self.fh.closed:
+            self.fh.close()
 
 
 def _write(path, cols, data, fmts):

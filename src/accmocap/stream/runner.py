@@ -16,8 +16,6 @@ just before it).  The summary balances: ``frames_in = frames_out + dropped + unp
 from __future__ import annotations
 
 import collections
-import gc
-import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -25,64 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..capture.pipeline import CapturePipeline
-from ..io.tables import AnglesTable, Recording
+from ..capture.pipeline import CapturePipeline, counts_summary, summary_counter
+from ..errors import AccmocapError
+from ..flags import STREAM_FLAG_NAMES, STREAM_GAP, STREAM_REJECTED_BEFORE, STREAM_UNIT_MISSING  # noqa: F401
+from ..io.tables import AnglesCsvWriter, AnglesTable, Recording  # noqa: F401 (AnglesCsvWriter re-exported)
 from .sources import Frames, Source
 
 __all__ = ["StreamRunner", "StreamSummary", "AnglesCsvWriter", "STREAM_GAP", "STREAM_REJECTED_BEFORE",
            "STREAM_UNIT_MISSING", "STREAM_FLAG_NAMES"]
 
-STREAM_GAP = 1              # frames were lost just before this one (see stream_missed)
-STREAM_REJECTED_BEFORE = 2  # input was rejected (malformed, repeated or out of order) since the previous row
-STREAM_UNIT_MISSING = 4     # at least one unit sent no (or NaN) values for this frame
-STREAM_FLAG_NAMES = {STREAM_GAP: "gap", STREAM_REJECTED_BEFORE: "rejected_before", STREAM_UNIT_MISSING: "unit_missing"}
-
-
-class AnglesCsvWriter:
-    """Appends angle tables to a CSV (the format of ``write_angles_csv``), flushing after each chunk."""
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.fh = open(self.path, "w", newline="")
-        self._row = None
-        self._cols = None
-        self.rows = 0
-
-    def write(self, table: AnglesTable) -> None:
-        # the columns are those of column_names(), which follow from these three (cheaper to compare)
-        key = (tuple(table.dof_names), table.sd_rad is not None, tuple(table.extra))
-        if self._cols is None:
-            self._cols = table.column_names()
-            self._key = key
-            fmts = ["%.6f"] * (1 + table.q_rad.shape[1])
-            if table.sd_rad is not None:
-                fmts += ["%.6g"] * table.sd_rad.shape[1]
-            for v in table.extra.values():
-                v = np.asarray(v)
-                fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
-            self._row = ",".join(fmts) + "\n"
-            self.fh.write(",".join(self._cols) + "\n")
-        elif key != self._key:
-            raise ValueError("angles columns changed during the stream")
-        n = len(table)
-        if n:
-            parts = [table.time_s[:, None], np.degrees(table.q_rad)]
-            if table.sd_rad is not None:
-                parts.append(np.degrees(table.sd_rad))
-            head = np.hstack(parts).tolist()
-            # the extra columns as Python numbers, column by column (ints and bools print with %d as before)
-            cols = [np.asarray(v).tolist() for v in table.extra.values()]
-            extra = zip(*cols) if cols else itertools.repeat((), n)
-            row = self._row
-            self.fh.write("".join([row % (*h, *e) for h, e in zip(head, extra)]))
-            self.rows += n
-        self.fh.flush()
-
-    def close(self) -> None:
-        if not self.fh.closed:
-            self.fh.close()
-
+_MAX_MISS = 2 ** 40   # the most frames one gap counts as lost (a larger jump is a corrupt time or counter)
 
 @dataclass
 class StreamSummary:
@@ -144,10 +94,13 @@ class StreamRunner:
         (default: estimated from the first frames).
     max_chunk : the most frames processed in one pipeline step (frames that arrived together are
         processed together: same results, less overhead per frame).
+    record_latencies : keep every frame's latency (:meth:`latencies_ms`; benchmarks).  The summary's
+        percentiles come from a fixed-size histogram, so a stream runs in constant memory.
     """
 
     def __init__(self, pipeline: CapturePipeline, source: Source, writer=None, listeners=(), state=None,
-                 nominal_rate_hz: float | None = None, max_chunk: int = 512, on_progress=None):
+                 nominal_rate_hz: float | None = None, max_chunk: int = 512, on_progress=None,
+                 record_latencies: bool = False):
         self.pipeline = pipeline
         self.source = source
         self.writer = writer
@@ -161,21 +114,12 @@ class StreamRunner:
         self._last_t = self.state.get("last_time", -np.inf)
         self._dt_samples: list[float] = []
         self._pending_flag = 0
-        self._lat_s = np.empty(4096)       # latency of every written frame, seconds (grows by doubling)
-        self._n_lat = 0
+        self.latency = LatencyHistogram()  # latency of the written frames (constant memory)
+        self._lat_list: list[np.ndarray] | None = [] if record_latencies else None   # benchmarks only
         self._last_lat_s = 0.0
         self._stop = False
         self._stop_reason = "stopped"
-        from ..angles.solve import FLAG_NAMES
-        from ..capture.pipeline import STATUS_FLAGGED, STATUS_MISSING, STATUS_SATURATED
-        model = pipeline.model
-        self._status_cols = [f"{u}_status" for u in model.unit_names]
-        self._flag_cols = [f"{j.name}_flags" for j in model.joints]
-        self._status_bits = np.array([STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED])
-        self._flag_bits = np.array(list(FLAG_NAMES))
-        self._pending_counts: list = []
-        self._status_counts = np.zeros((len(self._status_cols), 3), np.int64)
-        self._flag_counts = np.zeros((len(self._flag_cols), len(self._flag_bits)), np.int64)
+        self._counter = summary_counter(pipeline.model)
         self._progress = collections.deque(maxlen=256)   # (perf_counter, frames_out) for the recent rate
         self.t_first = None
 
@@ -217,9 +161,9 @@ class StreamRunner:
                     nominal = self.nominal_dt = float(np.median(self._dt_samples))
             si = seq[i]
             if si >= 0 and last_seq is not None:
-                miss = max(si - last_seq - 1, 0)
+                miss = min(max(si - last_seq - 1, 0), _MAX_MISS)
             elif nominal and dt != math.inf and dt > 1.5 * nominal:
-                miss = int(round(dt / nominal)) - 1
+                miss = int(min(round(dt / nominal), _MAX_MISS + 1)) - 1
             else:
                 miss = 0
             if miss:
@@ -254,9 +198,16 @@ class StreamRunner:
             return None
         s.missed += int(missed.sum())
         s.gaps += int((missed > 0).sum())
+        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names, kept.omega_radps)
+        if not getattr(self, "_door_checked", False):
+            # units at the door (m/s^2, counts; a unit upside down where the first chunk spans >= 1.5 s)
+            from ..calibrate.door import check_at_the_door
+            span = float(kept.time_s[-1] - kept.time_s[0]) if len(kept) > 1 else 0.0
+            check_at_the_door(self.pipeline.model, rec, source=getattr(self.source, "name", "stream"),
+                              directions=span >= 1.5)
+            self._door_checked = True
         if self.t_first is None:
             self.t_first = float(kept.time_s[0])
-        rec = Recording(kept.time_s, kept.f_g, self.pipeline.model.unit_names, kept.omega_radps)
         table, self.state = self.pipeline.step(self.state, rec, kept.bad)
         table.extra["stream_flags"] = fl
         table.extra["stream_missed"] = missed
@@ -275,9 +226,6 @@ class StreamRunner:
         """Until the source ends, ``stop()``, Ctrl-C, ``max_frames`` rows or ``duration_s`` seconds of
         data time; returns the summary (also on Ctrl-C, which is re-raised after)."""
         s = self.summary
-        # objects alive now (the model, the pipeline, imported modules) need no more garbage-collector
-        # scans: fewer millisecond pauses in the per-frame loop
-        gc.freeze()
         t0 = time.perf_counter()
         reason = "end of source"
         interrupted = None
@@ -314,10 +262,9 @@ class StreamRunner:
                     reason = self._stop_reason
                     break
         except KeyboardInterrupt as exc:
-            reason = "interrupted (Ctrl-C)"
+            reason = self._stop_reason if self._stop else "interrupted (Ctrl-C)"
             interrupted = exc
         finally:
-            gc.unfreeze()
             s.wall_s = time.perf_counter() - t0
             s.stop_reason = reason
             self.finish()
@@ -326,33 +273,12 @@ class StreamRunner:
         return s
 
     def _count(self, table: AnglesTable) -> None:
-        """Keep the chunk's unit-status and joint-flag columns; they are counted 256 chunks at a time."""
-        ex = table.extra
-        self._pending_counts.append(([ex[c] for c in self._status_cols], [ex[c] for c in self._flag_cols]))
-        if len(self._pending_counts) >= 256:
-            self._flush_counts()
-
-    def _flush_counts(self) -> None:
-        pend, self._pending_counts = self._pending_counts, []
-        if not pend:
-            return
-        if self._status_cols:
-            st = np.concatenate([np.column_stack(p[0]) for p in pend])
-            self._status_counts += ((st[:, :, None] & self._status_bits) > 0).sum(axis=0)
-        fl = np.concatenate([np.column_stack(p[1]) for p in pend])
-        self._flag_counts += ((fl[:, :, None] & self._flag_bits) > 0).sum(axis=0)
+        """Count the chunk's unit-status and joint-flag bits (the capture summary's counter)."""
+        self._counter.add(table.extra)
 
     def _capture_summary(self) -> dict:
-        from ..angles.solve import FLAG_NAMES
-        self._flush_counts()
-        model = self.pipeline.model
-        sc, fc = self._status_counts, self._flag_counts
-        units = {u: {"saturated": int(sc[k, 0]), "missing": int(sc[k, 1]), "flagged": int(sc[k, 2])}
-                 for k, u in enumerate(model.unit_names)}
-        joints = {j.name: {name: int(fc[i, b]) for b, name in enumerate(FLAG_NAMES.values())}
-                  for i, j in enumerate(model.joints)}
-        return {"frames_in": self.summary.frames_out, "frames_out": self.summary.frames_out,
-                "units_excluded": units, "joint_flags": joints}
+        out = self.summary.frames_out
+        return counts_summary(self._counter, self.pipeline.model, frames_in=out, frames_out=out)
 
     def finish(self) -> None:
         s = self.summary
@@ -362,26 +288,25 @@ class StreamRunner:
         s.capture = self._capture_summary()
         s.source_counts = self.source.counts()
         # malformed lines counted after the last written row still count (in source_counts)
-        if self._n_lat:
-            lat = self.latencies_ms()
-            s.latency_ms = {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
-                            "max": float(lat.max()), "frames": int(len(lat))}
+        if self.latency.n:
+            h = self.latency
+            s.latency_ms = {"p50": 1e3 * h.percentile_s(50), "p99": 1e3 * h.percentile_s(99),
+                            "max": 1e3 * h.max_s, "frames": int(h.n)}
         if self.writer is not None and hasattr(self.writer, "fh"):
             self.writer.fh.flush()
 
     def _add_latencies(self, lat_s: np.ndarray) -> None:
-        n = len(lat_s)
-        if self._n_lat + n > len(self._lat_s):
-            grown = np.empty(max(2 * len(self._lat_s), self._n_lat + n))
-            grown[:self._n_lat] = self._lat_s[:self._n_lat]
-            self._lat_s = grown
-        self._lat_s[self._n_lat:self._n_lat + n] = lat_s
-        self._n_lat += n
+        self.latency.add(lat_s)
         self._last_lat_s = float(lat_s.max())
+        if self._lat_list is not None:
+            self._lat_list.append(np.array(lat_s, float))
 
     def latencies_ms(self) -> np.ndarray:
-        """Latency of every frame written so far, ms (arrival -> written and flushed)."""
-        return self._lat_s[:self._n_lat] * 1e3
+        """Latency of every frame written so far, ms; only with ``record_latencies=True`` (memory grows
+        with the stream: for benchmarks; the summary uses the constant-memory :attr:`latency`)."""
+        if self._lat_list is None:
+            raise AccmocapError("latencies_ms() needs StreamRunner(record_latencies=True)", option="record_latencies")
+        return np.concatenate(self._lat_list) * 1e3 if self._lat_list else np.zeros(0)
 
     def recent_rate_hz(self) -> float:
         """Frames written per second over the recent chunks."""
@@ -400,5 +325,39 @@ class StreamRunner:
 
 
 def _slice(fr: Frames, a: int, b: int) -> Frames:
-    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b], None,
+    return Frames(fr.time_s[a:b], fr.f_g[a:b], fr.bad[a:b], fr.seq[a:b], fr.arrival_s[a:b], fr.rejected[a:b],
                   None if fr.omega_radps is None else fr.omega_radps[a:b])
+
+
+class LatencyHistogram:
+    """Latencies in constant memory: counts in log-spaced bins from 1 us to 1000 s (200 bins per
+    decade, so a percentile is within 1.2 % of the true value), plus the exact maximum."""
+
+    LO_S, DECADES, PER_DECADE = 1e-6, 9, 200
+
+    def __init__(self):
+        self.counts = np.zeros(self.DECADES * self.PER_DECADE + 2, np.int64)   # [under, bins..., over]
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, lat_s: np.ndarray) -> None:
+        lat = np.asarray(lat_s, float)
+        if not len(lat):
+            return
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pos = np.floor(np.log10(np.maximum(lat, 1e-300) / self.LO_S) * self.PER_DECADE) + 1
+        idx = np.clip(np.nan_to_num(pos, nan=0.0), 0, len(self.counts) - 1).astype(np.int64)
+        self.counts += np.bincount(idx, minlength=len(self.counts))
+        self.n += len(lat)
+        self.max_s = max(self.max_s, float(np.nanmax(lat)))
+
+    def percentile_s(self, p: float) -> float:
+        """The ``p``-th percentile (0-100), seconds: the geometric centre of the bin that holds it."""
+        if not self.n:
+            return float("nan")
+        k = int(np.searchsorted(np.cumsum(self.counts), max(np.ceil(p / 100 * self.n), 1)))
+        if k == 0:
+            return self.LO_S
+        if k == len(self.counts) - 1:
+            return self.max_s
+        return min(self.LO_S * 10 ** ((k - 0.5) / self.PER_DECADE), self.max_s)

@@ -3,6 +3,7 @@ held and joined by jumps), for every method; and the method options on the comma
 (--noise-mg, --noise, --process-noise, --moving-root, --smooth)."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -68,6 +69,12 @@ def test_stream_with_the_noise_capture_used_is_bit_identical(request, which, chu
     rec = sim.recording
     names = _methods(m)
     assert which != "rigid_rec" or set(names) == {"gravity", "model", "dual", "rigid"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")      # dual leaves the third unit of a segment unused: it says so
+        _check_bit_identical(m, rec, names, chunks)
+
+
+def _check_bit_identical(m, rec, names, chunks):
     for name in names:
         batch = CapturePipeline(m, method=name).run(rec)
         cov = {u: np.asarray(q) for u, q in batch.summary["noise"]["cov_g2"].items()}

@@ -125,6 +125,7 @@ def test_cli_trust_writes_per_case_results(tmp_path, capsys):
     assert "verdicts" in out and "static-jumps" in out
     data = json.loads((tmp_path / "trust.json").read_text())
     assert len(data["cases"]) == 4
-    rows = list(csv.DictReader(open(tmp_path / "trust_cases.csv")))
+    with open(tmp_path / "trust_cases.csv") as fh:
+        rows = list(csv.DictReader(fh))
     assert len(rows) == sum(len(c["methods"]) for c in data["cases"])
     assert main(["experiment", "trust", "--cases", "0", "--no-real"]) == 2

@@ -452,15 +452,12 @@ def read_imu_csv(path, *, acc_columns, gyr_columns, time_column=None, rate_hz=No
     scale.  ``sort_column``: a sample-number column to put the rows in order (imucal's annotated
     session lists its sections one after another); time is then ``sample / rate_hz``.
     """
-    import pyarrow.csv as pacsv
+    from ..io.sensor_csv import _CsvColumns     # the standard library's csv: no pyarrow needed
     p = Path(path)
     if not p.exists():
         from ..errors import InputFileError
         raise InputFileError(f"IMU recording '{p}' does not exist")
-    try:
-        table = pacsv.read_csv(p)
-    except Exception as exc:  # pyarrow's ArrowInvalid names the line
-        raise RecordingFormatError(f"cannot parse as CSV: {exc}", path=str(p)) from None
+    table = _CsvColumns(p)
     header = table.column_names
     for c in list(acc_columns) + list(gyr_columns) + [x for x in (time_column, label_column, sort_column) if x]:
         if c not in header:
@@ -468,7 +465,7 @@ def read_imu_csv(path, *, acc_columns, gyr_columns, time_column=None, rate_hz=No
                                        column=c)
 
     def num(c):
-        a = np.asarray(table.column(c).to_numpy(zero_copy_only=False), dtype=float)
+        a = table.numeric(c)
         bad = np.flatnonzero(~np.isfinite(a))
         if len(bad):
             raise RecordingFormatError("is empty or not a finite number", path=str(p), row=int(bad[0]) + 2, column=c)
@@ -507,7 +504,7 @@ def read_imu_csv(path, *, acc_columns, gyr_columns, time_column=None, rate_hz=No
         gyr = gyr * scale_g[gyr_units]
     labels = None
     if label_column:
-        labels = np.asarray(table.column(label_column).to_pylist(), dtype=object)[order].astype(str)
+        labels = table.text(label_column)[order]
     rec = Recording(t, acc[:, None, :], [unit_name], gyr[:, None, :], np.array([True]))
     return rec, labels
 

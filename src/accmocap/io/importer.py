@@ -29,6 +29,7 @@ import fnmatch
 import io as _io
 import json
 import tomllib
+import warnings
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -340,7 +341,10 @@ def _read_gt3x(path: Path) -> _Table:
         raise InputFileError("reading ActiGraph .gt3x needs the optional package pygt3x: "
                              "pip install 'accmocap[loggers]' (or pip install pygt3x)") from None
     try:
-        with FileReader(str(path)) as reader:
+        # pygt3x's own use of pandas raises pandas' deprecation warnings: not the user's concern
+        with warnings.catch_warnings(), FileReader(str(path)) as reader:
+            warnings.simplefilter("ignore", DeprecationWarning)
+            warnings.simplefilter("ignore", FutureWarning)
             df = reader.to_pandas()
             rate = float(reader.info.sample_rate)
     except (OSError, KeyError, ValueError) as exc:

@@ -63,6 +63,12 @@ class _CsvColumns:
         return out
 
 
+    def text(self, c: str) -> np.ndarray:
+        """Column ``c`` as stripped strings (e.g. a section label)."""
+        k = self.column_names.index(c)
+        return np.array([r[k].strip() for r in self._rows], dtype=str)
+
+
 UNITS = ("g", "m/s2", "counts")
 
 

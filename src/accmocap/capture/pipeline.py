@@ -240,6 +240,9 @@ class CapturePipeline:
         valid = (self.unit_status(f) if status is None else status) == 0
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, recording.unit_names)
+        # samples left out (missing, saturated, implausible such as 1e300) reach the estimator as NaN:
+        # they are not still, and a 1e300 squared does not overflow in its sums
+        f = np.where(valid[..., None], f, np.nan)
         est = estimate_noise_cov(recording.time_s, f, names, valid)
         other = copy.copy(self)
         other.noise_cov_g2, other.noise_source = est.cov_g2, "static"

@@ -43,8 +43,8 @@ def batch(ctx, input_path, model, out_dir, calibrations, method, workers, schedu
         load_model(model)   # a bad --model is bad usage (exit 2), not a failure of every row
     settings = settings_from(options)
     jobs, notes = discover_jobs(input_path, model=model, calibrations=calibrations, method=method, exclude=out_dir)
-    if settings != type(settings)():
-        jobs = [dataclasses.replace(j, settings=settings) for j in jobs]
+    # every job records the method options in its summary.json, as `capture` does (same bytes)
+    jobs = [dataclasses.replace(j, settings=settings) for j in jobs]
     for note in notes:
         click.echo(f"note: {note}", err=True)
     from .._optional import require

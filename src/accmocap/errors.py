@@ -22,6 +22,7 @@ __all__ = [
     "MotionError",
     "InputFileError",
     "RecordingFormatError",
+    "UnitsAtTheDoorError",
     "CalibrationError",
     "SourceError",
     "MotionFileError",
@@ -86,6 +87,11 @@ class RecordingFormatError(AccmocapError, ValueError):
         self.path = path
         self.row = row
         self.column = column
+
+
+class UnitsAtTheDoorError(RecordingFormatError):
+    """A recording whose readings are plainly not in g (m/s^2, raw counts), or a unit upside down
+    against the model: refused before capture (``accmocap.calibrate.door``)."""
 
 
 class CalibrationError(AccmocapError, ValueError):

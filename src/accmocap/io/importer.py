@@ -327,8 +327,8 @@ def _sniff(sample: str, path: str) -> str:
         counts = {d: sample.count(d) for d in ",;\t|"}
         best = max(counts, key=counts.get)
         if counts[best] == 0:
-            raise RecordingFormatError("cannot tell the delimiter; give read.delimiter in the spec or "
-                                       "--delimiter", path=path) from None
+            raise RecordingFormatError("cannot tell the delimiter; give read.delimiter in the spec "
+                                       "(or the delimiter option)", path=path) from None
         return best
 
 
@@ -480,7 +480,7 @@ def import_recording(spec: ImportSpec, inputs: list[str | Path], *, delimiter: s
     if counts_per_g is not None:
         sp.counts_per_g = float(counts_per_g)
     if sp.acc_unit == "counts" and not sp.counts_per_g:
-        raise RecordingFormatError("readings in counts need counts_per_g (the reading of 1 g): --counts-per-g")
+        raise RecordingFormatError("readings in counts need counts_per_g (the reading of 1 g)")
     if resample_hz is not None:
         sp.resample_hz = float(resample_hz)
     report = ImportReport(spec=sp.name, repeated_action=sp.repeated, held_action=sp.held, acc_unit_in=sp.acc_unit)

@@ -30,8 +30,10 @@ __all__ = ["GravityMethod", "MethodOutput", "rotate_units"]
 
 
 def rotate_units(R: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """``R_k f_k`` for every unit: R (K, 3, 3), f (N, K, 3) -> (N, K, 3)."""
-    return np.matmul(R, np.asarray(f, float)[..., None])[..., 0]
+    """``R_k f_k`` for every unit: R (K, 3, 3), f (N, K, 3) -> (N, K, 3).  A non-finite or huge
+    reading (a unit the status leaves out) rotates to NaN/inf without a warning; it is never used."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.matmul(R, np.asarray(f, float)[..., None])[..., 0]
 
 
 class JointStep(NamedTuple):

@@ -6,7 +6,8 @@ its angles and the next state.  Batch is a few big chunks (:func:`capture`, :dat
 streaming is many small ones.  Splitting a run anywhere, with the state carried over, gives the same output.
 
 Before the method runs, each sample of each unit gets a status (``STATUS_*``): missing (NaN),
-saturated (an axis at the unit's range) or flagged bad by the source.  Units with a non-zero
+saturated (an axis at the unit's range), implausible (a norm beyond :data:`PLAUSIBLE_G`) or flagged
+bad by the source.  Units with a non-zero
 status are left out of that sample, and the output says so per sample (``<unit>_status``).
 """
 
@@ -18,12 +19,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AccmocapError
+from ..flags import (STATUS_FLAGGED, STATUS_IMPLAUSIBLE, STATUS_MISSING, STATUS_OK,  # noqa: F401 (re-exported)
+                     STATUS_SATURATED)
+from ..flags import Flag, FlagCounter, Status
 from ..io.tables import AnglesTable, Recording
 from ..model.body import BodyModel
 from .methods import make_method
 
 __all__ = ["CapturePipeline", "CaptureResult", "capture", "SD_MAX_RAD", "STATUS_OK", "STATUS_SATURATED",
-           "STATUS_MISSING", "STATUS_FLAGGED"]
+           "STATUS_MISSING", "STATUS_FLAGGED", "STATUS_IMPLAUSIBLE", "PLAUSIBLE_G"]
 
 BLOCK_FRAMES = 16_384
 """Frames per internal step of :meth:`CapturePipeline.run` when no chunk size is given: the method's
@@ -34,10 +38,11 @@ SD_MAX_RAD = float(np.pi / np.sqrt(3.0))
 """Largest standard deviation reported (104 deg, that of an angle uniform on the circle): an sd at this
 cap means the angle is not determined at all (e.g. at a singular pose)."""
 
-STATUS_OK = 0
-STATUS_SATURATED = 1   # an axis at (or beyond) the unit's range
-STATUS_MISSING = 2     # a value is missing (NaN)
-STATUS_FLAGGED = 4     # the source flagged the sample bad
+PLAUSIBLE_G = 20.0
+"""Largest reading (norm, g) taken as possible on a body segment: limb accelerations in sport stay
+below about 10-15 g apart from impacts (a heel strike's shank spike is brief and filtered by the unit
+itself).  A reading beyond it is marked ``STATUS_IMPLAUSIBLE`` and left out, as a saturated one is;
+``CapturePipeline(plausible_g=...)`` changes it (``inf``: off)."""
 
 
 @dataclass
@@ -59,13 +64,16 @@ class CapturePipeline:
         ``apply_mounting(model) -> model`` (see ``accmocap.calibrate``); applied before the method.
     range_g : per-unit measurement range in g (float or dict name -> float) for saturation; a
         reading within 0.1 % of it counts as saturated.  ``None``: no saturation check.
+    plausible_g : a reading whose norm exceeds this (g) is marked ``STATUS_IMPLAUSIBLE`` and left out
+        (:data:`PLAUSIBLE_G`, 20 g; ``inf``: off).
     method_options : passed to the method's constructor.  ``noise_cov_g2`` (unit name -> (3, 3) g^2,
         see ``accmocap.fuse``) fixes the units' noise; otherwise it comes from the calibration
         (``calibration.noise_cov_g2(unit_names)``, if offered), or :meth:`run` estimates it from the
         recording's static stretches; :meth:`step` alone (streaming) uses the method's default.
     """
 
-    def __init__(self, model: BodyModel, method="auto", calibration=None, range_g=None, **method_options):
+    def __init__(self, model: BodyModel, method="auto", calibration=None, range_g=None, plausible_g: float = PLAUSIBLE_G,
+                 **method_options):
         self.calibration = calibration
         self.nominal_model = model
         self.model = calibration.apply_mounting(model) if calibration is not None else model
@@ -91,6 +99,9 @@ class CapturePipeline:
             self.range_g = np.array([float(range_g.get(n, np.inf)) for n in model.unit_names])
         else:
             self.range_g = np.full(k, float(range_g))
+        if not float(plausible_g) > 0:
+            raise AccmocapError(f"plausible_g must be a positive number of g (inf: no check), got {plausible_g!r}")
+        self.plausible_g = float(plausible_g)
 
     # ------------------------------------------------------------------ one code path
     def init_state(self) -> dict:
@@ -99,29 +110,29 @@ class CapturePipeline:
     def unit_status(self, f_g: np.ndarray, bad: np.ndarray | None = None) -> np.ndarray:
         """(N, K) status bits for raw readings (N, K, 3) and an optional (N, K) bad mask."""
         f = np.asarray(f_g)
-        # the sum of the three axes is finite unless an axis is NaN or infinite: only those few rows are
-        # looked at axis by axis (missing: NaN; saturated with no range given: infinite)
-        status = np.zeros(f.shape[:2], dtype=np.int64)
-        lim = self.range_g * 0.999
-        with np.errstate(invalid="ignore", over="ignore"):   # inf + -inf; an overflow only looks closer
-            some = not np.isfinite(f.sum())                   # (one pass: nothing to look at in most recordings)
-            if some:
-                nonfinite = ~np.isfinite(f[..., 0] + f[..., 1] + f[..., 2])
-                some = nonfinite.any()
-        if some:
-            rows = np.nonzero(nonfinite)
-            status[rows] = np.where(np.isnan(f[rows]).any(axis=1), STATUS_MISSING, 0)
-        if not np.isinf(lim).all():
-            a = np.abs(f)
-            status |= (a[..., 0] >= lim) | (a[..., 1] >= lim) | (a[..., 2] >= lim)    # STATUS_SATURATED = 1
-        elif some:
-            status[rows] |= np.isinf(f[rows]).any(axis=1)
+        with np.errstate(invalid="ignore"):
+            saturated = (np.abs(f) >= 0.999 * self.range_g[:, None]).any(axis=2)   # (an infinite axis too)
+        status = np.where(np.isnan(f).any(axis=2), STATUS_MISSING, 0) | np.where(saturated, STATUS_SATURATED, 0)
+        if np.isfinite(self.plausible_g):
+            with np.errstate(invalid="ignore", over="ignore"):     # NaN compares False; 1e300 squared is inf
+                far = (f ** 2).sum(axis=2) > self.plausible_g ** 2
+            status |= np.where(far, STATUS_IMPLAUSIBLE, 0)
         if bad is not None:
             status |= np.where(bad, STATUS_FLAGGED, 0)
         return status
 
     def step(self, state: dict, chunk: Recording, bad: np.ndarray | None = None):
-        """Process one chunk; return ``(AnglesTable, next_state)``.  ``state`` is not modified."""
+        """Process one chunk; return ``(AnglesTable, next_state)``.  ``state`` is not modified.
+        Calibrated time offsets are not applied here (only :meth:`run` moves units onto the
+        reference clock): a warning says so once."""
+        if not getattr(self, "_offsets_warned", False):
+            get = getattr(self.calibration, "time_offsets_s", None)
+            if get is not None and get(chunk.unit_names):
+                import warnings
+                from ..errors import AccmocapWarning
+                warnings.warn("the calibration gives time offsets (time_offset_s); chunk-by-chunk capture "
+                              "(stream) does not apply them, only batch capture does", AccmocapWarning, stacklevel=2)
+            self._offsets_warned = True
         return self._step(state, chunk, bad, None)
 
     def _step(self, state: dict, chunk: Recording, bad, status):
@@ -134,10 +145,18 @@ class CapturePipeline:
             status = self.unit_status(f, bad)
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, chunk.unit_names)
+        omega = chunk.omega_radps
+        if omega is not None and self.calibration is not None and hasattr(self.calibration, "apply_gyro"):
+            omega = self.calibration.apply_gyro(omega, f, chunk.unit_names)
         valid = status == 0
         # a method that declares it never changes the state it is given needs no defensive copy
         mstate_in = state["method"] if getattr(self.method, "state_read_only", False) else copy.deepcopy(state["method"])
-        out, mstate = self.method.step(mstate_in, t, f, valid)
+        if omega is not None and getattr(self.method, "uses_gyro", False):
+            # a method that takes gyroscopes gets the calibrated angular velocities (N, K, 3) rad/s,
+            # NaN for units without a gyroscope
+            out, mstate = self.method.step(mstate_in, t, f, valid, omega_radps=omega)
+        else:
+            out, mstate = self.method.step(mstate_in, t, f, valid)
         flags = out.joint_flags
         # a free root's translation (metres, world frame): NaN unless the method estimates it
         # (gravity never shows it; docs/conventions.md)
@@ -166,6 +185,7 @@ class CapturePipeline:
         """Batch: the whole recording, in steps of ``chunk_size`` frames (default :data:`BLOCK_FRAMES`;
         the output does not depend on it).  ``progress(frames_done_in_this_step)`` after each step."""
         recording.check_against(self.nominal_model)
+        recording = self._time_aligned(recording)
         status = self.unit_status(recording.f_g)
         pipeline, noise = self._with_noise_estimate(recording, status)
         state = pipeline.init_state()
@@ -181,7 +201,28 @@ class CapturePipeline:
         angles = concat_tables(tables)
         summary = summarise(angles, self.model, frames_in=n)
         summary["noise"] = noise
+        resets = state["method"].get("restarts") if isinstance(state.get("method"), dict) else None
+        if resets is not None:
+            summary["resets"] = int(resets)     # the model-based filter's restarts (start-up not counted)
         return CaptureResult(angles, summary)
+
+    def _time_aligned(self, recording: Recording) -> Recording:
+        """The recording with each unit moved onto the reference clock by its calibrated
+        ``time_offset_s`` (linear interpolation; batch only: ``stream`` does not apply them)."""
+        get = getattr(self.calibration, "time_offsets_s", None)
+        offsets = get(recording.unit_names) if get is not None else None
+        if not offsets:
+            return recording
+        from ..calibrate.gyro import apply_time_offset
+        f = recording.f_g.copy()
+        om = None if recording.omega_radps is None else recording.omega_radps.copy()
+        for k, name in enumerate(recording.unit_names):
+            d = offsets.get(name)
+            if d:
+                f[:, k] = apply_time_offset(recording.time_s, f[:, k], d)
+                if om is not None and recording.has_gyro[k]:
+                    om[:, k] = apply_time_offset(recording.time_s, om[:, k], d)
+        return Recording(recording.time_s, f, list(recording.unit_names), om, recording.has_gyro.copy())
 
     def _with_noise_estimate(self, recording: Recording, status: np.ndarray | None = None):
         """``(pipeline, noise summary)``: self when the noise is fixed, else a copy whose method uses
@@ -215,37 +256,28 @@ def concat_tables(tables: list[AnglesTable]) -> AnglesTable:
                        first.dof_names, sd, {k: np.concatenate([t.extra[k] for t in tables]) for k in first.extra})
 
 
+def summary_counter(model: BodyModel) -> FlagCounter:
+    """The counter of a model's ``<unit>_status`` and ``<joint>_flags`` columns."""
+    return FlagCounter({**{f"{u}_status": Status for u in model.unit_names},
+                        **{f"{j.name}_flags": Flag for j in model.joints}})
+
+
+def counts_summary(counter: FlagCounter, model: BodyModel, frames_in: int, frames_out: int) -> dict:
+    """The capture summary from a :func:`summary_counter`: frames, unit exclusions by reason, joint flags
+    by kind (columns a table did not have are left out)."""
+    counts = counter.counts()
+    seen = counter.seen
+    units = {u: counts[f"{u}_status"] for u in model.unit_names if f"{u}_status" in seen}
+    joints = {j.name: counts[f"{j.name}_flags"] for j in model.joints if f"{j.name}_flags" in seen}
+    return {"frames_in": int(frames_in), "frames_out": int(frames_out), "units_excluded": units,
+            "joint_flags": joints}
+
+
 def summarise(angles: AnglesTable, model: BodyModel, frames_in: int) -> dict:
     """Counts of frames, unit exclusions by reason, and joint flags by kind."""
-    from ..angles.solve import FLAG_NAMES
-    units = {}
-    for u in model.unit_names:
-        s = angles.extra.get(f"{u}_status")
-        if s is None:
-            continue
-        c = _bit_counts(s, (STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED))
-        units[u] = {"saturated": c[0], "missing": c[1], "flagged": c[2]}
-    joints = {}
-    for j in model.joints:
-        fl = angles.extra.get(f"{j.name}_flags")
-        if fl is None:
-            continue
-        joints[j.name] = dict(zip(FLAG_NAMES.values(), _bit_counts(fl, tuple(FLAG_NAMES))))
-    return {"frames_in": int(frames_in), "frames_out": len(angles), "units_excluded": units, "joint_flags": joints}
-
-
-def _bit_counts(x: np.ndarray, bits: tuple[int, ...]) -> list[int]:
-    """How many entries of the non-negative int array x have each bit set (one pass: a histogram of the
-    values, which are small bit fields)."""
-    x = np.asarray(x)
-    if x.size == 0:
-        return [0] * len(bits)
-    mask = 0
-    for b in bits:
-        mask |= b
-    hist = np.bincount((x & mask).ravel())
-    values = np.arange(len(hist))
-    return [int(hist[(values & b) > 0].sum()) for b in bits]
+    counter = summary_counter(model)
+    counter.add(angles.extra)
+    return counts_summary(counter, model, frames_in, len(angles))
 
 
 def capture(model: BodyModel, recording: Recording, method="auto", calibration=None, **options) -> CaptureResult:

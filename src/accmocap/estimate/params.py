@@ -18,13 +18,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..errors import AccmocapError
+from ..errors import EstimatorError  # noqa: F401 (defined in errors.py, importable here too)
 
 __all__ = ["ModelParams", "EstimatorError"]
-
-
-class EstimatorError(AccmocapError, ValueError):
-    """An option of the model-based estimator is invalid."""
 
 
 def _positive(name: str, value, unit: str, allow_zero: bool = False) -> float:
@@ -71,6 +67,17 @@ class ModelParams:
     gap_frames: float = 5.0
     static_startup: bool = True
     honest_sd: bool = True
+    adapt_noise: bool = True
+    noise_memory_s: float = 5.0
+    noise_max_mg: float = 50.0
+    robust_p: float = 1e-6
+    lockloss_frames: int = 50
+    lockloss_p: float = 1e-6
+    monitor_sigma: float = 3.0
+    adapt_process: bool = False
+    process_memory_s: float = 2.0
+    process_scale_min: float = 0.01
+    process_scale_max: float = 10.0
 
     def __post_init__(self):
         jerk = np.asarray(self.jerk_psd, float) if not isinstance(self.jerk_psd, str) else np.array(np.nan)
@@ -93,6 +100,18 @@ class ModelParams:
         if int(self.recover_frames) < 0 or not 0.0 < float(self.recover_p) < 1.0:
             raise EstimatorError(f"recover_frames must be >= 0 (0: off) and recover_p in (0, 1), got "
                                  f"{self.recover_frames!r}, {self.recover_p!r}")
+        _positive("noise_memory_s", self.noise_memory_s, "s")
+        _positive("noise_max_mg", self.noise_max_mg, "mg per axis, the largest adapted noise")
+        if not 0.0 <= float(self.robust_p) < 1.0:
+            raise EstimatorError(f"robust_p must be in [0, 1) (0: no robust update), got {self.robust_p!r}")
+        if int(self.lockloss_frames) < 0 or not 0.0 < float(self.lockloss_p) < 1.0:
+            raise EstimatorError(f"lockloss_frames must be >= 0 (0: off) and lockloss_p in (0, 1), got "
+                                 f"{self.lockloss_frames!r}, {self.lockloss_p!r}")
+        _positive("process_memory_s", self.process_memory_s, "s")
+        if not 0 < float(self.process_scale_min) <= 1.0 <= float(self.process_scale_max):
+            raise EstimatorError("process_scale_min and process_scale_max must bracket 1 (factors on jerk_psd), got "
+                                 f"{self.process_scale_min!r}, {self.process_scale_max!r}")
+        _positive("monitor_sigma", self.monitor_sigma, "joint sd; 0: off", allow_zero=True)
         if not float(self.gap_frames) >= 0.0:
             raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {self.gap_frames!r}")
         if self.noise_cov_g2 is not None and not isinstance(self.noise_cov_g2, dict):

@@ -3,7 +3,8 @@
 The mutations and the property checked are those of the suite's property tests
 (``tests/_fuzz_cases.py``): each case must give a clean ``AccmocapError`` or a valid result.  A
 *crash* is any other exception (or a failed validity check); a *hang* is a case that runs longer than
-``--timeout`` seconds (stopped with SIGALRM).  Parsers: model TOML, recording CSV, calibration JSON,
+``--timeout`` seconds (stopped with SIGALRM).  A numpy ``RuntimeWarning`` (overflow, invalid value) is
+raised as an error, as in the suite, so it counts as a crash.  Parsers: model TOML, recording CSV, calibration JSON,
 stream lines, angles CSV, Parquet.
 
     python benchmarks/fuzz_parsers.py                  # 10,000 cases per parser
@@ -49,7 +50,10 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=10.0, help="seconds before a case counts as a hang")
     ap.add_argument("--save", type=Path, default=None, help="folder for crashing inputs")
     args = ap.parse_args(argv)
+    # accmocap's warnings (degenerate but legal input) are fine; numpy's RuntimeWarning (an overflow, an
+    # invalid value) is an error, as in the suite (filterwarnings = error): counted as a crash
     warnings.simplefilter("ignore")
+    warnings.simplefilter("error", RuntimeWarning)
     seeds = seed_files()
     signal.signal(signal.SIGALRM, _alarm)
     bad_total = 0

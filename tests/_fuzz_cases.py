@@ -156,7 +156,7 @@ def run_stream_lines(data: bytes, tmp: Path):
     from accmocap.stream import LineSource, StreamRunner
     m = _arm()
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", UserWarning)   # accmocap's own warnings; a RuntimeWarning stays
         pipe = am.CapturePipeline(m, method="gravity")
     src = LineSource(m, data.split(b"\n"), name="fuzz", batch=7)
     s = StreamRunner(pipe, src).run()
@@ -172,7 +172,7 @@ def run_angles_csv(data: bytes, tmp: Path):
     try:
         table = read_angles(p, m)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", UserWarning)   # accmocap's own warnings; a RuntimeWarning stays
             export_angles(table, m, "bvh", tmp / "x.bvh")
     except AccmocapError:
         return "error"

@@ -83,9 +83,12 @@ def test_huge_time_jump_without_sequence_numbers_is_counted_not_overflow(arm):
     runner = StreamRunner(_pipe(arm), LineSource(arm, []), nominal_rate_hz=1000.0)
     table = runner.process(fr)
     assert table.extra["stream_missed"][-1] == 2 ** 40          # capped: the count of one gap stays an int64
-    # a time beyond 1e12 s on a line is a corrupt field: malformed, counted
+    # a time beyond 1e12 s, or a reading beyond 1e6 g, on a line is a corrupt field: malformed, counted
+    # (found by the suite's fuzz test: 1e308 g overflowed the method's arithmetic)
     p = LineParser(arm, "t")
     assert p.parse("1e17," + ",".join(["0"] * 12)) is None and "at most 1e+12 s" in p.examples[0]
+    assert p.parse("1," + ",".join(["1e308"] + ["0"] * 11)) is None and "beyond +-1e+06" in p.examples[1]
+    assert p.parse("1," + ",".join(["", "nan"] + ["0"] * 10)) is not None     # missing values stay missing
 
 
 @pytest.mark.parametrize("edit", [

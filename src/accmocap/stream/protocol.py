@@ -40,6 +40,9 @@ _MAX_EXAMPLES = 5
 _NUMERIC_LINE = re.compile(r"[0-9eE+\-., \tnaNAifIF]*")   # the characters a data line may hold (ASCII only)
 _SEQ_MAX = 2 ** 63 - 1
 MAX_TIME_S = 1e12
+MAX_VALUE = 1e6
+"""Largest reading magnitude accepted (g, or rad/s for a gyroscope): beyond it a value is a corrupt field
+(no body-worn sensor measures a million g), and it would overflow the methods' arithmetic."""
 """Largest time magnitude accepted, seconds (about 31,700 years): beyond it a time is a corrupt field."""
 
 LAYOUTS = {"t": (False, False), "seq,t": (True, False), "seq,t,bad": (True, True)}
@@ -224,6 +227,10 @@ class LineParser:
                     self.reject(f"value '{v.strip()[:20]}' of column {cols[c]} is not a number")
                     return None
             return None  # pragma: no cover - unreachable
+        if any(abs(v) > MAX_VALUE for v in values):        # NaN compares False: a missing value stays missing
+            c = next(c for c, v in enumerate(values) if abs(v) > MAX_VALUE)
+            self.reject(f"value '{vals[c].strip()[:24]}' is beyond +-{MAX_VALUE:g} (g or rad/s): a corrupt field")
+            return None
         gyro_radps = None
         if gyro is not None:
             has, acc, gyr, _ = gyro

@@ -442,6 +442,21 @@ def test_recording_cells_that_python_float_accepts_but_are_not_plain_numbers(cel
     assert lp.parse(",".join(q)) is None and lp.malformed == 1
 
 
+def test_recording_reading_beyond_1e6_g_is_an_error_in_both_readers(arm, arm_sim, tmp_path):
+    from accmocap.io.blocks import iter_recording_blocks
+    p = tmp_path / "r.csv"
+    write_recording_csv(p, arm_sim.recording)
+    lines = p.read_text().splitlines()
+    parts = lines[7].split(",")
+    parts[5] = "1e308"
+    lines[7] = ",".join(parts)
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(RecordingFormatError, match=r"row 8, column 'ua_far_y': 1e\+308 is beyond"):
+        am.read_recording_csv(p, arm)
+    with pytest.raises(RecordingFormatError, match=r"row 8, column 'ua_far_y'"):
+        list(iter_recording_blocks(p, arm, block_rows=4))
+
+
 def test_calibration_unknown_top_level_field_is_an_error(tmp_path):
     with pytest.raises(CalibrationError, match="unknown top-level field.*'extra'"):
         read_calibration(_cal_file(tmp_path, top_extra={"extra": 1}))

@@ -15,7 +15,7 @@ from typing import Iterator
 
 from ..errors import InputFileError, RecordingFormatError
 from ..model.body import BodyModel
-from .tables import Recording, _fast_parse, _slow_parse, recording_from_rows, recording_layout
+from .tables import Recording, _fast_parse, _slow_parse, check_reading_range, recording_from_rows, recording_layout
 
 __all__ = ["iter_recording_blocks", "BLOCK_ROWS"]
 
@@ -81,6 +81,7 @@ def iter_recording_blocks(path: str | Path, model: BodyModel, block_rows: int = 
             if data is None:
                 data = _slow_parse(body, header, str(p), False, first_line=start_line)
             del body                   # and not at all while the block is captured and the next one read
+            check_reading_range(data, header, str(p), start_line)
             t = data[:, 0]
             if last_t is not None and not t[0] > last_t:
                 raise RecordingFormatError(

@@ -345,7 +345,23 @@ def read_recording_csv(path: str | Path, model: BodyModel) -> Recording:
     layout = {}
     header, data = read_numeric_csv(path, lambda h, p: layout.update(recording_layout(h, model, p)),
                                     what="recording")
+    check_reading_range(data, header, str(path))
     return recording_from_rows(data, layout, model)
+
+
+MAX_READING = 1e6
+"""Largest reading magnitude a recording may hold (g, or rad/s for a gyroscope): no body-worn sensor
+measures a million g, and such a value would overflow the methods' arithmetic."""
+
+
+def check_reading_range(data: np.ndarray, header: list[str], path: str, first_line: int = 2) -> None:
+    """Raise :class:`RecordingFormatError` naming the row and column of the first reading (every column
+    after ``time``) beyond +-:data:`MAX_READING`."""
+    r, c = np.nonzero(np.abs(data[:, 1:]) > MAX_READING)
+    if len(r):
+        i, k = int(r[0]), int(c[0]) + 1
+        raise RecordingFormatError(f"{float(data[i, k])!r} is beyond +-{MAX_READING:g} (g or rad/s); a corrupt "
+                                   "value", path=path, row=i + first_line, column=header[k])
 
 
 def recording_layout(header: list[str], model: BodyModel, p: str) -> dict:

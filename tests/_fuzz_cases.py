@@ -159,7 +159,10 @@ def run_stream_lines(data: bytes, tmp: Path):
         warnings.simplefilter("ignore", UserWarning)   # accmocap's own warnings; a RuntimeWarning stays
         pipe = am.CapturePipeline(m, method="gravity")
     src = LineSource(m, data.split(b"\n"), name="fuzz", batch=7)
-    s = StreamRunner(pipe, src).run()
+    try:
+        s = StreamRunner(pipe, src).run()
+    except AccmocapError:      # e.g. readings plainly not in g (the units check on the first chunk)
+        return "error"
     assert s.frames_in == s.frames_out + sum(s.dropped.values()) + s.unprocessed
     assert s.missed >= 0 and s.source_counts["malformed"] >= 0
     return "ok"

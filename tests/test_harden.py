@@ -341,6 +341,18 @@ def test_declared_layout_is_enforced(arm, arm_sim):
         LineParser(arm, "t", layout="t,seq")
 
 
+def test_stream_whose_unit_sends_only_empty_fields_runs_without_a_numpy_warning(arm, arm_sim):
+    # found by benchmarks/fuzz_parsers.py: the units check on the first chunk took the median of an
+    # all-NaN unit (numpy's RuntimeWarning "All-NaN slice", an error under the suite's filterwarnings)
+    lines = []
+    for ln in _lines(arm_sim.recording):
+        parts = ln.split(",")
+        parts[2:5] = ["", "", ""]                     # ua_near never answers
+        lines.append(",".join(parts))
+    s = StreamRunner(_pipe(arm), LineSource(arm, lines, name="t", batch=8)).run()
+    assert s.frames_out == len(lines) and s.capture["units_excluded"]["ua_near"]["missing"] == len(lines)
+
+
 def test_rejected_flag_survives_chunks_over_512_frames(arm):
     sim = am.simulate(arm, am.make_motion("swing", arm), duration_s=16.0, rate_hz=100.0, errors=am.IDEAL, seed=0)
     lines = _lines(sim.recording)

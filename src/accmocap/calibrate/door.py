@@ -34,7 +34,15 @@ class UnitsAtTheDoorError(RecordingFormatError):
 def rest_readings(recording: Recording, *, window_s: float = 0.5, min_s: float = 1.0):
     """``(|f| at rest (K,), mean reading of the longest still stretch (K, 3), where)``: the median of
     ``|f|`` over every still sample (all units quiet), or over all samples where none is still (then the
-    direction is the median reading); ``where`` says which samples."""
+    direction is the median reading); ``where`` says which samples.  A unit with no value at all (every
+    sample NaN, e.g. a stream's first frames from a unit that does not answer) gets NaN, silently."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)     # numpy's "All-NaN slice" for such a unit
+        return _rest_readings(recording, window_s=window_s, min_s=min_s)
+
+
+def _rest_readings(recording: Recording, *, window_s: float, min_s: float):
     f = recording.f_g
     n = len(f)
     norm = np.linalg.norm(f, axis=2)

@@ -44,6 +44,8 @@ from .solve import sq_norms as _sq_norms
 __all__ = ["angle_jacobian", "angle_gain2", "propagate_cov", "reference_jacobian"]
 
 _E = np.eye(3)
+# a x v for the coordinate axis a = e_i, as the row-vector product v @ _CROSS_T[i] (= v [e_i]x^T)
+_CROSS_T = [np.cross(_E[i], _E) for i in range(3)]       # row j: e_i x e_j
 
 
 def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q: np.ndarray,
@@ -81,8 +83,9 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         a = _E[plan.ax_sub[0]]
         dP = (1.0 - P @ a) * (1.0 + P @ a) + reg                          # |P_perp|^2 + reg
         dS = (1.0 - S @ a) * (1.0 + S @ a) + reg
-        rowsP = [np.cross(a, P) / dP[:, None]]                           # (a x P) / |P_perp|^2
-        rowsS = [-np.cross(a, S) / dS[:, None]]                          # -(a x S) / |S_perp|^2
+        i = plan.ax_sub[0]
+        rowsP = [P @ _CROSS_T[i] / dP[:, None]]                          # (a x P) / |P_perp|^2
+        rowsS = [-(S @ _CROSS_T[i]) / dS[:, None]]                       # -(a x S) / |S_perp|^2
     else:
         a1, a2, a3 = _E[plan.i1], _E[plan.i2], plan.ps * _E[plan.i3]      # a3 = a1 x a2
         c1, c2 = P @ a1, S @ a2
@@ -95,8 +98,8 @@ def angle_jacobian(joint: Joint, u_parent: np.ndarray, u_segment: np.ndarray, q:
         d2 = (1.0 - c2 ** 2 + reg)[:, None]
         kk = (c1 * c2 / c3)[:, None]
         inv_c3 = (1.0 / c3)[:, None]
-        rowsP = [np.cross(a1, P) / d1 + kk / d1 * a1, inv_c3 * a1]       # dq1/dP, dq2/dP
-        rowsS = [inv_c3 * a2, kk / d2 * a2 - np.cross(a2, S) / d2]       # dq1/dS, dq2/dS
+        rowsP = [P @ _CROSS_T[plan.i1] / d1 + kk / d1 * a1, inv_c3 * a1]   # dq1/dP, dq2/dP
+        rowsS = [inv_c3 * a2, kk / d2 * a2 - S @ _CROSS_T[plan.i2] / d2]   # dq1/dS, dq2/dS
     # through the normalisation: J_raw = J_hat (I - u u^T) / |u|
     J_P = np.zeros((n, plan.ndof, 3)) if parent else None
     J_S = np.zeros((n, plan.ndof, 3))
@@ -183,7 +186,7 @@ def reference_jacobian(joint: Joint, u_parent: np.ndarray, q: np.ndarray, parent
     cols = []
     for k in range(ndof):
         x = np.matmul(x[:, None, :], Rs[k])[:, 0]              # (R_1 .. R_k)^T u_P
-        cols.append(-np.cross(_E[ax[k]], x))                   # d/dq_k of R_k^T applied to it
+        cols.append(-(x @ _CROSS_T[ax[k]]))                    # d/dq_k of R_k^T: -(a_k x x)
     M_q = np.empty((n, 3, ndof))
     for k in range(ndof):
         c = cols[k]

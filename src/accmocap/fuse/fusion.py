@@ -193,6 +193,9 @@ def _fold_flags(joint, uP, v, hold, singular_deg):
 def _cap(V):
     """Scale rows/columns so that no variance exceeds VAR_CAP_RAD2 (correlations kept; a non-finite
     entry becomes the cap)."""
+    dg = np.diagonal(V, axis1=-2, axis2=-1)
+    if (dg <= VAR_CAP_RAD2).all() and np.isfinite(V).all():
+        return V                                          # nothing to cap
     V = np.where(np.isfinite(V), V, VAR_CAP_RAD2)
     dg = np.diagonal(V, axis1=-2, axis2=-1)
     s = np.sqrt(np.minimum(1.0, VAR_CAP_RAD2 / np.maximum(dg, 1e-300)))

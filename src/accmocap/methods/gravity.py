@@ -34,6 +34,10 @@ def rotate_units(R: np.ndarray, f: np.ndarray) -> np.ndarray:
     return np.matmul(R, np.asarray(f, float)[..., None])[..., 0]
 
 
+def _all_identity(R: np.ndarray) -> bool:
+    return bool(np.array_equal(R, np.broadcast_to(np.eye(3), R.shape)))
+
+
 class JointStep(NamedTuple):
     """What :meth:`GravityMethod.step` needs of one joint, worked out once at construction."""
 
@@ -83,6 +87,7 @@ class GravityMethod:
         self._unobs_idx = [model.dof_names.index(d) for d in self.unobservable]
         self._units_by_seg = {s: [u.index for u in model.units_on(s)] for s in model.segments}
         self._R_su = np.stack([u.R_segment_unit for u in model.units]) if model.units else np.zeros((0, 3, 3))
+        self._units_square = _all_identity(self._R_su)
         self.noise_cov_g2_units, self.noise_defaulted = resolve_noise_cov(model.unit_names, noise_cov_g2)
         self._Q_seg = segment_noise_cov(self._R_su, self.noise_cov_g2_units) if model.units else np.zeros((0, 3, 3))
         # per segment: its units as a slice where they are consecutive (a view, no copy), and their covariances
@@ -114,7 +119,8 @@ class GravityMethod:
         sd = np.zeros((n, model.ndof))
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
         norm_g = np.empty((n, len(model.joints)))
-        f_seg = rotate_units(self._R_su, f_g)   # each unit's reading in its segment frame
+        # each unit's reading in its segment frame (units mounted square to their segment: as they are)
+        f_seg = np.asarray(f_g, float) if self._units_square else rotate_units(self._R_su, f_g)
         up_seg: dict[str, tuple] = {}
         for js in self._joint_steps:
             if js.is_root:

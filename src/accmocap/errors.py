@@ -25,6 +25,7 @@ __all__ = [
     "CalibrationError",
     "SourceError",
     "MotionFileError",
+    "UnitsAtTheDoorError",
     "MethodError",
     "FusionError",
     "NoiseModelError",
@@ -105,6 +106,10 @@ class MotionFileError(AccmocapError, ValueError):
         super().__init__((where + ": " if where else "") + message)
         self.path = path
         self.line = line
+
+
+class UnitsAtTheDoorError(RecordingFormatError):
+    """A recording whose readings are plainly not in g, or a unit upside down against the model."""
 
 
 class MethodError(AccmocapError, ValueError):

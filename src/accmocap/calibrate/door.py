@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import CalibrationError, RecordingFormatError
+from ..errors import UnitsAtTheDoorError  # noqa: F401 (defined in errors.py, importable here too)
 from ..io.tables import Recording
 from ..kinematics.forward import G0_MPS2
 from ..model.body import BodyModel
@@ -25,10 +26,6 @@ from .reference import ideal_static_readings
 from .static import find_static_stretches
 
 __all__ = ["UnitsAtTheDoorError", "check_at_the_door", "rest_readings"]
-
-
-class UnitsAtTheDoorError(RecordingFormatError):
-    """A recording whose readings are plainly not in g, or a unit upside down against the model."""
 
 
 def rest_readings(recording: Recording, *, window_s: float = 0.5, min_s: float = 1.0):
@@ -75,7 +72,7 @@ def check_at_the_door(model: BodyModel, recording: Recording, source: str = "rec
         seen = ", ".join(f"{u} |f| = {norms[names.index(u)]:.4g}" for u in counts)
         raise UnitsAtTheDoorError(
             f"{source}: readings look like raw counts, not g ({seen} at rest, over {where}); divide by the "
-            f"counts per g (e.g. `accmocap import --units counts --counts-per-g N`); {fix}")
+            f"counts per g (counts_per_g, the reading of 1 g); {fix}", option="counts_per_g")
     if not directions:
         return
     lim = model.limits_rad()      # a DOF without limits is sampled over a full turn

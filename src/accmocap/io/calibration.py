@@ -23,9 +23,8 @@ from ..model.body import BodyModel
 from ..model.unit_calibration import UnitCalibration, check_matrix
 from .tables import Recording
 
-<<<<<<< HEAD
 __all__ = ["FORMAT", "VERSION", "CalibrationResult", "CalibrationSet", "write_calibration", "read_calibration",
-           "load_calibrations", "calibration_to_dict", "utc_now"]
+           "load_calibrations", "calibration_to_dict", "utc_now", "read_joint_origins"]
 
 
 def utc_now() -> str:
@@ -60,10 +59,6 @@ class CalibrationResult:
     def apply(self, recording: Recording) -> Recording:
         """The recording with each unit's intrinsics (and gyroscope calibration) applied."""
         return self.as_set().apply(recording)
-=======
-__all__ = ["FORMAT", "VERSION", "CalibrationSet", "write_calibration", "read_calibration", "load_calibrations",
-           "calibration_to_dict", "read_joint_origins"]
->>>>>>> realrec
 
 FORMAT = "accmocap-calibration"
 VERSION = 1

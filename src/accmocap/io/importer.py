@@ -327,7 +327,7 @@ def _sniff(sample: str, path: str) -> str:
         best = max(counts, key=counts.get)
         if counts[best] == 0:
             raise RecordingFormatError("cannot tell the delimiter; give read.delimiter in the spec or "
-                                       "--delimiter", path=path) from None
+                                       "delimiter", path=path, option="delimiter") from None
         return best
 
 
@@ -476,7 +476,7 @@ def import_recording(spec: ImportSpec, inputs: list[str | Path], *, delimiter: s
     if counts_per_g is not None:
         sp.counts_per_g = float(counts_per_g)
     if sp.acc_unit == "counts" and not sp.counts_per_g:
-        raise RecordingFormatError("readings in counts need counts_per_g (the reading of 1 g): --counts-per-g")
+        raise RecordingFormatError("readings in counts need counts_per_g (the reading of 1 g)", option="counts_per_g")
     if resample_hz is not None:
         sp.resample_hz = float(resample_hz)
     report = ImportReport(spec=sp.name, repeated_action=sp.repeated, held_action=sp.held, acc_unit_in=sp.acc_unit)

@@ -147,7 +147,7 @@ def _still(fw, okw, sig2, norm_tol_g, quantile):
 def _decide(S1, S2, w, sig2, norm_tol_g, quantile):
     """Static test for windows of w samples from the sums (M, K, 3) of f and f^2."""
     ratio = chi2.ppf(quantile, w - 1) / (w - 1)
-    with np.errstate(invalid="ignore"):                        # NaN / inf readings: NaN sums -> not still
+    with np.errstate(invalid="ignore", over="ignore"):        # NaN / inf / huge readings: not still
         var = (S2 - S1 * S1 / w) / (w - 1.0)                   # sample variance (ddof=1)
         still = (var <= ratio * sig2).all(axis=2)              # NaN noise level -> False
         mean = S1 / w

@@ -22,10 +22,10 @@ __all__ = [
     "MotionError",
     "InputFileError",
     "RecordingFormatError",
+    "UnitsAtTheDoorError",
     "CalibrationError",
     "SourceError",
     "MotionFileError",
-    "UnitsAtTheDoorError",
     "MethodError",
     "FusionError",
     "NoiseModelError",
@@ -89,6 +89,11 @@ class RecordingFormatError(AccmocapError, ValueError):
         self.column = column
 
 
+class UnitsAtTheDoorError(RecordingFormatError):
+    """A recording whose readings are plainly not in g (m/s^2, raw counts), or a unit upside down
+    against the model: refused before capture (``accmocap.calibrate.door``)."""
+
+
 class CalibrationError(AccmocapError, ValueError):
     """A calibration file or calibration problem is invalid."""
 
@@ -106,10 +111,6 @@ class MotionFileError(AccmocapError, ValueError):
         super().__init__((where + ": " if where else "") + message)
         self.path = path
         self.line = line
-
-
-class UnitsAtTheDoorError(RecordingFormatError):
-    """A recording whose readings are plainly not in g, or a unit upside down against the model."""
 
 
 class MethodError(AccmocapError, ValueError):

@@ -17,8 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import CalibrationError, RecordingFormatError
-from ..errors import UnitsAtTheDoorError  # noqa: F401 (defined in errors.py, importable here too)
+from ..errors import CalibrationError, UnitsAtTheDoorError
 from ..io.tables import Recording
 from ..kinematics.forward import G0_MPS2
 from ..model.body import BodyModel
@@ -72,7 +71,7 @@ def check_at_the_door(model: BodyModel, recording: Recording, source: str = "rec
         seen = ", ".join(f"{u} |f| = {norms[names.index(u)]:.4g}" for u in counts)
         raise UnitsAtTheDoorError(
             f"{source}: readings look like raw counts, not g ({seen} at rest, over {where}); divide by the "
-            f"counts per g (counts_per_g, the reading of 1 g); {fix}", option="counts_per_g")
+            f"counts per g (import it with units 'counts' and its counts_per_g); {fix}")
     if not directions:
         return
     lim = model.limits_rad()      # a DOF without limits is sampled over a full turn

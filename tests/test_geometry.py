@@ -30,7 +30,7 @@ CHAIN = BodyModel.build("chain3", [
 # Units after an intrinsic calibration: accelerometer noise 5 mg, 12-bit ADC over +-5 g; gyroscope noise
 # 0.1 deg/s, bias up to 1 deg/s with its random walk, accelerometer-gyroscope misalignment 0.5 deg. Scale,
 # misalignment and accelerometer bias are left out: uncalibrated (20 mg bias, 2 % scale) they bias the lever
-# arms by 45-75 mm on the chain3 model (measured: the centripetal accelerations, ~0.2 m/s^2, are of the
+# arms of units t and s by 37-74 mm on the chain3 model (seeds 1-3; the centripetal accelerations, ~0.2 m/s^2, are of the
 # size of a 20 mg bias), so geometry is calibrated after the intrinsics.
 ACC = ErrorModel(bias_mg=0.0, scale_pct=0.0, misalign_deg=0.0)
 GYRO = GyroErrorModel(scale_pct=0.0, misalign_deg=0.0, g_sens_dps_per_g=0.0)

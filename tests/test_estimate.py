@@ -88,7 +88,9 @@ def test_sd_is_consistent_with_errors(arm_swing):
     res = CapturePipeline(model, method="model").run(sim.recording)
     err = np.abs(res.angles.q_rad - sim.truth.q_rad)
     inside = (err < 2 * res.angles.sd_rad).mean(axis=0)
-    assert np.all(inside > 0.85) and np.all(inside <= 1.0), inside   # Gaussian: 95 %; measured 0.91-0.99
+    # Gaussian: 95.4 % inside 2 sd; measured 0.915-0.988 over the three DOFs (400 strongly correlated
+    # samples: a handful of independent ones, so a few per cent either way is sampling, not a bias)
+    assert np.all(inside > 0.90) and np.all(inside <= 1.0), inside
 
 
 def test_chunked_equals_batch(arm_swing):
@@ -155,9 +157,9 @@ def test_unobservable_dof_reported_nan_with_growing_sd():
                           [{"name": "u", "segment": "thigh", "position": [0.05, -0.3, 0.0]},
                            {"name": "v", "segment": "thigh", "position": [0.0, -0.1, 0.02]}])
     sim = simulate(yaw, make_motion("static:20,30", yaw), duration_s=1.0, errors=NOISE_ONLY, seed=0)
-    with pytest.warns(Warning, match="hip_1"):
+    with pytest.warns(Warning, match="hip_1"):   # said when the method is made (run makes it again)
         pipe = CapturePipeline(yaw, method="model")
-    res = pipe.run(sim.recording)
+        res = pipe.run(sim.recording)
     assert np.all(np.isnan(res.angles.q_rad[:, 0]))
     assert np.all(np.degrees(res.angles.sd_rad[:, 0]) > 90)
     assert np.all(res.angles.extra["hip_flags"] & FLAG_SINGULAR)

@@ -13,7 +13,7 @@ from accmocap.calibrate import load_calibrations, write_calibration
 from accmocap.calibrate.gyro import (FERRARIS_TURNS, accel_from_labelled_poses, apply_time_offset, calibrate_gyro,
                                      labels_from_sections, mounting_from_gyro, read_imu_csv,
                                      time_offset_by_rate_norm)
-from accmocap.model.calibration_result import CalibrationResult
+from accmocap.io.calibration import CalibrationResult
 from accmocap.capture import CapturePipeline
 from accmocap.errors import ObservabilityWarning, RecordingFormatError
 from accmocap.simulate.gyro import GYRO_IDEAL, FerrarisMotion, GyroErrorModel, ferraris_model
@@ -67,15 +67,17 @@ def test_ferraris_simulated_truth(labelled):
 
 def test_turn_sense_is_found_and_bias_only_without_turns():
     sim, lab = _ferraris_sim(turn_deg=-360.0)
-    res = calibrate_gyro(sim.recording, labels=lab, turn_labels=FERRARIS_TURNS)
+    with pytest.warns(ObservabilityWarning, match="uncalibrated accelerometer"):   # no accelerometer calibration given
+        res = calibrate_gyro(sim.recording, labels=lab, turn_labels=FERRARIS_TURNS)
     assert res.units["imu"].residuals["gyro_turn_angles_deg"] == [-360.0] * 3
     np.testing.assert_allclose(np.linalg.norm(res.units["imu"].gyro_K, axis=1),
                                np.linalg.norm(sim.gyro_errors[0].K, axis=1), rtol=2e-3)  # raw accel frame
     # a static recording: the bias alone, and a warning that K was not calibrated
     model = load_model("pendulum")
     st = simulate(model, make_motion("static:20", model), duration_s=10, gyro=GyroErrorModel(), seed=1)
-    with pytest.warns(ObservabilityWarning, match="not calibrated"):
+    with pytest.warns(ObservabilityWarning) as said:       # also: the g-sensitivity is not fitted
         r = calibrate_gyro(st.recording)
+    assert any("not calibrated" in str(w.message) for w in said), [str(w.message) for w in said]
     assert r.units["A"].gyro_K is None
     # one orientation: the bias and the g-sensitivity's share at that pose cannot be told apart
     g = st.gyro_errors[0]
@@ -88,9 +90,10 @@ def test_bias_drift_inflates_the_standard_error():
     reduced chi-square inflates the standard errors, so the truth (the bias at t = 0 plus the
     walk's mean) stays within them."""
     sim, lab = _ferraris_sim(rw=0.05)
-    a = calibrate_gyro(sim.recording, labels=lab, turn_labels=FERRARIS_TURNS).units["imu"]
     sim0, lab0 = _ferraris_sim(rw=0.0)
-    b = calibrate_gyro(sim0.recording, labels=lab0, turn_labels=FERRARIS_TURNS).units["imu"]
+    with pytest.warns(ObservabilityWarning, match="uncalibrated accelerometer"):   # no accelerometer calibration given
+        a = calibrate_gyro(sim.recording, labels=lab, turn_labels=FERRARIS_TURNS).units["imu"]
+        b = calibrate_gyro(sim0.recording, labels=lab0, turn_labels=FERRARIS_TURNS).units["imu"]
     assert np.all(np.asarray(a.std_errors["gyro_bias_dps"]) > 2 * np.asarray(b.std_errors["gyro_bias_dps"]))
 
 

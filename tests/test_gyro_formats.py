@@ -136,6 +136,7 @@ def test_recording_checks_shapes(arm):
 def test_protocol_headerless_all_units_gyro(arm):
     f = [0.1 * i for i in range(12)]
     w = [1.0 + i for i in range(12)]
+    # one parser per layout: a stream's first data line fixes its layout (issue 14)
     for seq, bad in ((None, None), (3, None), (4, 5)):
         p = LineParser(arm)     # the first data line fixes the layout
         for k in range(2):

@@ -286,6 +286,8 @@ def test_ctrl_c_on_batch_prints_no_worker_traceback(tmp_path):
     err = p.stderr.read()
     p.wait(60)
     th.join(10)
+    p.stdout.close()
+    p.stderr.close()
     assert p.returncode == 130 and err.strip().splitlines()[-1] in ("aborted", "interrupted"), err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
 
@@ -576,5 +578,5 @@ def test_stream_keeps_no_per_frame_list(arm):
     runner = StreamRunner(_pipe(arm), LineSource(arm, _lines(sim.recording), name="t", batch=64))
     s = runner.run()
     assert s.latency_ms["frames"] == 2000 and runner._lat_list is None
-    with pytest.raises(RuntimeError, match="record_latencies"):
+    with pytest.raises(AccmocapError, match="record_latencies"):
         runner.latencies_ms()

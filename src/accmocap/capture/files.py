@@ -6,6 +6,7 @@ gives the same ``angles.csv`` and ``summary.json`` whichever command ran it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -166,7 +167,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
     frames, (t_first, t_last))``."""
     import numpy as np
     from ..io.blocks import iter_recording_blocks
-    from ..io.tables import angles_rows
+    from ..io.tables import AnglesCsvWriter
     from .pipeline import concat_tables, summarise
     errors = None
     counts: dict = {}
@@ -174,7 +175,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
     frames = 0
     t_first = t_last = float("nan")
     run_pipeline = state = noise = None
-    with replacing(angles_path) as tmp, open(tmp, "w", newline="\n") as fh:
+    with replacing(angles_path) as tmp, contextlib.closing(AnglesCsvWriter(tmp)) as writer:
         for block in iter_recording_blocks(recording, model, block_rows):
             block.check_against(pipeline.nominal_model)
             if run_pipeline is None:
@@ -190,10 +191,8 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
                 tab, state = run_pipeline._step(state, block.slice(a, a + CHUNK_FRAMES), None,
                                                 status[a:a + CHUNK_FRAMES])
                 if frames == 0:
-                    fh.write(",".join(tab.column_names()) + "\n")
                     t_first = float(tab.time_s[0])
-                data, fmts = angles_rows(tab)
-                np.savetxt(fh, data, fmt=fmts, delimiter=",")
+                writer.write(tab)
                 counts = _add_counts(counts, summarise(tab, pipeline.model, frames_in=len(tab)))
                 if truth_table is not None:
                     if errors is None:
@@ -205,6 +204,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
                 t_last = float(tab.time_s[-1])
                 if progress is not None:
                     progress(len(tab))
+            del block, status          # not alive while the next block is read
     summary = dict(counts)
     summary["noise"] = noise
     summary["method"] = pipeline.method.name

@@ -19,6 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import AccmocapError
+from ..flags import (STATUS_FLAGGED, STATUS_IMPLAUSIBLE, STATUS_MISSING, STATUS_OK,  # noqa: F401 (re-exported)
+                     STATUS_SATURATED)
+from ..flags import Flag, FlagCounter, Status
 from ..io.tables import AnglesTable, Recording
 from ..model.body import BodyModel
 from .methods import make_method
@@ -34,12 +37,6 @@ temporaries then stay in the CPU cache (about 1.5-2x faster than one step over a
 SD_MAX_RAD = float(np.pi / np.sqrt(3.0))
 """Largest standard deviation reported (104 deg, that of an angle uniform on the circle): an sd at this
 cap means the angle is not determined at all (e.g. at a singular pose)."""
-
-STATUS_OK = 0
-STATUS_SATURATED = 1   # an axis at (or beyond) the unit's range
-STATUS_MISSING = 2     # a value is missing (NaN)
-STATUS_FLAGGED = 4     # the source flagged the sample bad
-STATUS_IMPLAUSIBLE = 8  # a reading no body can produce: |f| beyond PLAUSIBLE_G (e.g. a spike, 1e300)
 
 PLAUSIBLE_G = 20.0
 """Largest reading (norm, g) taken as possible on a body segment: limb accelerations in sport stay
@@ -113,29 +110,13 @@ class CapturePipeline:
     def unit_status(self, f_g: np.ndarray, bad: np.ndarray | None = None) -> np.ndarray:
         """(N, K) status bits for raw readings (N, K, 3) and an optional (N, K) bad mask."""
         f = np.asarray(f_g)
-        # the sum of the three axes is finite unless an axis is NaN or infinite: only those few rows are
-        # looked at axis by axis (missing: NaN; saturated with no range given: infinite)
-        status = np.zeros(f.shape[:2], dtype=np.int64)
-        lim = self.range_g * 0.999
-        with np.errstate(invalid="ignore", over="ignore"):   # inf + -inf; an overflow only looks closer
-            some = not np.isfinite(f.sum())                   # (one pass: nothing to look at in most recordings)
-            if some:
-                nonfinite = ~np.isfinite(f[..., 0] + f[..., 1] + f[..., 2])
-                some = nonfinite.any()
-        if some:
-            rows = np.nonzero(nonfinite)
-            status[rows] = np.where(np.isnan(f[rows]).any(axis=1), STATUS_MISSING, 0)
-        if not np.isinf(lim).all():
-            a = np.abs(f)
-            status |= (a[..., 0] >= lim) | (a[..., 1] >= lim) | (a[..., 2] >= lim)    # STATUS_SATURATED = 1
-        elif some:
-            status[rows] |= np.isinf(f[rows]).any(axis=1)
+        with np.errstate(invalid="ignore"):
+            saturated = (np.abs(f) >= 0.999 * self.range_g[:, None]).any(axis=2)   # (an infinite axis too)
+        status = np.where(np.isnan(f).any(axis=2), STATUS_MISSING, 0) | np.where(saturated, STATUS_SATURATED, 0)
         if np.isfinite(self.plausible_g):
-            with np.errstate(invalid="ignore", over="ignore"):
-                n2 = f[..., 0] * f[..., 0] + f[..., 1] * f[..., 1] + f[..., 2] * f[..., 2]
-                far = n2 > self.plausible_g ** 2              # NaN compares False; 1e300 squared is inf
-            if far.any():
-                status |= np.where(far, STATUS_IMPLAUSIBLE, 0)
+            with np.errstate(invalid="ignore", over="ignore"):     # NaN compares False; 1e300 squared is inf
+                far = (f ** 2).sum(axis=2) > self.plausible_g ** 2
+            status |= np.where(far, STATUS_IMPLAUSIBLE, 0)
         if bad is not None:
             status |= np.where(bad, STATUS_FLAGGED, 0)
         return status
@@ -275,37 +256,28 @@ def concat_tables(tables: list[AnglesTable]) -> AnglesTable:
                        first.dof_names, sd, {k: np.concatenate([t.extra[k] for t in tables]) for k in first.extra})
 
 
+def summary_counter(model: BodyModel) -> FlagCounter:
+    """The counter of a model's ``<unit>_status`` and ``<joint>_flags`` columns."""
+    return FlagCounter({**{f"{u}_status": Status for u in model.unit_names},
+                        **{f"{j.name}_flags": Flag for j in model.joints}})
+
+
+def counts_summary(counter: FlagCounter, model: BodyModel, frames_in: int, frames_out: int) -> dict:
+    """The capture summary from a :func:`summary_counter`: frames, unit exclusions by reason, joint flags
+    by kind (columns a table did not have are left out)."""
+    counts = counter.counts()
+    seen = counter.seen
+    units = {u: counts[f"{u}_status"] for u in model.unit_names if f"{u}_status" in seen}
+    joints = {j.name: counts[f"{j.name}_flags"] for j in model.joints if f"{j.name}_flags" in seen}
+    return {"frames_in": int(frames_in), "frames_out": int(frames_out), "units_excluded": units,
+            "joint_flags": joints}
+
+
 def summarise(angles: AnglesTable, model: BodyModel, frames_in: int) -> dict:
     """Counts of frames, unit exclusions by reason, and joint flags by kind."""
-    from ..angles.solve import FLAG_NAMES
-    units = {}
-    for u in model.unit_names:
-        s = angles.extra.get(f"{u}_status")
-        if s is None:
-            continue
-        c = _bit_counts(s, (STATUS_SATURATED, STATUS_MISSING, STATUS_FLAGGED, STATUS_IMPLAUSIBLE))
-        units[u] = {"saturated": c[0], "missing": c[1], "flagged": c[2], "implausible": c[3]}
-    joints = {}
-    for j in model.joints:
-        fl = angles.extra.get(f"{j.name}_flags")
-        if fl is None:
-            continue
-        joints[j.name] = dict(zip(FLAG_NAMES.values(), _bit_counts(fl, tuple(FLAG_NAMES))))
-    return {"frames_in": int(frames_in), "frames_out": len(angles), "units_excluded": units, "joint_flags": joints}
-
-
-def _bit_counts(x: np.ndarray, bits: tuple[int, ...]) -> list[int]:
-    """How many entries of the non-negative int array x have each bit set (one pass: a histogram of the
-    values, which are small bit fields)."""
-    x = np.asarray(x)
-    if x.size == 0:
-        return [0] * len(bits)
-    mask = 0
-    for b in bits:
-        mask |= b
-    hist = np.bincount((x & mask).ravel())
-    values = np.arange(len(hist))
-    return [int(hist[(values & b) > 0].sum()) for b in bits]
+    counter = summary_counter(model)
+    counter.add(angles.extra)
+    return counts_summary(counter, model, frames_in, len(angles))
 
 
 def capture(model: BodyModel, recording: Recording, method="auto", calibration=None, **options) -> CaptureResult:

@@ -89,7 +89,8 @@ def export_angles(table: AnglesTable, model: BodyModel, fmt: str, path: str | Pa
     fmt = fmt.lower()
     check_angles(table, "angles to export")
     if not force and Path(path).exists():
-        raise OutputFileError(f"'{path}' already exists; pass --force to replace it, or choose another --out")
+        raise OutputFileError(f"'{path}' already exists; pass force=True to replace it, or choose another path",
+                              option="force")
     if fmt == "bvh":
         return write_bvh(path, table, model, **options)
     if fmt in ("mot", "sto"):

@@ -103,8 +103,8 @@ class LiveServer:
         except (TypeError, ValueError):
             raise SourceError(f"live view port '{port}' is not a whole number (0 to 65535)") from None
         if not 0 <= self.port <= 65535:
-            raise SourceError(f"live view port {self.port} is outside 0 to 65535; pick another --port "
-                              "(0 = any free port)")
+            raise SourceError(f"live view port {self.port} is outside 0 to 65535; pick another port "
+                              "(0 = any free port)", option="port")
         self.model_info = model_json(model, method)
         self.min_interval = 1.0 / float(max_msg_hz)
         self._rows: list[dict] = []
@@ -133,7 +133,7 @@ class LiveServer:
         self._ready.wait(30)
         if self._error is not None:
             raise SourceError(f"cannot serve the live view on {self.host}:{self.port}: {self._error}; "
-                              "pick another --port (0 = any free port)") from None
+                              "pick another port (0 = any free port)", option="port") from None
         return self
 
     def _serve(self):

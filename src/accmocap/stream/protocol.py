@@ -272,7 +272,7 @@ def format_line(time_s: float, values_g, seq: int | None = None, bad_mask: int |
     decimals right after that unit's readings, for the units in ``has_gyro`` (K booleans; default
     every unit; a mix needs the header line of :func:`header_line`)."""
     if bad_mask is not None and seq is None:
-        raise ValueError("format_line: a bad mask needs a sequence number (layout seq,t,values,bad)")
+        raise SourceError("format_line: a bad mask needs a sequence number (layout seq,t,values,bad)")
     parts = [] if seq is None else [str(int(seq))]
     parts.append(f"{time_s:.6f}")
     if gyro_radps is None:

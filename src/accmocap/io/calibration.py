@@ -23,9 +23,8 @@ from ..model.body import BodyModel
 from ..model.unit_calibration import UnitCalibration, check_matrix
 from .tables import Recording
 
-<<<<<<< HEAD
 __all__ = ["FORMAT", "VERSION", "CalibrationResult", "CalibrationSet", "write_calibration", "read_calibration",
-           "load_calibrations", "calibration_to_dict", "utc_now"]
+           "load_calibrations", "calibration_to_dict", "utc_now", "read_joint_origins"]
 
 
 def utc_now() -> str:
@@ -55,15 +54,13 @@ class CalibrationResult:
 
     def as_set(self) -> "CalibrationSet":
         """The :class:`CalibrationSet` the capture pipeline applies (``capture(..., calibration=...)``)."""
-        return CalibrationSet(self.units)
+        joints = {j: np.asarray(r["origin_m"], float) for j, r in (self.report.get("joints") or {}).items()
+                  if isinstance(r, dict) and r.get("origin_m") is not None and r.get("origin_sd_m") is not None}
+        return CalibrationSet(self.units, joint_origins=joints)   # (geometry: the joint centres found)
 
     def apply(self, recording: Recording) -> Recording:
         """The recording with each unit's intrinsics (and gyroscope calibration) applied."""
         return self.as_set().apply(recording)
-=======
-__all__ = ["FORMAT", "VERSION", "CalibrationSet", "write_calibration", "read_calibration", "load_calibrations",
-           "calibration_to_dict", "read_joint_origins"]
->>>>>>> realrec
 
 FORMAT = "accmocap-calibration"
 VERSION = 1

@@ -24,7 +24,7 @@ from ..model.unit_calibration import UnitCalibration, check_matrix
 from .tables import Recording
 
 __all__ = ["FORMAT", "VERSION", "CalibrationResult", "CalibrationSet", "write_calibration", "read_calibration",
-           "load_calibrations", "calibration_to_dict", "utc_now", "read_joint_origins"]
+           "load_calibrations", "calibration_to_dict", "read_joint_origins", "utc_now"]
 
 
 def utc_now() -> str:

@@ -54,7 +54,9 @@ class CalibrationResult:
 
     def as_set(self) -> "CalibrationSet":
         """The :class:`CalibrationSet` the capture pipeline applies (``capture(..., calibration=...)``)."""
-        return CalibrationSet(self.units)
+        joints = {j: np.asarray(r["origin_m"], float) for j, r in (self.report.get("joints") or {}).items()
+                  if isinstance(r, dict) and r.get("origin_m") is not None and r.get("origin_sd_m") is not None}
+        return CalibrationSet(self.units, joint_origins=joints)   # (geometry: the joint centres found)
 
     def apply(self, recording: Recording) -> Recording:
         """The recording with each unit's intrinsics (and gyroscope calibration) applied."""

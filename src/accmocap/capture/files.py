@@ -49,7 +49,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
                   range_g: float | None = None, method_options: dict | None = None,
                   runner: Callable[[CapturePipeline, object], CaptureResult] | None = None,
                   progress: Callable[[int], None] | None = None, keep_angles: bool = False,
-                  block_rows: int = BLOCK_ROWS) -> CaptureFilesResult:
+                  block_rows: int = BLOCK_ROWS, settings=None) -> CaptureFilesResult:
     """Read a recording CSV, capture its joint angles, write ``OUT/angles.csv`` and ``OUT/summary.json``.
 
     The recording is read, captured and written in blocks of ``block_rows`` rows, so memory does not
@@ -73,13 +73,27 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     keep_angles : also keep the whole output in memory (``result``).
     runner : ``runner(pipeline, recording) -> CaptureResult``: the old whole-file path (the recording
         read whole, then ``runner`` called on it); for callers that need it.
+    settings : a :class:`accmocap.capture.options.MethodSettings` (the command line's ``--noise-mg``,
+        ``--noise``, ``--process-noise``, ``--moving-root``, ``--smooth``), recorded in the summary.
+        ``--smooth`` reads the recording whole (the smoother needs all of it).
+
+    Also writes ``OUT/noise.json``: the noise covariance the method used (given, from the calibration,
+    or estimated from the recording's static stretches), for ``stream --noise`` to use the same.
     """
     m = load_model(model)
     cal = None
     if calibrations:
         from ..calibrate import load_calibrations
         cal = load_calibrations(list(calibrations), m)
-    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, **(method_options or {}))
+    opts = dict(method_options or {})
+    smooth = False
+    if settings is not None:
+        from .methods import default_method
+        opts.update(settings.method_options(m, default_method(m) if method == "auto" else method))
+        smooth = settings.smooth
+    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, smooth=smooth, **opts)
+    if smooth and runner is None:
+        runner = _run_default          # the offline smoother needs the whole recording
     # a reference with gaps (NaN) is allowed: those samples are left out of every score and counted
     truth_table = read_angles_csv(truth, m, allow_nan=True) if truth else None
     out = make_output_dir(out_dir)
@@ -101,6 +115,18 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     else:
         result, summary, frames, span = _capture_blocks(pipeline, m, recording, paths["angles"], truth_table,
                                                         progress, keep_angles, block_rows)
+    if settings is not None:
+        summary["method_options"] = settings.to_summary()
+    if summary.get("noise") is not None:
+        noise = dict(summary["noise"])
+        cov = noise.pop("cov_g2", None)
+        if cov:
+            from .options import write_noise_file
+            paths["noise"] = out / "noise.json"
+            with replacing(paths["noise"]) as tmp:
+                write_noise_file(tmp, cov, str(noise.get("source", "?")))
+            noise["file"] = "noise.json"
+        summary["noise"] = noise
     with replacing(paths["summary"]) as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     return CaptureFilesResult(result, summary, paths, frames, span)

@@ -10,7 +10,9 @@ truth left out and counted.  Estimators:
 * ``vqf-offline``: ``vqf.offlineVQF(gyr, acc, None, Ts)`` (acausal), its 6-D quaternion;
 * ``vqf-online``: ``vqf.VQF(Ts).updateBatch(gyr, acc)`` (causal, sample by sample in C++);
 * ``gyro-tilt``: the project's causal gyroscope + accelerometer inclination of one unit
-  (``accmocap.fuse.inclination.InclinationFilter``, default parameters, not tuned to BROAD).
+  (``accmocap.fuse.inclination.InclinationFilter``, default parameters, not tuned to BROAD);
+* ``imu``: the capture method ``capture --method imu`` on the one-unit model (that filter, then the
+  chain solver: angles, limits, branches), default options, batch; causal, so equal to streaming.
 
 VQF's quaternion maps the sensor frame to a z-up earth frame, like the optical truth, so "up" in the
 sensor frame is the third row of its rotation matrix for both (heading does not enter).
@@ -37,6 +39,20 @@ from accmocap.experiments.broad import (BROAD_DIR, _method_up, inclination_error
 def _rmse(err, mask):
     e = err[mask & np.isfinite(err)]
     return float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan")
+
+
+def _imu_up(model, t, acc_g, gyr):
+    """"up" in the sensor frame from ``capture(..., method="imu")`` on the one-unit model (the
+    capture method: the inclination filter, then the chain solver), default options."""
+    from accmocap.capture.pipeline import capture
+    from accmocap.io.tables import Recording
+    from accmocap.kinematics.forward import joint_rotation
+    rec = Recording(t, acc_g[:, None, :], model.unit_names, gyr[:, None, :])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = capture(model, rec, method="imu")
+    R = joint_rotation(model.joints[0], np.nan_to_num(res.angles.q_rad))
+    return np.einsum("nji,j->ni", R, model.up_world)
 
 
 def run(data_dir: Path, trials=None):
@@ -78,6 +94,9 @@ def run(data_dir: Path, trials=None):
         t0 = time.perf_counter()
         ests["gyro-tilt"] = InclinationFilter().run(t, tr["acc_g"], gyr)[0]
         secs["gyro-tilt"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ests["imu"] = _imu_up(model, t, tr["acc_g"], gyr)
+        secs["imu"] = time.perf_counter() - t0
         missing = int((~np.isfinite(up_true).all(axis=1)).sum())
         for name, up in ests.items():
             err = inclination_error_deg(up, up_true)

@@ -28,7 +28,7 @@ from ..model.body import Joint
 from ..kinematics.rotations import AXIS_INDEX
 
 __all__ = ["FLAG_SINGULAR", "FLAG_AMBIGUOUS", "FLAG_OUT_OF_LIMITS", "FLAG_UNIT_EXCLUDED", "FLAG_NO_DATA",
-           "FLAG_MOTION", "FLAG_RESET", "FLAG_DISAGREE", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "wrap_pi", "held_dof"]
+           "FLAG_MOTION", "FLAG_RESET", "FLAG_DISAGREE", "FLAG_DRIFT", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "wrap_pi", "held_dof"]
 
 FLAG_SINGULAR = 1       # near a singular pose: an angle is poorly determined
 FLAG_AMBIGUOUS = 2      # two solutions within the limits; chosen by continuity
@@ -38,9 +38,10 @@ FLAG_NO_DATA = 16       # no usable unit: the previous angles are held
 FLAG_MOTION = 32        # |reading| far from 1 g: motion acceleration violates the gravity-only assumption
 FLAG_RESET = 64         # the model-based filter lost lock and restarted from the closed-form solution here
 FLAG_DISAGREE = 128     # the model-based filter and the closed-form monitor disagree beyond their joint sd
+FLAG_DRIFT = 256        # a DOF integrated from gyroscopes (about the vertical) has an sd above the method's bound
 FLAG_NAMES = {FLAG_SINGULAR: "singular", FLAG_AMBIGUOUS: "ambiguous", FLAG_OUT_OF_LIMITS: "out_of_limits",
               FLAG_UNIT_EXCLUDED: "unit_excluded", FLAG_NO_DATA: "no_data", FLAG_MOTION: "motion",
-              FLAG_RESET: "reset", FLAG_DISAGREE: "disagree"}
+              FLAG_RESET: "reset", FLAG_DISAGREE: "disagree", FLAG_DRIFT: "drift"}
 
 _E = np.eye(3)
 _BRANCH_SIGN = np.array([1.0, -1.0])

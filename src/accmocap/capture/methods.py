@@ -33,9 +33,13 @@ def register_method(name: str, factory: Callable, description: str, applies=None
     METHODS[name] = (factory, description, applies or (lambda m: True), rank)
 
 
-def default_method(model: BodyModel) -> str:
-    """The best registered method the model's units allow."""
-    ok = [(rank, name) for name, (_, _, applies, rank) in METHODS.items() if applies(model)]
+def default_method(model: BodyModel, has_gyro=None) -> str:
+    """The best registered method the model's units allow.  A method whose factory says
+    ``needs_gyro = True`` (``imu``) is a candidate only where ``has_gyro`` (K,) bool, from the
+    recording, is given and true for every unit: accelerometer-only choices do not change."""
+    gyro_all = has_gyro is not None and len(has_gyro) > 0 and bool(all(has_gyro))
+    ok = [(rank, name) for name, (factory, _, applies, rank) in METHODS.items()
+          if applies(model) and (gyro_all or not getattr(factory, "needs_gyro", False))]
     if not ok:
         raise MethodError(f"no capture method applies to model '{model.name}'")
     return max(ok)[1]
@@ -91,7 +95,8 @@ def best_closed_form(model: BodyModel, noise_cov_g2: dict | None = None):
     gravity) that applies to the model, built quietly with the given noise; None if none applies."""
     import warnings
     ranked = sorted(((rank, name) for name, (_, _, applies, rank) in METHODS.items()
-                     if name != "model" and applies(model)), reverse=True)
+                     if name != "model" and applies(model)
+                     and not getattr(METHODS[name][0], "needs_gyro", False)), reverse=True)
     for _, name in ranked:
         factory = METHODS[name][0]
         opts = {"noise_cov_g2": noise_cov_g2}
@@ -122,6 +127,11 @@ def _model_with_monitor(model: BodyModel, **options):
 
 def _register_builtin():
     from ..methods.gravity import GravityMethod
+    from ..methods.imu import ImuMethod
+    register_method("imu", ImuMethod, "gyroscope-aided inclination of every unit (needs <unit>_gx,_gy,_gz), then the "
+                    "gravity chain solver; hinges about the vertical integrated from a given start "
+                    "(vertical_start_deg), their sd growing with the gyroscope bias",
+                    applies=lambda m: all(m.units_on(s) for s in m.segments), rank=30)
     register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
     register_method("model", _model_with_monitor,

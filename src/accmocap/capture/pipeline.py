@@ -206,7 +206,7 @@ class CapturePipeline:
         recording.check_against(self.nominal_model)
         recording = self._time_aligned(recording)
         status = self.unit_status(recording.f_g)
-        pipeline, noise = self._with_noise_estimate(recording, status)
+        pipeline, noise = self._for_recording(recording)._with_noise_estimate(recording, status)
         state = pipeline.init_state()
         n = len(recording)
         size = BLOCK_FRAMES if not chunk_size else int(chunk_size)
@@ -224,6 +224,21 @@ class CapturePipeline:
         if resets is not None:
             summary["resets"] = int(resets)     # the model-based filter's restarts (start-up not counted)
         return CaptureResult(angles, summary)
+
+    def _for_recording(self, recording: Recording) -> "CapturePipeline":
+        """Self, or for ``method="auto"`` on a recording where every unit has a gyroscope, a copy
+        with the method ``auto`` picks for it (``default_method(model, has_gyro)``)."""
+        method, options = self._method_spec
+        if method != "auto" or recording.has_gyro is None or not bool(np.all(recording.has_gyro)):
+            return self
+        from .methods import default_method
+        name = default_method(self.model, recording.has_gyro)
+        if name == default_method(self.model):
+            return self
+        other = copy.copy(self)
+        other._method_spec = (name, options)
+        other.method = make_method(name, self.model, **options)
+        return other
 
     def _time_aligned(self, recording: Recording) -> Recording:
         """The recording with each unit moved onto the reference clock by its calibrated

@@ -1,0 +1,203 @@
+"""The ``imu`` method: each segment's gyroscope-aided "up", joint angles down the chain (causal).
+
+For units with gyroscopes (``<unit>_gx,_gy,_gz``, rad/s).  Per unit, the one-unit inclination filter
+(:class:`accmocap.fuse.inclination.InclinationFilter`: the specific force low-passed in a frame that
+follows the gyroscope) gives "up" in the unit's frame; those "up" vectors take the place of the raw
+readings in the gravity method's chain solver (:class:`accmocap.methods.gravity.GravityMethod`: the
+same ``angles/`` kernels, joint axes, limits, branch rules and Jacobian carry of the parent's
+uncertainty).  Motion acceleration, which tilts the gravity method, is averaged out by the filter.
+
+Uncertainty (sd):
+
+* **inclination DOFs**: each unit's filtered "up" is given an isotropic error per axis of
+  ``sqrt(tilt_sd^2 + (sigma_b tau_acc)^2)``: a floor ``tilt_sd_deg`` (default 1.5 deg: sustained
+  accelerations and the low-pass lag, which the filter cannot see) plus the remaining gyroscope bias
+  ``sigma_b`` times the filter's time constant (a bias error b turns the filter's inertial frame by
+  b t and the low-pass lags that by about b tau), ``sigma_b`` as below; until every unit's bias has
+  been learnt at rest the larger value holds for all.  Start-up: the filter starts from the first
+  reading (motion acceleration included) and settles as its low-pass does, so
+  ``start_tilt_sd_deg * exp(-(t - t_first) / tau_acc_s)`` (default 30 deg) is added per segment whose
+  tilt enters the joint (its own and its parent's).  ``tests/test_imu_method.py`` checks the coverage.
+* **DOFs about the vertical** (which gravity cannot observe; :func:`accmocap.angles.observability.
+  unobservable_dofs`): estimated only for a 1-DOF hinge and only where its start value is given
+  (``vertical_start_deg={dof: deg}``; without it the DOF stays NaN, as in the gravity method: its
+  absolute value is not observable).  The angle is the start plus the integral of the relative rate
+  about the hinge axis, ``q' = a_S . w_S - a_P . w_P`` (``w`` each segment's bias-corrected rate in its
+  own frame, ``a`` the axis there; exact for a hinge), with the filter's bias estimate removed.  Its sd
+  is ``sqrt(start_sd^2 + (int sigma_b dt)^2 + sigma_w^2 dt T)``: the bias error is taken as constant
+  over the run (it grows linearly: ``sigma_b`` = ``bias_sd_dps`` for a unit whose bias has not been
+  learnt at rest, ``bias_rest_sd_dps`` after its first rest), plus the white noise
+  (``gyro_noise_dps`` per sample).  Where that sd exceeds ``drift_flag_deg`` the joint gets
+  ``FLAG_DRIFT``.
+
+Causal: the state is the filters' states, the previous angles and the vertical DOFs' integrals; a run
+split anywhere gives the unsplit run's numbers (``tests/test_imu_method.py``).  ``auto`` picks it only
+where every unit of the recording has a gyroscope (:func:`accmocap.capture.methods.default_method`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..angles.solve import FLAG_DRIFT
+from ..errors import AccmocapError
+from ..fuse.inclination import InclinationFilter, InclinationParams
+from ..kinematics.forward import joint_rotation
+from ..model.body import WORLD, BodyModel
+from .gravity import GravityMethod, MethodOutput
+
+__all__ = ["ImuMethod", "ImuMethodError"]
+
+
+class ImuMethodError(AccmocapError, ValueError):
+    """The imu method was given something it cannot use (names what and how to fix it)."""
+
+
+class ImuMethod(GravityMethod):
+    """Gyroscope-aided inclination per unit + the gravity chain solver; see the module docstring."""
+
+    name = "imu"
+    uses_gyro = True
+    needs_gyro = True          # auto ranks it only where every unit has a gyroscope
+    state_read_only = True
+
+    def __init__(self, model: BodyModel, *, tilt_sd_deg: float = 1.5, rate_sample: str = "interval",
+                 vertical_start_deg: dict | None = None, vertical_start_sd_deg: float = 1.0,
+                 bias_sd_dps: float = 1.0, bias_rest_sd_dps: float = 0.1, gyro_noise_dps: float = 0.1,
+                 drift_flag_deg: float = 5.0, start_tilt_sd_deg: float = 30.0, tau_acc_s: float = 3.0, singular_deg: float = 10.0,
+                 warn_unobservable: bool = True, noise_cov_g2: dict | None = None, fusion: str = "measurement"):
+        # noise_cov_g2 (the accelerometers' noise) is accepted for the pipeline's contract but not used:
+        # the filtered "up" carries the stated tilt_sd_deg instead
+        for nm, v in (("tilt_sd_deg", tilt_sd_deg), ("vertical_start_sd_deg", vertical_start_sd_deg),
+                      ("bias_sd_dps", bias_sd_dps), ("bias_rest_sd_dps", bias_rest_sd_dps),
+                      ("gyro_noise_dps", gyro_noise_dps), ("drift_flag_deg", drift_flag_deg),
+                      ("start_tilt_sd_deg", start_tilt_sd_deg), ("tau_acc_s", tau_acc_s)):
+            if not (np.isfinite(v) and v >= 0):
+                raise ImuMethodError(f"imu method option {nm} must be a finite number >= 0, got {v!r}")
+        # the filter's error model: a floor plus the remaining bias times the low-pass time constant
+        # (a bias error b turns the inertial frame by b t, the low-pass lags it by about b tau)
+        s2 = float(np.radians(tilt_sd_deg)) ** 2 or 1e-12
+        s2_raw = s2 + (float(np.radians(bias_sd_dps)) * tau_acc_s) ** 2
+        s2_rest = s2 + (float(np.radians(bias_rest_sd_dps)) * tau_acc_s) ** 2
+        super().__init__(model, singular_deg=singular_deg, motion_tol_g=np.inf, warn_unobservable=False,
+                         noise_cov_g2={u: s2_rest * np.eye(3) for u in model.unit_names}, fusion=fusion)
+        # the same solver with the error of a unit whose bias is not learnt yet (used until every unit is)
+        self._raw = GravityMethod(model, singular_deg=singular_deg, motion_tol_g=np.inf, warn_unobservable=False,
+                                  noise_cov_g2={u: s2_raw * np.eye(3) for u in model.unit_names}, fusion=fusion)
+        self.start_tilt_sd = float(np.radians(start_tilt_sd_deg))
+        self.tau_acc = float(tau_acc_s)
+        depth = {}
+        for j in model.joints:       # segments whose tilt enters this joint's angles (its own and its parent's)
+            depth[j.segment] = 1.0 if j.parent == WORLD else 2.0
+        self._depth = np.array([depth[j.segment] for j in model.joints for _ in j.dof_names])
+        self.filter = InclinationFilter(InclinationParams(tau_acc_s=tau_acc_s, rate_sample=rate_sample))
+        self.instant = rate_sample == "instant"
+        self.bias_sd = np.radians(bias_sd_dps)
+        self.bias_rest_sd = np.radians(bias_rest_sd_dps)
+        self.noise_sd = np.radians(gyro_noise_dps)
+        self.drift_flag = np.radians(drift_flag_deg)
+        self.start_sd = np.radians(vertical_start_sd_deg)
+        starts = dict(vertical_start_deg or {})
+        unknown = [d for d in starts if d not in model.dof_names]
+        if unknown:
+            raise ImuMethodError(f"imu method: vertical_start_deg names {unknown}, not DOFs of model "
+                                 f"'{model.name}' ({', '.join(model.dof_names)})")
+        self._vertical = []      # (dof index, joint index, a_S, a_P, parent units, segment units, start rad)
+        not_hinge = []
+        for d, start in starts.items():
+            if d not in self.unobservable:
+                raise ImuMethodError(f"imu method: vertical_start_deg gives '{d}', but gravity observes it "
+                                     f"(only DOFs about the vertical take a start: {', '.join(self.unobservable) or 'none'})")
+            ji = next(i for i, j in enumerate(model.joints) if d in j.dof_names)
+            j = model.joints[ji]
+            if j.ndof != 1:
+                not_hinge.append(d)
+                continue
+            a_P = np.asarray(j.axis_vectors[0], float)
+            a_S = joint_rotation(j, np.zeros((1, 1)))[0].T @ a_P      # R_PS(q)^T a_P is the same for every q
+            par = [] if j.parent == WORLD else self._units_by_seg[j.parent]
+            self._vertical.append((model.dof_names.index(d), ji, a_S, a_P, par, self._units_by_seg[j.segment],
+                                   float(np.radians(start))))
+        if not_hinge:
+            raise ImuMethodError(f"imu method: vertical_start_deg gives {not_hinge}, DOFs of multi-DOF joints; "
+                                 "only a 1-DOF hinge about the vertical is integrated from the gyroscopes")
+        self._integrated = [v[0] for v in self._vertical]
+        self._unobs_idx = [i for i in self._unobs_idx if i not in self._integrated]
+
+    def init_state(self) -> dict:
+        k = len(self.model.units)
+        return {"t0": None, "prev_q": None, "filters": [self.filter.init_state() for _ in range(k)],
+                "learnt": [False] * k, "bias_prev": [None] * k,
+                "vert": [{"q": s, "drift_sd": 0.0, "noise_var": 0.0, "rate_prev": None, "t_prev": None}
+                         for (*_, s) in self._vertical]}
+
+    def step(self, state: dict, time_s, f_g, valid, omega_radps=None):
+        if omega_radps is None:
+            raise ImuMethodError("the imu method needs gyroscope readings (<unit>_gx,_gy,_gz columns, rad/s); "
+                                 "this recording has none: use --method gravity (or auto)")
+        t = np.asarray(time_s, float)
+        f = np.asarray(f_g, float)
+        w = np.asarray(omega_radps, float)
+        n, k = f.shape[0], f.shape[1]
+        up = np.full((n, k, 3), np.nan)
+        bias = np.zeros((n, k, 3))
+        learnt = np.zeros((n, k), bool)
+        filters, lt, bprev = [], [], []
+        for u in range(k):
+            st = state["filters"][u]
+            if not np.isfinite(w[:, u]).all() or not np.isfinite(f[:, u]).all():
+                raise ImuMethodError(f"imu method: unit '{self.model.unit_names[u]}' has missing gyroscope or "
+                                     "accelerometer samples in this chunk; the filter integrates every sample "
+                                     "(fill or cut the gap, or use --method gravity)")
+            up[:, u], bias[:, u], st = self.filter.step(st, t, f[:, u], w[:, u])
+            filters.append(st)
+            # a unit's bias counts as learnt from the first sample at which the filter changed it (a rest)
+            b = bias[:, u]
+            ref = np.zeros(3) if state["bias_prev"][u] is None else np.asarray(state["bias_prev"][u])
+            changed = np.any(np.diff(np.vstack([ref, b]), axis=0) != 0, axis=1)
+            learnt[:, u] = np.logical_or.accumulate(changed | state["learnt"][u])
+            lt.append(bool(learnt[-1, u]) if n else state["learnt"][u])
+            bprev.append(b[-1].tolist() if n else state["bias_prev"][u])
+        out, gstate = super().step({"prev_q": state["prev_q"]}, t, up, valid)
+        q, sd, flags = out.q_rad, out.sd_rad, out.joint_flags
+        if k and not learnt.all():     # the same angles; the larger sd until every unit's bias is learnt
+            sd_raw = self._raw.step({"prev_q": state["prev_q"]}, t, up, valid)[0].sd_rad
+            sd = np.where(learnt.all(axis=1)[:, None], sd, sd_raw)
+        # start-up: the filter starts from the first reading (motion included) and settles with its
+        # low-pass (envelope exp(-t / tau_acc)); a joint's angle takes its own and its parent's share
+        t0 = state.get("t0")
+        t0 = (float(t[0]) if n else None) if t0 is None else t0
+        if n:
+            s_start = self.start_tilt_sd * np.exp(-(t - t0) / self.tau_acc)
+            sd = np.sqrt(sd ** 2 + (self._depth[None, :] * s_start[:, None] ** 2))
+        vert = []
+        for (di, ji, a_S, a_P, par, seg, _), vs in zip(self._vertical, state["vert"]):
+            w_c = w - bias
+            rate_S = np.mean(np.einsum("kij,nkj->nki", self._R_su[seg], w_c[:, seg]), axis=1) @ a_S
+            rate_P = (np.mean(np.einsum("kij,nkj->nki", self._R_su[par], w_c[:, par]), axis=1) @ a_P
+                      if par else np.zeros(n))
+            rate = rate_S - rate_P
+            sb_S = np.where(learnt[:, seg], self.bias_rest_sd, self.bias_sd).mean(axis=1) / np.sqrt(len(seg))
+            sb_P = (np.where(learnt[:, par], self.bias_rest_sd, self.bias_sd).mean(axis=1) / np.sqrt(len(par))
+                    if par else np.zeros(n))
+            sb = np.sqrt(sb_S ** 2 + sb_P ** 2)
+            t_prev = np.r_[vs["t_prev"] if vs["t_prev"] is not None else t[0] if n else 0.0, t[:-1]]
+            dt = t - t_prev
+            if self.instant:     # the rate at instants: trapezoid over each step
+                r_prev = np.r_[vs["rate_prev"] if vs["rate_prev"] is not None else (rate[0] if n else 0.0), rate[:-1]]
+                inc = 0.5 * (rate + r_prev) * dt
+            else:                # the sample is the mean rate over the step ending at it
+                inc = rate * dt
+            qv = vs["q"] + np.cumsum(inc)
+            drift = vs["drift_sd"] + np.cumsum(sb * dt)
+            nvar = vs["noise_var"] + np.cumsum((self.noise_sd * dt) ** 2 * (1.0 + (1.0 if par else 0.0)))
+            s = np.sqrt(self.start_sd ** 2 + drift ** 2 + nvar)
+            q[:, di] = qv
+            sd[:, di] = s
+            flags[:, ji] |= np.where(s > self.drift_flag, FLAG_DRIFT, 0)
+            vert.append({"q": float(qv[-1]) if n else vs["q"], "drift_sd": float(drift[-1]) if n else vs["drift_sd"],
+                         "noise_var": float(nvar[-1]) if n else vs["noise_var"],
+                         "rate_prev": float(rate[-1]) if n else vs["rate_prev"],
+                         "t_prev": float(t[-1]) if n else vs["t_prev"]})
+        new = {"t0": t0, "prev_q": gstate["prev_q"], "filters": filters, "learnt": lt, "bias_prev": bprev, "vert": vert}
+        return MethodOutput(q, sd, flags), new

@@ -11,6 +11,7 @@ from hypothesis import given, settings, strategies as st
 
 import accmocap as am
 from accmocap.capture import METHODS, STATUS_FLAGGED, STATUS_MISSING, CapturePipeline
+from accmocap.simulate.gyro import GyroErrorModel
 from accmocap.stream import StateError, load_state, save_state
 
 TOL = 1e-12
@@ -26,13 +27,15 @@ def recordings():
     out = {}
     for name, motion, seconds in (("arm", "arm-swing", 3.0), ("fullbody", "swing", 1.5)):
         m = am.load_model(name)
-        sim = am.simulate(m, am.make_motion(motion, m), duration_s=seconds, rate_hz=100.0, errors=am.REALISTIC, seed=4)
+        # with gyroscopes: a method that takes them (imu) gets them, the others ignore them
+        sim = am.simulate(m, am.make_motion(motion, m), duration_s=seconds, rate_hz=100.0, errors=am.REALISTIC, seed=4,
+                          gyro=GyroErrorModel())
         rec = sim.recording
         f = rec.f_g.copy()
         f[40:55, 1] = np.nan                      # a unit stops sending for 15 frames
         bad = np.zeros(f.shape[:2], bool)
         bad[70:75, 0] = True                      # the sender flags a unit bad
-        out[name] = (m, am.Recording(rec.time_s, f, rec.unit_names), bad)
+        out[name] = (m, am.Recording(rec.time_s, f, rec.unit_names, rec.omega_radps), bad)
     return out
 
 
@@ -186,7 +189,8 @@ def test_step_leaves_the_given_state_unchanged():
     import pickle
 
     arm = am.load_model("arm")
-    sim = am.simulate(arm, am.make_motion("arm-swing", arm), duration_s=1.0, rate_hz=100.0, seed=0)
+    sim = am.simulate(arm, am.make_motion("arm-swing", arm), duration_s=1.0, rate_hz=100.0, seed=0,
+                      gyro=GyroErrorModel())      # a method that takes gyroscopes (imu) gets them
     for name, (_f, _d, applies, _r) in METHODS.items():
         if not applies(arm):
             continue

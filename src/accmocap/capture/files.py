@@ -86,7 +86,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
         rec = read_recording_csv(recording, m)
         result = runner(pipeline, rec)
         summary = dict(result.summary)
-        summary["method"] = pipeline.method.name
+        summary["method"] = pipeline._for_recording(rec).method.name
         if truth_table is not None:
             from ..report.metrics import angle_errors
             summary["errors_deg"] = angle_errors(result.angles, truth_table)
@@ -175,7 +175,8 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
             block.check_against(pipeline.nominal_model)
             status = pipeline.unit_status(block.f_g)
             if run_pipeline is None:
-                run_pipeline, noise = pipeline._with_noise_estimate(block, status)
+                # auto on a recording whose every unit has a gyroscope picks a gyroscope method
+                run_pipeline, noise = pipeline._for_recording(block)._with_noise_estimate(block, status)
                 state = run_pipeline.init_state()
             n = len(block)
             for a in range(0, n, CHUNK_FRAMES):
@@ -199,7 +200,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
                     progress(len(tab))
     summary = dict(counts)
     summary["noise"] = noise
-    summary["method"] = pipeline.method.name
+    summary["method"] = (run_pipeline or pipeline).method.name
     if errors is not None:
         summary["errors_deg"] = errors.result()
     result = CaptureResult(concat_tables(kept), dict(summary)) if keep_angles and kept else None

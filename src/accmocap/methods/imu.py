@@ -30,12 +30,19 @@ Uncertainty (sd):
   (``gyro_noise_dps`` per sample).  Where that sd exceeds ``drift_flag_deg`` the joint gets
   ``FLAG_DRIFT``.
 
+A unit's sample that is missing, saturated or flagged is left out (as every method does) and its
+filter restarts after the gap (the integrated frame is lost; the learnt bias is kept), with the
+start-up sd again; a vertical DOF whose segment (or parent) has no usable unit at a sample is lost
+from there (NaN: the rotation during the gap is unknown).
+
 Causal: the state is the filters' states, the previous angles and the vertical DOFs' integrals; a run
 split anywhere gives the unsplit run's numbers (``tests/test_imu_method.py``).  ``auto`` picks it only
 where every unit of the recording has a gyroscope (:func:`accmocap.capture.methods.default_method`).
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
@@ -86,10 +93,6 @@ class ImuMethod(GravityMethod):
                                   noise_cov_g2={u: s2_raw * np.eye(3) for u in model.unit_names}, fusion=fusion)
         self.start_tilt_sd = float(np.radians(start_tilt_sd_deg))
         self.tau_acc = float(tau_acc_s)
-        depth = {}
-        for j in model.joints:       # segments whose tilt enters this joint's angles (its own and its parent's)
-            depth[j.segment] = 1.0 if j.parent == WORLD else 2.0
-        self._depth = np.array([depth[j.segment] for j in model.joints for _ in j.dof_names])
         self.filter = InclinationFilter(InclinationParams(tau_acc_s=tau_acc_s, rate_sample=rate_sample))
         self.instant = rate_sample == "instant"
         self.bias_sd = np.radians(bias_sd_dps)
@@ -126,7 +129,7 @@ class ImuMethod(GravityMethod):
 
     def init_state(self) -> dict:
         k = len(self.model.units)
-        return {"t0": None, "prev_q": None, "filters": [self.filter.init_state() for _ in range(k)],
+        return {"t_start": [None] * k, "gap": [False] * k, "prev_q": None, "filters": [self.filter.init_state() for _ in range(k)],
                 "learnt": [False] * k, "bias_prev": [None] * k,
                 "vert": [{"q": s, "drift_sd": 0.0, "noise_var": 0.0, "rate_prev": None, "t_prev": None}
                          for (*_, s) in self._vertical]}
@@ -143,14 +146,33 @@ class ImuMethod(GravityMethod):
         bias = np.zeros((n, k, 3))
         learnt = np.zeros((n, k), bool)
         filters, lt, bprev = [], [], []
+        ok_all = np.asarray(valid, bool) & np.isfinite(w).all(axis=2) & np.isfinite(f).all(axis=2)
+        t_start = np.full((n, k), np.nan)     # when each unit's filter last (re)started, per sample
+        starts, gaps = [], []
         for u in range(k):
             st = state["filters"][u]
-            if not np.isfinite(w[:, u]).all() or not np.isfinite(f[:, u]).all():
-                raise ImuMethodError(f"imu method: unit '{self.model.unit_names[u]}' has missing gyroscope or "
-                                     "accelerometer samples in this chunk; the filter integrates every sample "
-                                     "(fill or cut the gap, or use --method gravity)")
-            up[:, u], bias[:, u], st = self.filter.step(st, t, f[:, u], w[:, u])
+            ok = ok_all[:, u]
+            ts, gap = state["t_start"][u], state["gap"][u]
+            b_hold = np.asarray(st["bias_radps"], float)
+            i = 0
+            while i < n:     # runs of usable samples; a gap (missing, saturated, flagged) restarts the filter
+                if not ok[i]:
+                    j = i + int(np.argmax(ok[i:])) if ok[i:].any() else n
+                    bias[i:j, u] = b_hold
+                    gap = True
+                    i = j
+                    continue
+                j = i + int(np.argmax(~ok[i:])) if (~ok[i:]).any() else n
+                if gap or ts is None:       # the integrated frame is lost: start again, keeping the bias
+                    st = dict(self.filter.init_state(), bias_radps=list(b_hold))
+                    ts, gap = float(t[i]), False
+                up[i:j, u], bias[i:j, u], st = self.filter.step(st, t[i:j], f[i:j, u], w[i:j, u])
+                b_hold = bias[j - 1, u]
+                t_start[i:j, u] = ts
+                i = j
             filters.append(st)
+            starts.append(ts)
+            gaps.append(gap)
             # a unit's bias counts as learnt from the first sample at which the filter changed it (a rest)
             b = bias[:, u]
             ref = np.zeros(3) if state["bias_prev"][u] is None else np.asarray(state["bias_prev"][u])
@@ -158,25 +180,34 @@ class ImuMethod(GravityMethod):
             learnt[:, u] = np.logical_or.accumulate(changed | state["learnt"][u])
             lt.append(bool(learnt[-1, u]) if n else state["learnt"][u])
             bprev.append(b[-1].tolist() if n else state["bias_prev"][u])
+        valid = ok_all
         out, gstate = super().step({"prev_q": state["prev_q"]}, t, up, valid)
         q, sd, flags = out.q_rad, out.sd_rad, out.joint_flags
         if k and not learnt.all():     # the same angles; the larger sd until every unit's bias is learnt
             sd_raw = self._raw.step({"prev_q": state["prev_q"]}, t, up, valid)[0].sd_rad
             sd = np.where(learnt.all(axis=1)[:, None], sd, sd_raw)
-        # start-up: the filter starts from the first reading (motion included) and settles with its
-        # low-pass (envelope exp(-t / tau_acc)); a joint's angle takes its own and its parent's share
-        t0 = state.get("t0")
-        t0 = (float(t[0]) if n else None) if t0 is None else t0
-        if n:
-            s_start = self.start_tilt_sd * np.exp(-(t - t0) / self.tau_acc)
-            sd = np.sqrt(sd ** 2 + (self._depth[None, :] * s_start[:, None] ** 2))
+        # start-up: a filter starts (and restarts after a gap) from one reading (motion included) and
+        # settles with its low-pass (envelope exp(-t / tau_acc)); per segment the best of its units, and a
+        # joint's angle takes its own segment's share and its parent's
+        if n and k:
+            with np.errstate(invalid="ignore"):
+                s_unit = np.where(np.isnan(t_start), self.start_tilt_sd,
+                                  self.start_tilt_sd * np.exp(-(t[:, None] - t_start) / self.tau_acc))
+            s_seg = {sg: (s_unit[:, ix].min(axis=1) if ix else np.zeros(n)) for sg, ix in self._units_by_seg.items()}
+            var = np.zeros((n, self.model.ndof))
+            for jt in self.model.joints:
+                v = s_seg[jt.segment] ** 2 + (0.0 if jt.parent == WORLD else s_seg[jt.parent] ** 2)
+                var[:, jt.dof_slice] = v[:, None]
+            sd = np.sqrt(sd ** 2 + var)
         vert = []
         for (di, ji, a_S, a_P, par, seg, _), vs in zip(self._vertical, state["vert"]):
-            w_c = w - bias
-            rate_S = np.mean(np.einsum("kij,nkj->nki", self._R_su[seg], w_c[:, seg]), axis=1) @ a_S
-            rate_P = (np.mean(np.einsum("kij,nkj->nki", self._R_su[par], w_c[:, par]), axis=1) @ a_P
-                      if par else np.zeros(n))
-            rate = rate_S - rate_P
+            w_c = np.where(valid[:, :, None], w - bias, np.nan)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)      # a segment with no usable unit: NaN
+                rate_S = np.nanmean(np.einsum("kij,nkj->nki", self._R_su[seg], w_c[:, seg]), axis=1) @ a_S
+                rate_P = (np.nanmean(np.einsum("kij,nkj->nki", self._R_su[par], w_c[:, par]), axis=1) @ a_P
+                          if par else np.zeros(n))
+            rate = rate_S - rate_P      # NaN from a sample with no usable unit on: the angle is lost from there
             sb_S = np.where(learnt[:, seg], self.bias_rest_sd, self.bias_sd).mean(axis=1) / np.sqrt(len(seg))
             sb_P = (np.where(learnt[:, par], self.bias_rest_sd, self.bias_sd).mean(axis=1) / np.sqrt(len(par))
                     if par else np.zeros(n))
@@ -199,5 +230,5 @@ class ImuMethod(GravityMethod):
                          "noise_var": float(nvar[-1]) if n else vs["noise_var"],
                          "rate_prev": float(rate[-1]) if n else vs["rate_prev"],
                          "t_prev": float(t[-1]) if n else vs["t_prev"]})
-        new = {"t0": t0, "prev_q": gstate["prev_q"], "filters": filters, "learnt": lt, "bias_prev": bprev, "vert": vert}
+        new = {"t_start": starts, "gap": gaps, "prev_q": gstate["prev_q"], "filters": filters, "learnt": lt, "bias_prev": bprev, "vert": vert}
         return MethodOutput(q, sd, flags), new

@@ -204,3 +204,26 @@ def test_broad_imu_capture_against_optical_truth(shared_data):
             rm[k] = float(np.sqrt(np.nanmean(e ** 2)))
         assert rm["imu"] <= 1.2 * rm["filter"] + 0.05, (name, rm)
         assert rm["imu"] < rm["gravity"], (name, rm)
+
+
+def test_a_gap_restarts_the_unit_with_the_start_up_sd():
+    """A unit that stops sending for 0.3 s: it is left out, its filter restarts after the gap, and the
+    sd of the joints it enters jumps back up to the start-up level (then decays), covering the error."""
+    from accmocap.io.tables import Recording
+    model, sim = _arm_sim(duration_s=20.0, seed=1)
+    rec = sim.recording
+    f = rec.f_g.copy()
+    gap = slice(1500, 1530)                         # t = 15.0-15.3 s, long after the start-up
+    ua = [i for i, u in enumerate(model.units) if u.segment == model.joints[0].segment]
+    f[gap, ua] = np.nan                             # every unit of the upper arm
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = capture(model, Recording(rec.time_s, f, rec.unit_names, rec.omega_radps), method="imu",
+                      rate_sample="instant")
+    sd = np.degrees(res.angles.sd_rad)
+    # the start-up sd (start_tilt_sd_deg, 30 deg, 0.01 s after the restart) on every DOF the upper arm enters,
+    # above the settled sd just before the gap
+    assert np.all(sd[1531] > 25.0) and np.all(sd[1531] > sd[1499]), (sd[1531], sd[1499])
+    after = slice(1531, 2000)
+    z = np.abs(_err_deg(res.angles.q_rad[after], sim.truth.q_rad[after])) / sd[after]
+    assert ((z < 1.96).mean(axis=0) >= 0.9).all()

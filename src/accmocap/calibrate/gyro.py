@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import CalibrationError, ObservabilityWarning, RecordingFormatError
 from ..io.tables import Recording
 from ..kinematics.forward import G0_MPS2
-from ..model.calibration_result import CalibrationResult, utc_now
+from ..io.calibration import CalibrationResult, utc_now
 from ..model.unit_calibration import UnitCalibration, procrustes_rotation, rotation_angle_deg
 from .static import moving_mean_var, true_runs
 
@@ -197,7 +197,7 @@ def gyro_bias_fit(statics: list[GyroStatic], g_sensitivity: str = "auto"):
     ``fit`` (or fail) or ``none``."""
     if not statics:
         raise CalibrationError("no static stretch found: hold the unit still (>= 1 s) at least once, or "
-                               "loosen --static-tol-g")
+                               "loosen tol_g", option="tol_g")
     n = np.array([s.n for s in statics], float)
     m = np.array([s.w_radps for s in statics])
     sd = np.array([s.sd_radps for s in statics])

@@ -6,6 +6,7 @@ gives the same ``angles.csv`` and ``summary.json`` whichever command ran it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,11 +80,14 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
         from ..calibrate import load_calibrations
         cal = load_calibrations(list(calibrations), m)
     pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, **(method_options or {}))
-    truth_table = read_angles_csv(truth, m) if truth else None
+    # a reference with gaps (NaN) is allowed: those samples are left out of every score and counted
+    truth_table = read_angles_csv(truth, m, allow_nan=True) if truth else None
     out = make_output_dir(out_dir)
     paths = {"angles": out / "angles.csv", "summary": out / "summary.json"}
     if runner is not None:
         rec = read_recording_csv(recording, m)
+        from ..calibrate.door import check_at_the_door
+        check_at_the_door(m, rec, source=str(recording))       # m/s^2, counts, a unit upside down: one line
         result = runner(pipeline, rec)
         summary = dict(result.summary)
         summary["method"] = pipeline._for_recording(rec).method.name
@@ -108,18 +112,18 @@ class _RunningErrors:
 
     def __init__(self, dof_names, truth):
         import numpy as np
-        idx = [truth.dof_names.index(n) for n in dof_names]
         self.names = list(dof_names)
-        self.t = truth.time_s
-        self.q = np.unwrap(truth.q_rad[:, idx], axis=0)
-        d = len(idx)
+        self.truth = truth
+        d = len(self.names)
         self.s1, self.s2, self.mx = np.zeros(d), np.zeros(d), np.zeros(d)
         self.n, self.skipped = np.zeros(d, np.int64), np.zeros(d, np.int64)
+        self.truth_missing = np.zeros(d, np.int64)
 
     def add(self, table) -> None:
         import numpy as np
-        from ..report.metrics import angle_error_rad
-        true = np.column_stack([np.interp(table.time_s, self.t, self.q[:, k]) for k in range(self.q.shape[1])])
+        from ..report.metrics import angle_error_rad, resample_truth
+        true = resample_truth(table, self.truth)     # NaN where the truth has a gap (counted)
+        self.truth_missing += np.isnan(true).sum(axis=0)
         e = np.degrees(angle_error_rad(table.q_rad, true))
         ok = np.isfinite(e)
         z = np.where(ok, e, 0.0)
@@ -135,10 +139,11 @@ class _RunningErrors:
         for k, name in enumerate(self.names):
             n = int(self.n[k])
             if not n:
-                out[name] = {"rmse": None, "max": None, "mean": None, "samples": 0, "skipped": int(self.skipped[k])}
+                out[name] = {"rmse": None, "max": None, "mean": None, "samples": 0, "skipped": int(self.skipped[k]),
+                             "truth_missing": int(self.truth_missing[k])}
                 continue
             out[name] = {"rmse": math.sqrt(self.s2[k] / n), "max": float(self.mx[k]), "mean": float(self.s1[k] / n),
-                         "samples": n, "skipped": int(self.skipped[k])}
+                         "samples": n, "skipped": int(self.skipped[k]), "truth_missing": int(self.truth_missing[k])}
         return out
 
 
@@ -162,7 +167,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
     frames, (t_first, t_last))``."""
     import numpy as np
     from ..io.blocks import iter_recording_blocks
-    from ..io.tables import angles_rows
+    from ..io.tables import AnglesCsvWriter
     from .pipeline import concat_tables, summarise
     errors = None
     counts: dict = {}
@@ -170,9 +175,13 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
     frames = 0
     t_first = t_last = float("nan")
     run_pipeline = state = noise = None
-    with replacing(angles_path) as tmp, open(tmp, "w", newline="\n") as fh:
+    with replacing(angles_path) as tmp, contextlib.closing(AnglesCsvWriter(tmp)) as writer:
         for block in iter_recording_blocks(recording, model, block_rows):
             block.check_against(pipeline.nominal_model)
+            if run_pipeline is None:
+                # units at the door, on the first block: m/s^2, counts, a unit upside down (one line)
+                from ..calibrate.door import check_at_the_door
+                check_at_the_door(model, block, source=str(recording))
             status = pipeline.unit_status(block.f_g)
             if run_pipeline is None:
                 # auto on a recording whose every unit has a gyroscope picks a gyroscope method
@@ -183,10 +192,8 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
                 tab, state = run_pipeline._step(state, block.slice(a, a + CHUNK_FRAMES), None,
                                                 status[a:a + CHUNK_FRAMES])
                 if frames == 0:
-                    fh.write(",".join(tab.column_names()) + "\n")
                     t_first = float(tab.time_s[0])
-                data, fmts = angles_rows(tab)
-                np.savetxt(fh, data, fmt=fmts, delimiter=",")
+                writer.write(tab)
                 counts = _add_counts(counts, summarise(tab, pipeline.model, frames_in=len(tab)))
                 if truth_table is not None:
                     if errors is None:
@@ -198,6 +205,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
                 t_last = float(tab.time_s[-1])
                 if progress is not None:
                     progress(len(tab))
+            del block, status          # not alive while the next block is read
     summary = dict(counts)
     summary["noise"] = noise
     summary["method"] = (run_pipeline or pipeline).method.name

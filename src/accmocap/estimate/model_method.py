@@ -70,6 +70,7 @@ same order; tested to 1e-12).
 from __future__ import annotations
 
 import copy
+import math
 import warnings
 from dataclasses import replace
 
@@ -174,11 +175,17 @@ class ModelBasedMethod:
         self._honest_sd = bool(p.honest_sd)
         self._adapt = bool(p.adapt_noise)
         self._noise_memory_s = float(p.noise_memory_s)
-        self._noise_scale_max = float(p.noise_scale_max)
+        # the largest noise scale: the adapted noise never exceeds noise_max_mg per axis (a filter
+        # that lost lock must not explain its innovations away as noise)
+        tr0 = np.trace(self.R_unit, axis1=1, axis2=2) / 3.0
+        self._alpha_max = np.maximum((float(p.noise_max_mg) / 1000.0) ** 2 / tr0, 1.0)
         self._robust_gate = chi2_isf(3, p.robust_p) if p.robust_p > 0 else 0.0
         self._robust_p = float(p.robust_p)
         self._lock_frames = int(p.lockloss_frames)
         self._lock_p = float(p.lockloss_p)
+        self._adapt_q = bool(p.adapt_process)
+        self._q_memory_s = float(p.process_memory_s)
+        self._q_min, self._q_max = float(p.process_scale_min), float(p.process_scale_max)
         self._raw_weight = 10.0     # the sd scaling sees a downweighted unit's NIS, at most 10x the robust one
         var0 = np.concatenate([np.full(d, self._init_sd[0] ** 2), np.full(d, self._init_sd[1] ** 2),
                                np.full(d, self._init_sd[2] ** 2), np.full(self.n - 3 * d, 1.0)])
@@ -445,8 +452,32 @@ class ModelBasedMethod:
         return {"x": None, "P": None, "loglik": None, "t": None, "k": 0, "nis": 1.0, "k0": 0, "dt": None,
                 "bad": 0, "q_good": None, "restart": False, "restarts": 0,
                 "alpha": np.ones(len(self.model.units)), "n_alpha": 0,
-                "win": np.zeros((max(self._lock_frames, 1), 2)), "win_i": 0, "lost": False, "reset_left": 0,
-                "dis": 0, "mon": None if self.monitor is None else self.monitor.init_state()}
+                "win": np.zeros((max(self._lock_frames, 1), 2)), "win_i": 0, "lost": False, "lost_mon": False, "reset_left": 0,
+                "dis": 0, "mon": None if self.monitor is None else self.monitor.init_state(),
+                "beta": np.ones(self.ndof), "rho": np.ones(self.ndof)}
+
+    def _adapt_process(self, beta, rho, x_prior, x_post, P_prior, P_post, dt, n_frames):
+        """Process noise that follows the motion: a scale ``beta_j`` on each DOF's white-jerk PSD.
+
+        The update moves a DOF's acceleration by ``delta = (K v)_j``, whose variance the filter
+        expects to be ``(P_prior - P_post)_jj``.  Corrections smaller than that (slow, smooth motion)
+        say the assumed jerk is too large: the filter follows noise and its sd is too wide; larger
+        ones say it is too small.  ``rho_j`` is the exponentially weighted mean of the ratio over
+        ``process_memory_s`` (each frame's ratio clipped at 25), and ``beta_j`` moves by the factor
+        ``rho_j`` per ``process_memory_s`` (``beta *= rho ** (1 - lambda)`` per frame), within
+        ``[process_scale_min, process_scale_max]``; it settles where the corrections are as large as
+        expected."""
+        d = self.ndof
+        sl = slice(2 * d, 3 * d)
+        delta = x_post[sl] - x_prior[sl]
+        expect = np.diagonal(P_prior)[sl] - np.diagonal(P_post)[sl]
+        r = np.minimum(delta * delta / np.maximum(expect, 1e-300), 25.0)
+        r[self._unobs] = 1.0
+        lam = math.exp(-(dt if dt else 0.01) / self._q_memory_s)
+        lam_r = min(lam, n_frames / (n_frames + 1.0))
+        rho = lam_r * rho + (1.0 - lam_r) * r
+        beta = np.clip(beta * rho ** (1.0 - lam), self._q_min, self._q_max)
+        return beta, rho
 
     def _static_residuals(self, q_cf, f_g, valid):
         """(N, K) each unit's squared Mahalanobis distance (nominal noise) between its reading and the
@@ -469,30 +500,32 @@ class ModelBasedMethod:
         square root of how far the frame is from the chain at rest, per measurement), the joint gets
         ``FLAG_DISAGREE`` and an sd of ``sqrt((diff/2)^2 + max sd^2)``.  Its value is decided by
         evidence: the filter's where its recent innovations are consistent (``consistent``) or the
-        disagreement is younger than ``recover_frames`` frames, the
-        closed form's where they are not and the frame is the chain at rest (where the closed form is
-        exact), else the midpoint.  Returns ``(consecutive disagreeing frames, at_rest)``."""
+        disagreement is younger than ``recover_frames`` frames, else the closed form's (a direct
+        measurement; the midpoint was tried and was worse than either).  (Preferring the closed
+        form wherever the frame looks like rest, and restarting there, was tried: a 3-segment chain
+        in motion was then restarted on a wrong gravity branch, 4.9 -> 97 deg.)  Returns ``(consecutive disagreeing frames, at_rest)``."""
         q_cf, sd_cf, usable, e_static = mon
         u = usable[i]
         if not u.any() or not vrow.any():
             return dis, False
+        diff = (q_out[i] - q_cf[i] + np.pi) % (2 * np.pi) - np.pi
+        lim2 = self._mon_sigma ** 2
+        d2 = diff * diff
+        if not np.any(u & (d2 > lim2 * (sd_out[i] ** 2 + sd_cf[i] ** 2))):
+            return 0, False                          # agree even before the closed form's sd is widened
         # the closed form's sd, widened by how far the frame is from the chain at rest (its model)
         es = float((e_static[i][vrow] / np.maximum(alpha[vrow], 1.0)).sum())
         m = 3 * int(vrow.sum())
         at_rest = es <= chi2_isf(m, 1e-3)
         sd_c = sd_cf[i] * np.sqrt(max(1.0, es / m))
-        diff = (q_out[i] - q_cf[i] + np.pi) % (2 * np.pi) - np.pi
-        joint_sd = np.sqrt(sd_out[i] ** 2 + sd_c ** 2)
-        off = u & (np.abs(diff) > self._mon_sigma * joint_sd)
+        off = u & (d2 > lim2 * (sd_out[i] ** 2 + sd_c ** 2))
         if not off.any():
             return 0, at_rest
         half = 0.5 * diff[off]
         if consistent or dis + 1 < self._persist:
             pass                                     # the filter explains the data (or one frame says little)
-        elif at_rest:
-            q_out[i, off] = q_cf[i, off]             # it does not, and the closed form is exact here
         else:
-            q_out[i, off] = q_out[i, off] - half     # neither can be preferred: the midpoint
+            q_out[i, off] = q_cf[i, off]             # it does not: the closed form, a direct measurement
         sd_out[i, off] = np.sqrt(half ** 2 + np.maximum(sd_out[i, off], sd_c[off]) ** 2)
         for ji, dofs in enumerate(self._joint_dofs):
             if off[dofs].any():
@@ -518,7 +551,7 @@ class ModelBasedMethod:
             return None
         return np.maximum(np.diagonal(C)[:d], 0.0)
 
-    def _adapt_noise(self, alpha, n_alpha, idx, innov, Pzz0, R, R0, dt):
+    def _adapt_noise(self, alpha, n_alpha, idx, innov, Pzz0, S_inv, R, R0, dt):
         """Covariance matching (Sage-Husa, post-fit form) of each valid unit's noise scale.
 
         With the post-fit residual ``e = R S^-1 v`` (``v`` the innovation, ``S = Pzz0 + R``) and the
@@ -531,21 +564,19 @@ class ModelBasedMethod:
         one outlier moves it by a bounded amount.  The update uses ``max(alpha_k, 1) R0_k``: the noise
         never drops below the nominal (calibrated or estimated) one."""
         k = len(idx)
-        S = Pzz0 + R
-        Sinv_v = np.linalg.solve(S, innov)
-        e = R @ Sinv_v
-        M = np.outer(e, e) + Pzz0 - Pzz0 @ np.linalg.solve(S, Pzz0)
-        ar = np.arange(k)
-        tr_m = np.trace(M.reshape(k, 3, k, 3)[ar, :, ar, :], axis1=1, axis2=2)
-        tr_r0 = np.trace(R0.reshape(k, 3, k, 3)[ar, :, ar, :], axis1=1, axis2=2)
-        c = np.clip(tr_m / tr_r0, 0.0, 16.0 * np.maximum(alpha[idx], 1.0))
-        lam = np.exp(-(dt if dt else 0.01) / self._noise_memory_s)
-        lam = min(lam, n_alpha / (n_alpha + 1.0))
+        e = R @ (S_inv @ innov)
+        # block traces of e e^T + Pzz0 - Pzz0 S^-1 Pzz0 (diagonals only)
+        diag = e * e + np.diagonal(Pzz0) - np.einsum("ij,ji->i", Pzz0, S_inv @ Pzz0)
+        tr_m = diag.reshape(k, 3).sum(axis=1)
+        tr_r0 = np.diagonal(R0).reshape(k, 3).sum(axis=1)
+        a = alpha[idx]
+        c = np.minimum(np.maximum(tr_m / tr_r0, 0.0), 16.0 * np.maximum(a, 1.0))
+        lam = min(math.exp(-(dt if dt else 0.01) / self._noise_memory_s), n_alpha / (n_alpha + 1.0))
         alpha = alpha.copy()
-        alpha[idx] = np.minimum(lam * alpha[idx] + (1.0 - lam) * c, self._noise_scale_max)
+        alpha[idx] = np.minimum(lam * a + (1.0 - lam) * c, self._alpha_max[idx])
         return alpha, n_alpha + 1
 
-    def _static_output(self, f, vrow, x_best, sd_best=None):
+    def _static_output(self, f, vrow, x_best, sd_best=None, alpha=None):
         """The closed-form (gravity) angles and sd of this frame if the frame is consistent with the
         chain at rest in that pose (its rest readings within the assumed noise, chi-square test at
         1e-3) and, where ``sd_best`` is given, with the filter's estimate (every observable angle
@@ -566,12 +597,15 @@ class ModelBasedMethod:
             if np.any(np.abs(q_cf[ok] - x_best[:d][ok]) > 1.5 * sd_best[ok]):
                 return None
         idx, R = self._rows(vrow)
+        if alpha is not None:                        # the adapted noise (per unit, never below nominal)
+            sq = np.repeat(np.sqrt(np.maximum(alpha[idx], 1.0)), 3)
+            R = R * sq[:, None] * sq[None, :]
         r = (f[idx] - self._predict_readings(X)[0, idx]).reshape(-1)
         if float(r @ np.linalg.solve(R, r)) > chi2_isf(len(r), 1e-3):
             return None
         return q, sd_cf
 
-    def _should_restart(self, gap, pending, P_pred, f, vrow, prev_q) -> bool:
+    def _should_restart(self, gap, pending, P_pred, f, vrow, prev_q, alpha=None) -> bool:
         """Restart the filter at this frame?  At a time gap where the prediction knows less about an
         observable angle than the start-up prior; or after ``recover_frames`` frames of inconsistent
         innovations, at a frame the closed-form solution explains as the chain at rest (where it is
@@ -584,7 +618,7 @@ class ModelBasedMethod:
         if pending and vrow.any():
             x = np.zeros(self.n)
             x[:self.ndof] = prev_q
-            return self._static_output(f, vrow, x) is not None
+            return self._static_output(f, vrow, x, alpha=alpha) is not None
         return False
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record: list | None = None,
@@ -612,10 +646,13 @@ class ModelBasedMethod:
         K_units = len(self.model.units)
         alpha = np.array(state.get("alpha", np.ones(K_units)), float)      # noise scale per unit (adapted)
         n_alpha = int(state.get("n_alpha", 0))
+        beta = np.array(state.get("beta", np.ones(d)), float)             # process-noise scale per DOF
+        rho = np.array(state.get("rho", np.ones(d)), float)
         W = self._lock_frames
         win = np.array(state.get("win", np.zeros((max(W, 1), 2))), float)  # (nis, m) ring buffer
         win_i = int(state.get("win_i", 0))
         lost = bool(state.get("lost", False))
+        lost_mon = bool(state.get("lost_mon", False))
         reset_left = int(state.get("reset_left", 0))
         dis = int(state.get("dis", 0))
         mon_state = state.get("mon")
@@ -648,6 +685,9 @@ class ModelBasedMethod:
                 if not gap and dt > 0:
                     dt_reg = dt
                 F, Q = self._FQ(dt)
+                if self._adapt_q and np.any(beta != 1.0):
+                    sq = np.concatenate([np.sqrt(beta)] * 3 + [np.ones(n - 3 * d)])
+                    Q = Q * sq[:, None] * sq[None, :]
                 x, P = predict(x, P, F, Q)
                 if self._nis_gate > 0 and nis > self._nis_gate:
                     P = P * min(nis / self._nis_gate, self._max_inflate)
@@ -661,13 +701,14 @@ class ModelBasedMethod:
                 prev = q_good if q_good is not None else x[int(np.argmax(ll)) if len(x) > 1 else 0, :d]
                 # lock lost: the window of innovations is inconsistent, and (with a monitor) the
                 # closed form disagrees with the filter too; the restart waits for a frame at rest
-                lost_now = lost and (mon is None or dis > 0)
-                if self._should_restart(gap, restart or lost_now, P, f_g[i], vrow, prev):
+                lost_now = lost_mon or (lost and (mon is None or dis > 0))
+                if self._should_restart(gap, restart or lost_now, P, f_g[i], vrow, prev,
+                                        None):
                     restarted = True
                     restarts += 1
                     x = None
                     reset_left = max(self.policy.startup_frames, 1)
-                    lost = False
+                    lost = lost_mon = False
                     win[:] = 0.0
                     win_i = 0
                 elif record is not None and len(x) == 1:
@@ -703,11 +744,15 @@ class ModelBasedMethod:
                     seen = {}
                     gate = self._robust_gate
                     P_prior = P
+                    x_prior_q = x[0]
 
                     def reweight(innov, Pzz0, Rm, seen=seen, gate=gate):
-                        seen["Pzz0"] = Pzz0
-                        seen["nis_raw"] = float(innov[0] @ np.linalg.solve(Pzz0[0] + Rm, innov[0]))
-                        if gate <= 0:
+                        S_inv = np.linalg.inv(Pzz0[0] + Rm)
+                        seen["Pzz0"], seen["S_inv"] = Pzz0[0], S_inv
+                        seen["nis_raw"] = nis_raw = float(innov[0] @ S_inv @ innov[0])
+                        # a unit's own (marginal) statistic never exceeds the whole one's: below the
+                        # gate, no unit can be above it
+                        if gate <= 0 or nis_raw <= gate:
                             return Rm
                         R2, _ = huber_noise(innov, Pzz0, Rm, gate)
                         return Rm if R2 is Rm else R2[0]
@@ -721,6 +766,9 @@ class ModelBasedMethod:
                     if self._nis_gate > 0:
                         nis = self._nis_memory * nis + (1.0 - self._nis_memory) * nis_m
                     inconsistent, bad, restart = self.policy.observe(seen["nis_raw"], m, bad)
+                    if self._adapt_q:
+                        beta, rho = self._adapt_process(beta, rho, x_prior_q, up.x[0], P_prior[0], up.P[0], dt_reg,
+                                                        n_alpha)
                     if self._adapt:
                         # the excess beyond what the estimate's own scatter explains (its sd is about
                         # sqrt(2 / (3 N)) over the N frames it averages): a consistent unit adds nothing
@@ -728,8 +776,8 @@ class ModelBasedMethod:
                         ex = np.maximum(alpha[idx] - 1.0 - 3.0 * np.sqrt(2.0 / (3.0 * n_eff)), 0.0)
                         if ex.max() > 1e-3:
                             extra_var = self._mismatch_var(P_prior[0], up.Pxz[0], R0, ex)
-                        alpha, n_alpha = self._adapt_noise(alpha, n_alpha, idx, up.innov[0], seen["Pzz0"][0], R, R0,
-                                                           dt_reg)
+                        alpha, n_alpha = self._adapt_noise(alpha, n_alpha, idx, up.innov[0], seen["Pzz0"], seen["S_inv"],
+                                                           R, R0, dt_reg)
                     if W > 0:
                         # each frame's term capped at 4 m (four times its expectation): one outlier,
                         # which the robust update already handled, cannot fail the window alone
@@ -773,14 +821,14 @@ class ModelBasedMethod:
                 consistent = not (win_i >= W > 0 and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), 1e-2))
                 dis, at_rest = self._compare(i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent)
                 if dis >= max(self._lock_frames, 1) and at_rest and not consistent:
-                    lost, dis = True, 0
+                    lost_mon, dis = True, 0
                     q_good = np.where(np.isfinite(mon[0][i]), mon[0][i], q_out[i])
             if k0 > 0 and H > 1:
                 flags[i] |= FLAG_AMBIGUOUS          # a restarted bank: the branch was chosen by continuity
             if reset_left > 0:
                 flags[i] |= FLAG_RESET              # lock lost: restarted from the closed-form solution
                 reset_left -= 1
-            if bad == 0 and not lost:
+            if bad == 0 and not lost and not lost_mon:
                 q_good = q_out[i].copy()
             if record is not None:
                 record.append((pred, x[best].copy(), P[best].copy()))
@@ -794,8 +842,8 @@ class ModelBasedMethod:
                      "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis, "k0": k0,
                      "dt": dt_reg, "bad": bad, "q_good": None if q_good is None else q_good.copy(),
                      "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
-                     "win": win.copy(), "win_i": win_i, "lost": lost, "reset_left": reset_left, "dis": dis,
-                     "mon": mon_state}
+                     "win": win.copy(), "win_i": win_i, "lost": lost, "lost_mon": lost_mon, "reset_left": reset_left, "dis": dis,
+                     "mon": mon_state, "beta": beta.copy(), "rho": rho.copy()}
         return MethodOutput(q_out, sd_out, flags), new_state
 
     def _flags(self, flags, q_out, sd_out, valid):

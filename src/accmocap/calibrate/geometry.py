@@ -43,7 +43,7 @@ from ..errors import CalibrationError
 from ..io.tables import Recording
 from ..kinematics.forward import G0_MPS2
 from ..model.body import WORLD, BodyModel
-from ..model.calibration_result import CalibrationResult, utc_now
+from ..io.calibration import CalibrationResult, utc_now
 from ..model.unit_calibration import UnitCalibration
 
 __all__ = ["calibrate_geometry", "lever_arm_residuals", "angular_acceleration", "NULL_REL", "split_half_agreement"]

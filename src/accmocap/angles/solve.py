@@ -24,13 +24,13 @@ import math
 
 import numpy as np
 
-from ..flags import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NAMES, FLAG_NO_DATA,  # noqa: F401
+from ..flags import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_DRIFT, FLAG_MOTION, FLAG_NAMES, FLAG_NO_DATA,  # noqa: F401
                      FLAG_OUT_OF_LIMITS, FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)          # (re-exported)
 from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import Joint
 
 __all__ = ["FLAG_SINGULAR", "FLAG_AMBIGUOUS", "FLAG_OUT_OF_LIMITS", "FLAG_UNIT_EXCLUDED", "FLAG_NO_DATA",
-           "FLAG_MOTION", "FLAG_RESET", "FLAG_DISAGREE", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "wrap_pi", "held_dof"]
+           "FLAG_MOTION", "FLAG_RESET", "FLAG_DISAGREE", "FLAG_DRIFT", "FLAG_NAMES", "solve_joint", "wrap_into_limits", "wrap_pi", "held_dof"]
 
 _E = np.eye(3)
 TINY = 1e-300

@@ -20,7 +20,7 @@ import numpy as np
 
 __all__ = ["Flag", "Status", "StreamFlag", "flag_names", "FlagCounter",
            "FLAG_SINGULAR", "FLAG_AMBIGUOUS", "FLAG_OUT_OF_LIMITS", "FLAG_UNIT_EXCLUDED", "FLAG_NO_DATA",
-           "FLAG_MOTION", "FLAG_RESET", "FLAG_DISAGREE", "FLAG_NAMES", "STATUS_OK", "STATUS_SATURATED", "STATUS_MISSING", "STATUS_FLAGGED", "STATUS_IMPLAUSIBLE",
+           "FLAG_MOTION", "FLAG_RESET", "FLAG_DISAGREE", "FLAG_DRIFT", "FLAG_NAMES", "STATUS_OK", "STATUS_SATURATED", "STATUS_MISSING", "STATUS_FLAGGED", "STATUS_IMPLAUSIBLE",
            "STREAM_GAP", "STREAM_REJECTED_BEFORE", "STREAM_UNIT_MISSING", "STREAM_FLAG_NAMES"]
 
 
@@ -35,6 +35,7 @@ class Flag(enum.IntFlag):
     MOTION = 32         # |reading| far from 1 g: motion acceleration violates the gravity-only assumption
     RESET = 64          # the model-based filter lost lock and restarted from the closed-form solution here
     DISAGREE = 128      # the model-based filter and the closed-form monitor disagree beyond their joint sd
+    DRIFT = 256         # (imu) a DOF integrated from gyroscopes (about the vertical) has an sd above its bound
 
 
 class Status(enum.IntFlag):
@@ -73,6 +74,7 @@ FLAG_NO_DATA = Flag.NO_DATA
 FLAG_MOTION = Flag.MOTION
 FLAG_RESET = Flag.RESET
 FLAG_DISAGREE = Flag.DISAGREE
+FLAG_DRIFT = Flag.DRIFT
 FLAG_NAMES = flag_names(Flag)
 
 STATUS_OK = Status.OK

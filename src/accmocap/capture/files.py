@@ -104,7 +104,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
         check_at_the_door(m, rec, source=str(recording))       # m/s^2, counts, a unit upside down: one line
         result = runner(pipeline, rec)
         summary = dict(result.summary)
-        summary["method"] = pipeline.method.name
+        summary["method"] = pipeline._for_recording(rec).method.name
         if truth_table is not None:
             from ..report.metrics import angle_errors
             summary["errors_deg"] = angle_errors(result.angles, truth_table)
@@ -210,7 +210,8 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
                 check_at_the_door(model, block, source=str(recording))
             status = pipeline.unit_status(block.f_g)
             if run_pipeline is None:
-                run_pipeline, noise = pipeline._with_noise_estimate(block, status)
+                # auto on a recording whose every unit has a gyroscope picks a gyroscope method
+                run_pipeline, noise = pipeline._for_recording(block)._with_noise_estimate(block, status)
                 state = run_pipeline.init_state()
             n = len(block)
             for a in range(0, n, CHUNK_FRAMES):
@@ -233,7 +234,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
             del block, status          # not alive while the next block is read
     summary = dict(counts)
     summary["noise"] = noise
-    summary["method"] = pipeline.method.name
+    summary["method"] = (run_pipeline or pipeline).method.name
     if errors is not None:
         summary["errors_deg"] = errors.result()
     result = CaptureResult(concat_tables(kept), dict(summary)) if keep_angles and kept else None

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import warnings
 
-__all__ = [
+__all__ = ["MethodOptionError", 
     "AccmocapError",
     "ModelError",
     "MotionError",
@@ -183,3 +183,8 @@ class ModelWarning(AccmocapWarning):
 def warn(message: str, category: type[Warning] = AccmocapWarning) -> None:
     """Issue an accmocap warning pointing at the caller's caller."""
     warnings.warn(message, category, stacklevel=3)
+
+
+class MethodOptionError(AccmocapError, ValueError):
+    """A capture method option (noise, process noise, moving root, smoother; ``accmocap.capture.options``)
+    is invalid."""

@@ -48,7 +48,8 @@ def job_fingerprint(job: Job) -> str:
              "recording": _sha256(Path(job.recording)),
              "calibrations": [_sha256(Path(c)) for c in job.calibrations],
              "truth": _sha256(Path(job.truth)) if job.truth else None}
-    if job.settings is not None:        # only when set: fingerprints of runs without options stay the same
+    from ..capture.options import MethodSettings
+    if job.settings is not None and job.settings != MethodSettings():   # defaults: the fingerprint stays as before
         from dataclasses import asdict
         parts["settings"] = asdict(job.settings)
         if job.settings.noise_file:

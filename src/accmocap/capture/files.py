@@ -115,7 +115,8 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     else:
         result, summary, frames, span = _capture_blocks(pipeline, m, recording, paths["angles"], truth_table,
                                                         progress, keep_angles, block_rows)
-    if settings is not None:
+    if settings is not None and settings != type(settings)():
+        # what was set, beside the defaults (runs with every default keep the summary they had)
         summary["method_options"] = settings.to_summary()
     if summary.get("noise") is not None:
         noise = dict(summary["noise"])

@@ -34,17 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import AccmocapError, InputFileError
+from ..errors import InputFileError, MethodOptionError
 from ..model.body import BodyModel
 
 __all__ = ["MethodSettings", "MethodOptionError", "read_noise_file", "write_noise_file", "model_method_defaults",
            "NOISE_FORMAT"]
 
 NOISE_FORMAT = "accmocap-noise"
-
-
-class MethodOptionError(AccmocapError, ValueError):
-    """A capture method option (``--noise-mg``, ``--process-noise``, ...) is invalid."""
 
 
 @dataclass(frozen=True)

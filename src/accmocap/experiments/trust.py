@@ -50,6 +50,7 @@ CLASSES = ("static-jumps", "slow", "fast", "singular")
 MAX_DOF = 8
 LIMIT_DEG = 95.0
 CLOSED_FORM = ("gravity", "dual", "rigid")
+NEEDS_GYRO = ("imu",)
 FLAG_RESET = getattr(_solve, "FLAG_RESET", None)
 """The ``reset`` joint flag, where the model-based method sets one (``None``: not defined yet)."""
 
@@ -170,7 +171,8 @@ def make_case(seed: int, index: int, duration_s: float = 10.0, rate_hz: float = 
 
 def methods_for(model: BodyModel) -> list[str]:
     """``auto`` (the default) and every registered method that applies to the model."""
-    return ["auto"] + [n for n, (_, _, applies, _) in METHODS.items() if applies(model)]
+    # accelerometer-only recordings: methods that need gyroscopes ("imu") are left out
+    return ["auto"] + [n for n, (_, _, applies, _) in METHODS.items() if applies(model) and n not in NEEDS_GYRO]
 
 
 def score(q_rad, sd_rad, flags, truth_q_rad) -> dict:

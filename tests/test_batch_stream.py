@@ -48,7 +48,9 @@ def rigid_rec():
 
 
 def _methods(m):
-    return [n for n, (_, _, applies, _) in METHODS.items() if applies(m)]
+    # accelerometer-only recordings here: methods that need gyroscopes (imu) are tested in test_imu_method.py
+    return [n for n, (factory, _, applies, _) in METHODS.items()
+            if applies(m) and not getattr(factory, "needs_gyro", False)]
 
 
 def test_the_recording_has_static_stretches_and_the_default_paths_differ(rest_rec):
@@ -150,11 +152,12 @@ def test_inspect_prints_the_defaults(capsys):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--noise-mg", "0"], "--noise-mg must be a positive"),
-    (["--noise-mg", "nan"], "--noise-mg must be a positive"),
-    (["--process-noise", "-1"], "--process-noise must be a positive"),
-    (["--method", "gravity", "--moving-root"], "use --method model"),
-    (["--method", "gravity", "--smooth"], "--smooth"),      # capture: model only; stream: never
+    # the library names its option; the CLI adds its flag ("(command line: --noise-mg)")
+    (["--noise-mg", "0"], "noise_mg must be a positive"),
+    (["--noise-mg", "nan"], "noise_mg must be a positive"),
+    (["--process-noise", "-1"], "process_noise must be a positive"),
+    (["--method", "gravity", "--moving-root"], "use the method 'model'"),
+    (["--method", "gravity", "--smooth"], "smooth"),      # capture: model only; stream: never
     (["--noise", "NOFILE.json"], "cannot read it"),
     (["--noise", "BADFILE"], "not an accmocap noise file"),
     (["--noise-mg", "3", "--noise", "BADFILE"], "not both"),

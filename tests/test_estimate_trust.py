@@ -28,7 +28,8 @@ def swing():
     return simulate(ARM, make_motion("arm-swing", ARM), duration_s=4.0, rate_hz=100.0, errors=NOISE, seed=0)
 
 
-@pytest.mark.parametrize("method", sorted(k for k, v in METHODS.items() if v[2](ARM)))
+@pytest.mark.parametrize("method", sorted(k for k, v in METHODS.items()          # accelerometer-only methods
+                                            if v[2](ARM) and not getattr(v[0], "needs_gyro", False)))
 def test_one_bad_sample_costs_only_the_samples_around_it(swing, method):
     """A 50 g spike, a 1e300 and a NaN in one axis of one unit at t = 1 s (issue 11's done-when):
     the sample is marked in the unit status, no row has a NaN or an absurd angle with flags 0, and

@@ -23,7 +23,7 @@ def test_flag_values_are_those_of_the_file_formats():
     # the numbers are written into angles CSVs (docs/formats.md): they must never change
     assert {m.name: m.value for m in Flag} == {"SINGULAR": 1, "AMBIGUOUS": 2, "OUT_OF_LIMITS": 4,
                                                "UNIT_EXCLUDED": 8, "NO_DATA": 16, "MOTION": 32, "RESET": 64,
-                                               "DISAGREE": 128}
+                                               "DISAGREE": 128, "DRIFT": 256}
     assert {m.name: m.value for m in Status} == {"SATURATED": 1, "MISSING": 2, "FLAGGED": 4, "IMPLAUSIBLE": 8}
     assert Status.OK == 0
     assert {m.name: m.value for m in StreamFlag} == {"GAP": 1, "REJECTED_BEFORE": 2, "UNIT_MISSING": 4}
@@ -49,7 +49,7 @@ def test_old_constant_names_still_import(module, names):
 
 def test_flag_names_follow_the_enum():
     assert flags.FLAG_NAMES == {1: "singular", 2: "ambiguous", 4: "out_of_limits", 8: "unit_excluded",
-                                16: "no_data", 32: "motion", 64: "reset", 128: "disagree"}
+                                16: "no_data", 32: "motion", 64: "reset", 128: "disagree", 256: "drift"}
     assert flags.STREAM_FLAG_NAMES == {1: "gap", 2: "rejected_before", 4: "unit_missing"}
     assert flags.flag_names(Status) == {1: "saturated", 2: "missing", 4: "flagged", 8: "implausible"}
 

@@ -27,6 +27,8 @@ __all__ = [
     "SourceError",
     "MotionFileError",
     "MethodError",
+    "MethodOptionError",
+    "ImuMethodError",
     "FusionError",
     "NoiseModelError",
     "SimulationError",
@@ -115,6 +117,14 @@ class MotionFileError(AccmocapError, ValueError):
 
 class MethodError(AccmocapError, ValueError):
     """A capture method name or option is unknown, or the method cannot run on the model."""
+
+
+class MethodOptionError(MethodError):
+    """A capture method option (``noise_mg``, ``process_noise``, a noise file, ...) is invalid."""
+
+
+class ImuMethodError(MethodError):
+    """The imu method was given something it cannot use (names what and how to fix it)."""
 
 
 class FusionError(AccmocapError, ValueError):

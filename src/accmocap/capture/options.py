@@ -34,17 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import AccmocapError, InputFileError
+from ..errors import InputFileError, MethodOptionError
 from ..model.body import BodyModel
 
 __all__ = ["MethodSettings", "MethodOptionError", "read_noise_file", "write_noise_file", "model_method_defaults",
            "NOISE_FORMAT"]
 
 NOISE_FORMAT = "accmocap-noise"
-
-
-class MethodOptionError(AccmocapError, ValueError):
-    """A capture method option (``--noise-mg``, ``--process-noise``, ...) is invalid."""
 
 
 @dataclass(frozen=True)
@@ -59,26 +55,26 @@ class MethodSettings:
 
     def __post_init__(self):
         if self.noise_mg is not None and not (math.isfinite(self.noise_mg) and self.noise_mg > 0):
-            raise MethodOptionError(f"--noise-mg must be a positive number of mg (white noise per axis), "
-                                    f"got {self.noise_mg!r}; e.g. --noise-mg 5")
+            raise MethodOptionError(f"noise_mg must be a positive number of mg (white noise per axis), "
+                                    f"got {self.noise_mg!r}; e.g. 5", option="noise_mg")
         if self.noise_mg is not None and self.noise_file is not None:
-            raise MethodOptionError("give either --noise-mg or --noise FILE, not both")
+            raise MethodOptionError("give either noise_mg or noise_file, not both", option="noise_mg")
         if self.process_noise is not None and not (math.isfinite(self.process_noise) and self.process_noise > 0):
-            raise MethodOptionError(f"--process-noise must be a positive white-jerk PSD in rad^2/s^5, got "
-                                    f"{self.process_noise!r}; e.g. --process-noise 2000 (the default)")
+            raise MethodOptionError(f"process_noise must be a positive white-jerk PSD in rad^2/s^5, got "
+                                    f"{self.process_noise!r}; e.g. 2000 (the default)", option="process_noise")
 
     @property
     def model_only(self) -> list[str]:
-        """The options set that only the model-based method has (as the user typed them)."""
-        return [n for n, on in (("--process-noise", self.process_noise is not None),
-                                ("--moving-root", self.moving_root), ("--smooth", self.smooth)) if on]
+        """The options set that only the model-based method has (their names here)."""
+        return [n for n, on in (("process_noise", self.process_noise is not None),
+                                ("moving_root", self.moving_root), ("smooth", self.smooth)) if on]
 
     def method_options(self, model: BodyModel, method_name: str) -> dict:
         """Keyword options for the method's constructor (``method_name`` after ``auto`` is resolved)."""
         if method_name != "model" and self.model_only:
             raise MethodOptionError(
                 f"{', '.join(self.model_only)} set(s) the model-based method, but the method is '{method_name}'; "
-                "use --method model (or leave these out)")
+                "use the method 'model' (or leave these out)", option="method")
         opts: dict = {}
         if self.noise_mg is not None:
             opts["noise_cov_g2"] = {u: np.eye(3) * (self.noise_mg / 1000.0) ** 2 for u in model.unit_names}

@@ -94,8 +94,8 @@ class CapturePipeline:
         self.method = make_method(method, self.model, **method_options) if isinstance(method, str) else method
         if self.smooth and not callable(getattr(self.method, "smooth", None)):
             from .methods import MethodError
-            raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True / --smooth); "
-                              "only the model-based method has one (--method model)")
+            raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True); "
+                              "only the model-based method ('model') has one", option="smooth")
         # the output's column names, once (a streaming step is often one frame)
         self._flag_cols = [f"{j.name}_flags" for j in self.model.joints]
         self._status_cols = [f"{u}_status" for u in self.model.unit_names]
@@ -136,8 +136,8 @@ class CapturePipeline:
         Calibrated time offsets are not applied here (only :meth:`run` moves units onto the
         reference clock): a warning says so once."""
         if self.smooth:
-            raise AccmocapError("the offline smoother (smooth=True / --smooth) needs the whole recording: use "
-                                "`accmocap capture` or `batch` (CapturePipeline.run), not streaming")
+            raise AccmocapError("the offline smoother (smooth=True) needs the whole recording: use "
+                                "CapturePipeline.run (batch capture), not step (streaming)", option="smooth")
         if not getattr(self, "_offsets_warned", False):
             get = getattr(self.calibration, "time_offsets_s", None)
             if get is not None and get(chunk.unit_names):

@@ -149,7 +149,9 @@ def run_broad(data_dir: Path | None = None, out: Path | None = None, trials: lis
     model = one_unit_model()
     not_applicable = [n for n, (_f, _d, applies, _r) in METHODS.items() if not applies(model)]
     if methods is None:
-        methods = [n for n in METHODS if n not in not_applicable]
+        # this experiment is accelerometer-only (the gyroscope methods: benchmarks/bench_vqf.py)
+        methods = [n for n, (f, *_r) in METHODS.items()
+                   if n not in not_applicable and not getattr(f, "needs_gyro", False)]
     result = {"data": str(d), "stride": stride, "lowpass_hz": lowpass_hz, "gate_g": gate_g,
               "estimators": {k: v[1] for k, v in single_unit_estimators().items()},
               "capture_methods": methods, "not_applicable_to_one_unit": not_applicable, "trials": {}}

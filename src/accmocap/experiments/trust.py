@@ -170,7 +170,9 @@ def make_case(seed: int, index: int, duration_s: float = 10.0, rate_hz: float = 
 
 def methods_for(model: BodyModel) -> list[str]:
     """``auto`` (the default) and every registered method that applies to the model."""
-    return ["auto"] + [n for n, (_, _, applies, _) in METHODS.items() if applies(model)]
+    # the family's recordings are accelerometer-only: methods that need gyroscopes (imu) are left out
+    return ["auto"] + [n for n, (f, _, applies, _) in METHODS.items()
+                       if applies(model) and not getattr(f, "needs_gyro", False)]
 
 
 def score(q_rad, sd_rad, flags, truth_q_rad) -> dict:

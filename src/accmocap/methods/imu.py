@@ -47,17 +47,13 @@ import warnings
 import numpy as np
 
 from ..angles.solve import FLAG_DRIFT
-from ..errors import AccmocapError
+from ..errors import ImuMethodError
 from ..fuse.inclination import InclinationFilter, InclinationParams
 from ..kinematics.forward import joint_rotation
 from ..model.body import WORLD, BodyModel
 from .gravity import GravityMethod, MethodOutput
 
 __all__ = ["ImuMethod", "ImuMethodError"]
-
-
-class ImuMethodError(AccmocapError, ValueError):
-    """The imu method was given something it cannot use (names what and how to fix it)."""
 
 
 class ImuMethod(GravityMethod):
@@ -137,7 +133,7 @@ class ImuMethod(GravityMethod):
     def step(self, state: dict, time_s, f_g, valid, omega_radps=None):
         if omega_radps is None:
             raise ImuMethodError("the imu method needs gyroscope readings (<unit>_gx,_gy,_gz columns, rad/s); "
-                                 "this recording has none: use --method gravity (or auto)")
+                                 "this recording has none: use the method 'gravity' (or 'auto')", option="method")
         t = np.asarray(time_s, float)
         f = np.asarray(f_g, float)
         w = np.asarray(omega_radps, float)

@@ -83,9 +83,12 @@ def test_huge_time_jump_without_sequence_numbers_is_counted_not_overflow(arm):
     runner = StreamRunner(_pipe(arm), LineSource(arm, []), nominal_rate_hz=1000.0)
     table = runner.process(fr)
     assert table.extra["stream_missed"][-1] == 2 ** 40          # capped: the count of one gap stays an int64
-    # a time beyond 1e12 s on a line is a corrupt field: malformed, counted
+    # a time beyond 1e12 s, or a reading beyond 1e6 g, on a line is a corrupt field: malformed, counted
+    # (found by the suite's fuzz test: 1e308 g overflowed the method's arithmetic)
     p = LineParser(arm, "t")
     assert p.parse("1e17," + ",".join(["0"] * 12)) is None and "at most 1e+12 s" in p.examples[0]
+    assert p.parse("1," + ",".join(["1e308"] + ["0"] * 11)) is None and "beyond +-1e+06" in p.examples[1]
+    assert p.parse("1," + ",".join(["", "nan"] + ["0"] * 10)) is not None     # missing values stay missing
 
 
 @pytest.mark.parametrize("edit", [
@@ -338,6 +341,18 @@ def test_declared_layout_is_enforced(arm, arm_sim):
         LineParser(arm, "t", layout="t,seq")
 
 
+def test_stream_whose_unit_sends_only_empty_fields_runs_without_a_numpy_warning(arm, arm_sim):
+    # found by benchmarks/fuzz_parsers.py: the units check on the first chunk took the median of an
+    # all-NaN unit (numpy's RuntimeWarning "All-NaN slice", an error under the suite's filterwarnings)
+    lines = []
+    for ln in _lines(arm_sim.recording):
+        parts = ln.split(",")
+        parts[2:5] = ["", "", ""]                     # ua_near never answers
+        lines.append(",".join(parts))
+    s = StreamRunner(_pipe(arm), LineSource(arm, lines, name="t", batch=8)).run()
+    assert s.frames_out == len(lines) and s.capture["units_excluded"]["ua_near"]["missing"] == len(lines)
+
+
 def test_rejected_flag_survives_chunks_over_512_frames(arm):
     sim = am.simulate(arm, am.make_motion("swing", arm), duration_s=16.0, rate_hz=100.0, errors=am.IDEAL, seed=0)
     lines = _lines(sim.recording)
@@ -437,6 +452,21 @@ def test_recording_cells_that_python_float_accepts_but_are_not_plain_numbers(cel
     lp = LineParser(arm, "t")
     lp.parse(feed[0])
     assert lp.parse(",".join(q)) is None and lp.malformed == 1
+
+
+def test_recording_reading_beyond_1e6_g_is_an_error_in_both_readers(arm, arm_sim, tmp_path):
+    from accmocap.io.blocks import iter_recording_blocks
+    p = tmp_path / "r.csv"
+    write_recording_csv(p, arm_sim.recording)
+    lines = p.read_text().splitlines()
+    parts = lines[7].split(",")
+    parts[5] = "1e308"
+    lines[7] = ",".join(parts)
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(RecordingFormatError, match=r"row 8, column 'ua_far_y': 1e\+308 is beyond"):
+        am.read_recording_csv(p, arm)
+    with pytest.raises(RecordingFormatError, match=r"row 8, column 'ua_far_y'"):
+        list(iter_recording_blocks(p, arm, block_rows=4))
 
 
 def test_calibration_unknown_top_level_field_is_an_error(tmp_path):

@@ -49,7 +49,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
                   range_g: float | None = None, method_options: dict | None = None,
                   runner: Callable[[CapturePipeline, object], CaptureResult] | None = None,
                   progress: Callable[[int], None] | None = None, keep_angles: bool = False,
-                  block_rows: int = BLOCK_ROWS) -> CaptureFilesResult:
+                  block_rows: int = BLOCK_ROWS, settings=None) -> CaptureFilesResult:
     """Read a recording CSV, capture its joint angles, write ``OUT/angles.csv`` and ``OUT/summary.json``.
 
     The recording is read, captured and written in blocks of ``block_rows`` rows, so memory does not
@@ -73,13 +73,27 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     keep_angles : also keep the whole output in memory (``result``).
     runner : ``runner(pipeline, recording) -> CaptureResult``: the old whole-file path (the recording
         read whole, then ``runner`` called on it); for callers that need it.
+    settings : a :class:`accmocap.capture.options.MethodSettings` (the command line's ``--noise-mg``,
+        ``--noise``, ``--process-noise``, ``--moving-root``, ``--smooth``), recorded in the summary.
+        ``--smooth`` reads the recording whole (the smoother needs all of it).
+
+    Also writes ``OUT/noise.json``: the noise covariance the method used (given, from the calibration,
+    or estimated from the recording's static stretches), for ``stream --noise`` to use the same.
     """
     m = load_model(model)
     cal = None
     if calibrations:
         from ..calibrate import load_calibrations
         cal = load_calibrations(list(calibrations), m)
-    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, **(method_options or {}))
+    opts = dict(method_options or {})
+    smooth = False
+    if settings is not None:
+        from .methods import default_method
+        opts.update(settings.method_options(m, default_method(m) if method == "auto" else method))
+        smooth = settings.smooth
+    pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, smooth=smooth, **opts)
+    if smooth and runner is None:
+        runner = _run_default          # the offline smoother needs the whole recording
     # a reference with gaps (NaN) is allowed: those samples are left out of every score and counted
     truth_table = read_angles_csv(truth, m, allow_nan=True) if truth else None
     out = make_output_dir(out_dir)
@@ -90,7 +104,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
         check_at_the_door(m, rec, source=str(recording))       # m/s^2, counts, a unit upside down: one line
         result = runner(pipeline, rec)
         summary = dict(result.summary)
-        summary["method"] = pipeline.method.name
+        summary["method"] = pipeline._for_recording(rec).method.name
         if truth_table is not None:
             from ..report.metrics import angle_errors
             summary["errors_deg"] = angle_errors(result.angles, truth_table)
@@ -101,6 +115,18 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     else:
         result, summary, frames, span = _capture_blocks(pipeline, m, recording, paths["angles"], truth_table,
                                                         progress, keep_angles, block_rows)
+    if settings is not None:
+        summary["method_options"] = settings.to_summary()
+    if summary.get("noise") is not None:
+        noise = dict(summary["noise"])
+        cov = noise.pop("cov_g2", None)
+        if cov:
+            from .options import write_noise_file
+            paths["noise"] = out / "noise.json"
+            with replacing(paths["noise"]) as tmp:
+                write_noise_file(tmp, cov, str(noise.get("source", "?")))
+            noise["file"] = "noise.json"
+        summary["noise"] = noise
     with replacing(paths["summary"]) as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     return CaptureFilesResult(result, summary, paths, frames, span)
@@ -184,7 +210,8 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
                 check_at_the_door(model, block, source=str(recording))
             status = pipeline.unit_status(block.f_g)
             if run_pipeline is None:
-                run_pipeline, noise = pipeline._with_noise_estimate(block, status)
+                # auto on a recording whose every unit has a gyroscope picks a gyroscope method
+                run_pipeline, noise = pipeline._for_recording(block)._with_noise_estimate(block, status)
                 state = run_pipeline.init_state()
             n = len(block)
             for a in range(0, n, CHUNK_FRAMES):
@@ -207,7 +234,7 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
             del block, status          # not alive while the next block is read
     summary = dict(counts)
     summary["noise"] = noise
-    summary["method"] = pipeline.method.name
+    summary["method"] = (run_pipeline or pipeline).method.name
     if errors is not None:
         summary["errors_deg"] = errors.result()
     result = CaptureResult(concat_tables(kept), dict(summary)) if keep_angles and kept else None

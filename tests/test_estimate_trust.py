@@ -34,6 +34,8 @@ def test_one_bad_sample_costs_only_the_samples_around_it(swing, method):
     the sample is marked in the unit status, no row has a NaN or an absurd angle with flags 0, and
     from 0.5 s after it the error is back within 2x of the clean run's (RMSE per DOF over the rest
     of the recording; + 0.02 deg for the rounding of an identical run)."""
+    if getattr(METHODS[method][0], "needs_gyro", False):
+        pytest.skip("this method needs gyroscope readings; the arm swing has none")
     rec = swing.recording
     clean = CapturePipeline(ARM, method=method).run(rec).angles
     e_clean = _err_deg(clean.q_rad, swing.truth.q_rad)

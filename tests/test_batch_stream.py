@@ -70,7 +70,7 @@ def test_stream_with_the_noise_capture_used_is_bit_identical(request, which, chu
     m, sim = request.getfixturevalue(which)
     rec = sim.recording
     names = _methods(m)
-    assert which != "rigid_rec" or set(names) == {"gravity", "model", "dual", "rigid"}
+    assert which != "rigid_rec" or set(names) == {"gravity", "model", "dual", "rigid", "hybrid"}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")      # dual leaves the third unit of a segment unused: it says so
         _check_bit_identical(m, rec, names, chunks)

@@ -61,9 +61,13 @@ def test_specific_force_model_matches_sensor_model(name):
 
 def test_registered_and_default():
     assert "model" in METHODS
-    assert default_method(load_model("arm")) == "model"
-    # one unit per segment: the gravity method also applies, the model method still wins
-    assert default_method(load_model("pendulum")) == "model"
+    # accelerometer-only: gravity with its honest sd is the default (docs/trust.md: the evidence)
+    assert default_method(load_model("arm")) == "gravity"
+    assert default_method(load_model("pendulum")) == "gravity"
+    # a segment without units: only the model-based method applies
+    no_unit = load_model("arm").replace_units([u for u in load_model("arm").to_dict()["units"]
+                                               if u["segment"] != "forearm"])
+    assert default_method(no_unit) == "model"
 
 
 @pytest.fixture(scope="module")
@@ -230,7 +234,6 @@ def test_auto_leaves_large_models_to_the_closed_form_methods():
     closed-form chain method, and asking for `model` says why it is refused."""
     from accmocap.capture.methods import MODEL_MAX_DOF, MethodError, default_method, make_method
     body = load_model("fullbody")
-    assert body.ndof > MODEL_MAX_DOF and default_method(body) == "dual"
-    assert default_method(load_model("arm")) == "model"
+    assert body.ndof > MODEL_MAX_DOF and default_method(body) == "gravity"
     with pytest.raises(MethodError, match=r"cannot run on model 'fullbody' \(27 DOF, 30 units\).*up to 12 DOF"):
         make_method("model", body)

@@ -109,7 +109,7 @@ def test_pose_jumps_reset_the_filter_and_the_summary_counts_them():
     poses = np.radians([[30, 10, 60], [100, -20, 20], [10, 30, 120], [60, 0, 90]])
     hold = 2.0
     sim = simulate(ARM, PiecewiseStaticMotion(poses, hold), rate_hz=100.0, errors=NOISE, seed=0)
-    res = CapturePipeline(ARM).run(sim.recording)            # auto: the model method with its monitor
+    res = CapturePipeline(ARM, method="model").run(sim.recording)   # the model method with its monitor
     assert res.summary["resets"] >= len(poses) - 1
     fl = res.angles.extra["shoulder_flags"]
     per = int(hold * 100)

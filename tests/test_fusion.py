@@ -15,6 +15,11 @@ from accmocap.fuse import (VAR_CAP_RAD2, FusionError, NoiseModelError, estimate_
 from accmocap.kinematics import sensor_model
 from accmocap.model.body import BodyModel
 
+# the gravity method's sd from the noise alone (no motion variance, no mounting prior): these tests check
+# the noise propagation against its analytic bound; the motion and mounting terms are tested in
+# tests/test_gravity_sd.py
+NOISE_ONLY = dict(motion_tau_s=0.0, mounting_sd_deg=0.0)
+
 
 # ---------------------------------------------------------------------------- helpers
 def _link(k):
@@ -121,7 +126,7 @@ def test_reported_sd_is_honest_at_rest(k, mode, rng):
     model = _link(k)
     covs = {u: _random_cov(rng) for u in model.unit_names}
     f, q = _noisy_rest(model, np.radians(POSES_DEG), 20_000, covs, rng)
-    m = GravityMethod(model, noise_cov_g2=covs, fusion=mode)
+    m = GravityMethod(model, noise_cov_g2=covs, fusion=mode, **NOISE_ONLY)
     inside, out = _coverage(m, f, q)
     for p in range(len(POSES_DEG)):
         sel = slice(p * 20_000, (p + 1) * 20_000)
@@ -138,13 +143,13 @@ def test_chain_sd_includes_the_parent(rng):
     covs = {u: _random_cov(rng) for u in model.unit_names}
     poses = np.radians([[10.0, 5.0, 20.0], [60.0, -30.0, 90.0], [120.0, 40.0, 150.0]])
     f, q = _noisy_rest(model, poses, 20_000, covs, rng)
-    m = GravityMethod(model, noise_cov_g2=covs)
+    m = GravityMethod(model, noise_cov_g2=covs, **NOISE_ONLY)
     inside, out = _coverage(m, f, q)
     for p in range(len(poses)):
         cov = inside[p * 20_000:(p + 1) * 20_000].mean(axis=0)
         assert np.all(np.abs(cov - 0.95) < 0.015), (p, cov)
     # without the parent's share the elbow sd would be too small: the forearm alone gives less
-    fa_only = GravityMethod(model, noise_cov_g2=covs)
+    fa_only = GravityMethod(model, noise_cov_g2=covs, **NOISE_ONLY)
     res = fuse_segment(model.joints[1], np.tile([0.0, 1.0, 0.0], (3, 1)),
                        np.einsum("kij,nkj->nki", fa_only._R_su[2:], f[::20_000, 2:]), fa_only._Q_seg[2:],
                        np.ones((3, 2), bool))
@@ -157,7 +162,7 @@ def test_exact_singularity_gives_finite_capped_sd_and_a_flag(rng):
     f, q = _noisy_rest(model, np.radians([[90.0, 0.0]]), 2000, covs, rng)
     f[0] = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]          # exactly singular readings (unit 1 is turned)
     for mode in ("measurement", "information"):
-        m = GravityMethod(model, noise_cov_g2=covs, fusion=mode)
+        m = GravityMethod(model, noise_cov_g2=covs, fusion=mode, **NOISE_ONLY)
         out, _ = m.step(m.init_state(), np.arange(2000) * 0.01, f, np.ones((2000, 2), bool))
         assert np.isfinite(out.q_rad).all() and np.isfinite(out.sd_rad).all()
         assert np.all(out.sd_rad <= np.sqrt(VAR_CAP_RAD2) + 1e-12)
@@ -176,9 +181,9 @@ def test_invalid_units_are_left_out_per_sample(rng):
     valid[250:, :] = False
     f[100:200, 1] = np.nan
     for mode in ("measurement", "information"):
-        m = GravityMethod(model, noise_cov_g2=covs, fusion=mode)
+        m = GravityMethod(model, noise_cov_g2=covs, fusion=mode, **NOISE_ONLY)
         out, _ = m.step(m.init_state(), np.arange(300) * 0.01, f, valid)
-        one = GravityMethod(model.replace_units([model.to_dict()["units"][0]]), noise_cov_g2={"u0": covs["u0"]})
+        one = GravityMethod(model.replace_units([model.to_dict()["units"][0]]), noise_cov_g2={"u0": covs["u0"]}, **NOISE_ONLY)
         ref, _ = one.step(one.init_state(), np.arange(300) * 0.01, f[:, :1], np.ones((300, 1), bool))
         np.testing.assert_allclose(out.q_rad[100:200], ref.q_rad[100:200], atol=1e-9)
         np.testing.assert_allclose(out.sd_rad[100:200], ref.sd_rad[100:200], rtol=1e-6)
@@ -195,7 +200,7 @@ def test_pipeline_marks_saturated_unit_and_fuses_the_rest(rng):
     f, q = _noisy_rest(model, np.radians([[40.0, 0.0]]), 400, {u: np.eye(3) * 1e-5 for u in model.unit_names}, rng)
     f[50:80, 1, 0] = 2.0                                  # unit B saturates (range 2 g)
     rec = Recording(np.arange(400) * 0.01, f, model.unit_names)
-    res = CapturePipeline(model, method="gravity", range_g=2.0).run(rec)
+    res = CapturePipeline(model, method="gravity", range_g=2.0, **NOISE_ONLY).run(rec)
     st = res.angles.extra["B_status"]
     assert np.all(st[50:80] > 0) and np.all(st[:50] == 0)
     fl = res.angles.extra["joint_flags"]
@@ -210,7 +215,7 @@ def test_batch_equals_streaming_with_carried_state(mode, rng):
     model = load_model("arm")
     sim = simulate(model, make_motion("arm-swing", model), duration_s=6.0, rate_hz=100.0, errors=ErrorModel(), seed=4)
     covs = {u: _random_cov(rng) for u in model.unit_names}
-    pipe = CapturePipeline(model, method="gravity", noise_cov_g2=covs, fusion=mode)
+    pipe = CapturePipeline(model, method="gravity", noise_cov_g2=covs, fusion=mode, **NOISE_ONLY)
     batch = pipe.run(sim.recording).angles
     state = pipe.init_state()
     parts, start = [], 0
@@ -232,7 +237,7 @@ def test_batch_equals_streaming_with_carried_state(mode, rng):
 
 def test_state_is_plain_data():
     model = load_model("arm")
-    m = GravityMethod(model)
+    m = GravityMethod(model, **NOISE_ONLY)
     out, st = m.step(m.init_state(), np.arange(3) * 0.01, np.tile([0, 1.0, 0], (3, 4, 1)), np.ones((3, 4), bool))
     for v in st.values():
         assert v is None or isinstance(v, (float, np.ndarray))
@@ -248,7 +253,7 @@ def test_measurement_level_is_never_worse_and_equal_for_isotropic_noise(rng):
     f, q = _noisy_rest(model, poses, 20_000, covs, rng)
     out = {}
     for mode in ("measurement", "information"):
-        m = GravityMethod(model, noise_cov_g2=covs, fusion=mode)
+        m = GravityMethod(model, noise_cov_g2=covs, fusion=mode, **NOISE_ONLY)
         out[mode], _ = m.step(m.init_state(), np.arange(len(q)) * 0.01, f, np.ones(f.shape[:2], bool))
     sd_m, sd_i = out["measurement"].sd_rad, out["information"].sd_rad
     assert np.all(sd_m <= sd_i * 1.02)                           # per sample, up to the noise of the Jacobians
@@ -262,8 +267,8 @@ def test_measurement_level_is_never_worse_and_equal_for_isotropic_noise(rng):
         assert np.all(var["measurement"] <= var["information"] * 1.03)
     iso = {u: np.eye(3) * rng.uniform(2e-3, 8e-3) ** 2 for u in model.unit_names}
     f, q = _noisy_rest(model, poses, 2000, iso, rng)
-    a = GravityMethod(model, noise_cov_g2=iso, fusion="measurement")
-    b = GravityMethod(model, noise_cov_g2=iso, fusion="information")
+    a = GravityMethod(model, noise_cov_g2=iso, fusion="measurement", **NOISE_ONLY)
+    b = GravityMethod(model, noise_cov_g2=iso, fusion="information", **NOISE_ONLY)
     oa, _ = a.step(a.init_state(), np.arange(4000) * 0.01, f, np.ones((4000, 4), bool))
     ob, _ = b.step(b.init_state(), np.arange(4000) * 0.01, f, np.ones((4000, 4), bool))
     assert np.max(np.abs(oa.q_rad - ob.q_rad) / oa.sd_rad) < 0.05      # same to first order
@@ -321,7 +326,7 @@ def test_noise_covariance_estimated_from_static_stretches(rng):
 def test_no_static_stretch_falls_back_to_default_and_says_so():
     model = load_model("arm")
     sim = simulate(model, make_motion("arm-swing", model), duration_s=5.0, rate_hz=100.0, errors=ErrorModel(), seed=1)
-    res = CapturePipeline(model, method="gravity").run(sim.recording)
+    res = CapturePipeline(model, method="gravity", **NOISE_ONLY).run(sim.recording)
     noise = res.summary["noise"]
     assert noise["source"] == "default"
     assert all(u["sd_mg"] == [5.0, 5.0, 5.0] for u in noise["units"].values())
@@ -333,14 +338,14 @@ def test_pipeline_estimates_noise_when_none_given_and_reports_it(rng):
     covs = {"A": np.diag([3e-3, 4e-3, 6e-3]) ** 2, "B": np.diag([7e-3, 2e-3, 3e-3]) ** 2}
     f, _ = _noisy_rest(model, np.radians([[20.0, 0.0]]), 3000, covs, rng)
     rec = Recording(np.arange(3000) * 0.01, f, model.unit_names)
-    res = CapturePipeline(model, method="gravity").run(rec)
+    res = CapturePipeline(model, method="gravity", **NOISE_ONLY).run(rec)
     n = res.summary["noise"]
     assert n["source"] == "static"
     np.testing.assert_allclose(n["units"]["B"]["sd_mg"], [7, 2, 3], rtol=0.06)
     assert n["units"]["A"]["static_samples"] > 2500
     # batch with the estimate = streaming given the same Q
     est_full = estimate_noise_cov(rec.time_s, f, ["A", "B"]).cov_g2
-    pipe = CapturePipeline(model, method="gravity", noise_cov_g2=est_full)
+    pipe = CapturePipeline(model, method="gravity", noise_cov_g2=est_full, **NOISE_ONLY)
     tab, _ = pipe.step(pipe.init_state(), rec)
     np.testing.assert_allclose(tab.sd_rad, res.angles.sd_rad, atol=1e-12)
 
@@ -358,7 +363,7 @@ def test_calibration_noise_is_used(rng):
 
     model = load_model("link2dof")
     f, _ = _noisy_rest(model, np.radians([[0.0, 0.0]]), 500, {u: np.eye(3) * 1e-4 for u in model.unit_names}, rng)
-    res = CapturePipeline(model, method="gravity", calibration=Cal()).run(Recording(np.arange(500) * 0.01, f, ["A", "B"]))
+    res = CapturePipeline(model, method="gravity", calibration=Cal(), **NOISE_ONLY).run(Recording(np.arange(500) * 0.01, f, ["A", "B"]))
     assert res.summary["noise"]["source"] == "calibration"
     assert res.summary["noise"]["units"]["A"]["sd_mg"] == pytest.approx([2.0, 2.0, 2.0])
     # alpha sd from 2 mg per axis and two units: 2e-3 / sqrt(2) rad
@@ -429,7 +434,7 @@ def test_any_split_equals_batch_property():
     f = sim.recording.f_g.copy()
     f[30:40, 1] = np.nan                                  # a unit drops out for a while
     rec = Recording(sim.recording.time_s, f, model.unit_names)
-    pipe = CapturePipeline(model, method="gravity", noise_cov_g2={u: np.eye(3) * 3e-5 for u in model.unit_names})
+    pipe = CapturePipeline(model, method="gravity", noise_cov_g2={u: np.eye(3) * 3e-5 for u in model.unit_names}, **NOISE_ONLY)
     batch, _ = pipe.step(pipe.init_state(), rec)
 
     @settings(max_examples=25, deadline=None)

@@ -20,8 +20,9 @@ def arm_swing():
     return m, sim
 
 
-def test_registered_with_rank_above_gravity():
-    assert METHODS["dual"][3] == 10 and METHODS["gravity"][3] == 0
+def test_registered_with_rank_below_gravity():
+    # the trust family and the real chains put gravity (with its honest sd) ahead (docs/trust.md)
+    assert METHODS["dual"][3] == 10 and METHODS["gravity"][3] > METHODS["dual"][3]
     m = load_model("arm")
     assert METHODS["dual"][2](m) and not METHODS["rigid"][2](m)     # two units per segment: dual, not rigid
 

@@ -129,12 +129,19 @@ def _register_builtin():
                     "gravity chain solver; hinges about the vertical integrated from a given start "
                     "(vertical_start_deg), their sd growing with the gyroscope bias",
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=30)
-    register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11)",
-                    applies=lambda m: all(m.units_on(s) for s in m.segments), rank=0)
+    register_method("gravity", GravityMethod, "readings treated as gravity only (seed eq. 10-11), with the motion and "
+                    "mounting terms in its sd; the default for accelerometer-only recordings (docs/trust.md says why)",
+                    applies=lambda m: all(m.units_on(s) for s in m.segments), rank=25)
     register_method("model", _model_with_monitor,
                     f"cubature Kalman filter over the whole chain (all units at once); models of up to "
                     f"{MODEL_MAX_DOF} DOF (its cost grows with the cube of the state)",
                     applies=lambda m: bool(m.units) and m.ndof <= MODEL_MAX_DOF, rank=20)
+    from .hybrid import HybridMethod
+    register_method("hybrid", HybridMethod,
+                    "the gravity method with the motion and mounting terms in its sd, and the model-based filter's "
+                    "angles where the two agree and the filter explains the readings better (FLAG_DISAGREE where they "
+                    "do not agree)",
+                    applies=lambda m: all(m.units_on(s) for s in m.segments) and m.ndof <= MODEL_MAX_DOF, rank=5)
     from ..separate.method import SeparationMethod, rigid_applies, separation_applies
     register_method("dual", SeparationMethod, "dual-unit gravity/motion separation along the chain (seed eq. 29-51)", applies=separation_applies, rank=10)
     register_method("rigid", functools.partial(SeparationMethod, mode="rigid"), "rigid-body affine separation with every unit of a segment, f(p) = f0 + K p", applies=rigid_applies, rank=11)

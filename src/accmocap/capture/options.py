@@ -13,6 +13,8 @@ command line       meaning                                     method keyword
 P``                rad^2/s^5: larger follows faster motion,
                    smaller smooths more
 ``--moving-root``  estimate the root's linear acceleration     ``moving_root=True`` (model method)
+``--mounting-sd    sd of each unit's residual mounting error   ``mounting_sd_deg`` (gravity, hybrid;
+D``                in the reported sd, deg (default 2)         ``accmocap.methods.gravity``)
 ``--smooth``       offline Rauch-Tung-Striebel smoother        ``ModelBasedMethod.smooth`` (capture and
                    (uses the whole recording)                  batch only; not causal)
 =================  ==========================================  ===========================================
@@ -41,6 +43,8 @@ __all__ = ["MethodSettings", "MethodOptionError", "read_noise_file", "write_nois
            "NOISE_FORMAT"]
 
 NOISE_FORMAT = "accmocap-noise"
+MODEL_FAMILY = ("model", "hybrid")
+"""The methods that contain the model-based filter and take its options."""
 
 
 @dataclass(frozen=True)
@@ -52,8 +56,12 @@ class MethodSettings:
     process_noise: float | None = None
     moving_root: bool = False
     smooth: bool = False
+    mounting_sd_deg: float | None = None
 
     def __post_init__(self):
+        if self.mounting_sd_deg is not None and not (math.isfinite(self.mounting_sd_deg) and self.mounting_sd_deg >= 0):
+            raise MethodOptionError(f"mounting_sd_deg must be a number of degrees >= 0, got {self.mounting_sd_deg!r}; "
+                                    "e.g. 2 (the default) or 0.5 after a mounting calibration", option="mounting_sd_deg")
         if self.noise_mg is not None and not (math.isfinite(self.noise_mg) and self.noise_mg > 0):
             raise MethodOptionError(f"noise_mg must be a positive number of mg (white noise per axis), "
                                     f"got {self.noise_mg!r}; e.g. 5", option="noise_mg")
@@ -71,11 +79,16 @@ class MethodSettings:
 
     def method_options(self, model: BodyModel, method_name: str) -> dict:
         """Keyword options for the method's constructor (``method_name`` after ``auto`` is resolved)."""
-        if method_name != "model" and self.model_only:
+        if method_name not in MODEL_FAMILY and self.model_only:
             raise MethodOptionError(
                 f"{', '.join(self.model_only)} set(s) the model-based method, but the method is '{method_name}'; "
-                "use the method 'model' (or leave these out)", option="method")
+                "use the method 'model' or 'hybrid' (or leave these out)", option="method")
         opts: dict = {}
+        if self.mounting_sd_deg is not None:
+            if method_name not in ("gravity", "hybrid"):
+                raise MethodOptionError(f"mounting_sd_deg sets the gravity and hybrid methods' sd, but the method is "
+                                        f"'{method_name}'; leave it out or use one of those", option="mounting_sd_deg")
+            opts["mounting_sd_deg"] = float(self.mounting_sd_deg)
         if self.noise_mg is not None:
             opts["noise_cov_g2"] = {u: np.eye(3) * (self.noise_mg / 1000.0) ** 2 for u in model.unit_names}
         elif self.noise_file is not None:
@@ -99,8 +112,9 @@ def model_method_defaults() -> dict:
     from ..estimate.params import ModelParams
     from ..fuse.noise import DEFAULT_NOISE_SD_MG
     p = ModelParams()
+    from ..methods.gravity import MOUNTING_SD_DEG
     return {"noise_mg": DEFAULT_NOISE_SD_MG, "process_noise_rad2ps5": float(np.asarray(p.jerk_psd, float)),
-            "moving_root": bool(p.moving_root), "smooth": False}
+            "moving_root": bool(p.moving_root), "smooth": False, "mounting_sd_deg": MOUNTING_SD_DEG}
 
 
 def write_noise_file(path: str | Path, cov_g2: dict, source: str) -> None:

@@ -95,7 +95,7 @@ class CapturePipeline:
         if self.smooth and not callable(getattr(self.method, "smooth", None)):
             from .methods import MethodError
             raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True); "
-                              "only the model-based method ('model') has one", option="smooth")
+                              "only the methods with the model-based filter ('model', 'hybrid') have one", option="smooth")
         # the output's column names, once (a streaming step is often one frame)
         self._flag_cols = [f"{j.name}_flags" for j in self.model.joints]
         self._status_cols = [f"{u}_status" for u in self.model.unit_names]

@@ -9,7 +9,7 @@ from ..capture.options import MethodSettings
 
 
 def method_option_flags(f):
-    """Add --noise-mg, --noise, --process-noise, --moving-root and --smooth to a command; the command
+    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd and --smooth to a command; the command
     receives one ``settings`` argument (a :class:`MethodSettings`; bad values raise
     :class:`accmocap.capture.options.MethodOptionError`: one line, exit 2)."""
     opts = [
@@ -23,6 +23,9 @@ def method_option_flags(f):
                      help="model method: white-jerk PSD per DOF, rad^2/s^5 (default 2000); larger follows "
                           "faster motion, smaller smooths more"),
         click.option("--moving-root", is_flag=True, help="model method: estimate the root's linear acceleration"),
+        click.option("--mounting-sd", "mounting_sd_deg", type=float, default=None,
+                     help="gravity and hybrid methods: sd of each unit's residual mounting error, deg, in the "
+                          "reported sd (default 2; lower it after a mounting calibration)"),
         click.option("--smooth", is_flag=True,
                      help="model method: offline Rauch-Tung-Striebel smoother over the whole recording "
                           "(capture and batch only)"),
@@ -33,7 +36,7 @@ def method_option_flags(f):
 
 
 def settings_from(kwargs: dict) -> MethodSettings:
-    """Pop the five options from a command's keyword arguments into a :class:`MethodSettings`."""
+    """Pop the six options from a command's keyword arguments into a :class:`MethodSettings`."""
     return MethodSettings(noise_mg=kwargs.pop("noise_mg"), noise_file=kwargs.pop("noise_file"),
                           process_noise=kwargs.pop("process_noise"), moving_root=kwargs.pop("moving_root"),
-                          smooth=kwargs.pop("smooth"))
+                          smooth=kwargs.pop("smooth"), mounting_sd_deg=kwargs.pop("mounting_sd_deg"))

@@ -22,6 +22,10 @@ import numpy as np
 from scipy.optimize import nnls
 
 from ..methods.gravity import GravityMethod
+
+# the seed's Table 1 is about the noise: the gravity method's sd from the noise alone (no motion
+# variance, no mounting prior), which is what the table compares with the scatter
+NOISE_ONLY = dict(motion_tau_s=0.0, mounting_sd_deg=0.0)
 from ..fuse.fusion import MODES
 from ..model.load import load_model
 from ..simulate.errors import UnitErrors
@@ -84,10 +88,10 @@ def run_table1(samples: int = 1000, seed: int = 0, sd_g: dict | None = None) -> 
     est = {}
     for name, units in (("A", [0]), ("B", [1])):
         sub = model.replace_units([{k: v for k, v in model.to_dict()["units"][i].items()} for i in units])
-        m = GravityMethod(sub, noise_cov_g2={sub.unit_names[0]: Q[sub.unit_names[0]]})
+        m = GravityMethod(sub, noise_cov_g2={sub.unit_names[0]: Q[sub.unit_names[0]]}, **NOISE_ONLY)
         est[name] = m.step(m.init_state(), sim.recording.time_s, f[:, units], np.ones((n, 1), bool))[0]
     for mode in MODES:
-        m = GravityMethod(model, noise_cov_g2=Q, fusion=mode)
+        m = GravityMethod(model, noise_cov_g2=Q, fusion=mode, **NOISE_ONLY)
         est[mode] = m.step(m.init_state(), sim.recording.time_s, f, np.ones((n, 2), bool))[0]
     rows = []
     for k, pose in enumerate(POSES_DEG):

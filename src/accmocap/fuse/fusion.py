@@ -48,6 +48,7 @@ __all__ = ["MODES", "DEFAULT_MODE", "VAR_CAP_RAD2", "FusionError", "SegmentFusio
 
 MODES = ("measurement", "information")
 DEFAULT_MODE = "measurement"
+_E3 = np.eye(3)
 """Measured in docs/fusion.md: equal to the seed's information-level fusion within Monte Carlo error
 away from singularities, better near them, and cheaper (one solve instead of K)."""
 
@@ -223,7 +224,8 @@ def _hold_previous(q, missing, prev):
 def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: np.ndarray, valid: np.ndarray,
                  prev_q: np.ndarray | None = None, *, cov_u_parent: np.ndarray | None = None,
                  mode: str = DEFAULT_MODE, hold: int | None = None, singular_deg: float = 10.0,
-                 fixed_dofs=(), need_reference: bool = True) -> SegmentFusion:
+                 fixed_dofs=(), need_reference: bool = True,
+                 extra_var_g2: np.ndarray | None = None) -> SegmentFusion:
     """Fuse a segment's units and solve its joint, with the angles' covariance.
 
     Parameters
@@ -239,6 +241,9 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     hold : held DOF of a 3-DOF joint; fixed_dofs : DOF indices (within the joint) that the reference
         vector cannot observe: their Jacobian rows are zeroed (reported elsewhere as NaN).
     need_reference : False for a segment without children: ``u_seg`` and ``cov_u_seg`` are then None.
+    extra_var_g2 : (N,) variance in g^2 added on every axis of the fused reading (isotropic), e.g. the
+        motion acceleration that a gravity-only reading carries (:class:`accmocap.methods.GravityMethod`
+        estimates it); None: none.
     """
     check_mode(mode)
     v_seg = np.asarray(v_seg, float)
@@ -256,6 +261,10 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
     vv = np.where(use[..., None], v_seg, 0.0)
     vv[none, 0] = u_parent[none]
     v, Qf, _, lam = _fuse_readings(vv, Q_seg, use)
+    if extra_var_g2 is not None:
+        ex = np.asarray(extra_var_g2, float)
+        Qf = Qf + ex[:, None, None] * _E3
+        lam = lam + ex
     lam = lam[:, None]
     free, fix = _free_fixed(d, plan.h, tuple(fixed_dofs))
     lim = plan.lim
@@ -282,6 +291,10 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         JPs = np.empty((n, k, d, 3))
         Qsk = Q_seg
         lam_k = np.linalg.eigvalsh(Q_seg)[:, 0]
+        if extra_var_g2 is not None:
+            ex = np.asarray(extra_var_g2, float)
+            Qsk = Q_seg[None] + ex[:, None, None, None] * _E3       # (N, K, 3, 3)
+            lam_k = lam_k[None] + ex[:, None]                         # (N, K)
         for u, (vk, _, _, cands) in enumerate(sols):
             dist = np.abs(wrap_pi(cands - ref[:, None])).sum(axis=2)
             xk = cands[np.arange(n), np.argmin(dist, axis=1)]
@@ -290,8 +303,8 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
             JPk[:, fix] = 0.0
             xs[:, u] = xk
             JPs[:, u] = JPk
-            Vk = _floor_and_cap(propagate_cov(JSk, Qsk[u]),
-                                lam_k[u] * angle_gain2(joint, uP, vk, xk, hold, parent=False)[1], fix)
+            Vk = _floor_and_cap(propagate_cov(JSk, Qsk[..., u, :, :]),
+                                (lam_k[..., u] if lam_k.ndim == 1 else lam_k[:, u, None]) * angle_gain2(joint, uP, vk, xk, hold, parent=False)[1], fix)
             Vs[:, u] = Vk[:, free][:, :, free]
         xf, Vf, W = fuse_information(xs[:, :, free], Vs, use)
         x = ref.copy()

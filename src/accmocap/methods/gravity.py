@@ -10,11 +10,25 @@ Jacobian ``J_P``, so ``sd_rad`` of a child includes its parent's.
 
 Options: ``noise_cov_g2`` (unit name -> (3, 3) covariance of its reading in g^2, unit frame; None:
 the default :data:`accmocap.fuse.DEFAULT_NOISE_SD_MG` per axis), ``fusion`` ("measurement" or
-"information", default :data:`accmocap.fuse.DEFAULT_MODE`).
+"information", default :data:`accmocap.fuse.DEFAULT_MODE`), ``motion_tau_s``.
+
+Motion in the sd.  A reading in motion is gravity plus the unit's own acceleration ``a`` (in g), and
+``a`` tilts the estimated "up" by about ``|a_perp|`` rad; the noise covariance alone does not know
+it, and an sd from noise alone covered 23 % of the errors on the trust family.  The part of ``a``
+along gravity shows in the reading's norm, ``|f| - 1``; taking the motion as isotropic (the same
+variance on each axis), the method estimates that variance per segment as a causal exponential mean
+(time constant ``motion_tau_s``) of ``(|f_k| - 1)^2`` over the segment's valid units, less the
+noise's own share (the mean of the units' per-axis noise variances), and adds it to every axis of
+the fused reading's covariance, so it reaches each angle and, down the chain, the children.  A
+frame whose ``(|f| - 1)^2`` exceeds the chi-square 99.9 % level of the noise enters at once (the mean
+follows it up without lag).  The mean starts at the first frame's value and its weight is fixed by
+the first time step, so one frame at a time gives what one call gives.  ``motion_tau_s=0``: sd from
+noise alone (the behaviour before).
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -26,7 +40,16 @@ from ..model.body import WORLD, BodyModel
 from ..angles.observability import unobservable_dofs
 from ..angles.solve import FLAG_MOTION, held_dof
 
-__all__ = ["GravityMethod", "MethodOutput", "rotate_units"]
+__all__ = ["GravityMethod", "MethodOutput", "rotate_units", "MOTION_TAU_S"]
+
+MOTION_TAU_S = 0.25
+MOUNTING_SD_DEG = 2.0
+"""Default sd (deg) of each unit's residual mounting error (a rotation of the unit on its segment that
+the calibration did not remove); it tilts the unit's "up" by as much, at rest too."""
+"""Default time constant (s) of the causal mean of the motion variance (see the module docstring)."""
+GATE_999 = 10.83
+"""Chi-square 99.9 % level of one degree of freedom: a frame's ``(|f| - 1)^2`` above this many noise
+variances enters the motion variance at once."""
 
 
 def rotate_units(R: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -77,8 +100,18 @@ class GravityMethod:
     state_read_only = True   # step() never changes the state it is given (the pipeline need not copy it)
 
     def __init__(self, model: BodyModel, *, singular_deg: float = 10.0, motion_tol_g: float = 0.1,
-                 warn_unobservable: bool = True, noise_cov_g2: dict | None = None, fusion: str = DEFAULT_MODE):
+                 warn_unobservable: bool = True, noise_cov_g2: dict | None = None, fusion: str = DEFAULT_MODE,
+                 motion_tau_s: float = MOTION_TAU_S, mounting_sd_deg: float = MOUNTING_SD_DEG):
         self.model = model
+        self.mounting_sd_deg = float(mounting_sd_deg)
+        if not (self.mounting_sd_deg >= 0 and np.isfinite(self.mounting_sd_deg)):
+            raise MethodError(f"mounting_sd_deg must be a finite number >= 0 (degrees), got {mounting_sd_deg!r}",
+                              option="mounting_sd_deg")
+        self._mount_var = math.sin(math.radians(self.mounting_sd_deg)) ** 2
+        self.motion_tau_s = float(motion_tau_s)
+        if not (self.motion_tau_s >= 0 and np.isfinite(self.motion_tau_s)):
+            raise MethodError(f"motion_tau_s must be a finite number >= 0 (seconds), got {motion_tau_s!r}",
+                              option="motion_tau_s")
         self.singular_deg = float(singular_deg)
         self.motion_tol_g = float(motion_tol_g)
         self.fusion = check_mode(fusion)
@@ -105,13 +138,61 @@ class GravityMethod:
                 raise MethodError(f"segment '{j.segment}' has no units; the gravity method needs at least one "
                                   "unit per segment (method 'model' takes any layout)", option="method")
         self._up = model.up_world
+        # each unit's per-axis noise variance (g^2): the share of (|f| - 1)^2 that noise explains
+        self._noise_var_unit = (np.trace(self.noise_cov_g2_units, axis1=1, axis2=2) / 3.0
+                                if model.units else np.zeros(0))
         self._joint_steps = [JointStep(ji, j, j.parent == WORLD, j.parent, j.segment, j.dof_slice,
                                        self._unit_sel[j.segment], self._Q_by_seg[j.segment], self._hold[j.name],
                                        self._fixed[j.name], self._has_children[j.name])
                              for ji, j in enumerate(model.joints)]
 
     def init_state(self) -> dict:
-        return {"prev_q": None}
+        return {"prev_q": None, "motion_mean": None, "motion_w": None, "motion_t": None}
+
+    def _motion_var(self, state, time_s, f_g, valid):
+        """Per joint (J, N): the motion variance (g^2 per axis) of its segment, causal (see the module
+        docstring), and the state's new ``(motion_mean (J,), motion_w (weight or None), motion_t (last
+        time))``."""
+        n = len(time_s)
+        nj = len(self._joint_steps)
+        with np.errstate(invalid="ignore", over="ignore"):
+            e = (np.sqrt(np.einsum("nki,nki->nk", f_g, f_g)) - 1.0) ** 2          # (N, K)
+        ok = valid & np.isfinite(e)
+        e = np.where(ok, e, 0.0)
+        E = np.empty((nj, n))
+        NV = np.empty(nj)
+        MV = np.empty((nj, n))
+        for js in self._joint_steps:
+            ix = self._units_by_seg[js.segment]
+            cnt = ok[:, ix].sum(axis=1)
+            E[js.index] = e[:, ix].sum(axis=1) / np.maximum(cnt, 1)
+            MV[js.index] = self._mount_var / np.maximum(cnt, 1)
+            NV[js.index] = self._noise_var_unit[ix].mean()
+        if self.motion_tau_s <= 0:
+            return MV, (None, None, None)
+        mean0, w, t_last = state.get("motion_mean"), state.get("motion_w"), state.get("motion_t")
+        start = 0
+        if mean0 is None:
+            mean0, start = E[:, 0].copy(), 1
+        if w is None:
+            t0 = t_last if t_last is not None else time_s[0]
+            later = time_s[start:] if t_last is not None else time_s[1:]
+            if len(later):
+                dt = float(later[0] - t0)
+                w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
+        from scipy.signal import lfilter
+        M = np.empty((nj, n))
+        if start:
+            M[:, 0] = mean0
+        if n > start:
+            M[:, start:], zf = lfilter([w], [1.0, -(1.0 - w)], E[:, start:], axis=1, zi=((1.0 - w) * mean0)[:, None])
+            last = M[:, -1].copy()
+        else:
+            last = mean0
+        gate = NV[:, None] * GATE_999
+        M = np.maximum(M, np.where(E > gate, E, 0.0))
+        var = np.maximum(M - NV[:, None], 0.0) + MV
+        return var, (last, w, float(time_s[-1]))
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
         model = self.model
@@ -124,6 +205,11 @@ class GravityMethod:
         # each unit's reading in its segment frame (units mounted square to their segment: as they are)
         f_seg = np.asarray(f_g, float) if self._units_square else rotate_units(self._R_su, f_g)
         up_seg: dict[str, tuple] = {}
+        motion_state = (state.get("motion_mean"), state.get("motion_w"), state.get("motion_t"))
+        mvar = None
+        if (self.motion_tau_s > 0 or self._mount_var > 0) and n:
+            mvar, motion_state = self._motion_var(state, np.asarray(time_s, float), np.asarray(f_g, float),
+                                                  np.asarray(valid, bool))
         for js in self._joint_steps:
             if js.is_root:
                 u_P, C_P = np.tile(self._up, (n, 1)), None
@@ -132,7 +218,8 @@ class GravityMethod:
             res = fuse_segment(js.joint, u_P, f_seg[:, js.units], js.Q_seg, valid[:, js.units],
                                None if prev is None else prev[js.dofs], cov_u_parent=C_P, mode=self.fusion,
                                hold=js.hold, singular_deg=self.singular_deg, fixed_dofs=js.fixed,
-                               need_reference=js.has_children)
+                               need_reference=js.has_children,
+                               extra_var_g2=None if mvar is None else mvar[js.index])
             q[:, js.dofs] = res.q_rad
             sd[:, js.dofs] = res.sd_rad
             flags[:, js.index] = res.flags
@@ -140,7 +227,8 @@ class GravityMethod:
             up_seg[js.segment] = (res.u_seg, res.cov_u_seg)
         # the motion flag from the fused readings' norms (1 g at rest)
         flags |= np.where(np.abs(norm_g - 1.0) > self.motion_tol_g, FLAG_MOTION, 0)
-        new_state = {"prev_q": q[-1].copy() if n else (None if prev is None else prev.copy())}
+        new_state = {"prev_q": q[-1].copy() if n else (None if prev is None else prev.copy()),
+                     "motion_mean": motion_state[0], "motion_w": motion_state[1], "motion_t": motion_state[2]}
         if self._unobs_idx:
             q[:, self._unobs_idx] = np.nan
             sd[:, self._unobs_idx] = np.nan

@@ -1,0 +1,142 @@
+"""The gravity method's sd with its motion and mounting terms (issue 11: never falsely confident),
+and the ``hybrid`` method.  Every check is against the simulator's truth, not the code's own sd."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from accmocap import CapturePipeline, ErrorModel, PiecewiseStaticMotion, load_model, make_motion, simulate
+from accmocap.angles import FLAG_DISAGREE
+from accmocap.errors import MethodError
+from accmocap.methods.gravity import GravityMethod
+from accmocap.model.body import BodyModel
+from accmocap.simulate import IDEAL
+
+ARM = load_model("arm")
+
+
+def _coverage(q, sd, truth):
+    err = np.angle(np.exp(1j * (q - truth)))
+    ok = np.isfinite(err) & np.isfinite(sd)
+    return float(np.mean(np.abs(err[ok]) <= 1.96 * sd[ok]))
+
+
+def _rmse_deg(q, truth):
+    err = np.degrees(np.angle(np.exp(1j * (q - truth))))
+    return np.sqrt(np.nanmean(err ** 2, axis=0))
+
+
+@pytest.fixture(scope="module")
+def swing():
+    """The arm swing with noise only: gravity's error is the motion acceleration it takes for tilt."""
+    errs = ErrorModel(noise_mg=3.0, bias_mg=0, scale_pct=0, misalign_deg=0, attach_deg=0, range_g=0, adc_bits=0)
+    return simulate(ARM, make_motion("arm-swing", ARM), duration_s=10.0, rate_hz=100.0, errors=errs, seed=4)
+
+
+def test_motion_term_makes_the_sd_cover_the_motion_error(swing):
+    noise = {u: np.eye(3) * 3e-3 ** 2 for u in ARM.unit_names}
+    plain = CapturePipeline(ARM, method="gravity", noise_cov_g2=noise, motion_tau_s=0.0,
+                            mounting_sd_deg=0.0).run(swing.recording)
+    honest = CapturePipeline(ARM, method="gravity", noise_cov_g2=noise, mounting_sd_deg=0.0).run(swing.recording)
+    assert np.array_equal(plain.angles.q_rad, honest.angles.q_rad)          # the angles do not change
+    assert _rmse_deg(plain.angles.q_rad, swing.truth.q_rad).max() > 5.0      # the motion error is real
+    assert _coverage(plain.angles.q_rad, plain.angles.sd_rad, swing.truth.q_rad) < 0.5
+    assert _coverage(honest.angles.q_rad, honest.angles.sd_rad, swing.truth.q_rad) > 0.9
+
+
+def test_at_rest_with_noise_only_the_motion_term_adds_almost_nothing():
+    poses = np.radians([[20.0, 10.0, 40.0], [70.0, -30.0, 90.0]])
+    errs = ErrorModel(noise_mg=4.0, bias_mg=0, scale_pct=0, misalign_deg=0, attach_deg=0, range_g=0, adc_bits=0)
+    sim = simulate(ARM, PiecewiseStaticMotion(poses, 5.0), rate_hz=100.0, errors=errs, seed=2)
+    noise = {u: np.eye(3) * 4e-3 ** 2 for u in ARM.unit_names}
+    a = CapturePipeline(ARM, method="gravity", noise_cov_g2=noise, motion_tau_s=0.0, mounting_sd_deg=0.0).run(sim.recording)
+    b = CapturePipeline(ARM, method="gravity", noise_cov_g2=noise, mounting_sd_deg=0.0).run(sim.recording)
+    ratio = np.median(b.angles.sd_rad / a.angles.sd_rad, axis=0)
+    assert np.all(ratio >= 1.0) and np.all(ratio < 1.3), ratio
+
+
+def test_mounting_prior_covers_mounting_errors():
+    """Units strapped on up to +-3 deg off (uniform per axis, sd 1.7 deg), at rest, 24 poses x 3 seeds:
+    noise alone covers few errors; the 2 deg mounting prior covers about 95 %."""
+    rng = np.random.default_rng(0)
+    poses = np.radians(rng.uniform(-60, 60, (24, 3)))
+    errs = ErrorModel(noise_mg=2.0, bias_mg=0, scale_pct=0, misalign_deg=0, attach_deg=3.0, range_g=0, adc_bits=0)
+    covs = {"plain": [], "prior": []}
+    for seed in range(3):
+        sim = simulate(ARM, PiecewiseStaticMotion(poses, 0.5), rate_hz=50.0, errors=errs, seed=seed)
+        for key, opts in (("plain", dict(mounting_sd_deg=0.0)), ("prior", {})):
+            r = CapturePipeline(ARM, method="gravity", **opts).run(sim.recording)
+            covs[key].append(_coverage(r.angles.q_rad, r.angles.sd_rad, sim.truth.q_rad))
+    assert np.mean(covs["plain"]) < 0.6, covs
+    assert 0.88 < np.mean(covs["prior"]) < 0.995, covs
+
+
+def test_chunked_equals_whole_bit_for_bit(swing):
+    m = GravityMethod(ARM)
+    t, f = swing.recording.time_s, swing.recording.f_g
+    valid = np.ones(f.shape[:2], bool)
+    whole, _ = m.step(m.init_state(), t, f, valid)
+    st, parts = m.init_state(), []
+    cuts = [0, 1, 2, 7, 100, 333, 334, len(t)]
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        out, st = m.step(st, t[a:b], f[a:b], valid[a:b])
+        parts.append(out.sd_rad)
+    assert np.array_equal(np.concatenate(parts), whole.sd_rad)
+
+
+@pytest.mark.parametrize("opt, value", [("motion_tau_s", -1.0), ("mounting_sd_deg", float("nan"))])
+def test_bad_options_are_refused_by_name(opt, value):
+    with pytest.raises(MethodError, match=opt):
+        GravityMethod(ARM, **{opt: value})
+
+
+def test_hybrid_takes_the_filter_in_a_fast_swing_and_gravity_at_rest(swing):
+    grav = CapturePipeline(ARM, method="gravity").run(swing.recording)
+    hyb = CapturePipeline(ARM, method="hybrid").run(swing.recording)
+    # the motion gravity cannot see: the filter explains it, and is far more accurate
+    assert _rmse_deg(hyb.angles.q_rad, swing.truth.q_rad).max() < 0.5 * _rmse_deg(grav.angles.q_rad,
+                                                                                  swing.truth.q_rad).max()
+    poses = np.radians([[20.0, 10.0, 40.0], [70.0, -30.0, 90.0]])
+    sim = simulate(ARM, PiecewiseStaticMotion(poses, 3.0), rate_hz=100.0,
+                   errors=ErrorModel(noise_mg=3.0, bias_mg=0, scale_pct=0, misalign_deg=0, range_g=0, adc_bits=0), seed=1)
+    g = CapturePipeline(ARM, method="gravity").run(sim.recording)
+    h = CapturePipeline(ARM, method="hybrid").run(sim.recording)
+    same = np.all(h.angles.q_rad == g.angles.q_rad, axis=1)
+    assert same.mean() > 0.95                # at rest nothing is left for the filter to explain
+
+
+def test_hybrid_flags_where_the_filter_and_gravity_disagree(swing):
+    """A filter told the wrong geometry (an upper arm twice as long) disagrees with gravity somewhere in
+    the swing; those joints say so, and the output there is gravity's."""
+    d = ARM.to_dict()
+    for j in d["joints"]:
+        if j["name"] == "elbow":
+            j["origin"] = [2 * x for x in j["origin"]]
+    wrong = BodyModel.build("arm_wrong", d["joints"], d["units"])
+    h = CapturePipeline(wrong, method="hybrid").run(swing.recording)
+    g = CapturePipeline(wrong, method="gravity").run(swing.recording)
+    fl = np.stack([h.angles.extra[f"{j.name}_flags"] for j in wrong.joints], 1)
+    dis = (fl & FLAG_DISAGREE).any(axis=1)
+    assert dis.any()
+    assert np.array_equal(h.angles.q_rad[dis], g.angles.q_rad[dis])
+
+
+def test_hybrid_chunked_equals_whole(swing):
+    from accmocap.capture.methods import make_method
+    m = make_method("hybrid", ARM)
+    t, f = swing.recording.time_s[:300], swing.recording.f_g[:300]
+    valid = np.ones(f.shape[:2], bool)
+    whole, _ = m.step(m.init_state(), t, f, valid)
+    st, parts = m.init_state(), []
+    for a, b in ((0, 1), (1, 50), (50, 51), (51, 300)):
+        out, st = m.step(st, t[a:b], f[a:b], valid[a:b])
+        parts.append(out.q_rad)
+    assert np.array_equal(np.concatenate(parts), whole.q_rad, equal_nan=True)
+
+
+def test_ideal_static_readings_give_the_truth():
+    poses = np.radians([[30.0, 20.0, 50.0]])
+    sim = simulate(ARM, PiecewiseStaticMotion(poses, 1.0), rate_hz=100.0, errors=IDEAL, seed=0)
+    r = CapturePipeline(ARM, method="gravity").run(sim.recording)
+    assert np.max(np.abs(r.angles.q_rad - sim.truth.q_rad)) < 1e-9

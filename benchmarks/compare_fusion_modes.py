@@ -42,7 +42,7 @@ def scenario(name, model, covs, pose_deg, n, rng):
         f[:, k] += rng.standard_normal((n, 3)) @ np.linalg.cholesky(covs[u]).T
     res = {}
     for mode in ("measurement", "information"):
-        m = GravityMethod(model, noise_cov_g2=covs, fusion=mode)
+        m = GravityMethod(model, noise_cov_g2=covs, fusion=mode, motion_tau_s=0.0, mounting_sd_deg=0.0)   # noise only
         out, _ = m.step(m.init_state(), np.arange(n) * 0.01, f, np.ones((n, len(covs)), bool))
         err = angle_error_rad(out.q_rad, q)
         res[mode] = (np.var(np.degrees(err), axis=0), np.mean(np.abs(err) <= 1.96 * out.sd_rad, axis=0),
@@ -68,7 +68,7 @@ def coverage_table(n, rng):
         f = sensor_model(model, q, z, z).f_unit_g.copy()
         for i, u in enumerate(model.unit_names):
             f[:, i] += rng.standard_normal((len(q), 3)) @ np.linalg.cholesky(covs[u]).T
-        m = GravityMethod(model, noise_cov_g2=covs)
+        m = GravityMethod(model, noise_cov_g2=covs, motion_tau_s=0.0, mounting_sd_deg=0.0)   # noise only
         out, _ = m.step(m.init_state(), np.arange(len(q)) * 0.01, f, np.ones((len(q), k), bool))
         inside = np.abs(angle_error_rad(out.q_rad, q)) <= 1.96 * out.sd_rad
         cells = []

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError, RecordingFormatError
+from ..errors import AccmocapWarning, InputFileError, MissingDependencyError, RecordingFormatError
 from ..kinematics.forward import G0_MPS2
 from .tables import Recording
 
@@ -53,6 +53,8 @@ _UNIT_KEYS = {"name", "file", "x", "y", "z", "gx", "gy", "gz"}
 _TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 _ACC_UNITS = ("g", "m/s^2", "counts")
 _GYRO_UNITS = {"rad/s": 1.0, "deg/s": np.pi / 180.0}
+# read.format values read as arrays by key (not delimited text): numpy archives and loggers' own formats
+_ARRAY_FORMATS = ("npz", "gt3x", "cwa", "bin")
 _DELIMS = {",": ",", ";": ";", "\\t": "\t", "\t": "\t", "tab": "\t", " ": " ", "space": " ", "|": "|"}
 
 
@@ -232,7 +234,7 @@ def parse_import_spec(text: str, source: str = "<string>") -> ImportSpec:
         _keys(t, allowed, source, w)
     sp = ImportSpec(name=str(d.get("name", Path(source).stem)), source=source,
                     description=str(d.get("description", "")), model=d.get("model"))
-    sp.fmt = _choice(rd.get("format", "csv"), ("csv", "npz", "gt3x"), source, "read.format")
+    sp.fmt = _choice(rd.get("format", "csv"), ("csv",) + _ARRAY_FORMATS, source, "read.format")
     delim = rd.get("delimiter", "auto")
     if delim != "auto":
         if delim not in _DELIMS:
@@ -256,7 +258,7 @@ def parse_import_spec(text: str, source: str = "<string>") -> ImportSpec:
     sp.time_column = tm.get("column")
     sp.time_unit = _choice(tm.get("unit", "s"), tuple(_TIME_UNITS) + ("counter",), source, "time.unit")
     if "rate_hz" in tm:
-        sp.rate_hz = _positive(tm["rate_hz"], source, "time.rate_hz", allow_str=sp.fmt in ("npz", "gt3x"))
+        sp.rate_hz = _positive(tm["rate_hz"], source, "time.rate_hz", allow_str=sp.fmt in _ARRAY_FORMATS)
     if "rate_pattern" in tm:
         import re
         try:
@@ -354,9 +356,100 @@ def _read_gt3x(path: Path) -> _Table:
     return _Table(str(path), list(arrays), None, arrays)
 
 
+_LOGGERS = {"cwa": "Axivity .cwa", "bin": "GENEActiv .bin"}
+
+
+def _not_a(path: Path, fmt: str) -> str:
+    return f"cannot read '{path}' as {'an' if fmt == 'cwa' else 'a'} {_LOGGERS[fmt]} file"
+
+
+def _skdh_io(fmt: str):
+    """``skdh.io`` (scikit-digital-health, optional extra ``loggers``), or one line saying how to get it."""
+    from .._optional import require
+    try:
+        return require("skdh.io", "scikit-digital-health", "loggers", f"reading {_LOGGERS[fmt]}")
+    except OSError as exc:      # installed, but a compiled part of it or of its dependencies cannot load
+        raise MissingDependencyError(
+            f"reading {_LOGGERS[fmt]} needs the optional package 'scikit-digital-health', which is installed "
+            f"but cannot be imported ({exc}); reinstall it: pip install --force-reinstall scikit-digital-health"
+        ) from None
+
+
+# GENEActiv .bin header lines (1-based) that skdh's reader parses by position, and how they start
+_GENEACTIV_LINES = {1: "Device Identity", 20: "Measurement Frequency:", 48: "x gain:", 49: "x offset:",
+                    50: "y gain:", 51: "y offset:", 52: "z gain:", 53: "z offset:", 54: "Volts:", 55: "Lux:",
+                    58: "Number of Pages:", 60: "Recorded Data"}
+
+
+def _check_logger_file(path: Path, fmt: str) -> None:
+    """The layout skdh's compiled readers take for granted, checked first: on a file that is not one
+    they stop the process (a segmentation fault, a Fortran end-of-file) instead of raising."""
+    bad = _not_a(path, fmt)
+    try:
+        with open(path, "rb") as f:
+            if fmt == "cwa":
+                head = f.read(1536)
+            else:
+                lines = [f.readline(256) for _ in range(60)]
+    except OSError as exc:
+        raise InputFileError(f"cannot read '{path}': {exc.strerror}") from None
+    if fmt == "cwa":
+        # a 1024-byte 'MD' metadata header, then 512-byte data blocks, the first an 'AX' block
+        if len(head) < 1536:
+            raise InputFileError(f"{bad}: {len(head)} bytes, shorter than its header and one data block (1536)")
+        if head[:2] != b"MD" or head[1024:1026] != b"AX":
+            raise InputFileError(f"{bad}: no 'MD' header block followed by an 'AX' data block")
+        return
+    # a text header of 59 lines, then pages of 10 lines ("Recorded Data", ..., 300 samples in hex)
+    for n, key in _GENEACTIV_LINES.items():
+        ln = lines[n - 1]
+        if not ln.startswith(key.encode()):
+            raise InputFileError(f"{bad}: line {n} does not start with '{key}'")
+        if len(ln) > 254 or not ln.endswith(b"\n"):
+            raise InputFileError(f"{bad}: line {n} is cut off or longer than 254 characters")
+    for n in (20, 58):
+        try:
+            v = float(lines[n - 1].split(b":", 1)[1].split()[0])
+        except (IndexError, ValueError):
+            v = 0.0
+        if not v >= 1:
+            raise InputFileError(f"{bad}: line {n} ('{_GENEACTIV_LINES[n]}') has no positive number")
+
+
+def _read_logger(path: Path, fmt: str) -> _Table:
+    """An Axivity .cwa or GENEActiv .bin file through scikit-digital-health's ``skdh.io.ReadCwa`` /
+    ``ReadBin`` (optional extra ``loggers``): arrays ``time`` (s, the logger's clock as Unix time, no
+    time zone applied), ``X``, ``Y``, ``Z`` (g: the file's scale, or for GENEActiv its calibration gain
+    and offset, applied by skdh), ``rate`` (Hz); for an Axivity AX6 also ``GX``, ``GY``, ``GZ`` (deg/s)."""
+    skio = _skdh_io(fmt)
+    _check_logger_file(path, fmt)
+    reader = skio.ReadCwa() if fmt == "cwa" else skio.ReadBin()
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            # tz_name "UTC": the clock's readings as they are (skdh warns on naive times without one)
+            r = reader.predict(file=str(path), tz_name="UTC")
+    except Exception as exc:    # skdh's readers raise RuntimeError, OSError, ValueError and their own
+        raise InputFileError(f"{_not_a(path, fmt)}: {exc}") from None
+    for w in caught:   # what skdh says about the file (e.g. "Found an empty block"), not its extension check
+        if issubclass(w.category, RuntimeWarning):
+            warnings.warn(f"'{path}': {w.message} (scikit-digital-health)", AccmocapWarning, stacklevel=4)
+    acc = np.asarray(r.get("accel", np.empty((0, 3))), float)
+    time = np.asarray(r.get("time", np.empty(0)), float)
+    if acc.ndim != 2 or acc.shape[1] != 3 or len(acc) == 0 or len(time) != len(acc):
+        raise InputFileError(f"{_not_a(path, fmt)}: no acceleration samples in it")
+    arrays = {"time": time, "X": acc[:, 0], "Y": acc[:, 1], "Z": acc[:, 2], "rate": np.array(float(r["fs"]))}
+    if "gyro" in r:
+        gyro = np.asarray(r["gyro"], float)
+        arrays.update(GX=gyro[:, 0], GY=gyro[:, 1], GZ=gyro[:, 2])
+    return _Table(str(path), list(arrays), None, arrays)
+
+
 def _read_table(path: Path, sp: ImportSpec, delimiter: str | None) -> _Table:
     if sp.fmt == "gt3x":
         return _read_gt3x(path)
+    if sp.fmt in _LOGGERS:
+        return _read_logger(path, sp.fmt)
     if sp.fmt == "npz":
         try:
             z = np.load(path, allow_pickle=False)
@@ -578,7 +671,7 @@ def _assign_files(sp: ImportSpec, inputs: list[Path]) -> dict:
     for p in inputs:
         cands += sorted(q for q in p.iterdir() if q.is_file()) if p.is_dir() else [p]
     if not wanted:
-        if sp.fmt in ("npz", "gt3x") and len(cands) > 1:
+        if sp.fmt in _ARRAY_FORMATS and len(cands) > 1:
             cands = [q for q in cands if q.suffix.lower() == "." + sp.fmt]
         if len(cands) != 1:
             raise InputFileError(f"spec '{sp.name}' reads one file; got {len(cands)} ({', '.join(map(str, cands[:5]))}"

@@ -292,12 +292,15 @@ def test_a_truncated_bin_reads_its_pages_and_warns(skdh, tmp_path):
     np.testing.assert_allclose(res.recording.f_g[:, 0], (raw[:300] * 100.0 - OFFSET) / GAIN, atol=1e-12)
 
 
-@pytest.mark.parametrize("spec,name", [("axivity-cwa", "s.cwa"), ("geneactiv-bin", "s.bin")])
-def test_without_the_package_one_line_names_the_extra(monkeypatch, tmp_path, capsys, spec, name):
+@pytest.mark.parametrize("spec,name,modules,package", [
+    ("axivity-cwa", "s.cwa", ("skdh", "skdh.io"), "scikit-digital-health"),
+    ("geneactiv-bin", "s.bin", ("skdh", "skdh.io"), "scikit-digital-health"),
+    ("actigraph-gt3x", "s.gt3x", ("pygt3x", "pygt3x.reader"), "pygt3x")])
+def test_without_the_package_one_line_names_the_extra(monkeypatch, tmp_path, capsys, spec, name, modules, package):
     (tmp_path / name).write_bytes(b"\0" * 2048)
-    monkeypatch.setitem(sys.modules, "skdh", None)           # import skdh.io fails, installed or not
-    monkeypatch.setitem(sys.modules, "skdh.io", None)
-    with pytest.raises(MissingDependencyError, match=r"scikit-digital-health.*pip install \"accmocap\[loggers\]\""):
+    for m in modules:                                         # the import fails, installed or not
+        monkeypatch.setitem(sys.modules, m, None)
+    with pytest.raises(MissingDependencyError, match=package + r".*pip install \"accmocap\[loggers\]\""):
         import_recording(load_import_spec(spec), [tmp_path / name])
     assert main(["import", spec, str(tmp_path / name), "--out", str(tmp_path / "r.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -337,11 +337,8 @@ def _sniff(sample: str, path: str) -> str:
 def _read_gt3x(path: Path) -> _Table:
     """An ActiGraph .gt3x file through ``pygt3x`` (optional extra ``loggers``): arrays ``time`` (s, Unix
     time of each sample), ``X``, ``Y``, ``Z`` (g, the device's calibrated acceleration), ``rate`` (Hz)."""
-    try:
-        from pygt3x.reader import FileReader
-    except ImportError:
-        raise InputFileError("reading ActiGraph .gt3x needs the optional package pygt3x: "
-                             "pip install 'accmocap[loggers]' (or pip install pygt3x)") from None
+    from .._optional import require
+    FileReader = require("pygt3x.reader", "pygt3x", "loggers", "reading ActiGraph .gt3x").FileReader
     try:
         # pygt3x's own use of pandas raises pandas' deprecation warnings: not the user's concern
         with warnings.catch_warnings(), FileReader(str(path)) as reader:

@@ -305,3 +305,19 @@ def test_without_the_package_one_line_names_the_extra(monkeypatch, tmp_path, cap
     assert main(["import", spec, str(tmp_path / name), "--out", str(tmp_path / "r.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'pip install "accmocap[loggers]"' in err[0]
+
+
+def test_an_installed_package_that_cannot_load_is_one_line(monkeypatch, tmp_path):
+    """e.g. a compiled library of skdh's dependencies missing: OSError on import, said in one line."""
+    import types
+
+    from accmocap import _optional
+
+    def fail(name):
+        raise OSError("libgomp.so.1: cannot open shared object file")
+
+    monkeypatch.setattr(_optional, "importlib", types.SimpleNamespace(import_module=fail))
+    (tmp_path / "s.cwa").write_bytes(b"\0" * 2048)
+    with pytest.raises(MissingDependencyError, match=r"installed but cannot be imported \(libgomp") as ei:
+        import_recording(load_import_spec("axivity-cwa"), [tmp_path / "s.cwa"])
+    assert "\n" not in str(ei.value) and 'pip install "accmocap[loggers]"' in str(ei.value)

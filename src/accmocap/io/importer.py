@@ -368,7 +368,8 @@ def _skdh_io(fmt: str):
     except OSError as exc:      # installed, but a compiled part of it or of its dependencies cannot load
         raise MissingDependencyError(
             f"reading {_LOGGERS[fmt]} needs the optional package 'scikit-digital-health', which is installed "
-            f"but cannot be imported ({exc}); reinstall it: pip install --force-reinstall scikit-digital-health"
+            f"but cannot be imported ({exc}); reinstall it: pip uninstall scikit-digital-health, then "
+            f"pip install \"accmocap[loggers]\""
         ) from None
 
 

@@ -265,6 +265,9 @@ def _bad_files(tmp_path):
         "bin": {"junk.bin": b"hello, world\n" * 200,   # skdh's C reader would crash on these two
                 "cwa.bin": good,
                 "no-pages.bin": b"\r\n".join(text.split(b"\r\n")[:59]) + b"\r\n",
+                "no-calibration.bin": text.replace(b"Calibration Data", b"Calibration"),   # skdh: never returns
+                "no-rate.bin": text.replace(b"Measurement Frequency:50 Hz", b"Measurement Frequency"),
+                "long-line-19.bin": text.replace(b"Configuration Info", b"Configuration Info" + b" " * 300),
                 "short-page.bin": text[:-2000]},
     }
 
@@ -282,6 +285,16 @@ def test_a_file_not_of_the_format_is_one_line_naming_it(skdh, tmp_path, fmt, cap
     assert main(["import", spec, str(tmp_path / f"junk.{fmt}"), "--out", str(tmp_path / "r.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "junk." + fmt in err[0]
+
+
+def test_a_bin_with_notes_over_several_lines_reads(skdh, tmp_path):
+    """skdh finds the calibration by its line 'Calibration Data' (0.17): notes may take more lines."""
+    raw = _counts(300, 5)
+    write_bin(tmp_path / "n.bin", raw)
+    text = (tmp_path / "n.bin").read_bytes()
+    (tmp_path / "n.bin").write_bytes(text.replace(b"Subject Notes:", b"Subject Notes:" + b"n" * 600 + b"\r\nmore"))
+    res = import_recording(load_import_spec("geneactiv-bin"), [tmp_path / "n.bin"])
+    np.testing.assert_allclose(res.recording.f_g[:, 0], (raw * 100.0 - OFFSET) / GAIN, atol=1e-12)
 
 
 def test_a_truncated_bin_reads_its_pages_and_warns(skdh, tmp_path):

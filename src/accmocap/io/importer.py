@@ -373,22 +373,28 @@ def _skdh_io(fmt: str):
         ) from None
 
 
-# GENEActiv .bin header lines (1-based) that skdh's reader parses by position, and how they start
-_GENEACTIV_LINES = {1: "Device Identity", 20: "Measurement Frequency:", 48: "x gain:", 49: "x offset:",
-                    50: "y gain:", 51: "y offset:", 52: "z gain:", 53: "z offset:", 54: "Volts:", 55: "Lux:",
-                    58: "Number of Pages:", 60: "Recorded Data"}
+# GENEActiv .bin: what skdh's reader (0.17) takes from the header, as it reads it: line 20 (the rate),
+# then after the line "Calibration Data" these, one a line (a blank line and "Memory Status" between
+# "Lux:" and "Number of Pages:"), then one line and the first page, "Recorded Data"
+_GENEACTIV_CALIBRATION = ("x gain:", "x offset:", "y gain:", "y offset:", "z gain:", "z offset:", "Volts:",
+                          "Lux:", None, None, "Number of Pages:", None, "Recorded Data")
 
 
 def _check_logger_file(path: Path, fmt: str) -> None:
     """The layout skdh's compiled readers take for granted, checked first: on a file that is not one
-    they stop the process (a segmentation fault, a Fortran end-of-file) instead of raising."""
+    they end the process (a segmentation fault, a Fortran end-of-file) or never return."""
     bad = _not_a(path, fmt)
     try:
         with open(path, "rb") as f:
             if fmt == "cwa":
                 head = f.read(1536)
             else:
-                lines = [f.readline(256) for _ in range(60)]
+                lines = [f.readline(65536) for _ in range(20)]
+                if all(ln.endswith(b"\n") for ln in lines):
+                    while lines[-1].endswith(b"\n") and not lines[-1].startswith(b"Calibration Data") \
+                            and len(lines) < 1000:
+                        lines.append(f.readline(65536))
+                    lines += [f.readline(65536) for _ in _GENEACTIV_CALIBRATION]
     except OSError as exc:
         raise InputFileError(f"cannot read '{path}': {exc.strerror}") from None
     if fmt == "cwa":
@@ -398,20 +404,27 @@ def _check_logger_file(path: Path, fmt: str) -> None:
         if head[:2] != b"MD" or head[1024:1026] != b"AX":
             raise InputFileError(f"{bad}: no 'MD' header block followed by an 'AX' data block")
         return
-    # a text header of 59 lines, then pages of 10 lines ("Recorded Data", ..., 300 samples in hex)
-    for n, key in _GENEACTIV_LINES.items():
-        ln = lines[n - 1]
-        if not ln.startswith(key.encode()):
-            raise InputFileError(f"{bad}: line {n} does not start with '{key}'")
+    # a text header (59 lines as the logger writes it), then pages of 10 lines ("Recorded Data", ...,
+    # 300 samples in hex); skdh reads the header in pieces of at most 254 bytes, its first 20 lines by place
+    for n, ln in enumerate(lines[:20], 1):
         if len(ln) > 254 or not ln.endswith(b"\n"):
             raise InputFileError(f"{bad}: line {n} is cut off or longer than 254 characters")
-    for n in (20, 58):
-        try:
-            v = float(lines[n - 1].split(b":", 1)[1].split()[0])
-        except (IndexError, ValueError):
-            v = 0.0
-        if not v >= 1:
-            raise InputFileError(f"{bad}: line {n} ('{_GENEACTIV_LINES[n]}') has no positive number")
+    cal = len(lines) - len(_GENEACTIV_CALIBRATION)
+    if not lines[cal - 1].startswith(b"Calibration Data"):
+        raise InputFileError(f"{bad}: no line 'Calibration Data' in its header")
+    want = {20: "Measurement Frequency:"} | {cal + i + 1: k for i, k in enumerate(_GENEACTIV_CALIBRATION) if k}
+    for n, key in want.items():
+        ln = lines[n - 1]
+        if not ln.startswith(key.encode()) or len(ln) > 254 or not ln.endswith(b"\n"):
+            raise InputFileError(f"{bad}: line {n} is not '{key}...' (a line of at most 254 characters)")
+    for n, key in want.items():      # the rate, the gains (g = (raw * 100 - offset) / gain), the pages
+        if "gain" in key or key in ("Measurement Frequency:", "Number of Pages:"):
+            try:
+                v = float(lines[n - 1].split(b":", 1)[1].split()[0])
+            except (IndexError, ValueError):
+                v = 0.0
+            if not v >= 1:
+                raise InputFileError(f"{bad}: line {n} ('{key}') has no positive number")
 
 
 def _read_logger(path: Path, fmt: str) -> _Table:

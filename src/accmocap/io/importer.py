@@ -406,6 +406,8 @@ def _check_logger_file(path: Path, fmt: str) -> None:
         return
     # a text header (59 lines as the logger writes it), then pages of 10 lines ("Recorded Data", ...,
     # 300 samples in hex); skdh reads the header in pieces of at most 254 bytes, its first 20 lines by place
+    if any(b"\0" in ln for ln in lines[:20]):
+        raise InputFileError(f"{bad}: it is not text (a GENEActiv .bin is a text file)")
     for n, ln in enumerate(lines[:20], 1):
         if len(ln) > 254 or not ln.endswith(b"\n"):
             raise InputFileError(f"{bad}: line {n} is cut off or longer than 254 characters")

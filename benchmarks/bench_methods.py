@@ -73,7 +73,12 @@ def _bench_model(model, args):
         if not applies(model):
             print(f"skip {name}: does not apply to this model")
             continue
+        if getattr(_f, "needs_gyro", False):
+            print(f"skip {name}: needs gyroscope readings (this recording is accelerometer-only)")
+            continue
         runs.append((name, name, {}))
+        if name == "gravity":
+            runs.append(("gravity (noise sd only)", name, {"motion_tau_s": 0.0, "mounting_sd_deg": 0.0}))
         if name in ("gravity", "dual", "rigid"):
             # the method alone: run() first estimates the noise from the static stretches (fuse.noise),
             # which a given covariance skips

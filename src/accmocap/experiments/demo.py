@@ -77,28 +77,29 @@ def run_demo(out: Path, seed: int = 0, echo=print, duration_s: float = 10.0) -> 
     sim.write(out / "simulation")
     best = default_method(model)
     runs = [(best, best, cal)]
-    for name in ("dual", "gravity"):
+    for name in ("model", "dual", "gravity"):
         if name != best and name in METHODS and METHODS[name][2](model):
             runs.append((name, name, cal))
     runs.append((f"{best}-uncalibrated", best, None))
-    estimates, metrics = {}, {}
+    estimates, metrics, coverage = {}, {}, {}
     for label, name, c in runs:
         res = CapturePipeline(model, method=name, calibration=c).run(sim.recording)
         estimates[label] = res.angles
         metrics[label] = angle_errors(res.angles, sim.truth)
+        coverage[label] = _coverage(res.angles, sim.truth)
         write_angles_csv(out / f"angles_{label}.csv", res.angles)
     shown = {k: v for k, v in estimates.items() if not k.endswith("uncalibrated")}
     plot_angles(out / "angles.png", shown, sim.truth,
                 title="arm swing (seed Fig. 12), calibrated units: estimate (+-1.96 sd) vs truth")
     est = estimates[best]
     plot_stick_figures(out / "stick.png", model, est.time_s, est.q_rad, sim.truth.q_rad, [0.05, 0.55, 1.05, 1.45],
-                       others={"gravity only": estimates["gravity"].q_rad} if "gravity" in estimates else None,
-                       label=best)
+                       others=_others(best, estimates), label=best)
     report = {"model": "arm", "motion": "arm-swing", "duration_s": duration_s, "rate_hz": 100.0, "seed": seed,
               "errors": "realistic: 5 mg noise, +-20 mg bias, +-2 % scale, +-1 deg misalignment, +-5 g 12-bit, "
                         "+-3 deg mounting, +-3 mm position",
               "calibration": "bench: 12 reference poses (full K, b); body: 3 static poses (mounting)",
-              "default_method": best, "rmse_deg": metrics}
+              "default_method": best, "rmse_deg": metrics,
+              "coverage_1.96sd": coverage}
     (out / "metrics.json").write_text(json.dumps(report, indent=2))
     _write_html(out / "index.html", report)
     labels = [r[0] for r in runs]
@@ -111,8 +112,29 @@ def run_demo(out: Path, seed: int = 0, echo=print, duration_s: float = 10.0) -> 
             e = metrics[lab][dof]
             row += f"{e['rmse']:13.2f} /{e['max']:6.2f}" if e["rmse"] is not None else f"{'n/a':>22s}"
         echo(row)
+    echo(f"{'inside sd':12s}" + "".join(f"{100 * coverage[lab]:21.0f}%" for lab in labels)
+         + "   share of errors within +-1.96 sd (95 % if the sd is honest)")
     echo(f"report: {(out / 'index.html').resolve()}  ({time.perf_counter() - t0:.1f} s)")
     return report
+
+
+def _others(best: str, estimates: dict) -> dict | None:
+    """The stick figure's second estimate: gravity only beside a motion-aware default, else the most
+    accurate motion-aware method that ran (model, then dual)."""
+    if best != "gravity":
+        return {"gravity only": estimates["gravity"].q_rad} if "gravity" in estimates else None
+    for name in ("model", "dual"):
+        if name in estimates:
+            return {name: estimates[name].q_rad}
+    return None
+
+
+def _coverage(est, truth) -> float:
+    """Share of the samples (all DOFs) whose error lies within +-1.96 reported sd."""
+    err = np.angle(np.exp(1j * (est.q_rad - truth.q_rad)))
+    sd = est.sd_rad if est.sd_rad is not None else np.full_like(err, np.nan)
+    ok = np.isfinite(err) & np.isfinite(sd)
+    return float(np.mean(np.abs(err[ok]) <= 1.96 * sd[ok])) if ok.any() else float("nan")
 
 
 def _write_html(path: Path, report: dict) -> None:
@@ -121,7 +143,10 @@ def _write_html(path: Path, report: dict) -> None:
         for dof, e in per.items():
             rm = "n/a" if e["rmse"] is None else f"{e['rmse']:.3f}"
             mx = "n/a" if e["max"] is None else f"{e['max']:.3f}"
-            rows.append(f"<tr><td>{html.escape(m)}</td><td>{html.escape(dof)}</td><td>{rm}</td><td>{mx}</td></tr>")
+            cov = report.get("coverage_1.96sd", {}).get(m, float("nan"))
+            cv = "n/a" if not np.isfinite(cov) else f"{100 * cov:.0f} %"
+            rows.append(f"<tr><td>{html.escape(m)}</td><td>{html.escape(dof)}</td><td>{rm}</td><td>{mx}</td>"
+                        f"<td>{cv}</td></tr>")
     path.write_text(f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>accmocap demo</title>
 <style>body{{font-family:sans-serif;max-width:1000px;margin:2em auto}}table{{border-collapse:collapse}}
@@ -132,7 +157,10 @@ td,th{{border:1px solid #ccc;padding:4px 10px;text-align:right}}</style></head><
 Calibration: {html.escape(report['calibration'])}.
 Default method: <b>{html.escape(report['default_method'])}</b>. Angles in degrees; see
 <code>docs/conventions.md</code>.</p>
-<table><tr><th>method</th><th>DOF</th><th>RMSE [deg]</th><th>max [deg]</th></tr>
+<p>The default is the method whose sd covers its errors on real recordings (<code>docs/trust.md</code>);
+in this fast swing the model-based filter and the dual-unit separation are more accurate, and their sd
+covers less: the last column says how much.</p>
+<table><tr><th>method</th><th>DOF</th><th>RMSE [deg]</th><th>max [deg]</th><th>inside +-1.96 sd (all DOFs)</th></tr>
 {''.join(rows)}</table>
 <h2>Joint angles</h2><img src="angles.png" alt="estimated and true joint angles" width="900">
 <h2>Stick figure (estimate in colour, truth in grey)</h2><img src="stick.png" alt="3-D stick figure" width="900">

@@ -149,6 +149,27 @@ def test_inspect_prints_the_defaults(capsys):
     assert main(["inspect", "arm"]) == 0
     out = capsys.readouterr().out
     assert f"--process-noise {ModelParams().jerk_psd:g}" in out and "--noise-mg 5" in out and "--smooth" in out
+    assert "--mounting-sd 2 " in out
+
+
+def test_mounting_sd_reaches_the_gravity_method_and_the_summary(rest_rec, tmp_path):
+    """The default capture (gravity) with --mounting-sd 0.5: recorded in summary.json, and the angles'
+    sd equal the library's with mounting_sd_deg=0.5 (to the CSV's decimals), narrower than the default's."""
+    m, sim = rest_rec
+    sim.write(tmp_path / "s")
+    rec = str(tmp_path / "s" / "recording.csv")
+    assert main(["capture", MODEL, rec, "--out", str(tmp_path / "a"), "--noise-mg", "4", "--mounting-sd", "0.5"]) == 0
+    assert main(["capture", MODEL, rec, "--out", str(tmp_path / "b"), "--noise-mg", "4"]) == 0
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["method_options"]["mounting_sd_deg"] == 0.5
+    assert summary["method_options"]["defaults"]["mounting_sd_deg"] == 2.0
+    r = read_recording_csv(rec, m)
+    ref = CapturePipeline(m, method="gravity", mounting_sd_deg=0.5,
+                          noise_cov_g2={u: np.eye(3) * 16e-6 for u in m.unit_names}).run(r)
+    got = read_angles_csv(tmp_path / "a" / "angles.csv", m)
+    wide = read_angles_csv(tmp_path / "b" / "angles.csv", m)
+    np.testing.assert_allclose(got.sd_rad, ref.angles.sd_rad, rtol=1e-5, atol=np.radians(1e-6), equal_nan=True)
+    assert np.nanmedian(got.sd_rad) < np.nanmedian(wide.sd_rad)
 
 
 @pytest.mark.parametrize("args, words", [
@@ -161,6 +182,8 @@ def test_inspect_prints_the_defaults(capsys):
     (["--noise", "NOFILE.json"], "cannot read it"),
     (["--noise", "BADFILE"], "not an accmocap noise file"),
     (["--noise-mg", "3", "--noise", "BADFILE"], "not both"),
+    (["--mounting-sd", "-1"], "mounting_sd_deg must be a number of degrees >= 0"),
+    (["--method", "model", "--mounting-sd", "1"], "mounting_sd_deg sets the gravity and hybrid"),
 ])
 def test_bad_option_values_exit_2_with_one_line(rest_rec, tmp_path, capsys, args, words):
     m, sim = rest_rec

@@ -12,6 +12,24 @@ from accmocap.capture.methods import METHODS
 from accmocap.report.metrics import angle_errors
 
 
+GEOMETRY_EXACT = dict(mounting_sd_deg=0.0, position_sd_mm=0.0)
+
+
+def test_geometry_priors_cover_position_and_mounting_errors():
+    """Units 5 mm off their stated positions and strapped on +-2 deg off, arm swing: the noise-only sd
+    covers few errors; with the mounting (2 deg) and position (5 mm) priors it covers most."""
+    m = load_model("arm")
+    errs = replace(IDEAL, noise_mg=3.0, attach_deg=2.0, position_error_mm=5.0)
+    sim = simulate(m, make_motion("arm-swing", m), duration_s=10.0, rate_hz=100.0, errors=errs, seed=7)
+    cov = {}
+    for key, opts in (("exact", GEOMETRY_EXACT), ("priors", {})):
+        a = capture(m, sim.recording, method="dual", **opts).angles
+        err = np.angle(np.exp(1j * (a.q_rad - sim.truth.q_rad)))
+        ok = np.isfinite(err) & np.isfinite(a.sd_rad)
+        cov[key] = float(np.mean(np.abs(err[ok]) <= 1.96 * a.sd_rad[ok]))
+    assert cov["exact"] < 0.7 and cov["priors"] > 0.88, cov
+
+
 @pytest.fixture(scope="module")
 def arm_swing():
     m = load_model("arm")
@@ -46,16 +64,17 @@ def test_done_when_arm_swing_5mg(arm_swing):
 
 
 def test_sd_matches_monte_carlo_error(arm_swing):
-    """Per sample (no tracking) the predicted sd is the propagated k/(k-1) noise: compare with the error."""
+    """Per sample (no tracking) the predicted sd is the propagated k/(k-1) noise: compare with the error
+    (the simulation has noise only, so the mounting and position priors are switched off)."""
     m, sim = arm_swing
-    a = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None, noise_cov_g2=None).angles
+    a = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None, noise_cov_g2=None, **GEOMETRY_EXACT).angles
     err = a.q_rad - sim.truth.q_rad
     z = err / a.sd_rad
     ok = np.isfinite(z).all(axis=1) & (np.abs(np.degrees(a.sd_rad)) < 3).all(axis=1)   # away from the singularity
     ratio = np.sqrt(np.mean(z[ok] ** 2, axis=0))
     assert np.all((ratio > 0.8) & (ratio < 1.25)), ratio
     # a smaller stated noise gives a proportionally smaller sd
-    b = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None,
+    b = capture(m, sim.recording, method="dual", track_jerk_g_ps3=None, **GEOMETRY_EXACT,
                 noise_cov_g2={u: (0.0025 ** 2) * np.eye(3) for u in m.unit_names}).angles
     assert np.allclose(b.sd_rad, a.sd_rad / 2, rtol=1e-6)
 

@@ -83,9 +83,14 @@ class SeparationMethod:
                  singular_deg: float = 10.0, min_spread_m: float = 0.01, collinear_tol_mm: float = 2.0,
                  root_tol_g: float = 0.1, with_sd: bool = True, track_jerk_g_ps3: float | None = 200.0, rate_radps: float = TYPICAL_RATE_RADPS,
                  accel_radps2: float = TYPICAL_ACCEL_RADPS2, warn_geometry: bool = True,
-                 warn_unobservable: bool = True):
+                 warn_unobservable: bool = True, mounting_sd_deg: float = 2.0, position_sd_mm: float = 5.0):
         self.model = model
         self.name = mode
+        for opt, v in (("mounting_sd_deg", mounting_sd_deg), ("position_sd_mm", position_sd_mm)):
+            if not (np.isfinite(v) and v >= 0):
+                raise SeparationError(f"{opt} must be a finite number >= 0, got {v!r}", option=opt)
+        self._mount_var = float(np.sin(np.radians(mounting_sd_deg)) ** 2)
+        self._pos_var_m2 = (float(position_sd_mm) / 1000.0) ** 2
         if noise_cov_g2 is not None:
             unknown = sorted(set(noise_cov_g2) - set(model.unit_names))
             if unknown:
@@ -211,6 +216,37 @@ class SeparationMethod:
                     scale[(seg, key)] = np.where(np.arange(n) == 0, 1.0, scale[(seg, key)])
         return out, scale
 
+    def _extra_var(self, f_g, valid, est) -> dict:
+        """Per separated vector, (N,) g^2 per axis (isotropic) that the noise covariance leaves out: each
+        unit's residual mounting rotation (``mounting_sd_deg``: ``sum_k w_k^2 |f_k|^2 sin^2``) and
+        position error (``position_sd_mm``), plus the query point's offset from the units' span, both
+        through the motion term ``K``, whose size is read from the units' own spread (``|f_k - u| /
+        |p_k - x|``, the largest over the units).  A fixed geometry error does not average out, so it is
+        added to every frame's variance."""
+        n = f_g.shape[0]
+        out = {}
+        for seg, plan in self.plans.items():
+            idx = plan.unit_index
+            fk = f_g[:, idx]                                            # (N, m, 3) unit frames
+            with np.errstate(invalid="ignore", over="ignore"):
+                n2 = np.einsum("nki,nki->nk", fk, fk)
+            v = np.isfinite(n2) if valid is None else valid[:, idx] & np.isfinite(n2)
+            n2 = np.where(v, n2, 0.0)
+            # readings in the segment frame, for the spread
+            fs = np.einsum("kij,nkj->nki", plan.R_segment_unit, np.where(v[..., None], fk, 0.0))
+            codes = v.astype(np.int64) @ (1 << np.arange(plan.m))
+            for key, qw in plan.queries.items():
+                W = np.asarray(qw.W_by_pattern, float)[codes]          # (N, m)
+                u = est[(seg, key)][0]
+                d = np.linalg.norm(plan.positions_m - qw.point_m[None], axis=1)        # (m,) m
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    k_est = np.where(v & (d[None] > 1e-3), np.linalg.norm(fs - u[:, None], axis=2) / d[None], 0.0)
+                kk = np.nan_to_num(k_est.max(axis=1))                  # (N,) g/m, the size of K
+                ev = (W * W * n2).sum(axis=1) * self._mount_var \
+                    + kk * kk * ((W * W).sum(axis=1) * self._pos_var_m2 + qw.offset_m ** 2)
+                out[(seg, key)] = np.nan_to_num(ev)
+        return out
+
     # ------------------------------------------------------------------ separation (shared with `separate`)
     def segment_estimates(self, f_g: np.ndarray, valid: np.ndarray | None = None) -> dict:
         """Per segment and query point: ``(u (N,3) g in the segment frame, C (N,3,3) or (3,3) g^2,
@@ -253,6 +289,8 @@ class SeparationMethod:
         sd = np.zeros((n, model.ndof)) if self.with_sd else None
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
         est = self.segment_estimates(f_g, valid)
+        extra = self._extra_var(f_g, valid, est) if self.with_sd and (self._mount_var > 0 or self._pos_var_m2 > 0) \
+            else None
         new_state = dict(state)
         scale = None
         if self.track_jerk is not None and n:
@@ -279,8 +317,12 @@ class SeparationMethod:
             if sd is not None:
                 J_P, J_S = angle_jacobian(j, uP, uS, qj, hold=hold, parent=CP is not None, sq_norms=n2)
                 var = _quad(J_S, CS) * _col(1.0 if scale is None else scale[(j.segment, "origin")])
+                if extra is not None:
+                    var = var + np.einsum("nai,nai->na", J_S, J_S) * extra[(j.segment, "origin")][:, None]
                 if CP is not None:
                     var = var + _quad(J_P, CP) * _col(1.0 if scale is None else scale[(j.parent, j.name)])
+                    if extra is not None:
+                        var = var + np.einsum("nai,nai->na", J_P, J_P) * extra[(j.parent, j.name)][:, None]
                 sd[:, j.dof_slice] = np.sqrt(var)
             if none.any():
                 fj = np.where(none, fj | FLAG_NO_DATA, fj)

@@ -183,7 +183,7 @@ def test_mounting_sd_reaches_the_gravity_method_and_the_summary(rest_rec, tmp_pa
     (["--noise", "BADFILE"], "not an accmocap noise file"),
     (["--noise-mg", "3", "--noise", "BADFILE"], "not both"),
     (["--mounting-sd", "-1"], "mounting_sd_deg must be a number of degrees >= 0"),
-    (["--method", "model", "--mounting-sd", "1"], "mounting_sd_deg sets the gravity and hybrid"),
+    (["--method", "model", "--mounting-sd", "1"], "mounting_sd_deg sets the closed-form methods"),
 ])
 def test_bad_option_values_exit_2_with_one_line(rest_rec, tmp_path, capsys, args, words):
     m, sim = rest_rec

@@ -13,7 +13,7 @@ command line       meaning                                     method keyword
 P``                rad^2/s^5: larger follows faster motion,
                    smaller smooths more
 ``--moving-root``  estimate the root's linear acceleration     ``moving_root=True`` (model method)
-``--mounting-sd    sd of each unit's residual mounting error   ``mounting_sd_deg`` (gravity, hybrid;
+``--mounting-sd    sd of each unit's residual mounting error   ``mounting_sd_deg`` (gravity, hybrid, dual, rigid;
 D``                in the reported sd, deg (default 2)         ``accmocap.methods.gravity``)
 ``--smooth``       offline Rauch-Tung-Striebel smoother        ``ModelBasedMethod.smooth`` (capture and
                    (uses the whole recording)                  batch only; not causal)
@@ -85,8 +85,8 @@ class MethodSettings:
                 "use the method 'model' or 'hybrid' (or leave these out)", option="method")
         opts: dict = {}
         if self.mounting_sd_deg is not None:
-            if method_name not in ("gravity", "hybrid"):
-                raise MethodOptionError(f"mounting_sd_deg sets the gravity and hybrid methods' sd, but the method is "
+            if method_name not in ("gravity", "hybrid", "dual", "rigid"):
+                raise MethodOptionError(f"mounting_sd_deg sets the closed-form methods' sd, but the method is "
                                         f"'{method_name}'; leave it out or use one of those", option="mounting_sd_deg")
             opts["mounting_sd_deg"] = float(self.mounting_sd_deg)
         if self.noise_mg is not None:

@@ -24,7 +24,7 @@ def method_option_flags(f):
                           "faster motion, smaller smooths more"),
         click.option("--moving-root", is_flag=True, help="model method: estimate the root's linear acceleration"),
         click.option("--mounting-sd", "mounting_sd_deg", type=float, default=None,
-                     help="gravity and hybrid methods: sd of each unit's residual mounting error, deg, in the "
+                     help="gravity, hybrid, dual and rigid: sd of each unit's residual mounting error, deg, in the "
                           "reported sd (default 2; lower it after a mounting calibration)"),
         click.option("--smooth", is_flag=True,
                      help="model method: offline Rauch-Tung-Striebel smoother over the whole recording "

@@ -12,7 +12,9 @@ truth left out and counted.  Estimators:
 * ``gyro-tilt``: the project's causal gyroscope + accelerometer inclination of one unit
   (``accmocap.fuse.inclination.InclinationFilter``, default parameters, not tuned to BROAD);
 * ``imu``: the capture method ``capture --method imu`` on the one-unit model (that filter, then the
-  chain solver: angles, limits, branches), default options, batch; causal, so equal to streaming.
+  chain solver: angles, limits, branches), default options, batch; causal, so equal to streaming;
+* ``imu-smooth``: the same method's offline smoother (``capture --method imu --smooth``: the filter
+  forward and backward in time, combined by their variances; acausal), default options.
 
 VQF's quaternion maps the sensor frame to a z-up earth frame, like the optical truth, so "up" in the
 sensor frame is the third row of its rotation matrix for both (heading does not enter).
@@ -41,16 +43,17 @@ def _rmse(err, mask):
     return float(np.sqrt(np.mean(e ** 2))) if len(e) else float("nan")
 
 
-def _imu_up(model, t, acc_g, gyr):
+def _imu_up(model, t, acc_g, gyr, smooth=False):
     """"up" in the sensor frame from ``capture(..., method="imu")`` on the one-unit model (the
-    capture method: the inclination filter, then the chain solver), default options."""
-    from accmocap.capture.pipeline import capture
+    capture method: the inclination filter, then the chain solver), default options; ``smooth``:
+    ``CapturePipeline(model, method="imu", smooth=True).run`` (the forward-backward smoother)."""
+    from accmocap.capture.pipeline import CapturePipeline
     from accmocap.io.tables import Recording
     from accmocap.kinematics.forward import joint_rotation
     rec = Recording(t, acc_g[:, None, :], model.unit_names, gyr[:, None, :])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = capture(model, rec, method="imu")
+        res = CapturePipeline(model, method="imu", smooth=smooth).run(rec)
     R = joint_rotation(model.joints[0], np.nan_to_num(res.angles.q_rad))
     return np.einsum("nji,j->ni", R, model.up_world)
 
@@ -97,6 +100,9 @@ def run(data_dir: Path, trials=None):
         t0 = time.perf_counter()
         ests["imu"] = _imu_up(model, t, tr["acc_g"], gyr)
         secs["imu"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ests["imu-smooth"] = _imu_up(model, t, tr["acc_g"], gyr, smooth=True)
+        secs["imu-smooth"] = time.perf_counter() - t0
         missing = int((~np.isfinite(up_true).all(axis=1)).sum())
         for name, up in ests.items():
             err = inclination_error_deg(up, up_true)
@@ -118,6 +124,22 @@ def table(rows) -> str:
     return "\n".join(out)
 
 
+def ratio_table(rows, est="imu-smooth", ref="vqf-offline") -> str:
+    """``est`` against ``ref`` per trial, 3 decimals: rest / motion RMSE of each, the motion ratio
+    (issue 15's target: <= 1.2) and whether ``est``'s rest RMSE is <= ``ref``'s."""
+    by = {(r["trial"], r["estimator"]): r for r in rows}
+    trials = [tn for tn in dict.fromkeys(r["trial"] for r in rows) if (tn, est) in by and (tn, ref) in by]
+    out = [f"| trial | {est} rest / motion | {ref} rest / motion | motion ratio | rest <= {ref} |",
+           "| --- | ---: | ---: | ---: | --- |"]
+    for tn in trials:
+        a, b = by[tn, est], by[tn, ref]
+        ok = a["rest_rmse_deg"] <= b["rest_rmse_deg"]
+        out.append(f"| {tn} | {a['rest_rmse_deg']:.3f} / {a['motion_rmse_deg']:.3f} | {b['rest_rmse_deg']:.3f} / "
+                   f"{b['motion_rmse_deg']:.3f} | {a['motion_rmse_deg'] / b['motion_rmse_deg']:.2f} | "
+                   f"{'yes' if ok else 'no'} ({a['rest_rmse_deg'] - b['rest_rmse_deg']:+.3f}) |")
+    return "\n".join(out)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, default=BROAD_DIR)
@@ -127,6 +149,9 @@ def main(argv=None):
     rows = run(a.data, a.trials)
     print("inclination RMSE, deg (rest / motion), BROAD, one run:")
     print(table(rows))
+    for est in ("imu", "imu-smooth"):
+        print(f"\n{est} against vqf-offline (3 decimals):")
+        print(ratio_table(rows, est))
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
 

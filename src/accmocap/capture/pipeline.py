@@ -72,7 +72,8 @@ class CapturePipeline:
         recording's static stretches; :meth:`step` alone (streaming) uses the method's default.  The
         summary's ``noise["cov_g2"]`` is the covariance :meth:`run` used: pass it as ``noise_cov_g2``
         to a streaming pipeline for the same output (``accmocap.capture.options``).
-    smooth : :meth:`run` uses the method's offline smoother (``ModelBasedMethod.smooth``) over the
+    smooth : :meth:`run` uses the method's offline smoother (``ModelBasedMethod.smooth``, the imu
+        method's forward-backward ``ImuMethod.smooth``) over the
         whole recording instead of the causal filter; :meth:`step` then refuses (not causal).
     """
 
@@ -95,7 +96,8 @@ class CapturePipeline:
         if self.smooth and not callable(getattr(self.method, "smooth", None)):
             from .methods import MethodError
             raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True); "
-                              "only the methods with the model-based filter ('model', 'hybrid') have one", option="smooth")
+                              "only the methods with the model-based filter ('model', 'hybrid') and 'imu' have one",
+                              option="smooth")
         # the output's column names, once (a streaming step is often one frame)
         self._flag_cols = [f"{j.name}_flags" for j in self.model.joints]
         self._status_cols = [f"{u}_status" for u in self.model.unit_names]
@@ -153,7 +155,14 @@ class CapturePipeline:
         t, f = recording.time_s, recording.f_g
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, recording.unit_names)
-        out = self.method.smooth(t, f, status == 0)
+        om = recording.omega_radps
+        if om is not None and getattr(self.method, "uses_gyro", False):
+            # a method that takes gyroscopes (imu) gets the calibrated angular velocities, as in a step
+            if self.calibration is not None and hasattr(self.calibration, "apply_gyro"):
+                om = self.calibration.apply_gyro(om, f, recording.unit_names)
+            out = self.method.smooth(t, f, status == 0, omega_radps=om)
+        else:
+            out = self.method.smooth(t, f, status == 0)
         extra = {c: out.joint_flags[:, i] for i, c in enumerate(self._flag_cols)}
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)

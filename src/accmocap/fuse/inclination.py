@@ -199,3 +199,95 @@ class InclinationFilter:
         """Batch: the whole recording as one chunk; returns ``(up, bias)``."""
         up, b, _ = self.step(self.init_state(), time_s, f_g, omega_radps)
         return up, b
+
+    def smooth(self, time_s, f_g, omega_radps, bias_radps):
+        """Offline (acausal), one run without gaps: ``time_s`` (N,) s increasing, ``f_g`` (N, 3) g,
+        ``omega_radps`` (N, 3) rad/s and a bias estimate ``bias_radps`` (N, 3) rad/s per sample (unit
+        frame) -> "up" (N, 3) unit vectors in the unit frame.
+
+        The gyroscope, less the given bias, is integrated as in :meth:`step` (same ``rate_sample``
+        convention; the step ending at sample i uses the bias at i) into ``q_I_unit``; the specific
+        force is rotated into I and low-passed there by the same second-order Butterworth run forward
+        and then backward in time (zero phase, ``filtfilt``: the drifting frame's lag and the phase of
+        the filtered motion acceleration cancel; each pass starts at the steady state of its first
+        value; per step the bilinear transform at that step's ``dt``), then rotated back.  No rest
+        pull: at rest the two passes average the readings over about ``tau_acc_s`` on both sides."""
+        p = self.params
+        t = np.asarray(time_s, float)
+        W = np.asarray(omega_radps, float) - np.asarray(bias_radps, float)
+        F = np.asarray(f_g, float)
+        n = len(t)
+        if n == 0:
+            return np.empty((0, 3))
+        if p.rate_sample == "instant":     # trapezoid: the mean of the step's two ends
+            W = np.vstack([W[:1], 0.5 * (W[1:] + W[:-1])])
+        tl, Wl = t.tolist(), W.tolist()
+        Q = np.empty((n, 4))
+        qw, qx, qy, qz = 1.0, 0.0, 0.0, 0.0
+        Q[0] = (qw, qx, qy, qz)
+        for i in range(1, n):
+            dt = tl[i] - tl[i - 1]
+            wx, wy, wz = Wl[i]
+            rate = math.sqrt(wx * wx + wy * wy + wz * wz)
+            th = rate * dt
+            if th > 0:     # q <- q * Exp(w dt), as in step
+                h = 0.5 * th
+                c, s_ = math.cos(h), math.sin(h) / rate
+                dw, dx, dy, dz = c, wx * s_, wy * s_, wz * s_
+                qw, qx, qy, qz = (qw * dw - qx * dx - qy * dy - qz * dz, qw * dx + qx * dw + qy * dz - qz * dy,
+                                  qw * dy - qx * dz + qy * dw + qz * dx, qw * dz + qx * dy - qy * dx + qz * dw)
+                nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+                qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+            Q[i] = (qw, qx, qy, qz)
+        R = _quat_matrix(Q)                                  # (N, 3, 3) R_I_unit
+        aI = np.einsum("nij,nj->ni", R, F)
+        aI = _butter_pass(t, aI, p.tau_acc_s)                 # forward
+        aI = _butter_pass(-t[::-1], aI[::-1], p.tau_acc_s)[::-1]   # and backward: zero phase
+        up = np.einsum("nji,nj->ni", R, aI)
+        nu = np.linalg.norm(up, axis=1, keepdims=True)
+        return up / np.where(nu > 0, nu, 1.0)
+
+
+def _quat_matrix(Q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) ``w, x, y, z``."""
+    w, x, y, z = Q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
+
+
+def _butter_pass(t, x, tau_s):
+    """One causal pass of the second-order Butterworth low-pass of :meth:`InclinationFilter.step`
+    (cut-off ``sqrt(2) / (2 pi tau_s)``, bilinear transform at each step's ``dt``) over ``x`` (N, 3)
+    sampled at increasing ``t`` (N,) s, starting at the steady state of ``x[0]``."""
+    fc = math.sqrt(2.0) / (2 * math.pi * tau_s)
+    tl, X = t.tolist(), x.tolist()
+    n = len(tl)
+    out = np.empty((n, 3))
+    y = list(X[0])
+    out[0] = y
+    z1 = z2 = None
+    coef_dt, coef = None, None
+    for i in range(1, n):
+        dt = tl[i] - tl[i - 1]
+        if dt <= 0:
+            out[i] = y
+            continue
+        if dt != coef_dt:
+            K = math.tan(math.pi * min(fc * dt, 0.49))
+            nrm = 1.0 / (1.0 + math.sqrt(2.0) * K + K * K)
+            b0 = K * K * nrm
+            coef = (b0, 2 * b0, b0, 2 * (K * K - 1) * nrm, (1 - math.sqrt(2.0) * K + K * K) * nrm)
+            coef_dt = dt
+        b0, b1, b2, a1, a2 = coef
+        if z1 is None:
+            z1 = [(1 - b0) * v for v in X[0]]
+            z2 = [(b2 - a2) * v for v in X[0]]
+        xi = X[i]
+        for j in range(3):
+            yj = b0 * xi[j] + z1[j]
+            z1[j] = b1 * xi[j] - a1 * yj + z2[j]
+            z2[j] = b2 * xi[j] - a2 * yj
+            y[j] = yj
+        out[i] = y
+    return out

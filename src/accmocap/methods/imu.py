@@ -137,12 +137,101 @@ class ImuMethod(GravityMethod):
         t = np.asarray(time_s, float)
         f = np.asarray(f_g, float)
         w = np.asarray(omega_radps, float)
+        ok_all = np.asarray(valid, bool) & np.isfinite(w).all(axis=2) & np.isfinite(f).all(axis=2)
+        up, bias, learnt, t_start, filt = self._filter_units(state, t, f, w, ok_all)
+        n, k = f.shape[0], f.shape[1]
+        s_unit = None
+        if n and k:
+            with np.errstate(invalid="ignore"):
+                s_unit = np.where(np.isnan(t_start), self.start_tilt_sd,
+                                  self.start_tilt_sd * np.exp(-(t[:, None] - t_start) / self.tau_acc))
+        out, rest = self._finish(state, t, w, ok_all, up, bias, learnt, s_unit)
+        return out, dict(filt, **rest)
+
+    def smooth(self, time_s, f_g, valid=None, omega_radps=None) -> MethodOutput:
+        """Offline (acausal): per unit, the gyroscope-integrated frame with a bias from both directions
+        and the specific force low-passed there forward and backward in time (zero phase), then the
+        same chain solver.  ``time_s`` (N,) s, ``f_g`` (N, K, 3) g, ``valid`` (N, K), ``omega_radps``
+        (N, K, 3) rad/s in the units' frames.
+
+        1. **bias from both directions**: the causal filter is run forward (as :meth:`step`) and on
+           the time-reversed recording (``t -> -t``, rates negated; with ``rate_sample="interval"`` the
+           step from ``t[i+1]`` back to ``t[i]`` turns by ``-omega[i+1]``), each learning the bias at
+           its rests.  Between the last rest before a sample (forward) and the next one after it
+           (backward) the bias is interpolated linearly in time (a bias that wanders as a random walk
+           is best known from its nearest measurements); before the first rest or after the last one
+           the nearest rest's value holds; without any rest it is zero, as in :meth:`step`.
+        2. **zero-phase low-pass** (:meth:`accmocap.fuse.inclination.InclinationFilter.smooth`): the
+           gyroscope less that bias integrated over each run of usable samples, the specific force
+           rotated into that frame and low-passed there by the filter's Butterworth forward then
+           backward (``filtfilt``, ``tau_acc_s``), rotated back; the same scheme as VQF's offline
+           variant (Laidig and Seel 2023).  A gap (missing, saturated, flagged) starts a new run.
+        3. **sd**: the causal error model (floor ``tilt_sd_deg``, bias term by whether a rest has
+           measured the bias, in either direction) with the start-up term
+           ``start_tilt_sd exp(-max(t - t_run_start, t_run_end - t) / tau_acc_s)``: each sample has
+           the data on its longer side of the run to settle on (conservative: the zero-phase filter
+           has both).  Vertical hinges are integrated forward from their start as in :meth:`step`,
+           with this bias.
+
+        Needs the whole recording (``CapturePipeline(..., smooth=True).run``); :meth:`step` is
+        unchanged by it."""
+        if omega_radps is None:
+            raise ImuMethodError("the imu method needs gyroscope readings (<unit>_gx,_gy,_gz columns, rad/s); "
+                                 "this recording has none: use the method 'gravity' (or 'auto')", option="method")
+        t = np.asarray(time_s, float)
+        f = np.asarray(f_g, float)
+        w = np.asarray(omega_radps, float)
+        n, k = f.shape[0], f.shape[1]
+        valid = np.ones((n, k), bool) if valid is None else np.asarray(valid, bool)
+        ok_all = valid & np.isfinite(w).all(axis=2) & np.isfinite(f).all(axis=2)
+        state0 = self.init_state()
+        _, bias_f, learnt_f, _, _ = self._filter_units(state0, t, f, w, ok_all)
+        # the backward pass: reversed time, negated rates (for interval rates the next sample's, except
+        # at a run's last sample, where the filter restarts and the rate is not integrated)
+        w_src = w
+        if not self.instant and n:
+            nxt_ok = np.vstack([ok_all[1:], np.zeros((1, k), bool)])
+            w_src = np.where(nxt_ok[:, :, None], np.concatenate([w[1:], w[-1:]]), w)
+        _, bias_r, learnt_r, _, _ = self._filter_units(self.init_state(), -t[::-1], f[::-1], -w_src[::-1],
+                                                       ok_all[::-1])
+        bias_b, learnt_b = -bias_r[::-1], learnt_r[::-1]
+        bias = bias_f.copy()
+        up = np.full((n, k, 3), np.nan)
+        s_unit = np.full((n, k), self.start_tilt_sd)
+        for u in range(k):
+            # rests: where either pass learnt the bias (forward: from rest_time_s into a quiet stretch to
+            # its end; backward: the mirror), so their union is the whole quiet stretch; the bias there is
+            # the mean rate over the stretch (a constant bias's least-squares estimate), linear between rests
+            rest = (np.any(np.diff(np.vstack([np.zeros(3), bias_f[:, u]]), axis=0) != 0, axis=1)
+                    | np.any(np.diff(np.vstack([bias_b[:, u], np.zeros(3)]), axis=0) != 0, axis=1)) & ok_all[:, u]
+            ends = np.flatnonzero(np.diff(np.r_[0, rest.astype(np.int8), 0]))
+            if len(ends):
+                kt, kb = [], []
+                for i, j in zip(ends[::2], ends[1::2]):
+                    m = w[i:j, u].mean(axis=0)
+                    kt += [t[i], t[j - 1]]
+                    kb += [m, m]
+                kb = np.array(kb)
+                bias[:, u] = np.stack([np.interp(t, kt, kb[:, c]) for c in range(3)], axis=1)
+            ok = ok_all[:, u]
+            edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
+            for i, j in zip(edges[::2], edges[1::2]):       # runs of usable samples
+                up[i:j, u] = self.filter.smooth(t[i:j], f[i:j, u], w[i:j, u], bias[i:j, u])
+                age = np.maximum(t[i:j] - t[i], t[j - 1] - t[i:j])
+                s_unit[i:j, u] = self.start_tilt_sd * np.exp(-age / self.tau_acc)
+        learnt = learnt_f | learnt_b
+        out, _ = self._finish(state0, t, w, ok_all, up, bias, learnt, s_unit if (n and k) else None)
+        return out
+
+    def _filter_units(self, state: dict, t, f, w, ok_all):
+        """Each unit's inclination filter over its runs of usable samples (a gap restarts it, keeping the
+        bias): ``up`` (N, K, 3) unit frames, ``bias`` (N, K, 3) rad/s, ``learnt`` (N, K), ``t_start`` (N, K)
+        s (when the unit's filter last started), and the filters' part of the next state."""
         n, k = f.shape[0], f.shape[1]
         up = np.full((n, k, 3), np.nan)
         bias = np.zeros((n, k, 3))
         learnt = np.zeros((n, k), bool)
         filters, lt, bprev = [], [], []
-        ok_all = np.asarray(valid, bool) & np.isfinite(w).all(axis=2) & np.isfinite(f).all(axis=2)
         t_start = np.full((n, k), np.nan)     # when each unit's filter last (re)started, per sample
         starts, gaps = [], []
         for u in range(k):
@@ -176,7 +265,14 @@ class ImuMethod(GravityMethod):
             learnt[:, u] = np.logical_or.accumulate(changed | state["learnt"][u])
             lt.append(bool(learnt[-1, u]) if n else state["learnt"][u])
             bprev.append(b[-1].tolist() if n else state["bias_prev"][u])
-        valid = ok_all
+        return up, bias, learnt, t_start, {"t_start": starts, "gap": gaps, "filters": filters, "learnt": lt,
+                                           "bias_prev": bprev}
+
+    def _finish(self, state: dict, t, w, valid, up, bias, learnt, s_unit):
+        """The chain solver on the units' "up" (N, K, 3), the sd (bias learnt or not, start-up sd
+        ``s_unit`` (N, K) rad per unit), the vertical hinges from the gyroscopes ``w`` less ``bias``:
+        ``(MethodOutput, the solver's and hinges' part of the next state)``."""
+        n, k = up.shape[0], up.shape[1]
         out, gstate = super().step({"prev_q": state["prev_q"]}, t, up, valid)
         q, sd, flags = out.q_rad, out.sd_rad, out.joint_flags
         if k and not learnt.all():     # the same angles; the larger sd until every unit's bias is learnt
@@ -186,9 +282,6 @@ class ImuMethod(GravityMethod):
         # settles with its low-pass (envelope exp(-t / tau_acc)); per segment the best of its units, and a
         # joint's angle takes its own segment's share and its parent's
         if n and k:
-            with np.errstate(invalid="ignore"):
-                s_unit = np.where(np.isnan(t_start), self.start_tilt_sd,
-                                  self.start_tilt_sd * np.exp(-(t[:, None] - t_start) / self.tau_acc))
             s_seg = {sg: (s_unit[:, ix].min(axis=1) if ix else np.zeros(n)) for sg, ix in self._units_by_seg.items()}
             var = np.zeros((n, self.model.ndof))
             for jt in self.model.joints:
@@ -226,5 +319,4 @@ class ImuMethod(GravityMethod):
                          "noise_var": float(nvar[-1]) if n else vs["noise_var"],
                          "rate_prev": float(rate[-1]) if n else vs["rate_prev"],
                          "t_prev": float(t[-1]) if n else vs["t_prev"]})
-        new = {"t_start": starts, "gap": gaps, "prev_q": gstate["prev_q"], "filters": filters, "learnt": lt, "bias_prev": bprev, "vert": vert}
-        return MethodOutput(q, sd, flags), new
+        return MethodOutput(q, sd, flags), {"prev_q": gstate["prev_q"], "vert": vert}

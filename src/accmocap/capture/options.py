@@ -15,8 +15,9 @@ P``                rad^2/s^5: larger follows faster motion,
 ``--moving-root``  estimate the root's linear acceleration     ``moving_root=True`` (model method)
 ``--mounting-sd    sd of each unit's residual mounting error   ``mounting_sd_deg`` (gravity, hybrid;
 D``                in the reported sd, deg (default 2)         ``accmocap.methods.gravity``)
-``--smooth``       offline Rauch-Tung-Striebel smoother        ``ModelBasedMethod.smooth`` (capture and
-                   (uses the whole recording)                  batch only; not causal)
+``--smooth``       offline smoother (uses the whole           ``ModelBasedMethod.smooth`` (Rauch-Tung-
+                   recording): model, hybrid, imu              Striebel), ``ImuMethod.smooth`` (forward-
+                                                               backward); capture and batch only
 =================  ==========================================  ===========================================
 
 Noise, batch and stream.  Without ``--noise-mg``/``--noise`` (and no noise in the calibration),
@@ -45,6 +46,9 @@ __all__ = ["MethodSettings", "MethodOptionError", "read_noise_file", "write_nois
 NOISE_FORMAT = "accmocap-noise"
 MODEL_FAMILY = ("model", "hybrid")
 """The methods that contain the model-based filter and take its options."""
+SMOOTHERS = MODEL_FAMILY + ("imu",)
+"""The methods with an offline smoother (``smooth``): the model-based filter's Rauch-Tung-Striebel
+smoother, and the imu method's forward-backward one (``accmocap.methods.imu.ImuMethod.smooth``)."""
 
 
 @dataclass(frozen=True)
@@ -79,10 +83,12 @@ class MethodSettings:
 
     def method_options(self, model: BodyModel, method_name: str) -> dict:
         """Keyword options for the method's constructor (``method_name`` after ``auto`` is resolved)."""
-        if method_name not in MODEL_FAMILY and self.model_only:
+        only = [o for o in self.model_only if not (o == "smooth" and method_name in SMOOTHERS)]
+        if method_name not in MODEL_FAMILY and only:
+            also = " (smooth: also 'imu', on gyroscope recordings)" if "smooth" in only else ""
             raise MethodOptionError(
-                f"{', '.join(self.model_only)} set(s) the model-based method, but the method is '{method_name}'; "
-                "use the method 'model' or 'hybrid' (or leave these out)", option="method")
+                f"{', '.join(only)} set(s) the model-based method, but the method is '{method_name}'; "
+                f"use the method 'model' or 'hybrid'{also} (or leave these out)", option="method")
         opts: dict = {}
         if self.mounting_sd_deg is not None:
             if method_name not in ("gravity", "hybrid"):

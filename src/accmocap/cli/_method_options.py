@@ -27,8 +27,9 @@ def method_option_flags(f):
                      help="gravity and hybrid methods: sd of each unit's residual mounting error, deg, in the "
                           "reported sd (default 2; lower it after a mounting calibration)"),
         click.option("--smooth", is_flag=True,
-                     help="model method: offline Rauch-Tung-Striebel smoother over the whole recording "
-                          "(capture and batch only)"),
+                     help="model/hybrid method: offline Rauch-Tung-Striebel smoother over the whole recording; "
+                          "imu method: the inclination filter forward and backward (zero phase); capture and "
+                          "batch only"),
     ]
     for o in reversed(opts):
         f = o(f)

@@ -46,7 +46,7 @@ def inspect(model, mode, noise_mg, rate_dps, accel_dps2, length_error_mm, as_jso
                "static stretches when neither it nor --noise FILE is given)")
     click.echo(f"  --process-noise {d['process_noise_rad2ps5']:g}   model method: white-jerk PSD per DOF, rad^2/s^5")
     click.echo(f"  --moving-root   model method: {'on' if d['moving_root'] else 'off'} by default")
-    click.echo(f"  --smooth   model method, capture/batch only: {'on' if d['smooth'] else 'off'} by default")
+    click.echo(f"  --smooth   model, hybrid and imu methods, capture/batch only: {'on' if d['smooth'] else 'off'} by default")
 
 
 def _simulated_experiment(name: str, short_help: str, duration_s: float):

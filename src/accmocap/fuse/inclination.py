@@ -27,6 +27,10 @@ State (plain numbers, no pickles): ``q`` (4,), ``a_I`` (3,) and the filter's ``z
 each), ``bias_radps`` (3,), ``rest_s``, the rest test's low-passes ``w_lp``, ``f_lp``, the last rate
 ``w_prev``, ``last_time_s``.  Batch is one chunk, streaming many: :meth:`InclinationFilter.step` over a split
 run, the state carried, gives the unsplit run's numbers exactly (``tests/test_gyro_inclination.py``).
+
+Offline, :meth:`InclinationFilter.smooth` does steps 1-3 over a whole run with a given bias and the
+low-pass run forward then backward (zero phase), as VQF's offline variant does
+(``accmocap.methods.imu.ImuMethod.smooth`` finds the bias).
 """
 
 from __future__ import annotations
@@ -78,10 +82,11 @@ class InclinationFilter:
         return {"q": [1.0, 0.0, 0.0, 0.0], "a_I": None, "z1": None, "z2": None, "bias_radps": [0.0, 0.0, 0.0],
                 "rest_s": 0.0, "w_lp": None, "f_lp": None, "w_prev": None, "last_time_s": None}
 
-    def step(self, state: dict, time_s, f_g, omega_radps):
+    def step(self, state: dict, time_s, f_g, omega_radps, rest_out=None):
         """One chunk: ``time_s`` (N,) s, ``f_g`` (N, 3) g, ``omega_radps`` (N, 3) rad/s (unit frame)
         -> ``(up (N, 3) unit vectors in the unit frame, bias (N, 3) rad/s, next state)``.
-        ``state`` is not modified."""
+        ``state`` is not modified.  ``rest_out``: an optional (N,) bool array that receives, per
+        sample, whether the rest test held (the bias was learnt there); it changes nothing else."""
         p = self.params
         t = np.asarray(time_s, float).tolist()
         F = np.asarray(f_g, float).tolist()
@@ -152,6 +157,8 @@ class InclinationFilter:
                      and abs(na - 1.0) < p.rest_acc_g)
             rest = rest + dt if quiet else 0.0
             at_rest = rest >= p.rest_time_s
+            if rest_out is not None:
+                rest_out[i] = at_rest and dt > 0
             if aI is None:
                 aI, z1, z2 = [gx, gy, gz], None, None
             elif dt > 0:

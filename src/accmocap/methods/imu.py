@@ -36,7 +36,10 @@ start-up sd again; a vertical DOF whose segment (or parent) has no usable unit a
 from there (NaN: the rotation during the gap is unknown).
 
 Causal: the state is the filters' states, the previous angles and the vertical DOFs' integrals; a run
-split anywhere gives the unsplit run's numbers (``tests/test_imu_method.py``).  ``auto`` picks it only
+split anywhere gives the unsplit run's numbers (``tests/test_imu_method.py``).  Offline,
+:meth:`ImuMethod.smooth` (``CapturePipeline(model, method="imu", smooth=True)``, ``capture --method imu
+--smooth``) uses both directions: the bias from every rest, the low-pass run forward and backward
+(zero phase); ``tests/test_imu_smooth.py``.  ``auto`` picks it only
 where every unit of the recording has a gyroscope (:func:`accmocap.capture.methods.default_method`).
 """
 
@@ -154,20 +157,24 @@ class ImuMethod(GravityMethod):
         same chain solver.  ``time_s`` (N,) s, ``f_g`` (N, K, 3) g, ``valid`` (N, K), ``omega_radps``
         (N, K, 3) rad/s in the units' frames.
 
-        1. **bias from both directions**: the causal filter is run forward (as :meth:`step`) and on
-           the time-reversed recording (``t -> -t``, rates negated; with ``rate_sample="interval"`` the
-           step from ``t[i+1]`` back to ``t[i]`` turns by ``-omega[i+1]``), each learning the bias at
-           its rests.  Between the last rest before a sample (forward) and the next one after it
-           (backward) the bias is interpolated linearly in time (a bias that wanders as a random walk
-           is best known from its nearest measurements); before the first rest or after the last one
-           the nearest rest's value holds; without any rest it is zero, as in :meth:`step`.
+        1. **bias from the rests, found in both directions**: the causal filter is run forward (as
+           :meth:`step`) and on the time-reversed recording (``t -> -t``, rates negated; with
+           ``rate_sample="interval"`` the step from ``t[i+1]`` back to ``t[i]`` turns by
+           ``-omega[i+1]``) for its rest test only: forward it holds from ``rest_time_s`` into a
+           quiet stretch to its end, backward from its start to ``rest_time_s`` before its end, so
+           the union is the whole stretch.  The bias over each stretch is the mean rate there (a
+           constant bias's least-squares estimate); between rests it is interpolated linearly in
+           time (a wandering bias is best known from its nearest measurements), before the first
+           and after the last the nearest one holds; with no rest it is zero, as in :meth:`step`.
+           (Slow motion that passes the rest test, e.g. a turn's gentle start, biases that mean:
+           the detector's limit, as in :meth:`step`.)
         2. **zero-phase low-pass** (:meth:`accmocap.fuse.inclination.InclinationFilter.smooth`): the
            gyroscope less that bias integrated over each run of usable samples, the specific force
            rotated into that frame and low-passed there by the filter's Butterworth forward then
            backward (``filtfilt``, ``tau_acc_s``), rotated back; the same scheme as VQF's offline
            variant (Laidig and Seel 2023).  A gap (missing, saturated, flagged) starts a new run.
-        3. **sd**: the causal error model (floor ``tilt_sd_deg``, bias term by whether a rest has
-           measured the bias, in either direction) with the start-up term
+        3. **sd**: the causal error model (floor ``tilt_sd_deg``; the bias term of a learnt bias
+           wherever the unit has a rest anywhere in the recording) with the start-up term
            ``start_tilt_sd exp(-max(t - t_run_start, t_run_end - t) / tau_acc_s)``: each sample has
            the data on its longer side of the run to settle on (conservative: the zero-phase filter
            has both).  Vertical hinges are integrated forward from their start as in :meth:`step`,
@@ -185,27 +192,27 @@ class ImuMethod(GravityMethod):
         valid = np.ones((n, k), bool) if valid is None else np.asarray(valid, bool)
         ok_all = valid & np.isfinite(w).all(axis=2) & np.isfinite(f).all(axis=2)
         state0 = self.init_state()
-        _, bias_f, learnt_f, _, _ = self._filter_units(state0, t, f, w, ok_all)
+        rest_f, rest_r = np.zeros((n, k), bool), np.zeros((n, k), bool)
+        _, bias_f, _, _, _ = self._filter_units(state0, t, f, w, ok_all, rest_f)
         # the backward pass: reversed time, negated rates (for interval rates the next sample's, except
         # at a run's last sample, where the filter restarts and the rate is not integrated)
         w_src = w
         if not self.instant and n:
             nxt_ok = np.vstack([ok_all[1:], np.zeros((1, k), bool)])
             w_src = np.where(nxt_ok[:, :, None], np.concatenate([w[1:], w[-1:]]), w)
-        _, bias_r, learnt_r, _, _ = self._filter_units(self.init_state(), -t[::-1], f[::-1], -w_src[::-1],
-                                                       ok_all[::-1])
-        bias_b, learnt_b = -bias_r[::-1], learnt_r[::-1]
+        self._filter_units(self.init_state(), -t[::-1], f[::-1], -w_src[::-1], ok_all[::-1], rest_r)
         bias = bias_f.copy()
         up = np.full((n, k, 3), np.nan)
         s_unit = np.full((n, k), self.start_tilt_sd)
+        learnt = np.zeros((n, k), bool)
         for u in range(k):
-            # rests: where either pass learnt the bias (forward: from rest_time_s into a quiet stretch to
+            # rests: where either pass's rest test held (forward: from rest_time_s into a quiet stretch to
             # its end; backward: the mirror), so their union is the whole quiet stretch; the bias there is
             # the mean rate over the stretch (a constant bias's least-squares estimate), linear between rests
-            rest = (np.any(np.diff(np.vstack([np.zeros(3), bias_f[:, u]]), axis=0) != 0, axis=1)
-                    | np.any(np.diff(np.vstack([bias_b[:, u], np.zeros(3)]), axis=0) != 0, axis=1)) & ok_all[:, u]
+            rest = (rest_f[:, u] | rest_r[::-1, u]) & ok_all[:, u]
             ends = np.flatnonzero(np.diff(np.r_[0, rest.astype(np.int8), 0]))
-            if len(ends):
+            if len(ends):             # a rest anywhere: the bias is measured (held before the first, after the last)
+                learnt[:, u] = True
                 kt, kb = [], []
                 for i, j in zip(ends[::2], ends[1::2]):
                     m = w[i:j, u].mean(axis=0)
@@ -219,14 +226,14 @@ class ImuMethod(GravityMethod):
                 up[i:j, u] = self.filter.smooth(t[i:j], f[i:j, u], w[i:j, u], bias[i:j, u])
                 age = np.maximum(t[i:j] - t[i], t[j - 1] - t[i:j])
                 s_unit[i:j, u] = self.start_tilt_sd * np.exp(-age / self.tau_acc)
-        learnt = learnt_f | learnt_b
         out, _ = self._finish(state0, t, w, ok_all, up, bias, learnt, s_unit if (n and k) else None)
         return out
 
-    def _filter_units(self, state: dict, t, f, w, ok_all):
+    def _filter_units(self, state: dict, t, f, w, ok_all, rest_out=None):
         """Each unit's inclination filter over its runs of usable samples (a gap restarts it, keeping the
         bias): ``up`` (N, K, 3) unit frames, ``bias`` (N, K, 3) rad/s, ``learnt`` (N, K), ``t_start`` (N, K)
-        s (when the unit's filter last started), and the filters' part of the next state."""
+        s (when the unit's filter last started), and the filters' part of the next state.  ``rest_out``:
+        an optional (N, K) bool array that receives the filters' rest test."""
         n, k = f.shape[0], f.shape[1]
         up = np.full((n, k, 3), np.nan)
         bias = np.zeros((n, k, 3))
@@ -251,7 +258,8 @@ class ImuMethod(GravityMethod):
                 if gap or ts is None:       # the integrated frame is lost: start again, keeping the bias
                     st = dict(self.filter.init_state(), bias_radps=list(b_hold))
                     ts, gap = float(t[i]), False
-                up[i:j, u], bias[i:j, u], st = self.filter.step(st, t[i:j], f[i:j, u], w[i:j, u])
+                up[i:j, u], bias[i:j, u], st = self.filter.step(st, t[i:j], f[i:j, u], w[i:j, u],
+                                                                None if rest_out is None else rest_out[i:j, u])
                 b_hold = bias[j - 1, u]
                 t_start[i:j, u] = ts
                 i = j

@@ -136,7 +136,7 @@ def ratio_table(rows, est="imu-smooth", ref="vqf-offline") -> str:
         ok = a["rest_rmse_deg"] <= b["rest_rmse_deg"]
         out.append(f"| {tn} | {a['rest_rmse_deg']:.3f} / {a['motion_rmse_deg']:.3f} | {b['rest_rmse_deg']:.3f} / "
                    f"{b['motion_rmse_deg']:.3f} | {a['motion_rmse_deg'] / b['motion_rmse_deg']:.2f} | "
-                   f"{'yes' if ok else 'no'} ({a['rest_rmse_deg'] - b['rest_rmse_deg']:+.3f}) |")
+                   f"{'yes' if ok else 'no'} ({a['rest_rmse_deg'] - b['rest_rmse_deg']:+.4f}) |")
     return "\n".join(out)
 
 

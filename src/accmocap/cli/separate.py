@@ -48,7 +48,7 @@ def inspect(model, mode, noise_mg, rate_dps, accel_dps2, length_error_mm, as_jso
     click.echo(f"  --moving-root   model method: {'on' if d['moving_root'] else 'off'} by default")
     click.echo(f"  --mounting-sd {d['mounting_sd_deg']:g}   gravity, hybrid, dual and rigid: sd of each unit's residual "
                "mounting error in the reported sd, deg")
-    click.echo(f"  --smooth   model and hybrid methods, capture/batch only: {'on' if d['smooth'] else 'off'} by default")
+    click.echo(f"  --smooth   model, hybrid and imu methods, capture/batch only: {'on' if d['smooth'] else 'off'} by default")
 
 
 def _simulated_experiment(name: str, short_help: str, duration_s: float):

@@ -197,6 +197,12 @@ def test_cli_capture_imu_smooth_equals_the_pipeline(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["method"] == "imu" and summary["method_options"]["smooth"] is True
     assert main(["capture", "arm", rec_path, "--out", str(tmp_path / "g"), "--method", "gravity", "--smooth"]) == 2
+    # the default method on this all-gyroscope recording is imu, and --smooth is accepted with it
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["capture", "arm", rec_path, "--out", str(tmp_path / "a"), "--smooth", "--noise-mg", "5"]) == 0
+    auto = read_angles_csv(tmp_path / "a" / "angles.csv", model)
+    np.testing.assert_array_equal(auto.q_rad, got.q_rad)
 
 
 def test_broad_smoother_against_optical_truth_and_vqf_offline(shared_data):

@@ -89,7 +89,7 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     smooth = False
     if settings is not None:
         from .methods import default_method
-        opts.update(settings.method_options(m, default_method(m) if method == "auto" else method))
+        opts.update(settings.method_options(m, _auto_method(m, recording) if method == "auto" else method))
         smooth = settings.smooth
     pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, smooth=smooth, **opts)
     if smooth and runner is None:
@@ -240,3 +240,18 @@ def _capture_blocks(pipeline, model, recording, angles_path, truth_table, progre
         summary["errors_deg"] = errors.result()
     result = CaptureResult(concat_tables(kept), dict(summary)) if keep_angles and kept else None
     return result, summary, frames, (t_first, t_last)
+
+
+def _auto_method(model, recording) -> str:
+    """The method ``auto`` picks for this recording file, from its header alone: ``imu`` where every unit
+    has its gyroscope columns (``<unit>_gx,_gy,_gz``), else the accelerometer-only default (so that the
+    options are checked against the method that will run).  A header that cannot be read: the
+    accelerometer-only default (reading the file later says what is wrong)."""
+    from .methods import default_method
+    try:
+        with open(recording, newline="") as fh:
+            header = [c.strip() for c in fh.readline().split(",")]
+    except (OSError, UnicodeDecodeError):
+        return default_method(model)
+    has_gyro = [all(f"{u}{s}" in header for s in ("_gx", "_gy", "_gz")) for u in model.unit_names]
+    return default_method(model, has_gyro)

@@ -93,11 +93,8 @@ class CapturePipeline:
             self.noise_source = None
         self._method_spec = (method, method_options)
         self.method = make_method(method, self.model, **method_options) if isinstance(method, str) else method
-        if self.smooth and not callable(getattr(self.method, "smooth", None)):
-            from .methods import MethodError
-            raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True); "
-                              "only the methods with the model-based filter ('model', 'hybrid') and 'imu' have one",
-                              option="smooth")
+        if self.smooth and method != "auto":
+            self._check_smoother()
         # the output's column names, once (a streaming step is often one frame)
         self._flag_cols = [f"{j.name}_flags" for j in self.model.joints]
         self._status_cols = [f"{u}_status" for u in self.model.unit_names]
@@ -204,6 +201,13 @@ class CapturePipeline:
                      "last_time": float(t[-1]) if len(t) else state["last_time"]}
         return table, new_state
 
+    def _check_smoother(self) -> None:
+        if not callable(getattr(self.method, "smooth", None)):
+            from .methods import MethodError
+            raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True); "
+                              "only the methods with the model-based filter ('model', 'hybrid') and 'imu' have one",
+                              option="smooth")
+
     def save_state(self, state: dict, path) -> None:
         """Write a state from :meth:`step` to a file (see ``accmocap.io.state``)."""
         from ..io.state import save_state
@@ -251,14 +255,20 @@ class CapturePipeline:
         with the method ``auto`` picks for it (``default_method(model, has_gyro)``)."""
         method, options = self._method_spec
         if method != "auto" or recording.has_gyro is None or not bool(np.all(recording.has_gyro)):
+            if self.smooth:
+                self._check_smoother()
             return self
         from .methods import default_method
         name = default_method(self.model, recording.has_gyro)
         if name == default_method(self.model):
+            if self.smooth:
+                self._check_smoother()
             return self
         other = copy.copy(self)
         other._method_spec = (name, options)
         other.method = make_method(name, self.model, **options)
+        if other.smooth:
+            other._check_smoother()
         return other
 
     def _time_aligned(self, recording: Recording) -> Recording:

@@ -147,8 +147,9 @@ class InclinationParamsError(AccmocapError, ValueError):
     """A parameter of the inclination filter is out of range (names it and the fix)."""
 
 
-class EstimatorError(AccmocapError, ValueError):
-    """An option of the model-based estimator is invalid."""
+class EstimatorError(MethodError):
+    """An option of the model-based estimator is invalid (a :class:`MethodError`: the model-based
+    method's options are capture method options)."""
 
 
 class StateError(AccmocapError, ValueError):

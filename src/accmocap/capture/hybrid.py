@@ -113,7 +113,8 @@ class HybridMethod:
         for k, ji in enumerate(self._joint_of):
             dis_j[:, ji] |= dis[:, k]
         flags = flags | np.where(dis_j, FLAG_DISAGREE, 0)
-        return MethodOutput(q, sd, flags.astype(np.int64, copy=False))
+        # a free root's translation is the filter's alone (gravity has none): passed on as it is
+        return MethodOutput(q, sd, flags.astype(np.int64, copy=False), om.translation_m, om.translation_sd_m)
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
         f_g, valid = np.asarray(f_g, float), np.asarray(valid, bool)

@@ -154,10 +154,28 @@ class CapturePipeline:
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, recording.unit_names)
         out = self.method.smooth(t, f, status == 0)
-        extra = {c: out.joint_flags[:, i] for i, c in enumerate(self._flag_cols)}
+        extra = self._translation_columns(out, len(t))
+        extra.update({c: out.joint_flags[:, i] for i, c in enumerate(self._flag_cols)})
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)
         return AnglesTable(t.copy(), out.q_rad, list(self._dof_names), sd, extra)
+
+    def _translation_columns(self, out, n: int) -> dict:
+        """A free root's translation columns ``<joint>_tx, _ty, _tz`` (metres, world frame): NaN unless
+        the method estimates it (gravity never shows it; docs/conventions.md); where it does (the
+        model-based filter, ``docs/model-based.md``), followed by ``<joint>_tx_sd, _ty_sd, _tz_sd``
+        (metres)."""
+        names = self.model.translation_names
+        if not names:
+            return {}
+        tr = getattr(out, "translation_m", None)
+        if tr is None:
+            return {c: np.full(n, np.nan) for c in names}
+        cols = {c: tr[:, i] for i, c in enumerate(names)}
+        sd = getattr(out, "translation_sd_m", None)
+        if sd is not None:
+            cols.update({f"{c}_sd": sd[:, i] for i, c in enumerate(names)})
+        return cols
 
     def _step(self, state: dict, chunk: Recording, bad, status):
         t = chunk.time_s
@@ -182,11 +200,7 @@ class CapturePipeline:
         else:
             out, mstate = self.method.step(mstate_in, t, f, valid)
         flags = out.joint_flags
-        # a free root's translation (metres, world frame): NaN unless the method estimates it
-        # (gravity never shows it; docs/conventions.md)
-        tr = getattr(out, "translation_m", None)
-        extra = {c: (np.full(len(t), np.nan) if tr is None else tr[:, i])
-                 for i, c in enumerate(self.model.translation_names)}
+        extra = self._translation_columns(out, len(t))
         extra.update({c: flags[:, i] for i, c in enumerate(self._flag_cols)})
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)   # NaN stays NaN

@@ -81,7 +81,7 @@ from ..angles.observability import unobservable_dofs
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,
                            FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
 from ..errors import AccmocapError, ObservabilityWarning, warn
-from ..model.body import BodyModel
+from ..model.body import WORLD, BodyModel
 from .fastmodel import SpecificForceModel
 from .kalman import cholesky_psd, cubature_update, huber_noise, predict
 from .kalman import cholesky_psd as _cholesky_psd  # noqa: F401  (the name the tests import)
@@ -89,6 +89,10 @@ from .params import EstimatorError, ModelParams
 from .policy import RestartPolicy, chi2_isf
 
 __all__ = ["ModelBasedMethod", "EstimatorError", "ModelParams"]
+
+_TR_INIT_VAR = 1e-8
+"""Prior variance of the free root's m, v, p at the first frame (m^2/s^4, m^2/s^2, m^2): zero by the
+definition of the centre (it starts where the root is), made positive so that P stays invertible."""
 
 
 class ModelBasedMethod:
@@ -137,10 +141,19 @@ class ModelBasedMethod:
         self.model = model
         d = model.ndof
         self.ndof = d
-        self.moving_root = bool(p.moving_root)
+        # a free root (the model's only root joint) translates: its translation's second derivative is
+        # the root acceleration, so the filter estimates that and integrates it (leaky) to a translation
+        roots = [j for j in model.joints if j.parent == WORLD]
+        self.translating = bool(p.estimate_translation) and len(roots) == 1 and roots[0].free
+        self.moving_root = bool(p.moving_root) or self.translating
         self.estimate_bias = bool(p.estimate_bias)
         self._b0 = 3 * d + (3 if self.moving_root else 0)          # first bias state
-        self.n = self._b0 + (3 * len(model.units) if self.estimate_bias else 0)
+        self._b1 = self._b0 + (3 * len(model.units) if self.estimate_bias else 0)
+        # the free root's translation states after the biases: m (the acceleration's slow mean), v, p
+        self._t0 = self._b1
+        self.n = self._t0 + (9 if self.translating else 0)
+        self._tau = float(p.translation_tau_s)
+        self._tr_p = slice(self._t0 + 6, self._t0 + 9)             # the translation (m, world frame)
         self.bias_psd = float(p.bias_psd_g2ps)
         self._init_bias_var = (float(p.init_bias_sd_mg) / 1000.0) ** 2
         jerk = np.broadcast_to(np.asarray(p.jerk_psd, float), (d,)).copy()
@@ -246,12 +259,54 @@ class ModelBasedMethod:
         if self.moving_root:
             Q[3 * d:3 * d + 3, 3 * d:3 * d + 3] = np.eye(3) * self.root_accel_psd * dt
         if self.estimate_bias:
-            b = self._b0
-            Q[b:, b:] = np.eye(n - b) * self.bias_psd * dt
+            b, b1 = self._b0, self._b1
+            Q[b:b1, b:b1] = np.eye(b1 - b) * self.bias_psd * dt
+        if self.translating:
+            Fa, Qa = self._translation_FQ(dt)
+            for k in range(3):                      # x, y, z: independent, the same dynamics
+                ix = [3 * d + k, self._t0 + k, self._t0 + 3 + k, self._t0 + 6 + k]
+                F[np.ix_(ix, ix)] = Fa
+                Q[np.ix_(ix, ix)] = Qa
         if len(self._FQ_cache) > 64:
             self._FQ_cache.clear()
         self._FQ_cache[key] = (F, Q)
         return F, Q
+
+    def _translation_FQ(self, dt: float):
+        """Exact discretisation over ``dt`` (s) of one axis of ``[a, m, v, p]`` (root acceleration
+        m/s^2, its slow mean m/s^2, velocity m/s, translation m): ``da = w`` (white, PSD
+        ``root_accel_psd``), ``dm = (a - m)/tau``, ``dv = (a - m) - v/tau``, ``dp = v - p/tau``
+        (Van Loan's matrix exponential).  Returns ``(F (4, 4), Q (4, 4))``."""
+        from scipy.linalg import expm
+        r = 1.0 / self._tau
+        A = np.array([[0.0, 0.0, 0.0, 0.0], [r, -r, 0.0, 0.0], [1.0, -1.0, -r, 0.0], [0.0, 0.0, 1.0, -r]])
+        Wc = np.zeros((4, 4))
+        Wc[0, 0] = self.root_accel_psd
+        M = np.zeros((8, 8))
+        M[:4, :4], M[:4, 4:], M[4:, 4:] = -A * dt, Wc * dt, A.T * dt
+        E = expm(M)
+        F = E[4:, 4:].T
+        Q = F @ E[:4, 4:]
+        return F, 0.5 * (Q + Q.T)
+
+    def _condition_translation(self, x, P, up):
+        """The full state after a cubature update ``up`` of the observed part ``x[:, :t0]`` (every state
+        but the free root's m, v, p, which no reading depends on).  Those follow by Gaussian
+        conditioning on the observed part, exactly (their regression on it, ``G = P21 P11^-1``):
+        ``x2 += G (x1_post - x1)``, ``P21 = G P11_post``, ``P22 -= G (P11 - P11_post) G^T``.  So the
+        observed part is the filter without the translation (the cubature points are not spread over
+        dimensions the readings do not see, which would change the rule: its points lie at sqrt(n) sd)."""
+        t0 = self._t0
+        P11, P21, P22 = P[:, :t0, :t0], P[:, t0:, :t0], P[:, t0:, t0:]
+        G = np.swapaxes(np.linalg.solve(P11, np.swapaxes(P21, 1, 2)), 1, 2)          # (H, 9, t0)
+        Pn = np.empty_like(P)
+        Pn[:, :t0, :t0] = up.P
+        Pn[:, t0:, :t0] = G @ up.P
+        Pn[:, :t0, t0:] = np.swapaxes(Pn[:, t0:, :t0], 1, 2)
+        P22n = P22 - G @ (P11 - up.P) @ np.swapaxes(G, 1, 2)
+        Pn[:, t0:, t0:] = 0.5 * (P22n + np.swapaxes(P22n, 1, 2))
+        xn = np.concatenate([up.x, x[:, t0:] + np.einsum("hij,hj->hi", G, up.x - x[:, :t0])], axis=1)
+        return xn, Pn
 
     def _rows(self, valid_row: np.ndarray, chol: bool = False):
         """Measurement selector and noise for one frame's valid units (cached by pattern); with
@@ -304,7 +359,11 @@ class ModelBasedMethod:
         if self.moving_root:
             var = np.concatenate([var, np.full(3, self._init_sd[3] ** 2)])
         if self.estimate_bias:
-            var = np.concatenate([var, np.full(self.n - self._b0, self._init_bias_var)])
+            var = np.concatenate([var, np.full(self._b1 - self._b0, self._init_bias_var)])
+        if self.translating:
+            # the centre starts at the first frame's position: m, v, p start at zero (a tiny variance,
+            # so that P stays invertible), unless a restart carries them over (step)
+            var = np.concatenate([var, np.full(9, _TR_INIT_VAR)])
         P = np.diag(var)
         if len(self._unobs):
             P[self._unobs, self._unobs] = self._cap_var
@@ -337,7 +396,7 @@ class ModelBasedMethod:
         root = X[:, 3 * d:3 * d + 3] if self.moving_root else None
         Z = self.h(X[:, :d], X[:, d:2 * d], X[:, 2 * d:3 * d], root)
         if self.estimate_bias:
-            Z = Z + X[:, self._b0:].reshape(len(X), -1, 3)
+            Z = Z + X[:, self._b0:self._b1].reshape(len(X), -1, 3)
         return Z
 
     def _first_update(self, X0, P0, f, vrow, iterations: int = 12):
@@ -546,7 +605,8 @@ class ModelBasedMethod:
         try:
             Hm = np.linalg.solve(P_prior, Pxz).T                              # (m, n)
             Rex_inv = np.linalg.inv(R0 * sc[:, None] * sc[None, :])
-            C = np.linalg.inv(Hm.T @ Rex_inv @ Hm + self._P0_inv)
+            P0_inv = self._P0_inv if not self.translating else self._P0_inv[:self._t0, :self._t0]
+            C = np.linalg.inv(Hm.T @ Rex_inv @ Hm + P0_inv)
         except np.linalg.LinAlgError:
             return None
         return np.maximum(np.diagonal(C)[:d], 0.0)
@@ -591,7 +651,7 @@ class ModelBasedMethod:
         X = np.zeros((1, self.n))
         X[0, :d] = q
         if self.estimate_bias:
-            X[0, self._b0:] = x_best[self._b0:]
+            X[0, self._b0:self._b1] = x_best[self._b0:self._b1]
         if sd_best is not None:
             ok = np.isfinite(q_cf)
             if np.any(np.abs(q_cf[ok] - x_best[:d][ok]) > 1.5 * sd_best[ok]):
@@ -636,6 +696,11 @@ class ModelBasedMethod:
         q_out = np.empty((n_frames, d))
         sd_out = np.empty((n_frames, d))
         flags = np.zeros((n_frames, len(self.model.joints)), dtype=np.int64)
+        trans = self.translating
+        if trans:
+            tr_out = np.empty((n_frames, 3))
+            tr_sd = np.empty((n_frames, 3))
+            tp, t0 = self._tr_p, self._t0
         x, P, ll, t_prev, k = state["x"], state["P"], state["loglik"], state["t"], int(state["k"])
         nis = float(state["nis"])
         k0, dt_reg, bad = int(state.get("k0", 0)), state.get("dt"), int(state.get("bad", 0))
@@ -690,7 +755,17 @@ class ModelBasedMethod:
                     Q = Q * sq[:, None] * sq[None, :]
                 x, P = predict(x, P, F, Q)
                 if self._nis_gate > 0 and nis > self._nis_gate:
-                    P = P * min(nis / self._nis_gate, self._max_inflate)
+                    c = min(nis / self._nis_gate, self._max_inflate)
+                    if trans:
+                        # the observed part only (congruence diag(sqrt(c), 1)): m, v, p are functions of
+                        # the root acceleration's history, which the inflation already widens; inflated
+                        # on their own they would grow without bound (no reading corrects them)
+                        P = P.copy()
+                        P[:, :t0, :t0] *= c
+                        P[:, :t0, t0:] *= math.sqrt(c)
+                        P[:, t0:, :t0] *= math.sqrt(c)
+                    else:
+                        P = P * c
                 if len(unobs):
                     v = P[:, unobs, unobs]
                     big = v > self._cap_var
@@ -706,6 +781,9 @@ class ModelBasedMethod:
                                         None):
                     restarted = True
                     restarts += 1
+                    if trans:           # the translation goes on through a restart (its own mean and covariance)
+                        hb = int(np.argmax(ll)) if len(x) > 1 else 0
+                        carry = (x[hb, t0:].copy(), P[hb, t0:, t0:].copy())
                     x = None
                     reset_left = max(self.policy.startup_frames, 1)
                     lost = lost_mon = False
@@ -716,6 +794,8 @@ class ModelBasedMethod:
             first = x is None
             if first:
                 x0, P0 = self._initial(f_g[i], vrow, prev if restarted else None)
+                if restarted and trans:
+                    x0[t0:], P0[t0:, t0:] = carry
                 x, P = self._hypotheses(x0, P0)
                 ll = np.zeros(len(x))
                 k0, bad, nis, restart = k, 0, 1.0, False
@@ -730,8 +810,13 @@ class ModelBasedMethod:
                 idx, R0, R_chol_T = self._rows(vrow, chol=True)
                 z = f_g[i, idx].reshape(-1)
                 if H > 1:
-                    up = cubature_update(x, P, z, self._h_rows(idx), R0, R_chol_T)
-                    x, P, eps = up.x, up.P, up.nis
+                    if trans:
+                        up = cubature_update(x[:, :t0], P[:, :t0, :t0], z, self._h_rows(idx), R0, R_chol_T)
+                        x, P = self._condition_translation(x, P, up)
+                    else:
+                        up = cubature_update(x, P, z, self._h_rows(idx), R0, R_chol_T)
+                        x, P = up.x, up.P
+                    eps = up.nis
                     ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
                 else:
                     R = R0
@@ -757,8 +842,15 @@ class ModelBasedMethod:
                         R2, _ = huber_noise(innov, Pzz0, Rm, gate)
                         return Rm if R2 is Rm else R2[0]
 
-                    up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
-                    x, P, eps = up.x, up.P, up.nis
+                    if trans:
+                        up = cubature_update(x[:, :t0], P[:, :t0, :t0], z, self._h_rows(idx), R, R_chol_T,
+                                             reweight=reweight)
+                        x, P = self._condition_translation(x, P, up)
+                        P_prior = P_prior[:, :t0, :t0]
+                    else:
+                        up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
+                        x, P = up.x, up.P
+                    eps = up.nis
                     m = up.innov.shape[1]
                     # consistency is judged on the innovation before the robust reweighting (which
                     # hides what it downweights): the sd scaling and the restart counters see it all
@@ -801,6 +893,13 @@ class ModelBasedMethod:
                 if extra_var is not None:
                     var_i = var_i + extra_var
                 sd_out[i] = np.sqrt(np.maximum(var_i, 0.0))
+            if trans:
+                tr_out[i] = x[best, tp]
+                if H > 1:
+                    var = np.diagonal(P, axis1=1, axis2=2)[:, tp] + (x[:, tp] - x[best, tp]) ** 2
+                    tr_sd[i] = np.sqrt(np.maximum(wts @ var, 0.0))
+                else:
+                    tr_sd[i] = np.sqrt(np.maximum(np.diagonal(P[best])[tp], 0.0))
             closed = False
             if H > 1 and self._static_startup:
                 st = self._static_output(f_g[i], vrow, x[best], None if first else sd_out[i])
@@ -817,6 +916,8 @@ class ModelBasedMethod:
                 scale = max(nis, nis_m) if np.isfinite(nis_m) else nis
                 if scale > 1.0:
                     sd_out[i] *= np.sqrt(scale)
+                    if trans:
+                        tr_sd[i] *= np.sqrt(scale)
             if mon is not None and H == 1:
                 consistent = not (win_i >= W > 0 and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), 1e-2))
                 dis, at_rest = self._compare(i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent)
@@ -844,6 +945,8 @@ class ModelBasedMethod:
                      "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
                      "win": win.copy(), "win_i": win_i, "lost": lost, "lost_mon": lost_mon, "reset_left": reset_left, "dis": dis,
                      "mon": mon_state, "beta": beta.copy(), "rho": rho.copy()}
+        if trans:
+            return MethodOutput(q_out, sd_out, flags, tr_out, tr_sd), new_state
         return MethodOutput(q_out, sd_out, flags), new_state
 
     def _flags(self, flags, q_out, sd_out, valid):
@@ -902,4 +1005,8 @@ class ModelBasedMethod:
         flags = self._flags(flags, q, sd, valid)
         if len(self._unobs):
             q[:, self._unobs] = np.nan
+        if self.translating:
+            tp = self._tr_p
+            return MethodOutput(q, sd, flags, xs[:, tp].copy(),
+                                np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, tp], 0.0)))
         return MethodOutput(q, sd, flags)

@@ -41,6 +41,10 @@ class ModelParams:
     Units: deg, deg/s, deg/s^2 for the ``*_deg*`` fields; rad^2/s^5 for ``jerk_psd``;
     (m/s^2)^2/s for ``root_accel_psd``; g^2 for ``noise_cov_g2``; g^2/s for ``bias_psd_g2ps``;
     mg for ``init_bias_sd_mg``; frames for ``*_frames``; probabilities for ``*_p``; seconds for ``*_s``.
+
+    ``estimate_translation`` (model with a free root only): estimate the root's linear acceleration
+    and, by leaky integration with time constant ``translation_tau_s`` (s), its translation about a
+    slowly moving centre (``docs/model-based.md``, "Free root translation"); no effect otherwise.
     """
 
     noise_cov_g2: dict | None = None
@@ -78,6 +82,8 @@ class ModelParams:
     process_memory_s: float = 2.0
     process_scale_min: float = 0.01
     process_scale_max: float = 10.0
+    estimate_translation: bool = True
+    translation_tau_s: float = 1.0
 
     def __post_init__(self):
         jerk = np.asarray(self.jerk_psd, float) if not isinstance(self.jerk_psd, str) else np.array(np.nan)
@@ -114,6 +120,14 @@ class ModelParams:
         _positive("monitor_sigma", self.monitor_sigma, "joint sd; 0: off", allow_zero=True)
         if not float(self.gap_frames) >= 0.0:
             raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {self.gap_frames!r}")
+        if not isinstance(self.estimate_translation, (bool, np.bool_)):
+            raise EstimatorError(f"estimate_translation must be True or False (a free root's translation), got "
+                                 f"{self.estimate_translation!r}", option="estimate_translation")
+        tau = self.translation_tau_s
+        if isinstance(tau, (bool, np.bool_)) or not isinstance(tau, (int, float, np.integer, np.floating)) \
+                or not (np.isfinite(tau) and tau > 0):
+            raise EstimatorError(f"translation_tau_s must be a positive number of seconds (the time constant of the "
+                                 f"free root's leaky integration, e.g. 1.0), got {tau!r}", option="translation_tau_s")
         if self.noise_cov_g2 is not None and not isinstance(self.noise_cov_g2, dict):
             raise EstimatorError("noise_cov_g2 must be a dict {unit name: (3, 3) covariance in g^2} or None, "
                                  f"got {type(self.noise_cov_g2).__name__}")

@@ -213,8 +213,8 @@ class AnglesTable:
                     units[name] = "bit field"
                     if v.dtype.kind == "f" and np.all(np.isfinite(v)) and np.all(v == np.round(v)):
                         v = v.astype(np.int64)      # read back from a CSV as floats
-                elif name[-3:] in ("_tx", "_ty", "_tz"):
-                    units[name] = "m"               # a free root's translation, world frame
+                elif name[-3:] in ("_tx", "_ty", "_tz") or name[-6:] in ("_tx_sd", "_ty_sd", "_tz_sd"):
+                    units[name] = "m"               # a free root's translation (world frame) and its sd
                 else:
                     units[name] = ""
                 cols[name] = v

@@ -84,13 +84,16 @@ class MethodOutput:
 
     q_rad (N, D) radians (NaN for DOFs the method cannot observe); sd_rad (N, D) radians or None
     (NaN where q is NaN); joint_flags (N, J) int bit fields (``accmocap.angles.FLAG_*``), J = number
-    of joints.
+    of joints.  translation_m, translation_sd_m: (N, 3 F) a free root's translation and its sd
+    (metres, world frame, columns ``model.translation_names``) where the method estimates it, else
+    None (the capture output then has NaN there; the closed-form methods never estimate it).
     """
 
-    __slots__ = ("q_rad", "sd_rad", "joint_flags")
+    __slots__ = ("q_rad", "sd_rad", "joint_flags", "translation_m", "translation_sd_m")
 
-    def __init__(self, q_rad, sd_rad, joint_flags):
+    def __init__(self, q_rad, sd_rad, joint_flags, translation_m=None, translation_sd_m=None):
         self.q_rad, self.sd_rad, self.joint_flags = q_rad, sd_rad, joint_flags
+        self.translation_m, self.translation_sd_m = translation_m, translation_sd_m
 
 
 class GravityMethod:

@@ -91,8 +91,37 @@ from .policy import RestartPolicy, chi2_isf
 __all__ = ["ModelBasedMethod", "EstimatorError", "ModelParams"]
 
 _TR_INIT_VAR = 1e-8
-"""Prior variance of the free root's m, v, p at the first frame (m^2/s^4, m^2/s^2, m^2): zero by the
-definition of the centre (it starts where the root is), made positive so that P stays invertible."""
+"""Prior variance (m^2) of the free root's translation at the first frame: zero by the definition of
+the centre (where the root starts), made positive so that P stays invertible."""
+
+
+def _translation_prior(sd_m: float, return_tau_s: float, accel_tau_s: float, tau_s: float):
+    """The free root's model, per world axis, over ``[a, v_c, p_c, m, v, p]`` (m/s^2, m/s, m, m/s^2,
+    m/s, m; world frame).
+
+    The prior of the root acceleration ``a``: with ``dv_c = a`` and ``dp_c = v_c`` (exact kinematics
+    of a displacement ``p_c`` from a centre), ``da = -(c2 a + c1 v_c + c0 p_c) + w``, w white, with the
+    characteristic polynomial ``(s + 1/accel_tau_s)(s + 1/return_tau_s)^2``, its PSD chosen so that
+    ``p_c`` has the stationary sd ``sd_m``: the body stays near a centre, so its acceleration has no
+    power at zero frequency, where a tilt of the whole body looks the same to every unit.
+    The reported translation ``p``: ``a`` through the leaky integration ``dm = (a - m)/tau_s``,
+    ``dv = (a - m) - v/tau_s``, ``dp = v - p/tau_s`` (a kinematic operator on ``a`` that feeds nothing
+    back: ``p`` is the true translation through ``(tau_s s / (tau_s s + 1))^3`` where ``a`` is right;
+    ``p_c`` is not reported, as the prior's pull distorts it at the motion's frequencies).
+    Returns ``(A (6, 6), q the PSD of w ((m/s^3)^2/s), the stationary variance of v_c (m^2/s^2))``."""
+    from scipy.linalg import solve_continuous_lyapunov
+    al, be, r = 1.0 / accel_tau_s, 1.0 / return_tau_s, 1.0 / tau_s
+    A = np.zeros((6, 6))
+    A[0, :3] = [-(al + 2 * be), -(2 * al * be + be * be), -al * be * be]
+    A[1, 0] = A[2, 1] = 1.0
+    A[3, 0], A[3, 3] = r, -r
+    A[4, 0], A[4, 3], A[4, 4] = 1.0, -1.0, -r
+    A[5, 4], A[5, 5] = 1.0, -r
+    B = np.zeros((3, 3))
+    B[0, 0] = 1.0
+    S = solve_continuous_lyapunov(A[:3, :3], -B)       # the stationary covariance for a unit PSD
+    q = sd_m * sd_m / S[2, 2]
+    return A, q, q * S[1, 1]
 
 
 class ModelBasedMethod:
@@ -149,11 +178,14 @@ class ModelBasedMethod:
         self.estimate_bias = bool(p.estimate_bias)
         self._b0 = 3 * d + (3 if self.moving_root else 0)          # first bias state
         self._b1 = self._b0 + (3 * len(model.units) if self.estimate_bias else 0)
-        # the free root's translation states after the biases: m (the acceleration's slow mean), v, p
+        # the free root's states after the biases, 3 each (x, y, z, world frame): v_c, p_c, m, v, p
         self._t0 = self._b1
-        self.n = self._t0 + (9 if self.translating else 0)
-        self._tau = float(p.translation_tau_s)
-        self._tr_p = slice(self._t0 + 6, self._t0 + 9)             # the translation (m, world frame)
+        self.n = self._t0 + (15 if self.translating else 0)
+        self._tr_p = slice(self._t0 + 12, self._t0 + 15)           # the translation (m, world frame)
+        if self.translating:
+            self._tr_A, self._tr_q, self._tr_var_v = _translation_prior(
+                float(p.translation_sd_m), float(p.root_return_tau_s), float(p.root_accel_tau_s),
+                float(p.translation_tau_s))
         self.bias_psd = float(p.bias_psd_g2ps)
         self._init_bias_var = (float(p.init_bias_sd_mg) / 1000.0) ** 2
         jerk = np.broadcast_to(np.asarray(p.jerk_psd, float), (d,)).copy()
@@ -264,7 +296,7 @@ class ModelBasedMethod:
         if self.translating:
             Fa, Qa = self._translation_FQ(dt)
             for k in range(3):                      # x, y, z: independent, the same dynamics
-                ix = [3 * d + k, self._t0 + k, self._t0 + 3 + k, self._t0 + 6 + k]
+                ix = [3 * d + k] + [self._t0 + 3 * j + k for j in range(5)]
                 F[np.ix_(ix, ix)] = Fa
                 Q[np.ix_(ix, ix)] = Qa
         if len(self._FQ_cache) > 64:
@@ -273,29 +305,27 @@ class ModelBasedMethod:
         return F, Q
 
     def _translation_FQ(self, dt: float):
-        """Exact discretisation over ``dt`` (s) of one axis of ``[a, m, v, p]`` (root acceleration
-        m/s^2, its slow mean m/s^2, velocity m/s, translation m): ``da = w`` (white, PSD
-        ``root_accel_psd``), ``dm = (a - m)/tau``, ``dv = (a - m) - v/tau``, ``dp = v - p/tau``
-        (Van Loan's matrix exponential).  Returns ``(F (4, 4), Q (4, 4))``."""
+        """Exact discretisation over ``dt`` (s) of one axis of ``[a, v, p]`` (root acceleration m/s^2,
+        velocity m/s, translation m, world frame) under the prior of :func:`_translation_prior`
+        (Van Loan's matrix exponential).  Returns ``(F (3, 3), Q (3, 3))``."""
         from scipy.linalg import expm
-        r = 1.0 / self._tau
-        A = np.array([[0.0, 0.0, 0.0, 0.0], [r, -r, 0.0, 0.0], [1.0, -1.0, -r, 0.0], [0.0, 0.0, 1.0, -r]])
-        Wc = np.zeros((4, 4))
-        Wc[0, 0] = self.root_accel_psd
-        M = np.zeros((8, 8))
-        M[:4, :4], M[:4, 4:], M[4:, 4:] = -A * dt, Wc * dt, A.T * dt
+        A = self._tr_A
+        Wc = np.zeros((6, 6))
+        Wc[0, 0] = self._tr_q
+        M = np.zeros((12, 12))
+        M[:6, :6], M[:6, 6:], M[6:, 6:] = -A * dt, Wc * dt, A.T * dt
         E = expm(M)
-        F = E[4:, 4:].T
-        Q = F @ E[:4, 4:]
+        F = E[6:, 6:].T
+        Q = F @ E[:6, 6:]
         return F, 0.5 * (Q + Q.T)
 
     def _condition_translation(self, x, P, up):
         """The full state after a cubature update ``up`` of the observed part ``x[:, :t0]`` (every state
-        but the free root's m, v, p, which no reading depends on).  Those follow by Gaussian
+        but the free root's v_c, p_c, m, v, p, which no reading depends on).  Those follow by Gaussian
         conditioning on the observed part, exactly (their regression on it, ``G = P21 P11^-1``):
-        ``x2 += G (x1_post - x1)``, ``P21 = G P11_post``, ``P22 -= G (P11 - P11_post) G^T``.  So the
-        observed part is the filter without the translation (the cubature points are not spread over
-        dimensions the readings do not see, which would change the rule: its points lie at sqrt(n) sd)."""
+        ``x2 += G (x1_post - x1)``, ``P21 = G P11_post``, ``P22 -= G (P11 - P11_post) G^T``.  The
+        cubature points are then not spread over dimensions the readings do not see (which changes
+        the rule, its points lying at sqrt(n) sd: spread over 9 more, the filter lost the pelvis)."""
         t0 = self._t0
         P11, P21, P22 = P[:, :t0, :t0], P[:, t0:, :t0], P[:, t0:, t0:]
         G = np.swapaxes(np.linalg.solve(P11, np.swapaxes(P21, 1, 2)), 1, 2)          # (H, 9, t0)
@@ -361,9 +391,10 @@ class ModelBasedMethod:
         if self.estimate_bias:
             var = np.concatenate([var, np.full(self._b1 - self._b0, self._init_bias_var)])
         if self.translating:
-            # the centre starts at the first frame's position: m, v, p start at zero (a tiny variance,
-            # so that P stays invertible), unless a restart carries them over (step)
-            var = np.concatenate([var, np.full(9, _TR_INIT_VAR)])
+            # the centre is the first frame's position: p starts at zero (a tiny variance, so that P
+            # stays invertible), v at zero with the prior's stationary variance; a restart carries
+            # both over (step)
+            var = np.concatenate([var, np.full(3, self._tr_var_v), np.full(12, _TR_INIT_VAR)])
         P = np.diag(var)
         if len(self._unobs):
             P[self._unobs, self._unobs] = self._cap_var
@@ -757,9 +788,9 @@ class ModelBasedMethod:
                 if self._nis_gate > 0 and nis > self._nis_gate:
                     c = min(nis / self._nis_gate, self._max_inflate)
                     if trans:
-                        # the observed part only (congruence diag(sqrt(c), 1)): m, v, p are functions of
-                        # the root acceleration's history, which the inflation already widens; inflated
-                        # on their own they would grow without bound (no reading corrects them)
+                        # the observed part only (congruence diag(sqrt(c), 1)): v_c, p_c, m, v, p are
+                        # functions of the root acceleration's history, which the inflation already
+                        # widens; inflated on their own they grew without bound (no reading corrects them)
                         P = P.copy()
                         P[:, :t0, :t0] *= c
                         P[:, :t0, t0:] *= math.sqrt(c)

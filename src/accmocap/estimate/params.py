@@ -42,9 +42,12 @@ class ModelParams:
     (m/s^2)^2/s for ``root_accel_psd``; g^2 for ``noise_cov_g2``; g^2/s for ``bias_psd_g2ps``;
     mg for ``init_bias_sd_mg``; frames for ``*_frames``; probabilities for ``*_p``; seconds for ``*_s``.
 
-    ``estimate_translation`` (model with a free root only): estimate the root's linear acceleration
-    and, by leaky integration with time constant ``translation_tau_s`` (s), its translation about a
-    slowly moving centre (``docs/model-based.md``, "Free root translation"); no effect otherwise.
+    ``estimate_translation`` (a model whose only root joint is free; no effect otherwise): estimate
+    the root's linear acceleration under a prior that the root stays near a centre (stationary sd
+    ``translation_sd_m`` in m, returning over ``root_return_tau_s`` s, acceleration time constant
+    ``root_accel_tau_s`` s; this replaces the random walk of ``root_accel_psd``), and report its
+    translation, the acceleration through a leaky double integration with time constant
+    ``translation_tau_s`` (s) (``docs/model-based.md``, "Free root translation").
     """
 
     noise_cov_g2: dict | None = None
@@ -83,7 +86,10 @@ class ModelParams:
     process_scale_min: float = 0.01
     process_scale_max: float = 10.0
     estimate_translation: bool = True
-    translation_tau_s: float = 1.0
+    translation_tau_s: float = 2.0
+    translation_sd_m: float = 0.1
+    root_return_tau_s: float = 0.5
+    root_accel_tau_s: float = 0.05
 
     def __post_init__(self):
         jerk = np.asarray(self.jerk_psd, float) if not isinstance(self.jerk_psd, str) else np.array(np.nan)
@@ -123,11 +129,14 @@ class ModelParams:
         if not isinstance(self.estimate_translation, (bool, np.bool_)):
             raise EstimatorError(f"estimate_translation must be True or False (a free root's translation), got "
                                  f"{self.estimate_translation!r}", option="estimate_translation")
-        tau = self.translation_tau_s
-        if isinstance(tau, (bool, np.bool_)) or not isinstance(tau, (int, float, np.integer, np.floating)) \
-                or not (np.isfinite(tau) and tau > 0):
-            raise EstimatorError(f"translation_tau_s must be a positive number of seconds (the time constant of the "
-                                 f"free root's leaky integration, e.g. 1.0), got {tau!r}", option="translation_tau_s")
+        for name, what in (("translation_tau_s", "seconds: the leak of a free root's translation, e.g. 2.0"),
+                           ("translation_sd_m", "metres: how far a free root strays from its centre, e.g. 0.1"),
+                           ("root_return_tau_s", "seconds: how fast a free root returns to its centre, e.g. 0.5"),
+                           ("root_accel_tau_s", "seconds: a free root's acceleration's time constant, e.g. 0.05")):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(v) and v > 0):
+                raise EstimatorError(f"{name} must be a positive number ({what}), got {v!r}", option=name)
         if self.noise_cov_g2 is not None and not isinstance(self.noise_cov_g2, dict):
             raise EstimatorError("noise_cov_g2 must be a dict {unit name: (3, 3) covariance in g^2} or None, "
                                  f"got {type(self.noise_cov_g2).__name__}")

@@ -183,7 +183,7 @@ def test_translation_tracks_the_truth_through_its_documented_filter_with_an_hone
     e_hp = signal.filtfilt(b, a, est - p_true, axis=0)[late]
     rmse = np.sqrt((e_hp ** 2).mean(axis=0))
     assert rmse[1] < 0.2 * AMP_M[1], rmse
-    # the horizontal sway is not tracked (measured 3.5-4.6 cm on 3-4 cm amplitudes: the equivalence
+    # the horizontal sway is not tracked (measured 1.6-4.6 cm on 3-4 cm amplitudes: the equivalence
     # of a horizontal acceleration and a tilt); what the prior buys is the pelvis tilt (measured
     # 1.2-2.6 deg RMSE; 7-23 deg, or lost, with the root acceleration a random walk)
     q_err = np.degrees(res.angles.q_rad - sim.truth.q_rad)[late][:, 1:3]

@@ -5,8 +5,9 @@ none of the seed's assumptions for gravity/motion separation (section V): units 
 line through the joint, one unit per segment is enough, and the root may accelerate.
 ``docs/model-based.md`` has the details and the measured accuracy.
 
-State (``n = 3 D [+ 3] [+ 3 K]``), blocked: ``x = [q (D), qd (D), qdd (D), a_root_world (3,
-moving_root), b (3 per unit, estimate_bias)]`` in rad, rad/s, rad/s^2, m/s^2 and g.
+State (``n = 3 D [+ 3] [+ 3 K] [+ 15]``), blocked: ``x = [q (D), qd (D), qdd (D), a_root_world (3,
+moving_root or a free root), b (3 per unit, estimate_bias), v_c, p_c, m, v, p (3 each, a free
+root)]`` in rad, rad/s, rad/s^2, m/s^2, g, m/s, m, m/s^2, m/s and m.
 
 Process model (linear, so the prediction is exact):
 
@@ -14,7 +15,12 @@ Process model (linear, so the prediction is exact):
   (rad^2/s^5): ``F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]]``,
   ``Q = psd [[dt^5/20, dt^4/8, dt^3/6], [dt^4/8, dt^3/3, dt^2/2], [dt^3/6, dt^2/2, dt]]``;
 * root acceleration (``moving_root=True``): a random walk with PSD ``root_accel_psd`` ((m/s^2)^2/s);
-* unit biases (``estimate_bias=True``): random walks with PSD ``bias_psd_g2ps`` (g^2/s).
+* unit biases (``estimate_bias=True``): random walks with PSD ``bias_psd_g2ps`` (g^2/s);
+* a free root (the model's only root joint, ``estimate_translation``): the root acceleration's
+  prior says the body stays near a centre, and the reported translation ``p`` is the acceleration
+  through a leaky double integration (:func:`_translation_prior`; ``docs/model-based.md``, "Free
+  root translation").  No reading depends on ``v_c, p_c, m, v, p``: they are updated by Gaussian
+  conditioning on the rest, outside the cubature rule.
 
 Measurement model: the specific force of every valid unit, ``h(x) = f_unit_g(q, qd, qdd, a_root)
 [+ b_k]`` (:class:`accmocap.estimate.fastmodel.SpecificForceModel`), with noise covariance
@@ -152,6 +158,9 @@ class ModelBasedMethod:
         consistent with rest and with the bank.
     honest_sd : scale the reported sd by the square root of the normalised innovation squared
         (running mean, or the frame's own value if larger) where it exceeds 1.
+    estimate_translation, translation_tau_s, translation_sd_m, root_return_tau_s, root_accel_tau_s :
+        a free root's translation (output ``translation_m``, ``translation_sd_m``, metres, world
+        frame): see :func:`_translation_prior`.
     """
 
     name = "model"

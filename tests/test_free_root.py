@@ -21,7 +21,7 @@ from accmocap.capture.pipeline import CapturePipeline
 from accmocap.errors import MethodError
 from accmocap.estimate import ModelBasedMethod
 from accmocap.simulate.errors import ErrorModel
-from accmocap.simulate.motions import Motion, SinusoidMotion
+from accmocap.simulate.motions import Motion
 
 MODEL = '''
 [[joints]]

@@ -250,3 +250,26 @@ def test_bad_option_values_raise_a_method_error_naming_the_option(option, value)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             CapturePipeline(m, method="hybrid", **{option: value})
+
+
+def test_a_restart_keeps_the_translation_and_chunks_still_equal_the_whole_run(walk_sim):
+    """A 1 s gap restarts the filter (the prediction knows less than the start-up prior); the translation
+    goes on from its own mean and covariance (not back to zero), and a chunked run still equals the whole."""
+    from accmocap.io.tables import Recording
+    m, sim = walk_sim
+    r = sim.recording
+    keep = np.r_[0:300, 400:600]
+    rec = Recording(r.time_s[keep], r.f_g[keep], list(r.unit_names))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pipe = CapturePipeline(m, method="model", noise_cov_g2=_noise(m))
+        whole = pipe.run(rec)
+        parts = pipe.run(rec, chunk_size=41).angles
+    assert whole.summary["resets"] >= 1
+    tr, sd = _translation(whole.angles, m), _translation(whole.angles, m, sd=True)
+    assert np.isfinite(tr).all() and (sd > 0).all()
+    # carried over: the first frame after the gap starts from the prediction across it, not from zero
+    # with the start-up's tiny variance
+    assert (sd[300] > 10 * np.sqrt(1e-8)).all()
+    for c in m.translation_names + [c + "_sd" for c in m.translation_names]:
+        np.testing.assert_allclose(parts.extra[c], whole.angles.extra[c], rtol=0, atol=1e-12)

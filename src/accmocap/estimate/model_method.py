@@ -5,8 +5,9 @@ none of the seed's assumptions for gravity/motion separation (section V): units 
 line through the joint, one unit per segment is enough, and the root may accelerate.
 ``docs/model-based.md`` has the details and the measured accuracy.
 
-State (``n = 3 D [+ 3] [+ 3 K]``), blocked: ``x = [q (D), qd (D), qdd (D), a_root_world (3,
-moving_root), b (3 per unit, estimate_bias)]`` in rad, rad/s, rad/s^2, m/s^2 and g.
+State (``n = 3 D [+ 3] [+ 3 K] [+ 15]``), blocked: ``x = [q (D), qd (D), qdd (D), a_root_world (3,
+moving_root or a free root), b (3 per unit, estimate_bias), v_c, p_c, m, v, p (3 each, a free
+root)]`` in rad, rad/s, rad/s^2, m/s^2, g, m/s, m, m/s^2, m/s and m.
 
 Process model (linear, so the prediction is exact):
 
@@ -14,7 +15,12 @@ Process model (linear, so the prediction is exact):
   (rad^2/s^5): ``F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]]``,
   ``Q = psd [[dt^5/20, dt^4/8, dt^3/6], [dt^4/8, dt^3/3, dt^2/2], [dt^3/6, dt^2/2, dt]]``;
 * root acceleration (``moving_root=True``): a random walk with PSD ``root_accel_psd`` ((m/s^2)^2/s);
-* unit biases (``estimate_bias=True``): random walks with PSD ``bias_psd_g2ps`` (g^2/s).
+* unit biases (``estimate_bias=True``): random walks with PSD ``bias_psd_g2ps`` (g^2/s);
+* a free root (the model's only root joint, ``estimate_translation``): the root acceleration's
+  prior says the body stays near a centre, and the reported translation ``p`` is the acceleration
+  through a leaky double integration (:func:`_translation_prior`; ``docs/model-based.md``, "Free
+  root translation").  No reading depends on ``v_c, p_c, m, v, p``: they are updated by Gaussian
+  conditioning on the rest, outside the cubature rule.
 
 Measurement model: the specific force of every valid unit, ``h(x) = f_unit_g(q, qd, qdd, a_root)
 [+ b_k]`` (:class:`accmocap.estimate.fastmodel.SpecificForceModel`), with noise covariance
@@ -81,7 +87,7 @@ from ..angles.observability import unobservable_dofs
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,
                            FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
 from ..errors import AccmocapError, ObservabilityWarning, warn
-from ..model.body import BodyModel
+from ..model.body import WORLD, BodyModel
 from .fastmodel import SpecificForceModel
 from .kalman import cholesky_psd, cubature_update, huber_noise, predict
 from .kalman import cholesky_psd as _cholesky_psd  # noqa: F401  (the name the tests import)
@@ -89,6 +95,39 @@ from .params import EstimatorError, ModelParams
 from .policy import RestartPolicy, chi2_isf
 
 __all__ = ["ModelBasedMethod", "EstimatorError", "ModelParams"]
+
+_TR_INIT_VAR = 1e-8
+"""Prior variance (m^2) of the free root's translation at the first frame: zero by the definition of
+the centre (where the root starts), made positive so that P stays invertible."""
+
+
+def _translation_prior(sd_m: float, return_tau_s: float, accel_tau_s: float, tau_s: float):
+    """The free root's model, per world axis, over ``[a, v_c, p_c, m, v, p]`` (m/s^2, m/s, m, m/s^2,
+    m/s, m; world frame).
+
+    The prior of the root acceleration ``a``: with ``dv_c = a`` and ``dp_c = v_c`` (exact kinematics
+    of a displacement ``p_c`` from a centre), ``da = -(c2 a + c1 v_c + c0 p_c) + w``, w white, with the
+    characteristic polynomial ``(s + 1/accel_tau_s)(s + 1/return_tau_s)^2``, its PSD chosen so that
+    ``p_c`` has the stationary sd ``sd_m``: the body stays near a centre, so its acceleration has no
+    power at zero frequency, where a tilt of the whole body looks the same to every unit.
+    The reported translation ``p``: ``a`` through the leaky integration ``dm = (a - m)/tau_s``,
+    ``dv = (a - m) - v/tau_s``, ``dp = v - p/tau_s`` (a kinematic operator on ``a`` that feeds nothing
+    back: ``p`` is the true translation through ``(tau_s s / (tau_s s + 1))^3`` where ``a`` is right;
+    ``p_c`` is not reported, as the prior's pull distorts it at the motion's frequencies).
+    Returns ``(A (6, 6), q the PSD of w ((m/s^3)^2/s), the stationary variance of v_c (m^2/s^2))``."""
+    from scipy.linalg import solve_continuous_lyapunov
+    al, be, r = 1.0 / accel_tau_s, 1.0 / return_tau_s, 1.0 / tau_s
+    A = np.zeros((6, 6))
+    A[0, :3] = [-(al + 2 * be), -(2 * al * be + be * be), -al * be * be]
+    A[1, 0] = A[2, 1] = 1.0
+    A[3, 0], A[3, 3] = r, -r
+    A[4, 0], A[4, 3], A[4, 4] = 1.0, -1.0, -r
+    A[5, 4], A[5, 5] = 1.0, -r
+    B = np.zeros((3, 3))
+    B[0, 0] = 1.0
+    S = solve_continuous_lyapunov(A[:3, :3], -B)       # the stationary covariance for a unit PSD
+    q = sd_m * sd_m / S[2, 2]
+    return A, q, q * S[1, 1]
 
 
 class ModelBasedMethod:
@@ -119,6 +158,9 @@ class ModelBasedMethod:
         consistent with rest and with the bank.
     honest_sd : scale the reported sd by the square root of the normalised innovation squared
         (running mean, or the frame's own value if larger) where it exceeds 1.
+    estimate_translation, translation_tau_s, translation_sd_m, root_return_tau_s, root_accel_tau_s :
+        a free root's translation (output ``translation_m``, ``translation_sd_m``, metres, world
+        frame): see :func:`_translation_prior`.
     """
 
     name = "model"
@@ -137,10 +179,22 @@ class ModelBasedMethod:
         self.model = model
         d = model.ndof
         self.ndof = d
-        self.moving_root = bool(p.moving_root)
+        # a free root (the model's only root joint) translates: its translation's second derivative is
+        # the root acceleration, so the filter estimates that and integrates it (leaky) to a translation
+        roots = [j for j in model.joints if j.parent == WORLD]
+        self.translating = bool(p.estimate_translation) and len(roots) == 1 and roots[0].free
+        self.moving_root = bool(p.moving_root) or self.translating
         self.estimate_bias = bool(p.estimate_bias)
         self._b0 = 3 * d + (3 if self.moving_root else 0)          # first bias state
-        self.n = self._b0 + (3 * len(model.units) if self.estimate_bias else 0)
+        self._b1 = self._b0 + (3 * len(model.units) if self.estimate_bias else 0)
+        # the free root's states after the biases, 3 each (x, y, z, world frame): v_c, p_c, m, v, p
+        self._t0 = self._b1
+        self.n = self._t0 + (15 if self.translating else 0)
+        self._tr_p = slice(self._t0 + 12, self._t0 + 15)           # the translation (m, world frame)
+        if self.translating:
+            self._tr_A, self._tr_q, self._tr_var_v = _translation_prior(
+                float(p.translation_sd_m), float(p.root_return_tau_s), float(p.root_accel_tau_s),
+                float(p.translation_tau_s))
         self.bias_psd = float(p.bias_psd_g2ps)
         self._init_bias_var = (float(p.init_bias_sd_mg) / 1000.0) ** 2
         jerk = np.broadcast_to(np.asarray(p.jerk_psd, float), (d,)).copy()
@@ -246,12 +300,52 @@ class ModelBasedMethod:
         if self.moving_root:
             Q[3 * d:3 * d + 3, 3 * d:3 * d + 3] = np.eye(3) * self.root_accel_psd * dt
         if self.estimate_bias:
-            b = self._b0
-            Q[b:, b:] = np.eye(n - b) * self.bias_psd * dt
+            b, b1 = self._b0, self._b1
+            Q[b:b1, b:b1] = np.eye(b1 - b) * self.bias_psd * dt
+        if self.translating:
+            Fa, Qa = self._translation_FQ(dt)
+            for k in range(3):                      # x, y, z: independent, the same dynamics
+                ix = [3 * d + k] + [self._t0 + 3 * j + k for j in range(5)]
+                F[np.ix_(ix, ix)] = Fa
+                Q[np.ix_(ix, ix)] = Qa
         if len(self._FQ_cache) > 64:
             self._FQ_cache.clear()
         self._FQ_cache[key] = (F, Q)
         return F, Q
+
+    def _translation_FQ(self, dt: float):
+        """Exact discretisation over ``dt`` (s) of one axis of ``[a, v, p]`` (root acceleration m/s^2,
+        velocity m/s, translation m, world frame) under the prior of :func:`_translation_prior`
+        (Van Loan's matrix exponential).  Returns ``(F (3, 3), Q (3, 3))``."""
+        from scipy.linalg import expm
+        A = self._tr_A
+        Wc = np.zeros((6, 6))
+        Wc[0, 0] = self._tr_q
+        M = np.zeros((12, 12))
+        M[:6, :6], M[:6, 6:], M[6:, 6:] = -A * dt, Wc * dt, A.T * dt
+        E = expm(M)
+        F = E[6:, 6:].T
+        Q = F @ E[:6, 6:]
+        return F, 0.5 * (Q + Q.T)
+
+    def _condition_translation(self, x, P, up):
+        """The full state after a cubature update ``up`` of the observed part ``x[:, :t0]`` (every state
+        but the free root's v_c, p_c, m, v, p, which no reading depends on).  Those follow by Gaussian
+        conditioning on the observed part, exactly (their regression on it, ``G = P21 P11^-1``):
+        ``x2 += G (x1_post - x1)``, ``P21 = G P11_post``, ``P22 -= G (P11 - P11_post) G^T``.  The
+        cubature points are then not spread over dimensions the readings do not see (which changes
+        the rule, its points lying at sqrt(n) sd: spread over 9 more, the filter lost the pelvis)."""
+        t0 = self._t0
+        P11, P21, P22 = P[:, :t0, :t0], P[:, t0:, :t0], P[:, t0:, t0:]
+        G = np.swapaxes(np.linalg.solve(P11, np.swapaxes(P21, 1, 2)), 1, 2)          # (H, 9, t0)
+        Pn = np.empty_like(P)
+        Pn[:, :t0, :t0] = up.P
+        Pn[:, t0:, :t0] = G @ up.P
+        Pn[:, :t0, t0:] = np.swapaxes(Pn[:, t0:, :t0], 1, 2)
+        P22n = P22 - G @ (P11 - up.P) @ np.swapaxes(G, 1, 2)
+        Pn[:, t0:, t0:] = 0.5 * (P22n + np.swapaxes(P22n, 1, 2))
+        xn = np.concatenate([up.x, x[:, t0:] + np.einsum("hij,hj->hi", G, up.x - x[:, :t0])], axis=1)
+        return xn, Pn
 
     def _rows(self, valid_row: np.ndarray, chol: bool = False):
         """Measurement selector and noise for one frame's valid units (cached by pattern); with
@@ -304,7 +398,12 @@ class ModelBasedMethod:
         if self.moving_root:
             var = np.concatenate([var, np.full(3, self._init_sd[3] ** 2)])
         if self.estimate_bias:
-            var = np.concatenate([var, np.full(self.n - self._b0, self._init_bias_var)])
+            var = np.concatenate([var, np.full(self._b1 - self._b0, self._init_bias_var)])
+        if self.translating:
+            # the centre is the first frame's position: p starts at zero (a tiny variance, so that P
+            # stays invertible), v at zero with the prior's stationary variance; a restart carries
+            # both over (step)
+            var = np.concatenate([var, np.full(3, self._tr_var_v), np.full(12, _TR_INIT_VAR)])
         P = np.diag(var)
         if len(self._unobs):
             P[self._unobs, self._unobs] = self._cap_var
@@ -337,7 +436,7 @@ class ModelBasedMethod:
         root = X[:, 3 * d:3 * d + 3] if self.moving_root else None
         Z = self.h(X[:, :d], X[:, d:2 * d], X[:, 2 * d:3 * d], root)
         if self.estimate_bias:
-            Z = Z + X[:, self._b0:].reshape(len(X), -1, 3)
+            Z = Z + X[:, self._b0:self._b1].reshape(len(X), -1, 3)
         return Z
 
     def _first_update(self, X0, P0, f, vrow, iterations: int = 12):
@@ -546,7 +645,8 @@ class ModelBasedMethod:
         try:
             Hm = np.linalg.solve(P_prior, Pxz).T                              # (m, n)
             Rex_inv = np.linalg.inv(R0 * sc[:, None] * sc[None, :])
-            C = np.linalg.inv(Hm.T @ Rex_inv @ Hm + self._P0_inv)
+            P0_inv = self._P0_inv if not self.translating else self._P0_inv[:self._t0, :self._t0]
+            C = np.linalg.inv(Hm.T @ Rex_inv @ Hm + P0_inv)
         except np.linalg.LinAlgError:
             return None
         return np.maximum(np.diagonal(C)[:d], 0.0)
@@ -591,7 +691,7 @@ class ModelBasedMethod:
         X = np.zeros((1, self.n))
         X[0, :d] = q
         if self.estimate_bias:
-            X[0, self._b0:] = x_best[self._b0:]
+            X[0, self._b0:self._b1] = x_best[self._b0:self._b1]
         if sd_best is not None:
             ok = np.isfinite(q_cf)
             if np.any(np.abs(q_cf[ok] - x_best[:d][ok]) > 1.5 * sd_best[ok]):
@@ -636,6 +736,11 @@ class ModelBasedMethod:
         q_out = np.empty((n_frames, d))
         sd_out = np.empty((n_frames, d))
         flags = np.zeros((n_frames, len(self.model.joints)), dtype=np.int64)
+        trans = self.translating
+        if trans:
+            tr_out = np.empty((n_frames, 3))
+            tr_sd = np.empty((n_frames, 3))
+            tp, t0 = self._tr_p, self._t0
         x, P, ll, t_prev, k = state["x"], state["P"], state["loglik"], state["t"], int(state["k"])
         nis = float(state["nis"])
         k0, dt_reg, bad = int(state.get("k0", 0)), state.get("dt"), int(state.get("bad", 0))
@@ -690,7 +795,17 @@ class ModelBasedMethod:
                     Q = Q * sq[:, None] * sq[None, :]
                 x, P = predict(x, P, F, Q)
                 if self._nis_gate > 0 and nis > self._nis_gate:
-                    P = P * min(nis / self._nis_gate, self._max_inflate)
+                    c = min(nis / self._nis_gate, self._max_inflate)
+                    if trans:
+                        # the observed part only (congruence diag(sqrt(c), 1)): v_c, p_c, m, v, p are
+                        # functions of the root acceleration's history, which the inflation already
+                        # widens; inflated on their own they grew without bound (no reading corrects them)
+                        P = P.copy()
+                        P[:, :t0, :t0] *= c
+                        P[:, :t0, t0:] *= math.sqrt(c)
+                        P[:, t0:, :t0] *= math.sqrt(c)
+                    else:
+                        P = P * c
                 if len(unobs):
                     v = P[:, unobs, unobs]
                     big = v > self._cap_var
@@ -706,6 +821,9 @@ class ModelBasedMethod:
                                         None):
                     restarted = True
                     restarts += 1
+                    if trans:           # the translation goes on through a restart (its own mean and covariance)
+                        hb = int(np.argmax(ll)) if len(x) > 1 else 0
+                        carry = (x[hb, t0:].copy(), P[hb, t0:, t0:].copy())
                     x = None
                     reset_left = max(self.policy.startup_frames, 1)
                     lost = lost_mon = False
@@ -716,6 +834,8 @@ class ModelBasedMethod:
             first = x is None
             if first:
                 x0, P0 = self._initial(f_g[i], vrow, prev if restarted else None)
+                if restarted and trans:
+                    x0[t0:], P0[t0:, t0:] = carry
                 x, P = self._hypotheses(x0, P0)
                 ll = np.zeros(len(x))
                 k0, bad, nis, restart = k, 0, 1.0, False
@@ -730,8 +850,13 @@ class ModelBasedMethod:
                 idx, R0, R_chol_T = self._rows(vrow, chol=True)
                 z = f_g[i, idx].reshape(-1)
                 if H > 1:
-                    up = cubature_update(x, P, z, self._h_rows(idx), R0, R_chol_T)
-                    x, P, eps = up.x, up.P, up.nis
+                    if trans:
+                        up = cubature_update(x[:, :t0], P[:, :t0, :t0], z, self._h_rows(idx), R0, R_chol_T)
+                        x, P = self._condition_translation(x, P, up)
+                    else:
+                        up = cubature_update(x, P, z, self._h_rows(idx), R0, R_chol_T)
+                        x, P = up.x, up.P
+                    eps = up.nis
                     ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
                 else:
                     R = R0
@@ -757,8 +882,15 @@ class ModelBasedMethod:
                         R2, _ = huber_noise(innov, Pzz0, Rm, gate)
                         return Rm if R2 is Rm else R2[0]
 
-                    up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
-                    x, P, eps = up.x, up.P, up.nis
+                    if trans:
+                        up = cubature_update(x[:, :t0], P[:, :t0, :t0], z, self._h_rows(idx), R, R_chol_T,
+                                             reweight=reweight)
+                        x, P = self._condition_translation(x, P, up)
+                        P_prior = P_prior[:, :t0, :t0]
+                    else:
+                        up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
+                        x, P = up.x, up.P
+                    eps = up.nis
                     m = up.innov.shape[1]
                     # consistency is judged on the innovation before the robust reweighting (which
                     # hides what it downweights): the sd scaling and the restart counters see it all
@@ -801,6 +933,13 @@ class ModelBasedMethod:
                 if extra_var is not None:
                     var_i = var_i + extra_var
                 sd_out[i] = np.sqrt(np.maximum(var_i, 0.0))
+            if trans:
+                tr_out[i] = x[best, tp]
+                if H > 1:
+                    var = np.diagonal(P, axis1=1, axis2=2)[:, tp] + (x[:, tp] - x[best, tp]) ** 2
+                    tr_sd[i] = np.sqrt(np.maximum(wts @ var, 0.0))
+                else:
+                    tr_sd[i] = np.sqrt(np.maximum(np.diagonal(P[best])[tp], 0.0))
             closed = False
             if H > 1 and self._static_startup:
                 st = self._static_output(f_g[i], vrow, x[best], None if first else sd_out[i])
@@ -817,6 +956,8 @@ class ModelBasedMethod:
                 scale = max(nis, nis_m) if np.isfinite(nis_m) else nis
                 if scale > 1.0:
                     sd_out[i] *= np.sqrt(scale)
+                    if trans:
+                        tr_sd[i] *= np.sqrt(scale)
             if mon is not None and H == 1:
                 consistent = not (win_i >= W > 0 and win[:, 0].sum() > chi2_isf(int(win[:, 1].sum()), 1e-2))
                 dis, at_rest = self._compare(i, mon, q_out, sd_out, flags, dis, alpha, vrow, consistent)
@@ -844,6 +985,8 @@ class ModelBasedMethod:
                      "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
                      "win": win.copy(), "win_i": win_i, "lost": lost, "lost_mon": lost_mon, "reset_left": reset_left, "dis": dis,
                      "mon": mon_state, "beta": beta.copy(), "rho": rho.copy()}
+        if trans:
+            return MethodOutput(q_out, sd_out, flags, tr_out, tr_sd), new_state
         return MethodOutput(q_out, sd_out, flags), new_state
 
     def _flags(self, flags, q_out, sd_out, valid):
@@ -902,4 +1045,8 @@ class ModelBasedMethod:
         flags = self._flags(flags, q, sd, valid)
         if len(self._unobs):
             q[:, self._unobs] = np.nan
+        if self.translating:
+            tp = self._tr_p
+            return MethodOutput(q, sd, flags, xs[:, tp].copy(),
+                                np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, tp], 0.0)))
         return MethodOutput(q, sd, flags)

@@ -123,7 +123,9 @@ class FlagCounter:
             if not parts or not len(bits):
                 continue
             x = np.concatenate(parts).astype(np.int64)
-            self._totals[c] += np.count_nonzero(x[:, None] & bits[None, :], axis=0)
+            # a flag column takes few distinct values: count each value once, then its bits
+            values, times = np.unique(x, return_counts=True)
+            self._totals[c] += ((values[:, None] & bits[None, :]) != 0).astype(np.int64).T @ times
 
     def counts(self) -> dict[str, dict[str, int]]:
         self._flush()

@@ -129,7 +129,7 @@ def _fuse_readings(v_seg, Q_seg, valid):
         Qf = inv_small(Qinv[units].sum(axis=0))
         W = Qf @ Qinv[units]                                                  # (u, 3, 3)
         x = v_seg[sel] if len(units) == k else v_seg[sel][:, units]
-        v[sel] = np.matmul(W, x[..., None]).sum(axis=1)[..., 0]              # sum_u W_u v_u
+        v[sel] = np.einsum("kij,nkj->ni", W, x)                               # sum_u W_u v_u
         Q[sel] = Qf
         lam[sel] = np.linalg.eigvalsh(Qf)[0]
     return v, Q, count, lam
@@ -185,8 +185,8 @@ def _fold_flags(joint, uP, v, hold, singular_deg):
         return 0
     if plan.framed:     # in the joint's axes frame (see accmocap.angles.solve.JointPlan)
         uP, v = uP @ plan.C, v @ plan.FtC
-    c1 = uP[:, plan.i1] / np.linalg.norm(uP, axis=1)
-    c2 = v[:, plan.i2] / np.maximum(np.linalg.norm(v, axis=1), TINY)
+    c1 = uP[:, plan.i1] / np.sqrt(sq_norms(uP))
+    c2 = v[:, plan.i2] / np.maximum(np.sqrt(sq_norms(v)), TINY)
     c3sq = 1.0 - c1 ** 2 - c2 ** 2
     return np.where(c3sq < math.sin(math.radians(singular_deg)) ** 2, FLAG_SINGULAR, 0)
 

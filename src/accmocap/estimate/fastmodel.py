@@ -91,9 +91,21 @@ class SpecificForceModel:
         self._g_hat = np.array(model.gravity_world)
 
     def __call__(self, q, qd, qdd, root_a_world_mps2=None) -> np.ndarray:
+        return self._evaluate(q, qd, qdd, root_a_world_mps2, False)
+
+    def with_gyro(self, q, qd, qdd, root_a_world_mps2=None):
+        """``(f_g (N, K, 3) in g, omega (N, K, 3) in rad/s)``: every unit's ideal accelerometer and
+        gyroscope readings, unit frame, from the same pass over the chain.  The gyroscope's is the
+        segment's angular velocity (the sum of its joints' rates, Newton-Euler forward recursion) in
+        the unit's frame, ``R_unit_segment R_world_segment^T omega_world``; it depends on q and qd
+        only.  Same numbers as ``sensor_model(...).omega_unit_radps``."""
+        return self._evaluate(q, qd, qdd, root_a_world_mps2, True)
+
+    def _evaluate(self, q, qd, qdd, root_a_world_mps2, gyro: bool):
         if self._general:
             from ..kinematics.forward import sensor_model
-            return sensor_model(self.model, q, qd, qdd, root_a_world_mps2).f_unit_g
+            sk = sensor_model(self.model, q, qd, qdd, root_a_world_mps2)
+            return (sk.f_unit_g, sk.omega_unit_radps) if gyro else sk.f_unit_g
         n = q.shape[0]
         n_seg = len(self._joints)
         R_w = [None] * n_seg
@@ -145,4 +157,10 @@ class SpecificForceModel:
             v = a_u * (1.0 / G0_MPS2) - g[None, :, None]
             f_seg = np.swapaxes(R_w[s], 1, 2) @ v                              # (N, 3, k_s) segment frame
             f[:, idx, :] = np.einsum("kij,njk->nki", RT, f_seg)
-        return f
+        if not gyro:
+            return f
+        w = np.empty((n, self.n_units, 3))
+        for s, idx, P, RT in self._units:
+            w_seg = (np.swapaxes(R_w[s], 1, 2) @ W[s][:, :, None])[:, :, 0]     # (N, 3) segment frame
+            w[:, idx, :] = np.einsum("kij,nj->nki", RT, w_seg)
+        return f, w

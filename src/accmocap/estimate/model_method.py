@@ -96,6 +96,10 @@ from .policy import RestartPolicy, chi2_isf
 
 __all__ = ["ModelBasedMethod", "EstimatorError", "ModelParams"]
 
+_UNOBS_INIT_VAR = np.radians(0.1) ** 2
+"""Prior variance (rad^2) at the first frame of an angle gravity cannot observe, with gyroscopes: the
+angle is reported as the rotation since that frame (its zero is arbitrary: the world's heading)."""
+
 _TR_INIT_VAR = 1e-8
 """Prior variance (m^2) of the free root's translation at the first frame: zero by the definition of
 the centre (where the root starts), made positive so that P stays invertible."""
@@ -164,6 +168,7 @@ class ModelBasedMethod:
     """
 
     name = "model"
+    uses_gyro = True              # the pipeline passes a recording's gyroscope readings to step / smooth
     Params = ModelParams          # the options, as a frozen dataclass (the capture registry checks names against it)
 
     def __init__(self, model: BodyModel, params: ModelParams | None = None, *, monitor=None, **options):
@@ -256,6 +261,43 @@ class ModelBasedMethod:
         self._R_inv_unit = np.linalg.inv(self.R_unit)
         self._persist = max(int(p.recover_frames), 1)     # frames of disagreement before the value changes
         self._mon_sigma = float(p.monitor_sigma)
+        # gyroscopes: a variant of this method (same options, a longer state) per set of gyroscope
+        # units, built at the first chunk that carries gyroscope readings (:meth:`_gyro_variant`)
+        self._gyro = False
+        self._gidx = np.zeros(0, dtype=int)
+        self._g0 = self._g1 = self._t0
+        self._use_gyro = bool(p.use_gyro)
+        self._gyro_var = np.radians(float(p.gyro_noise_dps)) ** 2                 # (rad/s)^2 per axis
+        self._gyro_rel = float(p.gyro_rate_error_pct) / 100.0                     # sd per axis / |omega|
+        self._gyro_bias_psd = np.radians(1.0) ** 2 * float(p.gyro_bias_psd_dps2ps)   # (rad/s)^2/s
+        self._init_gyro_bias_var = np.radians(float(p.init_gyro_bias_sd_dps)) ** 2
+        self._est_gyro_bias = True if p.estimate_gyro_bias is None else bool(p.estimate_gyro_bias)
+        self._variants: dict = {}
+
+    def _gyro_variant(self, gidx: tuple) -> "ModelBasedMethod":
+        """This method with gyroscopes on the units ``gidx`` (model order): the state gains a bias
+        per gyroscope axis (``estimate_gyro_bias``; rad/s, unit frame) after the accelerometer
+        biases, before a free root's translation states; the update stacks the gyroscope readings
+        after the accelerometers'.  Cached: the same options always give the same variant."""
+        hit = self._variants.get(gidx)
+        if hit is not None:
+            return hit
+        v = copy.copy(self)
+        v._variants = {}
+        v._FQ_cache = {}
+        v._rows_cache = {}
+        v._gyro = True
+        v._gidx = np.array(gidx, dtype=int)
+        ng = 3 * len(gidx) if self._est_gyro_bias else 0
+        v._g0 = self._t0
+        v._g1 = v._t0 = self._t0 + ng
+        v.n = self.n + ng
+        v._tr_p = slice(v._t0 + 12, v._t0 + 15)
+        var0 = 1.0 / np.diagonal(self._P0_inv)
+        var0 = np.concatenate([var0[:v._g0], np.full(ng, self._init_gyro_bias_var), var0[v._g0:]])
+        v._P0_inv = np.diag(1.0 / var0)
+        self._variants[gidx] = v
+        return v
 
     # ------------------------------------------------------------------ set-up
     def _noise(self, noise_cov_g2) -> np.ndarray:
@@ -302,6 +344,8 @@ class ModelBasedMethod:
         if self.estimate_bias:
             b, b1 = self._b0, self._b1
             Q[b:b1, b:b1] = np.eye(b1 - b) * self.bias_psd * dt
+        if self._g1 > self._g0:
+            Q[self._g0:self._g1, self._g0:self._g1] = np.eye(self._g1 - self._g0) * self._gyro_bias_psd * dt
         if self.translating:
             Fa, Qa = self._translation_FQ(dt)
             for k in range(3):                      # x, y, z: independent, the same dynamics
@@ -399,6 +443,8 @@ class ModelBasedMethod:
             var = np.concatenate([var, np.full(3, self._init_sd[3] ** 2)])
         if self.estimate_bias:
             var = np.concatenate([var, np.full(self._b1 - self._b0, self._init_bias_var)])
+        if self._g1 > self._g0:
+            var = np.concatenate([var, np.full(self._g1 - self._g0, self._init_gyro_bias_var)])
         if self.translating:
             # the centre is the first frame's position: p starts at zero (a tiny variance, so that P
             # stays invertible), v at zero with the prior's stationary variance; a restart carries
@@ -406,7 +452,9 @@ class ModelBasedMethod:
             var = np.concatenate([var, np.full(3, self._tr_var_v), np.full(12, _TR_INIT_VAR)])
         P = np.diag(var)
         if len(self._unobs):
-            P[self._unobs, self._unobs] = self._cap_var
+            # without gyroscopes the angle is unknown; with them, it is the rotation since the start
+            # (the world's heading is arbitrary), known there, and its sd grows with the bias drift
+            P[self._unobs, self._unobs] = self._cap_var if not self._gyro else _UNOBS_INIT_VAR
         return x, P
 
     def _grid_pose(self, f0, valid0, max_poses: int = 4096):
@@ -425,6 +473,40 @@ class ModelBasedMethod:
         cost = ((Z - f0[valid0][None]) ** 2).sum(axis=(1, 2))
         spacing = max(float(np.max((hi - lo) / m)), 1e-3)
         return Q[int(np.argmin(cost))], max(self._init_sd[0], 0.5 * spacing)
+
+    def _rows_gyro(self, valid_row: np.ndarray, gyro_row: np.ndarray):
+        """Like :meth:`_rows` with the valid gyroscopes ``gyro_row`` (a bool per gyroscope unit, in
+        ``_gidx`` order) stacked after the accelerometers: ``(idx, gsel, R, Lr^T)``, R block diagonal
+        (g^2 for the accelerometers, (rad/s)^2 for the gyroscopes)."""
+        key = valid_row.tobytes() + b"|" + gyro_row.tobytes()
+        hit = self._rows_cache.get(key)
+        if hit is None:
+            idx, Ra = self._rows(valid_row)
+            gsel = np.nonzero(gyro_row)[0]
+            m = len(Ra)
+            R = np.zeros((m + 3 * len(gsel), m + 3 * len(gsel)))
+            R[:m, :m] = Ra
+            R[m:, m:] = np.eye(3 * len(gsel)) * self._gyro_var
+            hit = (idx, gsel, R, np.linalg.cholesky(R).T)
+            self._rows_cache[key] = hit
+        return hit
+
+    def _h_rows_gyro(self, idx, gsel):
+        """State points (N, n) -> the readings of accelerometers ``idx`` (g) then gyroscopes ``gsel``
+        (rad/s, positions in ``_gidx``), (N, 3 len(idx) + 3 len(gsel))."""
+        d = self.ndof
+        gu = self._gidx[gsel]
+
+        def h(X):
+            root = X[:, 3 * d:3 * d + 3] if self.moving_root else None
+            Z, Wg = self.h.with_gyro(X[:, :d], X[:, d:2 * d], X[:, 2 * d:3 * d], root)
+            if self.estimate_bias:
+                Z = Z + X[:, self._b0:self._b1].reshape(len(X), -1, 3)
+            Wg = Wg[:, gu]
+            if self._g1 > self._g0:
+                Wg = Wg + X[:, self._g0:self._g1].reshape(len(X), -1, 3)[:, gsel]
+            return np.concatenate([Z[:, idx].reshape(len(X), -1), Wg.reshape(len(X), -1)], axis=1)
+        return h
 
     def _h_rows(self, idx):
         """The measurement function of the units ``idx``: state points (N, n) -> readings (N, 3 len(idx)), g."""
@@ -642,6 +724,8 @@ class ModelBasedMethod:
         is right for white noise only; the reported variance adds this term."""
         d = self.ndof
         sc = np.sqrt(np.repeat(excess, 3))
+        if len(sc) < len(R0):                      # gyroscope rows: no excess accelerometer noise
+            sc = np.concatenate([sc, np.ones(len(R0) - len(sc))])
         try:
             Hm = np.linalg.solve(P_prior, Pxz).T                              # (m, n)
             Rex_inv = np.linalg.inv(R0 * sc[:, None] * sc[None, :])
@@ -665,10 +749,11 @@ class ModelBasedMethod:
         never drops below the nominal (calibrated or estimated) one."""
         k = len(idx)
         e = R @ (S_inv @ innov)
-        # block traces of e e^T + Pzz0 - Pzz0 S^-1 Pzz0 (diagonals only)
+        # block traces of e e^T + Pzz0 - Pzz0 S^-1 Pzz0 (diagonals only), the accelerometers' (the
+        # first 3 k rows; gyroscope rows after them keep their nominal noise)
         diag = e * e + np.diagonal(Pzz0) - np.einsum("ij,ji->i", Pzz0, S_inv @ Pzz0)
-        tr_m = diag.reshape(k, 3).sum(axis=1)
-        tr_r0 = np.diagonal(R0).reshape(k, 3).sum(axis=1)
+        tr_m = diag[:3 * k].reshape(k, 3).sum(axis=1)
+        tr_r0 = np.diagonal(R0)[:3 * k].reshape(k, 3).sum(axis=1)
         a = alpha[idx]
         c = np.minimum(np.maximum(tr_m / tr_r0, 0.0), 16.0 * np.maximum(a, 1.0))
         lam = min(math.exp(-(dt if dt else 0.01) / self._noise_memory_s), n_alpha / (n_alpha + 1.0))
@@ -721,9 +806,50 @@ class ModelBasedMethod:
             return self._static_output(f, vrow, x, alpha=alpha) is not None
         return False
 
+    def _for_gyro(self, state: dict, omega_radps):
+        """``(the method to run, its gyroscope readings (N, G, 3) rad/s or None, gyroscope units)``.
+
+        Gyroscopes are used where ``omega_radps`` (N, K, 3) rad/s (unit frames, NaN where a unit has
+        none) is given and ``use_gyro``.  The units that have one are fixed when the filter starts
+        (the state's ``gyro_units``): those with any finite reading in that first chunk.  A filter
+        started without gyroscopes goes on without them."""
+        gu = state.get("gyro_units")
+        if gu is None:
+            if omega_radps is None or not self._use_gyro or state.get("x") is not None:
+                return self, None, None
+            om = np.asarray(omega_radps, float)
+            gu = tuple(int(k) for k in np.nonzero(np.isfinite(om).any(axis=(0, 2)))[0]) if om.size else ()
+            if not gu:
+                return self, None, None
+        gu = tuple(int(k) for k in gu)
+        v = self._gyro_variant(gu)
+        if omega_radps is None:
+            return v, None, gu
+        om = np.asarray(omega_radps, float)
+        if om.ndim != 3 or om.shape[1:] != (len(self.model.units), 3):
+            raise EstimatorError(f"omega_radps must be (N, {len(self.model.units)}, 3) rad/s (one row per frame, one "
+                                 f"block per unit of model '{self.model.name}'), got shape {om.shape}",
+                                 option="omega_radps")
+        return v, om[:, list(gu)], gu
+
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record: list | None = None,
-             diagnostics: list | None = None):
-        """One chunk.  ``record``: a list that receives, per frame, ``(prediction, x, P)`` of the
+             diagnostics: list | None = None, *, omega_radps: np.ndarray | None = None):
+        """One chunk.  ``omega_radps``: optional (N, K, 3) gyroscope readings in rad/s, each unit's
+        frame, NaN where a unit has none or a reading is invalid (see :meth:`_for_gyro`)."""
+        impl, om, gu = self._for_gyro(state, omega_radps)
+        if gu is None:
+            return self._step(state, time_s, f_g, valid, record, diagnostics, None)
+        if om is None:
+            om = np.full((len(time_s), len(gu), 3), np.nan)
+        if len(om) != len(time_s):
+            raise EstimatorError(f"omega_radps has {len(om)} rows for {len(time_s)} frames", option="omega_radps")
+        out, new_state = impl._step(state, time_s, f_g, valid, record, diagnostics, om)
+        new_state["gyro_units"] = list(gu)
+        return out, new_state
+
+    def _step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record, diagnostics,
+              omega):
+        """One chunk (``omega``: (N, G, 3) rad/s for the gyroscope units ``_gidx``, or None).  ``record``: a list that receives, per frame, ``(prediction, x, P)`` of the
         output hypothesis (``prediction = (F, x_pred, P_pred)``, or None during a start-up bank),
         for :meth:`smooth`.  ``diagnostics``: a list that receives, per frame, a dict with
         ``nis_m`` (this frame's normalised innovation squared per measurement, NaN in a bank or
@@ -782,6 +908,7 @@ class ModelBasedMethod:
         for i in range(n_frames):
             t = float(time_s[i])
             vrow = np.asarray(valid[i], bool)
+            grow = None if omega is None else np.isfinite(omega[i]).all(axis=1)
             pred = None
             restarted = False
             if x is not None:
@@ -824,6 +951,10 @@ class ModelBasedMethod:
                     if trans:           # the translation goes on through a restart (its own mean and covariance)
                         hb = int(np.argmax(ll)) if len(x) > 1 else 0
                         carry = (x[hb, t0:].copy(), P[hb, t0:, t0:].copy())
+                    if self._gyro:      # so do the gyroscope biases and the unobservable angles' variance
+                        hb = int(np.argmax(ll)) if len(x) > 1 else 0
+                        g0, g1 = self._g0, self._g1
+                        gcarry = (x[hb, g0:g1].copy(), P[hb, g0:g1, g0:g1].copy(), P[hb, unobs, unobs].copy())
                     x = None
                     reset_left = max(self.policy.startup_frames, 1)
                     lost = lost_mon = False
@@ -836,6 +967,10 @@ class ModelBasedMethod:
                 x0, P0 = self._initial(f_g[i], vrow, prev if restarted else None)
                 if restarted and trans:
                     x0[t0:], P0[t0:, t0:] = carry
+                if restarted and self._gyro:
+                    g0, g1 = self._g0, self._g1
+                    x0[g0:g1], P0[g0:g1, g0:g1] = gcarry[0], gcarry[1]
+                    P0[unobs, unobs] = np.maximum(gcarry[2], _UNOBS_INIT_VAR)
                 x, P = self._hypotheses(x0, P0)
                 ll = np.zeros(len(x))
                 k0, bad, nis, restart = k, 0, 1.0, False
@@ -846,15 +981,32 @@ class ModelBasedMethod:
             extra_var = None
             if first and vrow.any():
                 x, P, ll = self._first_update(x, P, f_g[i], vrow)
-            elif vrow.any():
-                idx, R0, R_chol_T = self._rows(vrow, chol=True)
-                z = f_g[i, idx].reshape(-1)
+            elif vrow.any() or (grow is not None and grow.any()):
+                if grow is None:
+                    idx, R0, R_chol_T = self._rows(vrow, chol=True)
+                    z = f_g[i, idx].reshape(-1)
+                    h_fn = self._h_rows(idx)
+                    m_gyro = 0
+                else:
+                    idx, gsel, R0, R_chol_T = self._rows_gyro(vrow, grow)
+                    wz = omega[i, gsel]
+                    z = np.concatenate([f_g[i, idx].reshape(-1), wz.reshape(-1)])
+                    if self._gyro_rel > 0 and len(gsel):
+                        # scale and axis errors: a noise proportional to the rate (the reading's magnitude)
+                        gv = np.repeat(self._gyro_var + (self._gyro_rel * np.linalg.norm(wz, axis=1)) ** 2, 3)
+                        ma = 3 * len(idx)
+                        R0 = R0.copy()
+                        R0[ma:, ma:] = np.diag(gv)
+                        R_chol_T = R_chol_T.copy()
+                        R_chol_T[ma:, ma:] = np.diag(np.sqrt(gv))
+                    h_fn = self._h_rows_gyro(idx, gsel)
+                    m_gyro = 3 * len(gsel)
                 if H > 1:
                     if trans:
-                        up = cubature_update(x[:, :t0], P[:, :t0, :t0], z, self._h_rows(idx), R0, R_chol_T)
+                        up = cubature_update(x[:, :t0], P[:, :t0, :t0], z, h_fn, R0, R_chol_T)
                         x, P = self._condition_translation(x, P, up)
                     else:
-                        up = cubature_update(x, P, z, self._h_rows(idx), R0, R_chol_T)
+                        up = cubature_update(x, P, z, h_fn, R0, R_chol_T)
                         x, P = up.x, up.P
                     eps = up.nis
                     ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
@@ -864,6 +1016,8 @@ class ModelBasedMethod:
                         a = np.maximum(alpha[idx], 1.0)
                         if np.any(a != 1.0):
                             sq = np.repeat(np.sqrt(a), 3)
+                            if m_gyro:
+                                sq = np.concatenate([sq, np.ones(m_gyro)])
                             R = R0 * sq[:, None] * sq[None, :]
                             R_chol_T = R_chol_T * sq[None, :]
                     seen = {}
@@ -883,12 +1037,12 @@ class ModelBasedMethod:
                         return Rm if R2 is Rm else R2[0]
 
                     if trans:
-                        up = cubature_update(x[:, :t0], P[:, :t0, :t0], z, self._h_rows(idx), R, R_chol_T,
+                        up = cubature_update(x[:, :t0], P[:, :t0, :t0], z, h_fn, R, R_chol_T,
                                              reweight=reweight)
                         x, P = self._condition_translation(x, P, up)
                         P_prior = P_prior[:, :t0, :t0]
                     else:
-                        up = cubature_update(x, P, z, self._h_rows(idx), R, R_chol_T, reweight=reweight)
+                        up = cubature_update(x, P, z, h_fn, R, R_chol_T, reweight=reweight)
                         x, P = up.x, up.P
                     eps = up.nis
                     m = up.innov.shape[1]
@@ -977,7 +1131,7 @@ class ModelBasedMethod:
                 diagnostics.append({"nis_m": nis_m, "nis": nis, "bank": H, "restart": restarted,
                                     "inconsistent": inconsistent, "closed_form": closed})
         flags = self._flags(flags, q_out, sd_out, valid)
-        if len(unobs):
+        if len(unobs) and not self._gyro:
             q_out[:, unobs] = np.nan
         new_state = {"x": None if x is None else x.copy(), "P": None if P is None else P.copy(),
                      "loglik": None if ll is None else ll.copy(), "t": t_prev, "k": k, "nis": nis, "k0": k0,
@@ -1006,7 +1160,14 @@ class ModelBasedMethod:
                 flags[:, ji] |= np.where(~valid[:, units].all(axis=1), FLAG_UNIT_EXCLUDED, 0)
         return flags
 
-    def smooth(self, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray | None = None) -> MethodOutput:
+    def smooth(self, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray | None = None,
+               omega_radps: np.ndarray | None = None) -> MethodOutput:
+        """Offline: the filter forward (with the gyroscope readings ``omega_radps`` (N, K, 3) rad/s
+        where given, as :meth:`step`), then a Rauch-Tung-Striebel pass backward."""
+        impl, om, gu = self._for_gyro(self.init_state(), omega_radps)
+        return impl._smooth(time_s, f_g, valid, om)
+
+    def _smooth(self, time_s: np.ndarray, f_g: np.ndarray, valid, omega) -> MethodOutput:
         """Offline: the filter forward, then a Rauch-Tung-Striebel pass backward (fixed interval).
 
         Uses every frame for every estimate, so it is not a streaming method (not registered as
@@ -1019,7 +1180,7 @@ class ModelBasedMethod:
         valid = np.ones(f_g.shape[:2], bool) if valid is None else np.asarray(valid, bool)
         rec: list = []
         diag: list = []
-        out, _ = self.step(self.init_state(), time_s, f_g, valid, record=rec, diagnostics=diag)
+        out, _ = self._step(self.init_state(), time_s, f_g, valid, rec, diag, omega)
         d = self.ndof
         xs = np.array([r[1] for r in rec])
         Ps = np.array([r[2] for r in rec])
@@ -1043,7 +1204,7 @@ class ModelBasedMethod:
         sd = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, :d], 0.0))
         flags = out.joint_flags & (FLAG_NO_DATA | FLAG_UNIT_EXCLUDED | FLAG_AMBIGUOUS)
         flags = self._flags(flags, q, sd, valid)
-        if len(self._unobs):
+        if len(self._unobs) and not self._gyro:
             q[:, self._unobs] = np.nan
         if self.translating:
             tp = self._tr_p

@@ -48,6 +48,12 @@ class ModelParams:
     ``root_accel_tau_s`` s; this replaces the random walk of ``root_accel_psd``), and report its
     translation, the acceleration through a leaky double integration with time constant
     ``translation_tau_s`` (s) (``docs/model-based.md``, "Free root translation").
+
+    Gyroscopes (``docs/model-based.md``, "Gyroscopes"; used where the recording carries them and
+    ``use_gyro``): white noise ``gyro_noise_dps`` (deg/s sd per axis) plus ``gyro_rate_error_pct`` (%
+    of the reading's magnitude, sd per axis: scale and axis errors); ``estimate_gyro_bias`` (None:
+    True wherever gyroscopes are used) adds a bias state per gyroscope axis, a random walk of PSD
+    ``gyro_bias_psd_dps2ps`` ((deg/s)^2/s) starting at zero with sd ``init_gyro_bias_sd_dps`` (deg/s).
     """
 
     noise_cov_g2: dict | None = None
@@ -90,6 +96,12 @@ class ModelParams:
     translation_sd_m: float = 0.1
     root_return_tau_s: float = 0.5
     root_accel_tau_s: float = 0.05
+    use_gyro: bool = True
+    gyro_noise_dps: float = 0.3
+    gyro_rate_error_pct: float = 5.0
+    estimate_gyro_bias: object = None
+    init_gyro_bias_sd_dps: float = 2.0
+    gyro_bias_psd_dps2ps: float = 1e-4
 
     def __post_init__(self):
         jerk = np.asarray(self.jerk_psd, float) if not isinstance(self.jerk_psd, str) else np.array(np.nan)
@@ -137,6 +149,22 @@ class ModelParams:
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
                     or not (np.isfinite(v) and v > 0):
                 raise EstimatorError(f"{name} must be a positive number ({what}), got {v!r}", option=name)
+        for name in ("use_gyro",):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise EstimatorError(f"{name} must be True or False, got {getattr(self, name)!r}", option=name)
+        if self.estimate_gyro_bias is not None and not isinstance(self.estimate_gyro_bias, (bool, np.bool_)):
+            raise EstimatorError("estimate_gyro_bias must be True, False or None (None: True wherever gyroscopes "
+                                 f"are used), got {self.estimate_gyro_bias!r}", option="estimate_gyro_bias")
+        for name, what, zero in (("gyro_noise_dps", "deg/s sd per axis of the gyroscope's white noise, e.g. 0.3", False),
+                                 ("gyro_rate_error_pct", "% of the rate: the sd per axis of an uncalibrated "
+                                  "gyroscope's scale and misalignment error, e.g. 5.0", True),
+                                 ("init_gyro_bias_sd_dps", "deg/s: the prior sd of each gyroscope bias, e.g. 2.0", False),
+                                 ("gyro_bias_psd_dps2ps", "(deg/s)^2/s: the gyroscope bias random walk, e.g. 1e-4", True)):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(v) and (v >= 0 if zero else v > 0)):
+                raise EstimatorError(f"{name} must be a {'number >= 0' if zero else 'positive number'} ({what}), "
+                                     f"got {v!r}", option=name)
         if self.noise_cov_g2 is not None and not isinstance(self.noise_cov_g2, dict):
             raise EstimatorError("noise_cov_g2 must be a dict {unit name: (3, 3) covariance in g^2} or None, "
                                  f"got {type(self.noise_cov_g2).__name__}")

@@ -813,24 +813,21 @@ class ModelBasedMethod:
         none) is given and ``use_gyro``.  The units that have one are fixed when the filter starts
         (the state's ``gyro_units``): those with any finite reading in that first chunk.  A filter
         started without gyroscopes goes on without them."""
+        om = None
+        if omega_radps is not None and self._use_gyro:
+            om = np.asarray(omega_radps, float)
+            if om.ndim != 3 or om.shape[1:] != (len(self.model.units), 3):
+                raise EstimatorError(f"omega_radps must be (N, {len(self.model.units)}, 3) rad/s (one row per frame, "
+                                     f"one block per unit of model '{self.model.name}'), got shape {om.shape}")
         gu = state.get("gyro_units")
         if gu is None:
-            if omega_radps is None or not self._use_gyro or state.get("x") is not None:
+            if om is None or state.get("x") is not None:
                 return self, None, None
-            om = np.asarray(omega_radps, float)
             gu = tuple(int(k) for k in np.nonzero(np.isfinite(om).any(axis=(0, 2)))[0]) if om.size else ()
             if not gu:
                 return self, None, None
         gu = tuple(int(k) for k in gu)
-        v = self._gyro_variant(gu)
-        if omega_radps is None:
-            return v, None, gu
-        om = np.asarray(omega_radps, float)
-        if om.ndim != 3 or om.shape[1:] != (len(self.model.units), 3):
-            raise EstimatorError(f"omega_radps must be (N, {len(self.model.units)}, 3) rad/s (one row per frame, one "
-                                 f"block per unit of model '{self.model.name}'), got shape {om.shape}",
-                                 option="omega_radps")
-        return v, om[:, list(gu)], gu
+        return self._gyro_variant(gu), None if om is None else om[:, list(gu)], gu
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record: list | None = None,
              diagnostics: list | None = None, *, omega_radps: np.ndarray | None = None):
@@ -842,9 +839,10 @@ class ModelBasedMethod:
         if om is None:
             om = np.full((len(time_s), len(gu), 3), np.nan)
         if len(om) != len(time_s):
-            raise EstimatorError(f"omega_radps has {len(om)} rows for {len(time_s)} frames", option="omega_radps")
+            raise EstimatorError(f"omega_radps has {len(om)} rows for {len(time_s)} frames; give one row of "
+                                 "gyroscope readings per frame")
         out, new_state = impl._step(state, time_s, f_g, valid, record, diagnostics, om)
-        new_state["gyro_units"] = list(gu)
+        new_state["gyro_units"] = np.array(gu, dtype=int)
         return out, new_state
 
     def _step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray, record, diagnostics,

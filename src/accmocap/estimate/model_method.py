@@ -54,11 +54,20 @@ sample periods) over which the prediction knows less than the start-up prior, th
 as at start-up (closed form, the branch nearest the last consistent angles, the rate bank); the
 frames of a restarted bank carry ``FLAG_AMBIGUOUS``.
 
+Gyroscopes (``docs/model-based.md``, "Gyroscopes"): where ``step``/``smooth`` get ``omega_radps``
+(N, K, 3) rad/s, unit frames, the state gains a bias per gyroscope axis (``estimate_gyro_bias``, after
+the accelerometer biases, before a free root's translation states) and each frame's gyroscope
+readings, ``R_unit_segment R_world_segment^T omega_world_segment(q, qd) [+ b]``
+(:meth:`accmocap.estimate.fastmodel.SpecificForceModel.with_gyro`), are stacked after the
+accelerometers' in the same update (noise ``gyro_noise_dps`` plus ``gyro_rate_error_pct`` of the
+rate); NaN readings leave that unit to its accelerometer.
+
 Observability: DOFs gravity cannot observe (:func:`accmocap.angles.unobservable_dofs`, e.g. a
 rotation about the vertical at the root) stay in the state; their rates are seen through the
 centripetal and tangential accelerations they cause, but their angle is not: its variance grows
 (capped at ``unobservable_sd_cap_deg`` to stay finite) and the angle is reported as NaN with that
-standard deviation and ``FLAG_SINGULAR``.
+standard deviation and ``FLAG_SINGULAR``.  With gyroscopes it is reported: the rotation since the
+start, its variance growing with the gyroscope bias drift.
 
 Output per frame: the filtered angles (causal, streams), ``sd_rad`` from the filter covariance
 (scaled as above), and joint flags (``FLAG_UNIT_EXCLUDED`` where a unit on the joint's segment
@@ -921,7 +930,14 @@ class ModelBasedMethod:
                 x, P = predict(x, P, F, Q)
                 if self._nis_gate > 0 and nis > self._nis_gate:
                     c = min(nis / self._nis_gate, self._max_inflate)
-                    if trans:
+                    if self._g1 > self._g0:
+                        # not the gyroscope biases (nor a free root's v_c, p_c, m, v, p): slow random
+                        # walks the readings barely see; inflated every inconsistent frame they grew
+                        # without bound and took up the misfit (DIODEM: -140 deg/s)
+                        sc = np.full(n, math.sqrt(c))
+                        sc[self._g0:] = 1.0
+                        P = P * sc[:, None] * sc[None, :]
+                    elif trans:
                         # the observed part only (congruence diag(sqrt(c), 1)): v_c, p_c, m, v, p are
                         # functions of the root acceleration's history, which the inflation already
                         # widens; inflated on their own they grew without bound (no reading corrects them)

@@ -98,6 +98,9 @@ class RealChain:
     moving_root: bool = False
     notes: list[str] = field(default_factory=list)
     fit: dict = field(default_factory=dict)
+    gyro_radps: np.ndarray | None = None
+    """(N, K, 3) the units' gyroscope readings, rad/s, unit frames (the recording carries them only with
+    ``load_real_chain(..., with_gyro=True)``)."""
 
     @property
     def score_mask(self) -> np.ndarray:
@@ -395,7 +398,7 @@ def _build(name: str, t: np.ndarray, R_w_body: np.ndarray, segs: list[_Seg], acc
     if missing:
         notes.append(f"{missing} of {n} samples have no reference (left out of scores, counted)")
     return RealChain(name, model, rec, truth, float(fit_end - t[0]), scored or hinge, hinge, rest,
-                     root_acc_w is not None, notes, fit)
+                     root_acc_w is not None, notes, fit, np.array(gyr_radps, float))
 
 
 # --------------------------------------------------------------------------- the datasets
@@ -556,11 +559,19 @@ def load_broad(root: Path, fit_fraction: float, trial: str = "05_undisturbed_slo
 _LOADERS = {"repoimu": load_repoimu, "diodem": load_diodem, "openaxes": load_openaxes, "broad": load_broad}
 
 
-def load_real_chain(name: str, root: Path | str | None = None, fit_fraction: float = 0.3) -> RealChain:
-    """One real chain by name (:data:`REAL_CHAINS`) from ``root`` (default :data:`SHARED_DATA_DIR`)."""
+def load_real_chain(name: str, root: Path | str | None = None, fit_fraction: float = 0.3,
+                    with_gyro: bool = False) -> RealChain:
+    """One real chain by name (:data:`REAL_CHAINS`) from ``root`` (default :data:`SHARED_DATA_DIR`).
+    ``with_gyro``: the recording also carries the units' gyroscope readings (rad/s, unit frames; the
+    same readings the mounting fit used); without it, accelerometers only (as every score so far)."""
     if name not in _LOADERS:
         raise InputFileError(f"unknown real chain '{name}'; choose one of: {', '.join(REAL_CHAINS)}")
     if not (0.05 <= fit_fraction <= 0.8):
         raise InputFileError(f"fit_fraction must be in [0.05, 0.8] (the part of the recording used for "
                              f"fitting the geometry), got {fit_fraction!r}")
-    return _LOADERS[name](Path(root) if root is not None else SHARED_DATA_DIR, fit_fraction)
+    c = _LOADERS[name](Path(root) if root is not None else SHARED_DATA_DIR, fit_fraction)
+    if with_gyro:
+        r = c.recording
+        from dataclasses import replace
+        c = replace(c, recording=Recording(r.time_s, r.f_g, list(r.unit_names), c.gyro_radps))
+    return c

@@ -135,13 +135,64 @@ def test_vertical_dof_is_reported_with_a_growing_sd():
     assert np.isfinite(out.q_rad).all()
     sd = np.degrees(out.sd_rad[:, 0])
     e = _err_deg(out.q_rad[:, 0], tq[:, 0])
-    # measured: mean sd 0.84, 1.42, 2.10, 2.97 deg over 0-5, 5-15, 15-30, 30-60 s; error rms 0.52 ... 2.81 deg
+    # measured: mean sd 1.39, 5.00, 11.2, 22.5 deg over 0-5, 5-15, 15-30, 30-60 s (the floor of
+    # gyro_heading_drift_dps = 0.5 deg/s from 3 s on; the filter's own 0.84 ... 2.97); error rms 0.52 ... 2.81 deg
     assert sd[1000:1500].mean() < sd[3000:3500].mean() < sd[5500:].mean()
     assert (np.abs(e) < 2 * sd).mean() > 0.9
+    # the filter's own sd grows too, without the floor: 0.84 ... 2.97 deg
+    own, _ = _run(model, rec, gyro_heading_drift_dps=0.0)
+    sd_own = np.degrees(own.sd_rad[:, 0])
+    assert sd_own[1000:1500].mean() < sd_own[3000:3500].mean() < sd_own[5500:].mean()
+    assert (np.abs(_err_deg(own.q_rad[:, 0], tq[:, 0])) < 2 * sd_own).mean() > 0.9
+    assert out.joint_flags[-1, 0] & FLAG_SINGULAR and not own.joint_flags[-1, 0] & FLAG_SINGULAR
     # with a large bias drift the sd passes singular_sd_deg and the joint is flagged
     loose, _ = _run(model, rec, gyro_bias_psd_dps2ps=1.0)
     assert np.degrees(loose.sd_rad[-1, 0]) > 5.0
     assert loose.joint_flags[-1, 0] & FLAG_SINGULAR
+
+
+def test_free_root_with_gyroscopes():
+    """The free-root walk of test_free_root.py (pelvis yzx free, hip, knee; calibrated low-cost
+    accelerometers) with uncalibrated gyroscopes: the pelvis tilt and the translation are far more
+    accurate, and the heading (about the vertical, NaN without gyroscopes) is reported with an sd
+    that covers its error."""
+    from test_free_root import NOISE, Walk, _model, _noise
+    from accmocap import capture
+    m = _model()
+    sim = simulate(m, Walk(), duration_s=20.0, rate_hz=100.0, errors=NOISE, seed=1, gyro=GyroErrorModel())
+    tq = sim.truth.q_rad.copy()
+    tq[:, 0] -= tq[0, 0]
+    p_true, _ = Walk().root(sim.recording.time_s)
+    res = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for use in (False, True):
+            res[use] = capture(m, sim.recording, method="model", noise_cov_g2=_noise(m), use_gyro=use).angles
+    e = {u: _err_deg(r.q_rad, tq)[300:] for u, r in res.items()}
+    rms = {u: np.sqrt(np.mean(v[:, 1:] ** 2, axis=0)) for u, v in e.items()}
+    # measured: pelvis tilt 1.82, 2.21 deg without, 0.10, 0.18 with; hip and knee 0.48-0.79 -> 0.14-0.23
+    assert np.all(rms[True] < 0.5 * rms[False]), rms
+    assert np.isnan(res[False].q_rad[:, 0]).all() and np.isfinite(res[True].q_rad[:, 0]).all()
+    # heading: rms 7.3 deg (the filter's own sd was 3.5 at 20 s; the drift floor makes it 10)
+    inside = (np.abs(e[True][:, 0]) < 2 * np.degrees(res[True].sd_rad[300:, 0])).mean()
+    assert inside > 0.9, inside
+    tr = {u: np.column_stack([r.extra[c] for c in m.translation_names])[300:] for u, r in res.items()}
+    p = p_true[300:] - p_true[300:].mean(axis=0)
+    err_tr = {u: np.sqrt(np.mean((v - p) ** 2)) for u, v in tr.items()}
+    # measured (rms over x, y, z, about the mean): 0.042 m without, 0.013 m with
+    assert err_tr[True] < 0.6 * err_tr[False], err_tr
+
+
+def test_chunked_equals_batch_with_gyroscopes_and_a_vertical_dof():
+    model = _yaw_model()
+    sim = simulate(model, _Sines([1.0, 0.8], [0.15, 0.4], [0.3, 0.2]), duration_s=3, rate_hz=100, errors=ACC,
+                   gyro=GyroErrorModel(), seed=3)
+    pipe = CapturePipeline(model, method="model", warn_unobservable=False)
+    batch = pipe.run(sim.recording).angles
+    chunked = pipe.run(sim.recording, chunk_size=37).angles
+    np.testing.assert_allclose(chunked.q_rad, batch.q_rad, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(chunked.sd_rad, batch.sd_rad, rtol=0, atol=1e-12)
+    assert np.isfinite(batch.q_rad).all()
 
 
 def test_chunked_equals_batch_with_gyroscopes(arm_gyro):

@@ -282,6 +282,7 @@ class ModelBasedMethod:
         self._init_gyro_bias_var = np.radians(float(p.init_gyro_bias_sd_dps)) ** 2
         self._est_gyro_bias = True if p.estimate_gyro_bias is None else bool(p.estimate_gyro_bias)
         self._variants: dict = {}
+        self._drift = np.radians(float(p.gyro_heading_drift_dps))                 # rad/s
 
     def _gyro_variant(self, gidx: tuple) -> "ModelBasedMethod":
         """This method with gyroscopes on the units ``gidx`` (model order): the state gains a bias
@@ -1144,6 +1145,15 @@ class ModelBasedMethod:
             if diagnostics is not None:
                 diagnostics.append({"nis_m": nis_m, "nis": nis, "bank": H, "restart": restarted,
                                     "inconsistent": inconsistent, "closed_form": closed})
+        t_start = state.get("t_start")
+        if self._gyro and len(unobs) and n_frames:
+            # an angle only the gyroscopes see: at least the drift allowed since the start (the
+            # filter's own variance learnt the common vertical bias too well on a free root: 10 deg
+            # off after 20 s with an sd of 3.5)
+            if t_start is None:
+                t_start = float(time_s[0])
+            floor = self._drift * (np.asarray(time_s, float) - t_start)
+            sd_out[:, unobs] = np.maximum(sd_out[:, unobs], floor[:, None])
         flags = self._flags(flags, q_out, sd_out, valid)
         if len(unobs) and not self._gyro:
             q_out[:, unobs] = np.nan
@@ -1153,6 +1163,8 @@ class ModelBasedMethod:
                      "restart": restart, "restarts": restarts, "alpha": alpha.copy(), "n_alpha": n_alpha,
                      "win": win.copy(), "win_i": win_i, "lost": lost, "lost_mon": lost_mon, "reset_left": reset_left, "dis": dis,
                      "mon": mon_state, "beta": beta.copy(), "rho": rho.copy()}
+        if self._gyro and t_start is not None:
+            new_state["t_start"] = float(t_start)
         if trans:
             return MethodOutput(q_out, sd_out, flags, tr_out, tr_sd), new_state
         return MethodOutput(q_out, sd_out, flags), new_state
@@ -1216,6 +1228,9 @@ class ModelBasedMethod:
             Ps[i] = rec[i][2] + G @ (Ps[i + 1] - Pp) @ G.T
         q = xs[:, :d].copy()
         sd = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, :d], 0.0))
+        if self._gyro and len(self._unobs) and len(time_s):
+            floor = self._drift * (np.asarray(time_s, float) - float(time_s[0]))
+            sd[:, self._unobs] = np.maximum(sd[:, self._unobs], floor[:, None])
         flags = out.joint_flags & (FLAG_NO_DATA | FLAG_UNIT_EXCLUDED | FLAG_AMBIGUOUS)
         flags = self._flags(flags, q, sd, valid)
         if len(self._unobs) and not self._gyro:

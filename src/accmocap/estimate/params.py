@@ -53,7 +53,9 @@ class ModelParams:
     ``use_gyro``): white noise ``gyro_noise_dps`` (deg/s sd per axis) plus ``gyro_rate_error_pct`` (%
     of the reading's magnitude, sd per axis: scale and axis errors); ``estimate_gyro_bias`` (None:
     True wherever gyroscopes are used) adds a bias state per gyroscope axis, a random walk of PSD
-    ``gyro_bias_psd_dps2ps`` ((deg/s)^2/s) starting at zero with sd ``init_gyro_bias_sd_dps`` (deg/s).
+    ``gyro_bias_psd_dps2ps`` ((deg/s)^2/s) starting at zero with sd ``init_gyro_bias_sd_dps`` (deg/s);
+    an angle gravity cannot observe is reported with an sd of at least ``gyro_heading_drift_dps`` (deg/s)
+    times the time since the filter started.
     """
 
     noise_cov_g2: dict | None = None
@@ -102,6 +104,7 @@ class ModelParams:
     estimate_gyro_bias: object = None
     init_gyro_bias_sd_dps: float = 2.0
     gyro_bias_psd_dps2ps: float = 1e-4
+    gyro_heading_drift_dps: float = 0.5
 
     def __post_init__(self):
         jerk = np.asarray(self.jerk_psd, float) if not isinstance(self.jerk_psd, str) else np.array(np.nan)
@@ -159,7 +162,9 @@ class ModelParams:
                                  ("gyro_rate_error_pct", "% of the rate: the sd per axis of an uncalibrated "
                                   "gyroscope's scale and misalignment error, e.g. 5.0", True),
                                  ("init_gyro_bias_sd_dps", "deg/s: the prior sd of each gyroscope bias, e.g. 2.0", False),
-                                 ("gyro_bias_psd_dps2ps", "(deg/s)^2/s: the gyroscope bias random walk, e.g. 1e-4", True)):
+                                 ("gyro_bias_psd_dps2ps", "(deg/s)^2/s: the gyroscope bias random walk, e.g. 1e-4", True),
+                                 ("gyro_heading_drift_dps", "deg/s: the least drift assumed for an angle only the "
+                                  "gyroscopes see, e.g. 0.5", True)):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
                     or not (np.isfinite(v) and (v >= 0 if zero else v > 0)):

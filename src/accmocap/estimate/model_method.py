@@ -77,7 +77,8 @@ in a restarted bank).  :meth:`ModelBasedMethod.smooth`
 adds an offline Rauch-Tung-Striebel pass.
 
 The state is a plain dict of numpy arrays and numbers (``x``, ``P``, ``loglik``, ``t``, ``k``,
-``nis``, ``k0``, ``dt``, ``bad``, ``q_good``, ``restart``, ``restarts``); a run
+``nis``, ``k0``, ``dt``, ``bad``, ``q_good``, ``restart``, ``restarts``; with gyroscopes also
+``gyro_units`` and, with an unobservable DOF, ``t_start``); a run
 split into chunks with the state carried over equals the unsplit run (the same operations in the
 same order; tested to 1e-12).
 """

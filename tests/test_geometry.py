@@ -99,8 +99,14 @@ def test_cli_writes_the_calibration_file_and_capture_applies_it(tmp_path, capsys
                  str(tmp_path / "geom.json"), "--out", str(tmp_path / "cap")]) == 0
 
 
-def test_without_gyroscope_it_says_what_is_missing():
+def test_without_gyroscope_the_accelerometer_only_path_is_taken():
+    """Without gyroscope columns the accelerometer-only path runs (its accuracy and refusals:
+    tests/test_geometry_accel.py)."""
     m = load_model("arm")
     sim = simulate(m, make_motion("swing", m), duration_s=2.0, rate_hz=50.0, seed=0)
-    with pytest.raises(CalibrationError, match=r"needs gyroscope columns.*accelerometers alone is not implemented"):
-        calibrate_geometry(m, sim.recording)
+    assert calibrate_geometry(m, sim.recording).report["path"] == "accelerometer-only"
+
+
+def test_with_gyroscopes_the_report_names_the_path():
+    res = calibrate_geometry(CHAIN, _sim(CHAIN, 1, duration_s=5.0).recording)
+    assert res.report["path"] == "gyroscope"

@@ -45,8 +45,12 @@ from ..kinematics.forward import G0_MPS2
 from ..model.body import WORLD, BodyModel
 from ..io.calibration import CalibrationResult, utc_now
 from ..model.unit_calibration import UnitCalibration
+from ..kinematics.forward import sensor_model
 
-__all__ = ["calibrate_geometry", "lever_arm_residuals", "angular_acceleration", "NULL_REL", "split_half_agreement"]
+__all__ = ["calibrate_geometry", "calibrate_geometry_accel", "PATH_GYRO", "PATH_ACCEL", "lever_arm_residuals", "angular_acceleration", "NULL_REL", "split_half_agreement"]
+
+PATH_GYRO = "gyroscope"
+PATH_ACCEL = "accelerometer-only"
 
 NULL_REL = 1e-2
 """A direction of the lever arms whose singular value (of the residuals' Jacobian) is below this fraction
@@ -86,8 +90,12 @@ def _eff_factor(r: np.ndarray, blocks: int) -> float:
 
 
 def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: float = 0.1,
-                       min_rate_radps: float = 0.0) -> CalibrationResult:
+                       min_rate_radps: float = 0.0, accel_options: dict | None = None) -> CalibrationResult:
     """Joint centres and unit lever arms of ``model`` from ``recording`` (accelerometer and gyroscope).
+
+    A recording without gyroscope columns takes the accelerometer-only path,
+    :func:`calibrate_geometry_accel` (``accel_options``: its keyword options); the report's ``path`` says
+    which was used (:data:`PATH_GYRO` or :data:`PATH_ACCEL`).
 
     Returns a :class:`CalibrationResult` whose units carry ``position_m`` (and ``std_errors``) and whose
     report has ``joints``: ``{name: {"origin_m", "origin_sd_m", "units", "rms_residual_mps2", ...}}``.
@@ -96,23 +104,44 @@ def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: floa
     """
     recording.check_against(model, "recording")
     if recording.omega_radps is None or not np.any(recording.has_gyro):
-        raise CalibrationError(
-            "geometry calibration needs gyroscope columns (<unit>_gx,_gy,_gz, rad/s) for the units of each "
-            "joint; this recording has none (import them with `accmocap import`, which writes them where the "
-            "source has them). Geometry from accelerometers alone is not implemented")
+        return calibrate_geometry_accel(model, recording, **(accel_options or {}))
     rate = recording.rate_hz
-    f = recording.f_g * G0_MPS2
-    ok_rows = np.isfinite(f).all(axis=(1, 2))
-    units_by_seg = {s: [u for u in model.units_on(s) if recording.has_gyro[u.index]] for s in model.segments}
     w_all = recording.omega_radps
     wd_all = np.full_like(w_all, np.nan)
     for u in model.units:
         if recording.has_gyro[u.index]:
             wd_all[:, u.index] = angular_acceleration(np.nan_to_num(w_all[:, u.index]), rate, window_s)
+    positions, joint_report = _fit_lever_arms(model, recording.f_g * G0_MPS2, w_all, wd_all,
+                                              np.asarray(recording.has_gyro, bool), min_rate_radps)
+    if not positions:
+        raise CalibrationError("geometry: no joint could be estimated (each needs units with gyroscopes on its "
+                               f"segment and, for a child joint, on its parent): {joint_report}")
+    return _result(positions, joint_report, rate, "Seel 2012 norm equality, gyroscope", PATH_GYRO)
+
+
+def _result(positions, joint_report, rate, method, path, extra=None) -> CalibrationResult:
+    now = utc_now()
+    units = {}
+    for name, (p, c) in positions.items():
+        units[name] = UnitCalibration(
+            name=name, position_m=p, method="geometry", date_utc=now,
+            std_errors={"position_m": np.sqrt(np.maximum(np.diag(c), 0)).tolist()})
+    report = {"joints": joint_report, "rate_hz": rate, "method": method, "path": path}
+    report.update(extra or {})
+    return CalibrationResult("geometry", units, report=report, warnings=[])
+
+
+def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=None):
+    """The norm-equality fit, joint by joint.  ``f`` (N, K, 3) m/s^2, ``w_all`` / ``wd_all`` (N, K, 3) each
+    unit's angular rate (rad/s) and acceleration (rad/s^2) in its own frame, ``has_w`` (K,) the units that
+    have them.  Returns ``(positions, joint_report)``: unit -> (position (3,), covariance (3, 3)) in its
+    segment's frame (metres), and the per-joint report."""
+    eff_factor = eff_factor or _eff_factor
+    ok_rows = np.isfinite(f).all(axis=(1, 2))
+    units_by_seg = {s: [u for u in model.units_on(s) if has_w[u.index]] for s in model.segments}
     positions: dict[str, tuple[np.ndarray, np.ndarray]] = {}      # unit -> (p (3,), cov (3,3)) in segment frame
     to_joint: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}   # (unit, joint) -> (o, cov) unit frame
     joint_report: dict = {}
-    warnings: list[str] = []
     for j in model.joints:
         child = units_by_seg[j.segment]
         if j.parent == WORLD and j.free:
@@ -167,7 +196,7 @@ def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: floa
         m = len(r)
         dof = max(m - (len(x) - len(null)), 1)
         blocks = max(len(pairs) + len(fixed), 1)
-        s2 = float(r @ r / dof) * _eff_factor(r, blocks)
+        s2 = float(r @ r / dof) * eff_factor(r, blocks)
         s_inv = np.where(s > tol, 1.0 / np.where(s > tol, s, 1.0), 0.0)
         cov = (Vt.T * s_inv ** 2) @ Vt * s2
         o = x.reshape(-1, 3)
@@ -202,18 +231,222 @@ def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: floa
             rep["origin_m"] = list(map(float, j.origin_m))     # a fixed base: the origin is the world's choice
             rep["origin_sd_m"] = None
         joint_report[j.name] = rep
-    if not positions:
-        raise CalibrationError("geometry: no joint could be estimated (each needs units with gyroscopes on its "
-                               f"segment and, for a child joint, on its parent): {joint_report}")
-    now = utc_now()
-    units = {}
-    for name, (p, c) in positions.items():
-        units[name] = UnitCalibration(
-            name=name, position_m=p, method="geometry", date_utc=now,
-            std_errors={"position_m": np.sqrt(np.maximum(np.diag(c), 0)).tolist()})
-    return CalibrationResult("geometry", units, report={"joints": joint_report, "rate_hz": rate,
-                                                        "method": "Seel 2012 norm equality, gyroscope"},
-                             warnings=warnings)
+    return positions, joint_report
+
+
+ACCEL_MAX_SD_M = 2e-2
+"""Accelerometer-only path: the largest standard error (any observable component of any unit position or
+joint centre, metres) accepted; above it the motion does not excite the lever arms enough."""
+
+
+def _geometry_vector(model: BodyModel) -> np.ndarray:
+    """Every unit position (segment frame) and every joint origin (parent frame), metres, flattened."""
+    return np.concatenate([u.position_m for u in model.units] + [j.origin_m for j in model.joints])
+
+
+def _with_geometry(model: BodyModel, x: np.ndarray) -> BodyModel:
+    """``model`` with the geometry vector ``x`` (:func:`_geometry_vector`'s layout)."""
+    k = len(model.units)
+    d = model.to_dict()
+    for i, u in enumerate(d["units"]):
+        u["position"] = x[3 * i:3 * i + 3].tolist()
+    for i, j in enumerate(d["joints"]):
+        j["origin"] = x[3 * (k + i):3 * (k + i) + 3].tolist()
+    return BodyModel.build(model.name, d["joints"], d["units"], d["gravity"], model.source, model.description)
+
+
+def _eff_factor_iat(r: np.ndarray, blocks: int) -> float:
+    """Variance inflation ``1 + 2 sum_k rho_k`` (the integrated autocorrelation time, Geyer's initial
+    positive sequence: summed while consecutive pairs of autocorrelations stay positive), >= 1.
+
+    The accelerometer-only path's residuals carry the estimator's errors in the rates, slow compared with
+    the sampling; the lag-1 AR(1) factor of the gyroscope path undercounts their correlation."""
+    rs = r.reshape(blocks, -1)
+    rs = rs - rs.mean(axis=1, keepdims=True)
+    n = rs.shape[1]
+    den = float(np.sum(rs * rs))
+    if den <= 0 or n < 4:
+        return 1.0
+    nfft = 1 << (2 * n - 1).bit_length()
+    spec = np.fft.rfft(rs, nfft, axis=1)
+    acf = np.fft.irfft(spec * np.conj(spec), nfft, axis=1)[:, :n].sum(axis=0) / den
+    tau = 1.0
+    for k in range(1, n - 1, 2):
+        pair = acf[k] + acf[k + 1]
+        if pair <= 0:
+            break
+        tau += 2 * pair
+    return max(tau, 1.0)
+
+
+def _fixed_point_inflation(m: BodyModel, pos: dict, rep: dict, hx: np.ndarray, hf: np.ndarray) -> float:
+    """Carry the fit's covariances (rates held fixed) through the fixed point, in place.
+
+    The geometry ``x*`` solves ``x* = F(x*, data)`` (``F``: estimator, then fit).  A change of the data
+    that moves one fit by ``d`` moves the fixed point by ``(I - A)^-1 d``, ``A = dF/dx``: along a
+    direction the iteration contracts slowly (``A`` near 1) the estimator and the fit trade the lever arms
+    against the trajectory, and the fixed point is that much less certain than one fit says.  ``A`` is
+    estimated from the iterates' secants (``F(x_k) - F(x_0)`` against ``x_k - x_0``, least squares), so it
+    is known on the directions the iteration moved along and taken as 0 elsewhere.  Returns the largest
+    factor by which a standard error grew (>= 1)."""
+    k = len(m.units)
+    n = 3 * (k + len(m.joints))
+    C = np.zeros((n, n))
+    for u in m.units:
+        if u.name in pos:
+            C[3 * u.index:3 * u.index + 3, 3 * u.index:3 * u.index + 3] = pos[u.name][1]
+    jcov = {}
+    for i, j in enumerate(m.joints):
+        r = rep.get(j.name, {})
+        if r.get("origin_sd_m") is not None:
+            jcov[j.name] = np.diag(np.square(r["origin_sd_m"]))
+            C[3 * (k + i):3 * (k + i) + 3, 3 * (k + i):3 * (k + i) + 3] = jcov[j.name]
+    A = np.zeros((n, n))
+    if len(hx) > 1:
+        dX = (hx[1:] - hx[0]).T
+        dF = (hf[1:] - hf[0]).T
+        U, s, Vt = np.linalg.svd(dX, full_matrices=False)
+        keep = s > 1e-3 * s[0] if len(s) and s[0] > 0 else np.zeros(len(s), bool)
+        if keep.any():
+            A = dF @ (Vt[keep].T / s[keep]) @ U[:, keep].T
+    try:
+        Minv = np.linalg.inv(np.eye(n) - A)
+    except np.linalg.LinAlgError:
+        Minv = np.full((n, n), np.inf)
+    cov = Minv @ C @ Minv.T
+    amp = 1.0
+    for u in m.units:
+        if u.name in pos:
+            sl = slice(3 * u.index, 3 * u.index + 3)
+            c = 0.5 * (cov[sl, sl] + cov[sl, sl].T)
+            amp = max(amp, float(np.nanmax(np.sqrt(np.diag(c)) / np.sqrt(np.maximum(np.diag(C[sl, sl]), 1e-30)))))
+            pos[u.name] = (pos[u.name][0], c)
+    for i, j in enumerate(m.joints):
+        if j.name in jcov:
+            sl = slice(3 * (k + i), 3 * (k + i) + 3)
+            rep[j.name]["origin_sd_m"] = np.sqrt(np.maximum(np.diag(cov[sl, sl]), 0)).tolist()
+            rep[j.name]["origin_sd_fit_m"] = np.sqrt(np.diag(jcov[j.name])).tolist()
+    return amp
+
+
+def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter: int = 40, tol_m: float = 2e-4,
+                             max_sd_m: float = ACCEL_MAX_SD_M, anderson: int = 3,
+                             estimator_options: dict | None = None) -> CalibrationResult:
+    """Joint centres and unit lever arms from accelerometers alone (no gyroscope).
+
+    Each iteration: the model-based estimator (:class:`accmocap.estimate.ModelBasedMethod`, forward filter
+    and Rauch-Tung-Striebel smoother) gives the chain's angles, rates and accelerations with the current
+    geometry; the Newton-Euler recursion turns them into each unit's angular rate and acceleration in its
+    own frame; the norm-equality fit of the gyroscope path gives the new geometry.  The fixed point is
+    found with Anderson mixing (depth ``anderson``; 0: plain iteration), until no unit position or joint
+    origin changes by more than ``tol_m`` (metres) or ``max_iter`` iterations.  The start is the model's
+    nominal geometry.
+
+    Standard errors are the norm-equality fit's, with the residual variance inflated by the integrated
+    autocorrelation time of the residuals (:func:`_eff_factor_iat`).  "Where the motion allows it": when
+    any observable component's standard error exceeds ``max_sd_m`` (metres), at the first iteration or at
+    the end, :class:`CalibrationError` says the motion does not excite the lever arms and names the fix.
+    ``estimator_options``: options of the model-based estimator (e.g. ``noise_cov_g2``).
+    """
+    from ..estimate.model_method import ModelBasedMethod       # same layer (calibrate, estimate)
+    if any(j.free for j in model.joints):
+        raise CalibrationError(f"geometry from accelerometers alone: model '{model.name}' has a free root "
+                               "(its translation is unknown without gyroscopes and a position reference); use "
+                               "a recording with gyroscope columns, or a model whose root is fixed")
+    f_mps2 = recording.f_g * G0_MPS2
+    valid = np.isfinite(recording.f_g).all(axis=2)
+    f_in = np.where(valid[..., None], recording.f_g, 0.0)
+    has = np.ones(len(model.units), bool)
+    opts = dict(estimator_options or {})
+    opts.setdefault("warn_unobservable", False)
+
+    def F(m: BodyModel):
+        import warnings as _w
+        with _w.catch_warnings():
+            _w.simplefilter("ignore")
+            (q, qd, qdd), _ = ModelBasedMethod(m, **opts).smooth_states(recording.time_s, f_in, valid)
+        sk = sensor_model(m, q, qd, qdd)
+        pos, rep = _fit_lever_arms(m, f_mps2, sk.omega_unit_radps, sk.alpha_unit_radps2, has, 0.0,
+                                   eff_factor=_eff_factor_iat)
+        if not pos:
+            raise CalibrationError(f"geometry from accelerometers alone: no joint could be estimated: {rep}")
+        return pos, rep
+
+    def to_vector(m, pos, rep):
+        x = _geometry_vector(m).copy()
+        k = len(m.units)
+        for u in m.units:
+            if u.name in pos:
+                x[3 * u.index:3 * u.index + 3] = pos[u.name][0]
+        for i, j in enumerate(m.joints):
+            r = rep.get(j.name, {})
+            if r.get("origin_sd_m") is not None:
+                x[3 * (k + i):3 * (k + i) + 3] = r["origin_m"]
+        return x
+
+    def worst_sd(pos, rep):
+        """(largest sd, where) over unit positions and joint centres."""
+        worst = (0.0, "")
+        for name, (_, c) in pos.items():
+            sd = float(np.sqrt(np.max(np.diag(c))))
+            worst = max(worst, (sd, f"unit {name}"))
+        for jn, r in rep.items():
+            if r.get("origin_sd_m") is not None:
+                worst = max(worst, (float(np.max(r["origin_sd_m"])), f"joint {jn}"))
+        return worst
+
+    def refuse_if_weak(pos, rep, when):
+        sd, where = worst_sd(pos, rep)
+        if not np.isfinite(sd) or sd > max_sd_m:
+            raise CalibrationError(
+                f"geometry from accelerometers alone: the motion does not excite the lever arms enough "
+                f"({when}, standard error {1e3 * sd:.3g} mm on {where}, above max_sd_m={1e3 * max_sd_m:g} mm); "
+                "record faster motion (every joint turning, about 1 rad/s or more), or add gyroscopes")
+
+    m = model
+    x = _geometry_vector(m)
+    pos, rep = F(m)
+    refuse_if_weak(pos, rep, "first iteration")
+    xs, gs, steps = [], [], []
+    hist_x, hist_f = [], []
+    converged = False
+    it = 1
+    while True:
+        fx = to_vector(m, pos, rep)
+        hist_x.append(x)
+        hist_f.append(fx)
+        g = fx - x
+        steps.append(float(np.max(np.abs(g))))
+        if steps[-1] <= tol_m:
+            converged = True
+            break
+        if it >= max_iter:
+            break
+        xs.append(x)
+        gs.append(g)
+        xs, gs = xs[-(anderson + 1):], gs[-(anderson + 1):]
+        x_new = fx
+        if anderson and len(gs) > 1:
+            dG = np.stack([gs[i + 1] - gs[i] for i in range(len(gs) - 1)], axis=1)
+            dX = np.stack([xs[i + 1] - xs[i] for i in range(len(xs) - 1)], axis=1)
+            gamma = np.linalg.lstsq(dG, g, rcond=None)[0]
+            x_new = x + g - (dX + dG) @ gamma
+            if not np.all(np.isfinite(x_new)) or np.max(np.abs(x_new - fx)) > 10 * max(steps[-1], 1e-3):
+                x_new = fx                        # an extrapolation far off the plain step: take the plain step
+        x = x_new
+        m = _with_geometry(model, x)
+        pos, rep = F(m)
+        it += 1
+    if not converged:
+        raise CalibrationError(
+            f"geometry from accelerometers alone did not converge in max_iter={max_iter} iterations (last change "
+            f"{1e3 * steps[-1]:.3g} mm, tol_m={1e3 * tol_m:g} mm): the motion does not pin the lever arms down; "
+            "record faster motion (every joint turning), or add gyroscopes")
+    amp = _fixed_point_inflation(m, pos, rep, np.array(hist_x), np.array(hist_f))
+    refuse_if_weak(pos, rep, "at convergence")
+    return _result(pos, rep, recording.rate_hz, "Seel 2012 norm equality, rates from the model-based estimator "
+                   "(accelerometers only)", PATH_ACCEL,
+                   extra={"iterations": it, "changes_m": steps, "sd_inflation_max": amp})
 
 
 def split_half_agreement(model: BodyModel, recording: Recording, **options) -> list[dict]:

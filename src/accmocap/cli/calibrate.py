@@ -28,7 +28,8 @@ def _csv_list(s):
 @click.option("--multi-position", is_flag=True, help="reference-free: the unit held still in many orientations")
 @click.option("--mounting", is_flag=True, help="mounting rotations R_attach from body poses of known angles")
 @click.option("--geometry", is_flag=True,
-              help="joint centres and unit lever arms from free motion (needs gyroscope columns), with standard errors")
+              help="joint centres and unit lever arms from free motion, with standard errors (gyroscope columns "
+                   "where the recording has them, else accelerometers only)")
 @click.option("--params", default=None,
               help="reference-pose: full (K and b, default) or psi (the seed's 6 angles); "
                    "multi-position: auto (default), full or bias-scale")
@@ -73,6 +74,8 @@ def calibrate(args, out_path, reference, multi_position, mounting, geometry, par
         rec = read_recording_csv(args[1], model)
         result = calibrate_geometry(model, rec)
         write_calibration(out_path, result, model=model.name, source={"recording": args[1]})
+        rp = result.report
+        click.echo(f"geometry path: {rp['path']}" + (f" ({rp['iterations']} iterations)" if "iterations" in rp else ""))
         for jn, r in result.report["joints"].items():
             if "skipped" in r:
                 click.echo(f"joint {jn}: skipped ({r['skipped']})")

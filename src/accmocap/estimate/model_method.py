@@ -872,12 +872,33 @@ class ModelBasedMethod:
         The sd is the smoothed covariance's, not scaled by the innovations.  Returns a
         :class:`MethodOutput` like :meth:`step`.
         """
+        out, xs, Ps = self._smoothed(time_s, f_g, valid)
+        d = self.ndof
+        q = xs[:, :d].copy()
+        sd = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, :d], 0.0))
+        valid = np.ones(np.shape(f_g)[:2], bool) if valid is None else np.asarray(valid, bool)
+        flags = out.joint_flags & (FLAG_NO_DATA | FLAG_UNIT_EXCLUDED | FLAG_AMBIGUOUS)
+        flags = self._flags(flags, q, sd, valid)
+        if len(self._unobs):
+            q[:, self._unobs] = np.nan
+        return MethodOutput(q, sd, flags)
+
+    def smooth_states(self, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray | None = None):
+        """Offline, as :meth:`smooth`: the smoothed angles, rates and accelerations ``(q_rad, qd_radps,
+        qdd_radps2)``, each (N, D) (the state's first ``3 D`` entries; unobservable angles are not set to
+        NaN here), and their standard deviations ``(sd_q, sd_qd, sd_qdd)`` from the smoothed covariance."""
+        _, xs, Ps = self._smoothed(time_s, f_g, valid)
+        d = self.ndof
+        sd = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, :3 * d], 0.0))
+        return (xs[:, :d], xs[:, d:2 * d], xs[:, 2 * d:3 * d]), (sd[:, :d], sd[:, d:2 * d], sd[:, 2 * d:])
+
+    def _smoothed(self, time_s, f_g, valid):
+        """The forward pass's output, and the smoothed states (N, n) and covariances (N, n, n)."""
         f_g = np.asarray(f_g, float)
         valid = np.ones(f_g.shape[:2], bool) if valid is None else np.asarray(valid, bool)
         rec: list = []
         diag: list = []
         out, _ = self.step(self.init_state(), time_s, f_g, valid, record=rec, diagnostics=diag)
-        d = self.ndof
         xs = np.array([r[1] for r in rec])
         Ps = np.array([r[2] for r in rec])
         # a restart ends a segment at the last consistent frame: the inconsistent frames before it
@@ -896,10 +917,4 @@ class ModelBasedMethod:
             G = np.linalg.solve(Pp, F @ rec[i][2]).T              # P_f F^T P_pred^-1
             xs[i] = rec[i][1] + G @ (xs[i + 1] - xp)
             Ps[i] = rec[i][2] + G @ (Ps[i + 1] - Pp) @ G.T
-        q = xs[:, :d].copy()
-        sd = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, :d], 0.0))
-        flags = out.joint_flags & (FLAG_NO_DATA | FLAG_UNIT_EXCLUDED | FLAG_AMBIGUOUS)
-        flags = self._flags(flags, q, sd, valid)
-        if len(self._unobs):
-            q[:, self._unobs] = np.nan
-        return MethodOutput(q, sd, flags)
+        return out, xs, Ps

@@ -49,3 +49,21 @@ def test_diodem_halves_agree_within_their_standard_errors_on_the_whole(shared_da
     z = np.concatenate([np.asarray(r["z"], float) for r in halves(shared_data, "diodem", "ring_diodem/trial1")])
     z = z[np.isfinite(z)]
     assert np.median(z) < 2.0, np.median(z)
+
+
+def test_repoimu_without_its_gyroscopes_is_refused_not_guessed(shared_data):
+    """The accelerometer-only path on a real chain with a fixed base (the RepoIMU triple pendulum; the
+    other two chains have free roots, which that path refuses): its gyroscope columns dropped.  Measured:
+    the first fit's standard errors are below 0.2 m, but the iteration does not settle (its changes grow
+    from ~6 mm to ~80 mm after 30 iterations): the accelerometer is sample-and-hold at ~25 Hz and the
+    geometry is not published, so there is nothing to hold a result against.  What is asserted is only
+    the contract: a CalibrationError naming the fix, not an estimate."""
+    import dataclasses
+
+    from accmocap.calibrate.geometry import calibrate_geometry
+    from accmocap.errors import CalibrationError
+    sp = load_import_spec("repoimu")
+    rec = import_recording(sp, [shared_data / "repoimu_pendulum"]).recording
+    rec = dataclasses.replace(rec, omega_radps=None, has_gyro=None)
+    with pytest.raises(CalibrationError, match="accelerometers alone.*or add gyroscopes"):
+        calibrate_geometry(load_model(str(sp.model_path())), rec, accel_options={"max_iter": 12})

@@ -24,9 +24,11 @@ changes no residual): that direction is found from the Jacobian's null space, th
 it to the point nearest the units (Seel's rule: the smallest ``sum |o|^2``), and its standard error is
 reported for the observable directions only (``axial: null`` in the report).
 
-``w'`` is a Savitzky-Golay derivative (quadratic, ~0.1 s window) of the gyroscope.  The gyroscope is
-required: an accelerometer-only estimate needs the angular rates from the pose trajectory and is not
-implemented; :class:`~accmocap.errors.CalibrationError` says so.
+``w'`` is a Savitzky-Golay derivative (quadratic, ~0.1 s window) of the gyroscope.  Without gyroscope
+columns, :func:`calibrate_geometry_accel` takes ``w`` and ``w'`` from the model-based estimator's smoothed
+angles, rates and accelerations (through the Newton-Euler recursion) and iterates estimator and fit to
+their fixed point; it refuses a recording whose motion does not excite the lever arms
+(``docs/calibration.md``, "Without gyroscopes").  The report's ``path`` names the path taken.
 
 Results (metres): each unit's ``position_m`` in its segment's frame (minus ``R_segment_unit o``), and each
 joint's ``origin_m`` in its parent's frame (the parent units' positions plus ``R_segment_unit o``),
@@ -131,11 +133,14 @@ def _result(positions, joint_report, rate, method, path, extra=None) -> Calibrat
     return CalibrationResult("geometry", units, report=report, warnings=[])
 
 
-def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=None):
+def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=None, model_nulls=False):
     """The norm-equality fit, joint by joint.  ``f`` (N, K, 3) m/s^2, ``w_all`` / ``wd_all`` (N, K, 3) each
     unit's angular rate (rad/s) and acceleration (rad/s^2) in its own frame, ``has_w`` (K,) the units that
     have them.  Returns ``(positions, joint_report)``: unit -> (position (3,), covariance (3, 3)) in its
-    segment's frame (metres), and the per-joint report."""
+    segment's frame (metres), and the per-joint report.  ``model_nulls``: a hinge has at least one
+    unobservable direction (the smallest singular value's) whatever the singular values' sizes (the
+    accelerometer-only path: its rates' errors blur the threshold ``NULL_REL`` for the hinge's axis, and a
+    direction that is null in one iteration and not in the next would make the iteration jump)."""
     eff_factor = eff_factor or _eff_factor
     ok_rows = np.isfinite(f).all(axis=(1, 2))
     units_by_seg = {s: [u for u in model.units_on(s) if has_w[u.index]] for s in model.segments}
@@ -184,6 +189,8 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
         J = sol.jac
         U, s, Vt = np.linalg.svd(J, full_matrices=False)
         tol = s[0] * NULL_REL if len(s) else 0.0
+        if model_nulls and len(s) and j.ndof == 1:
+            tol = max(tol, s[-1] * (1 + 1e-12))
         joint_sv = (s / s[0]).tolist() if len(s) else []
         null = Vt[s <= tol] if len(s) else np.zeros((0, len(x)))
         axial = False
@@ -237,6 +244,15 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
 ACCEL_MAX_SD_M = 2e-2
 """Accelerometer-only path: the largest standard error (any observable component of any unit position or
 joint centre, metres) accepted; above it the motion does not excite the lever arms enough."""
+
+
+ANDERSON_MAX_JUMP_M = 0.05
+"""The farthest (metres, any coordinate) an Anderson extrapolation may land from the plain iteration's step;
+farther, the plain step is taken."""
+
+ESTIMATOR_DEFAULTS = {"warn_unobservable": False, "nis_gate": 0.0, "adapt_noise": False, "honest_sd": False,
+                      "monitor_sigma": 0.0, "static_startup": False}
+"""The model-based estimator's options on the accelerometer-only path (``estimator_options`` overrides)."""
 
 
 def _geometry_vector(model: BodyModel) -> np.ndarray:
@@ -330,8 +346,8 @@ def _fixed_point_inflation(m: BodyModel, pos: dict, rep: dict, hx: np.ndarray, h
 
 
 def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter: int = 40, tol_m: float = 2e-4,
-                             max_sd_m: float = ACCEL_MAX_SD_M, anderson: int = 3,
-                             estimator_options: dict | None = None) -> CalibrationResult:
+                             max_sd_m: float = ACCEL_MAX_SD_M, anderson: int = 5,
+                             estimator_options: dict | None = None, progress=None) -> CalibrationResult:
     """Joint centres and unit lever arms from accelerometers alone (no gyroscope).
 
     Each iteration: the model-based estimator (:class:`accmocap.estimate.ModelBasedMethod`, forward filter
@@ -346,7 +362,8 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
     autocorrelation time of the residuals (:func:`_eff_factor_iat`).  "Where the motion allows it": when
     any observable component's standard error exceeds ``max_sd_m`` (metres), at the first iteration or at
     the end, :class:`CalibrationError` says the motion does not excite the lever arms and names the fix.
-    ``estimator_options``: options of the model-based estimator (e.g. ``noise_cov_g2``).
+    ``estimator_options``: options of the model-based estimator (e.g. ``noise_cov_g2``).  ``progress``:
+    called as ``progress(iteration, largest_change_m)`` after each iteration.
     """
     from ..estimate.model_method import ModelBasedMethod       # same layer (calibrate, estimate)
     if any(j.free for j in model.joints):
@@ -357,8 +374,9 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
     valid = np.isfinite(recording.f_g).all(axis=2)
     f_in = np.where(valid[..., None], recording.f_g, 0.0)
     has = np.ones(len(model.units), bool)
-    opts = dict(estimator_options or {})
-    opts.setdefault("warn_unobservable", False)
+    # the estimator as a fixed smoother: no innovation-driven inflation, noise adaptation or closed-form
+    # monitor, so that its output is a smooth function of the geometry (the fixed point iteration needs it)
+    opts = dict(ESTIMATOR_DEFAULTS, **(estimator_options or {}))
 
     def F(m: BodyModel):
         import warnings as _w
@@ -367,7 +385,7 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
             (q, qd, qdd), _ = ModelBasedMethod(m, **opts).smooth_states(recording.time_s, f_in, valid)
         sk = sensor_model(m, q, qd, qdd)
         pos, rep = _fit_lever_arms(m, f_mps2, sk.omega_unit_radps, sk.alpha_unit_radps2, has, 0.0,
-                                   eff_factor=_eff_factor_iat)
+                                   eff_factor=_eff_factor_iat, model_nulls=True)
         if not pos:
             raise CalibrationError(f"geometry from accelerometers alone: no joint could be estimated: {rep}")
         return pos, rep
@@ -398,9 +416,10 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
     def refuse_if_weak(pos, rep, when):
         sd, where = worst_sd(pos, rep)
         if not np.isfinite(sd) or sd > max_sd_m:
+            size = f"{1e3 * sd:.3g} mm" if np.isfinite(sd) and sd < 1.0 else "above 1 m"
             raise CalibrationError(
                 f"geometry from accelerometers alone: the motion does not excite the lever arms enough "
-                f"({when}, standard error {1e3 * sd:.3g} mm on {where}, above max_sd_m={1e3 * max_sd_m:g} mm); "
+                f"({when}, standard error {size} on {where}, above max_sd_m={1e3 * max_sd_m:g} mm); "
                 "record faster motion (every joint turning, about 1 rad/s or more), or add gyroscopes")
 
     m = model
@@ -417,6 +436,8 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         hist_f.append(fx)
         g = fx - x
         steps.append(float(np.max(np.abs(g))))
+        if progress is not None:
+            progress(it, steps[-1])
         if steps[-1] <= tol_m:
             converged = True
             break
@@ -431,7 +452,7 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
             dX = np.stack([xs[i + 1] - xs[i] for i in range(len(xs) - 1)], axis=1)
             gamma = np.linalg.lstsq(dG, g, rcond=None)[0]
             x_new = x + g - (dX + dG) @ gamma
-            if not np.all(np.isfinite(x_new)) or np.max(np.abs(x_new - fx)) > 10 * max(steps[-1], 1e-3):
+            if not np.all(np.isfinite(x_new)) or np.max(np.abs(x_new - fx)) > ANDERSON_MAX_JUMP_M:
                 x_new = fx                        # an extrapolation far off the plain step: take the plain step
         x = x_new
         m = _with_geometry(model, x)

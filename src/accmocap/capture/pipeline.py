@@ -72,7 +72,8 @@ class CapturePipeline:
         recording's static stretches; :meth:`step` alone (streaming) uses the method's default.  The
         summary's ``noise["cov_g2"]`` is the covariance :meth:`run` used: pass it as ``noise_cov_g2``
         to a streaming pipeline for the same output (``accmocap.capture.options``).
-    smooth : :meth:`run` uses the method's offline smoother (``ModelBasedMethod.smooth``) over the
+    smooth : :meth:`run` uses the method's offline smoother (``ModelBasedMethod.smooth``, the imu
+        method's forward-backward ``ImuMethod.smooth``) over the
         whole recording instead of the causal filter; :meth:`step` then refuses (not causal).
     """
 
@@ -92,10 +93,8 @@ class CapturePipeline:
             self.noise_source = None
         self._method_spec = (method, method_options)
         self.method = make_method(method, self.model, **method_options) if isinstance(method, str) else method
-        if self.smooth and not callable(getattr(self.method, "smooth", None)):
-            from .methods import MethodError
-            raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True); "
-                              "only the methods with the model-based filter ('model', 'hybrid') have one", option="smooth")
+        if self.smooth and method != "auto":
+            self._check_smoother()
         # the output's column names, once (a streaming step is often one frame)
         self._flag_cols = [f"{j.name}_flags" for j in self.model.joints]
         self._status_cols = [f"{u}_status" for u in self.model.unit_names]
@@ -153,11 +152,36 @@ class CapturePipeline:
         t, f = recording.time_s, recording.f_g
         if self.calibration is not None:
             f = self.calibration.apply_intrinsics(f, recording.unit_names)
-        out = self.method.smooth(t, f, status == 0)
-        extra = {c: out.joint_flags[:, i] for i, c in enumerate(self._flag_cols)}
+        om = recording.omega_radps
+        if om is not None and getattr(self.method, "uses_gyro", False):
+            # a method that takes gyroscopes (imu) gets the calibrated angular velocities, as in a step
+            if self.calibration is not None and hasattr(self.calibration, "apply_gyro"):
+                om = self.calibration.apply_gyro(om, f, recording.unit_names)
+            out = self.method.smooth(t, f, status == 0, omega_radps=om)
+        else:
+            out = self.method.smooth(t, f, status == 0)
+        extra = self._translation_columns(out, len(t))
+        extra.update({c: out.joint_flags[:, i] for i, c in enumerate(self._flag_cols)})
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)
         return AnglesTable(t.copy(), out.q_rad, list(self._dof_names), sd, extra)
+
+    def _translation_columns(self, out, n: int) -> dict:
+        """A free root's translation columns ``<joint>_tx, _ty, _tz`` (metres, world frame): NaN unless
+        the method estimates it (gravity never shows it; docs/conventions.md); where it does (the
+        model-based filter, ``docs/model-based.md``), followed by ``<joint>_tx_sd, _ty_sd, _tz_sd``
+        (metres)."""
+        names = self.model.translation_names
+        if not names:
+            return {}
+        tr = getattr(out, "translation_m", None)
+        if tr is None:
+            return {c: np.full(n, np.nan) for c in names}
+        cols = {c: tr[:, i] for i, c in enumerate(names)}
+        sd = getattr(out, "translation_sd_m", None)
+        if sd is not None:
+            cols.update({f"{c}_sd": sd[:, i] for i, c in enumerate(names)})
+        return cols
 
     def _step(self, state: dict, chunk: Recording, bad, status):
         t = chunk.time_s
@@ -182,11 +206,7 @@ class CapturePipeline:
         else:
             out, mstate = self.method.step(mstate_in, t, f, valid)
         flags = out.joint_flags
-        # a free root's translation (metres, world frame): NaN unless the method estimates it
-        # (gravity never shows it; docs/conventions.md)
-        tr = getattr(out, "translation_m", None)
-        extra = {c: (np.full(len(t), np.nan) if tr is None else tr[:, i])
-                 for i, c in enumerate(self.model.translation_names)}
+        extra = self._translation_columns(out, len(t))
         extra.update({c: flags[:, i] for i, c in enumerate(self._flag_cols)})
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)   # NaN stays NaN
@@ -194,6 +214,13 @@ class CapturePipeline:
         new_state = {"method": mstate, "frames": state["frames"] + len(t),
                      "last_time": float(t[-1]) if len(t) else state["last_time"]}
         return table, new_state
+
+    def _check_smoother(self) -> None:
+        if not callable(getattr(self.method, "smooth", None)):
+            from .methods import MethodError
+            raise MethodError(f"method '{self.method.name}' has no offline smoother (smooth=True); "
+                              "only the methods with the model-based filter ('model', 'hybrid') and 'imu' have one",
+                              option="smooth")
 
     def save_state(self, state: dict, path) -> None:
         """Write a state from :meth:`step` to a file (see ``accmocap.io.state``)."""
@@ -242,14 +269,20 @@ class CapturePipeline:
         with the method ``auto`` picks for it (``default_method(model, has_gyro)``)."""
         method, options = self._method_spec
         if method != "auto" or recording.has_gyro is None or not bool(np.all(recording.has_gyro)):
+            if self.smooth:
+                self._check_smoother()
             return self
         from .methods import default_method
         name = default_method(self.model, recording.has_gyro)
         if name == default_method(self.model):
+            if self.smooth:
+                self._check_smoother()
             return self
         other = copy.copy(self)
         other._method_spec = (name, options)
         other.method = make_method(name, self.model, **options)
+        if other.smooth:
+            other._check_smoother()
         return other
 
     def _time_aligned(self, recording: Recording) -> Recording:

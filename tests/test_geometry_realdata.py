@@ -66,4 +66,4 @@ def test_repoimu_without_its_gyroscopes_is_refused_not_guessed(shared_data):
     rec = import_recording(sp, [shared_data / "repoimu_pendulum"]).recording
     rec = dataclasses.replace(rec, omega_radps=None, has_gyro=None)
     with pytest.raises(CalibrationError, match="accelerometers alone.*or add gyroscopes"):
-        calibrate_geometry(load_model(str(sp.model_path())), rec, accel_options={"max_iter": 12})
+        calibrate_geometry(load_model(str(sp.model_path())), rec, accel_options={"max_iter": 5})

@@ -46,6 +46,19 @@ from ..errors import InclinationParamsError  # noqa: F401 (defined in errors.py,
 __all__ = ["InclinationParams", "InclinationFilter", "InclinationParamsError"]
 
 
+def _rotate_by(qw, qx, qy, qz, wx, wy, wz, rate, th):
+    """``q * Exp(w dt)`` normalised: the unit quaternion ``q`` turned by the body-frame rotation of
+    angle ``th = |w| dt`` (rad) about ``w`` (rad/s; ``rate = |w| > 0``).  Plain floats: it runs once per
+    sample inside the filters' loops."""
+    h = 0.5 * th
+    c, s_ = math.cos(h), math.sin(h) / rate
+    dw, dx, dy, dz = c, wx * s_, wy * s_, wz * s_
+    qw, qx, qy, qz = (qw * dw - qx * dx - qy * dy - qz * dz, qw * dx + qx * dw + qy * dz - qz * dy,
+                      qw * dy - qx * dz + qy * dw + qz * dx, qw * dz + qx * dy - qy * dx + qz * dw)
+    nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return qw / nq, qx / nq, qy / nq, qz / nq
+
+
 @dataclass(frozen=True)
 class InclinationParams:
     """Settings of :class:`InclinationFilter` (seconds, g, deg/s as named)."""
@@ -123,13 +136,7 @@ class InclinationFilter:
             rate = math.sqrt(wx * wx + wy * wy + wz * wz)
             th = rate * dt
             if th > 0:     # q <- q * Exp(w dt): right-multiply by the body-frame increment
-                h = 0.5 * th
-                c, s_ = math.cos(h), math.sin(h) / rate
-                dw, dx, dy, dz = c, wx * s_, wy * s_, wz * s_
-                qw, qx, qy, qz = (qw * dw - qx * dx - qy * dy - qz * dz, qw * dx + qx * dw + qy * dz - qz * dy,
-                                  qw * dy - qx * dz + qy * dw + qz * dx, qw * dz + qx * dy - qy * dx + qz * dw)
-                nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-                qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+                qw, qx, qy, qz = _rotate_by(qw, qx, qy, qz, wx, wy, wz, rate, th)
             # rotation matrix R_I_unit of q
             r00 = 1 - 2 * (qy * qy + qz * qz)
             r01 = 2 * (qx * qy - qw * qz)
@@ -238,13 +245,7 @@ class InclinationFilter:
             rate = math.sqrt(wx * wx + wy * wy + wz * wz)
             th = rate * dt
             if th > 0:     # q <- q * Exp(w dt), as in step
-                h = 0.5 * th
-                c, s_ = math.cos(h), math.sin(h) / rate
-                dw, dx, dy, dz = c, wx * s_, wy * s_, wz * s_
-                qw, qx, qy, qz = (qw * dw - qx * dx - qy * dy - qz * dz, qw * dx + qx * dw + qy * dz - qz * dy,
-                                  qw * dy - qx * dz + qy * dw + qz * dx, qw * dz + qx * dy - qy * dx + qz * dw)
-                nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-                qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+                qw, qx, qy, qz = _rotate_by(qw, qx, qy, qz, wx, wy, wz, rate, th)
             Q[i] = (qw, qx, qy, qz)
         R = _quat_matrix(Q)                                  # (N, 3, 3) R_I_unit
         aI = np.einsum("nij,nj->ni", R, F)

@@ -59,6 +59,14 @@ from .gravity import GravityMethod, MethodOutput
 __all__ = ["ImuMethod", "ImuMethodError"]
 
 
+
+def _arrays(time_s, f_g, omega_radps):
+    """``(t (N,), f (N, K, 3), w (N, K, 3))`` as float arrays; no gyroscope readings: one line saying so."""
+    if omega_radps is None:
+        raise ImuMethodError("the imu method needs gyroscope readings (<unit>_gx,_gy,_gz columns, rad/s); "
+                             "this recording has none: use the method 'gravity' (or 'auto')", option="method")
+    return np.asarray(time_s, float), np.asarray(f_g, float), np.asarray(omega_radps, float)
+
 class ImuMethod(GravityMethod):
     """Gyroscope-aided inclination per unit + the gravity chain solver; see the module docstring."""
 
@@ -134,12 +142,7 @@ class ImuMethod(GravityMethod):
                          for (*_, s) in self._vertical]}
 
     def step(self, state: dict, time_s, f_g, valid, omega_radps=None):
-        if omega_radps is None:
-            raise ImuMethodError("the imu method needs gyroscope readings (<unit>_gx,_gy,_gz columns, rad/s); "
-                                 "this recording has none: use the method 'gravity' (or 'auto')", option="method")
-        t = np.asarray(time_s, float)
-        f = np.asarray(f_g, float)
-        w = np.asarray(omega_radps, float)
+        t, f, w = _arrays(time_s, f_g, omega_radps)
         ok_all = np.asarray(valid, bool) & np.isfinite(w).all(axis=2) & np.isfinite(f).all(axis=2)
         up, bias, learnt, t_start, filt = self._filter_units(state, t, f, w, ok_all)
         n, k = f.shape[0], f.shape[1]
@@ -182,12 +185,7 @@ class ImuMethod(GravityMethod):
 
         Needs the whole recording (``CapturePipeline(..., smooth=True).run``); :meth:`step` is
         unchanged by it."""
-        if omega_radps is None:
-            raise ImuMethodError("the imu method needs gyroscope readings (<unit>_gx,_gy,_gz columns, rad/s); "
-                                 "this recording has none: use the method 'gravity' (or 'auto')", option="method")
-        t = np.asarray(time_s, float)
-        f = np.asarray(f_g, float)
-        w = np.asarray(omega_radps, float)
+        t, f, w = _arrays(time_s, f_g, omega_radps)
         n, k = f.shape[0], f.shape[1]
         valid = np.ones((n, k), bool) if valid is None else np.asarray(valid, bool)
         ok_all = valid & np.isfinite(w).all(axis=2) & np.isfinite(f).all(axis=2)

@@ -88,7 +88,6 @@ def capture_files(model: BodyModel | str, recording: str | Path, out_dir: str | 
     opts = dict(method_options or {})
     smooth = False
     if settings is not None:
-        from .methods import default_method
         opts.update(settings.method_options(m, _auto_method(m, recording) if method == "auto" else method))
         smooth = settings.smooth
     pipeline = CapturePipeline(m, method=method, calibration=cal, range_g=range_g, smooth=smooth, **opts)

@@ -71,7 +71,9 @@ class HybridMethod:
         self._g = GravityMethod(model, noise_cov_g2=noise_cov_g2, motion_tau_s=motion_tau_s,
                                 mounting_sd_deg=mounting_sd_deg, warn_unobservable=warn_unobservable)
         self._m = _model_with_monitor(model, noise_cov_g2=noise_cov_g2, warn_unobservable=False, **model_options)
-        self._noise_var = float(self._g._noise_var_unit.mean()) if model.units else 0.0
+        # the units' mean per-axis noise variance (g^2): the misfit gravity's rest model leaves at rest
+        self._noise_var = (float(np.trace(self._g.noise_cov_g2_units, axis1=1, axis2=2).mean() / 3.0)
+                           if model.units else 0.0)
         self._joint_of = np.array([ji for ji, j in enumerate(model.joints) for _ in range(j.ndof)], dtype=int)
 
     def init_state(self) -> dict:

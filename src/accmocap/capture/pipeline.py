@@ -266,23 +266,24 @@ class CapturePipeline:
 
     def _for_recording(self, recording: Recording) -> "CapturePipeline":
         """Self, or for ``method="auto"`` on a recording where every unit has a gyroscope, a copy
-        with the method ``auto`` picks for it (``default_method(model, has_gyro)``)."""
+        with the method ``auto`` picks for it (``default_method(model, has_gyro)``); with
+        ``smooth=True``, the method that will run must have a smoother."""
+        pipeline = self._resolved_for(recording)
+        if pipeline.smooth:
+            pipeline._check_smoother()
+        return pipeline
+
+    def _resolved_for(self, recording: Recording) -> "CapturePipeline":
         method, options = self._method_spec
         if method != "auto" or recording.has_gyro is None or not bool(np.all(recording.has_gyro)):
-            if self.smooth:
-                self._check_smoother()
             return self
         from .methods import default_method
         name = default_method(self.model, recording.has_gyro)
         if name == default_method(self.model):
-            if self.smooth:
-                self._check_smoother()
             return self
         other = copy.copy(self)
         other._method_spec = (name, options)
         other.method = make_method(name, self.model, **options)
-        if other.smooth:
-            other._check_smoother()
         return other
 
     def _time_aligned(self, recording: Recording) -> Recording:

@@ -19,7 +19,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "accmocap"
 # Bottom to top.  A package may import packages of its own layer or lower ones; the graph must stay
 # acyclic, which inside a layer the cycle check guards.  The README's stage table names this order.
 LAYERS: list[tuple[str, set[str]]] = [
-    ("foundation", {"errors", "flags", "_version", "_optional"}),
+    ("foundation", {"errors", "flags", "_version", "_optional", "_jit"}),
     ("body model", {"model"}),
     ("kinematics", {"kinematics"}),
     ("solver kernels and file formats", {"angles", "io"}),

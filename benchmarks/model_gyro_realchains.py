@@ -1,4 +1,5 @@
-"""Hinge RMSE (deg) of the model-based method with and without gyroscopes, and of gravity, on the real
+"""Hinge RMSE (deg) of the model-based method with and without gyroscopes, of gravity, and of the default
+(``auto``; on a recording where every unit has a gyroscope it picks ``imu``) on the real
 chains (``accmocap.experiments.realchains``), scored after the fitting part against the reference.
 
     PYTHONPATH=src python benchmarks/model_gyro_realchains.py [repoimu diodem openaxes] [--smooth]
@@ -41,13 +42,19 @@ def main(argv=None):
         runs = {}
         for label, method, opts in (("gravity", "gravity", {}),
                                     ("model", "model", {"use_gyro": False}),
-                                    ("model+gyro", "model", {"use_gyro": True})):
+                                    ("model+gyro", "model", {"use_gyro": True}),
+                                    ("auto", "auto", {})):
             if method == "model" and c.moving_root:
                 opts = dict(opts, moving_root=True)
+            if method == "auto" and not all(rec.has_gyro):
+                continue
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 c0 = time.process_time()
-                res = CapturePipeline(c.model, method=method, smooth=smooth and method == "model", **opts).run(rec)
+                pipe = CapturePipeline(c.model, method=method, smooth=smooth and method in ("model", "auto"), **opts)
+                if method == "auto":
+                    label = f"auto={pipe._resolved_for(rec).method.name}"
+                res = pipe.run(rec)
                 cpu = time.process_time() - c0
             runs[label] = (res.angles.q_rad, res.angles.sd_rad, cpu)
         mask = c.score_mask

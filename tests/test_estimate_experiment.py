@@ -74,3 +74,21 @@ def test_methods_table_smoother_row_beats_filter():
     by = {r["method"]: r for r in rows}
     assert by["model-rts"]["error"] is None
     assert by["model-rts"]["worst_rmse_deg"] < by["model"]["worst_rmse_deg"]
+
+
+def test_methods_table_with_gyroscopes():
+    """``gyro=True``: every unit carries a gyroscope; the methods that use one (imu, its smoother, the
+    model-based filter) run and follow the pendulum far better than gravity does (measured, 3 s, seed
+    0: gravity 15.9 deg worst, imu 1.6, imu-smooth 1.5, model 0.12)."""
+    rows = run_methods_table(duration_s=3.0, cases=[Case("pendulum", "pendulum", "pendulum")], conditions=["noise"],
+                             methods=["gravity", "imu", "imu-smooth", "model"], gyro=True)
+    by = {r["method"]: r for r in rows}
+    assert set(by) == {"gravity", "imu", "imu-smooth", "model"}
+    assert all(r["error"] is None for r in rows), [r["error"] for r in rows]
+    g = by["gravity"]["worst_rmse_deg"]
+    for m in ("imu", "imu-smooth", "model"):
+        assert by[m]["worst_rmse_deg"] < 0.3 * g, (m, by[m]["worst_rmse_deg"], g)
+    # without gyroscopes the imu methods cannot run: the table says why instead of dropping them
+    plain = {r["method"]: r for r in run_methods_table(duration_s=1.0, cases=[Case("pendulum", "pendulum", "pendulum")],
+                                                        conditions=["noise"], methods=["imu"])}
+    assert plain["imu"]["error"]

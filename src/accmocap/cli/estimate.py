@@ -21,7 +21,9 @@ from .experiment import experiment
 @click.option("--condition", "conditions", multiple=True, type=click.Choice(["noise", "realistic"]),
               help="sensor conditions to run (default: both)")
 @click.option("--method", "methods", multiple=True, help="methods to run (default: every registered one)")
-def methods_cmd(out_dir, duration, rate, seed, data_dir, conditions, methods):
+@click.option("--gyro", is_flag=True, default=False,
+              help="every unit also carries a gyroscope (noise only, or a consumer MEMS gyroscope under 'realistic')")
+def methods_cmd(out_dir, duration, rate, seed, data_dir, conditions, methods, gyro):
     """Joint-angle RMSE per capture method on the seed's motions and on real human arm motion.
 
     Writes OUT/methods.csv (one row per DOF), OUT/methods.json and OUT/methods.md.
@@ -29,8 +31,9 @@ def methods_cmd(out_dir, duration, rate, seed, data_dir, conditions, methods):
     from ..experiments.methods_table import format_markdown, run_methods_table, write_outputs
     dur = None if not duration else duration
     rows = run_methods_table(duration_s=dur, rate_hz=rate, seed=seed, data_dir=data_dir,
-                             conditions=list(conditions) or None, methods=list(methods) or None, echo=click.echo)
-    paths = write_outputs(rows, Path(out_dir), {"duration_s": dur, "rate_hz": rate, "seed": seed})
+                             conditions=list(conditions) or None, methods=list(methods) or None, echo=click.echo,
+                             gyro=gyro)
+    paths = write_outputs(rows, Path(out_dir), {"duration_s": dur, "rate_hz": rate, "seed": seed, "gyro": gyro})
     click.echo("")
     click.echo(format_markdown(rows))
     for k, p in paths.items():

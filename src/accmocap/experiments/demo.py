@@ -130,11 +130,11 @@ def _others(best: str, estimates: dict) -> dict | None:
 
 
 def _coverage(est, truth) -> float:
-    """Share of the samples (all DOFs) whose error lies within +-1.96 reported sd."""
-    err = np.angle(np.exp(1j * (est.q_rad - truth.q_rad)))
-    sd = est.sd_rad if est.sd_rad is not None else np.full_like(err, np.nan)
-    ok = np.isfinite(err) & np.isfinite(sd)
-    return float(np.mean(np.abs(err[ok]) <= 1.96 * sd[ok])) if ok.any() else float("nan")
+    """Share of the samples (all DOFs) whose error lies within +-1.96 reported sd (the trust
+    benchmark's :func:`accmocap.experiments.trust.score`, pooled)."""
+    from .trust import score
+    inside = score(est.q_rad, est.sd_rad, None, truth.q_rad)["inside"]
+    return float(np.nanmean(inside)) if np.isfinite(inside).any() else float("nan")
 
 
 def _write_html(path: Path, report: dict) -> None:

@@ -16,6 +16,11 @@ The model-based estimator assumes 5 mg measurement noise under ``noise`` and 15 
 A last case adds the running subject's pelvis translation (vertical accelerations up to 1.8 g) as
 a moving root; there the model-based rows estimate the root acceleration
 (``moving_root=True, root_accel_psd=3000``).
+With ``gyro=True`` (``--gyro``) every unit also carries a gyroscope: white noise only (0.1 deg/s)
+under ``noise``, a consumer MEMS gyroscope (:data:`accmocap.simulate.gyro.GYRO_REALISTIC`:
++-1 deg/s bias, +-1 % scale, ...) under ``realistic``; the methods that use gyroscopes (``model``,
+``model-rts``, ``imu``, and ``imu-smooth``: the ``imu`` method's offline smoother) get them, the others
+ignore them.
 Methods are looked up in :data:`accmocap.capture.METHODS` at run time, so every registered method
 that applies to a model is run (``gravity``, ``dual`` where present, ``model``), plus
 ``model-rts``: the model-based estimator offline (filter and Rauch-Tung-Striebel smoother,
@@ -29,7 +34,7 @@ import csv
 import json
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +44,7 @@ from ..errors import AccmocapError, MotionError
 from ..model.load import load_model
 from ..report.metrics import angle_errors
 from ..simulate import ErrorModel
+from ..simulate.gyro import GYRO_IDEAL, GYRO_REALISTIC
 from ..motions import make_motion
 from .softtissue import Wobble, simulate_with_wobble
 
@@ -51,6 +57,12 @@ CONDITIONS = {
                              position_error_mm=3.0, range_g=8.0, adc_bits=12, time_offset_ms=0),
                   Wobble(0.5, (3.0, 6.0))),
 }
+
+GYRO_CONDITIONS = {
+    "noise": replace(GYRO_IDEAL, noise_dps=0.1),
+    "realistic": GYRO_REALISTIC,
+}
+"""The gyroscope errors of each condition with ``gyro=True``."""
 
 METHOD_OPTIONS = {
     # the model-based estimator is told the measurement noise it should assume: 5 mg for
@@ -102,9 +114,10 @@ def _motion(case: Case, model, data_dir):
 
 def run_methods_table(duration_s: float | None = 10.0, rate_hz: float = 100.0, seed: int = 0,
                       data_dir=None, cases: list[Case] | None = None, conditions: list[str] | None = None,
-                      methods: list[str] | None = None, echo=None) -> list[dict]:
+                      methods: list[str] | None = None, echo=None, gyro: bool = False) -> list[dict]:
     """Rows ``{case, model, condition, method, frames, fps, rmse_deg: {dof: .}, max_deg: {dof: .},
-    worst_rmse_deg, error}``.  ``duration_s`` caps each motion's length (None: full length)."""
+    worst_rmse_deg, error}``.  ``duration_s`` caps each motion's length (None: full length);
+    ``gyro``: every unit also carries a gyroscope (:data:`GYRO_CONDITIONS`)."""
     cases = default_cases() if cases is None else cases
     conditions = list(CONDITIONS) if conditions is None else conditions
     rows = []
@@ -120,17 +133,21 @@ def run_methods_table(duration_s: float | None = 10.0, rate_hz: float = 100.0, s
         dur = motion.default_duration_s if duration_s is None else min(float(duration_s), motion.default_duration_s)
         for cond in conditions:
             em, wob = CONDITIONS[cond]
-            sim = simulate_with_wobble(model, motion, dur, rate_hz, em, wob, seed=seed + 1000 * ci)
+            sim = simulate_with_wobble(model, motion, dur, rate_hz, em, wob, seed=seed + 1000 * ci,
+                                       gyro=GYRO_CONDITIONS[cond] if gyro else None)
             names = [m for m in METHODS if methods is None or m in methods]
             if "model" in METHODS and (methods is None or "model-rts" in methods):
                 names.append("model-rts")
+            if gyro and "imu" in METHODS and (methods is None or "imu-smooth" in methods):
+                names.append("imu-smooth")
             for name in names:
                 if name == "model-rts":
                     rows.append(_rts_row(case, model, cond, sim))
                     if echo:
                         echo(_line(rows[-1]))
                     continue
-                factory, _, applies, _ = METHODS[name]
+                smooth = name == "imu-smooth"      # the imu method's offline smoother (both directions)
+                factory, _, applies, _ = METHODS["imu" if smooth else name]
                 row = {"case": case.label, "model": case.model, "condition": cond, "method": name,
                        "frames": len(sim.recording), "fps": None, "rmse_deg": {}, "max_deg": {},
                        "worst_rmse_deg": None, "error": None}
@@ -141,7 +158,8 @@ def run_methods_table(duration_s: float | None = 10.0, rate_hz: float = 100.0, s
                 try:
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
-                        pipe = CapturePipeline(model, method=name, **_options(cond, name, model, case.moving_root))
+                        pipe = (CapturePipeline(model, method="imu", smooth=True) if smooth else
+                                CapturePipeline(model, method=name, **_options(cond, name, model, case.moving_root)))
                         t0 = time.perf_counter()
                         res = pipe.run(sim.recording)
                         row["fps"] = len(sim.recording) / (time.perf_counter() - t0)
@@ -172,7 +190,11 @@ def _rts_row(case, model, cond, sim) -> dict:
             warnings.simplefilter("ignore")
             meth = ModelBasedMethod(model, **_options(cond, "model", model, case.moving_root))
             t0 = time.perf_counter()
-            out = meth.smooth(sim.recording.time_s, sim.recording.f_g)
+            rec = sim.recording
+            if rec.omega_radps is not None:
+                out = meth.smooth(rec.time_s, rec.f_g, omega_radps=rec.omega_radps)
+            else:
+                out = meth.smooth(rec.time_s, rec.f_g)
             row["fps"] = len(sim.recording) / (time.perf_counter() - t0)
     except Exception as exc:  # reported in the table, never dropped
         row["error"] = f"{type(exc).__name__}: {exc}"

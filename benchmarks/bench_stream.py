@@ -1,17 +1,24 @@
 """Streaming latency and throughput (a benchmark, not a test).
 
 Latency: from a frame's arrival (its protocol line is available to the program) to its angles
-being written and flushed to angles.csv, for the ``arm`` preset and the 15-segment ``fullbody``
-preset (two units per segment), frames processed one at a time as they come.  Throughput: frames
-per second sustained (a) one frame at a time and (b) when frames queue up faster than they are
-processed, so that the runner takes the queued frames as one chunk (``--chunk`` frames).
+computed and queued for angles.csv (the runner writes and flushes its buffer at most every
+``flush_interval_s``, 50 ms by default; the file latency, arrival -> written and flushed, is printed
+too), for the ``arm`` preset and the 15-segment ``fullbody`` preset (two units per segment), frames
+processed one at a time as they come.  Throughput: frames per second sustained (a) one frame at a
+time and (b) when frames queue up faster than they are processed, so that the runner takes the
+queued frames as one chunk (``--chunk`` frames).
+
+Where the time goes: the method's own ``step`` is timed apart (its mean per frame), and the same
+stream is run once more with a stub method that returns fixed arrays of the right shapes at no
+cost, which measures everything around the method (source parsing, runner, pipeline, writing).
 
 The baseline, measured in the same run on the same lines, is a bare loop that parses each line
 and writes (and flushes) one CSV row of the same width: what any streaming tool must pay.
 
     PYTHONPATH=src python benchmarks/bench_stream.py [--frames 1500] [--chunk 32]
 
-Targets (issue 6): p99 < 1 ms (arm), p99 < 5 ms (fullbody), >= 1000 frames/s sustained (fullbody).
+Targets (issue 17): p99 < 0.5 ms (arm), p99 < 2 ms (fullbody), >= 1000 frames/s sustained (fullbody),
+one frame per read.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ import numpy as np
 import accmocap as am
 from accmocap.capture import CapturePipeline
 from accmocap.stream import AnglesCsvWriter, LineParser, Source, StreamRunner, format_line
+from accmocap.stream.runner import FLUSH_INTERVAL_S
 from accmocap.stream.sources import LineSource
 
 
@@ -44,12 +52,14 @@ class _ArrivingLines(Source):
         self.parser = LineParser(model, "bench")
         self._mk = LineSource(model, [], name="bench")
         self.cpu_arrival: list[float] = []   # thread CPU time at each chunk's arrival
+        self.arrival: list[float] = []       # perf_counter at each frame's arrival
 
     def __iter__(self):
         parse = self.parser.parse
         for a in range(0, len(self.lines), self.chunk):
             self.cpu_arrival.append(time.thread_time())
             arrival = [time.perf_counter()] * len(self.lines[a:a + self.chunk])
+            self.arrival += arrival
             parsed = [parse(ln) for ln in self.lines[a:a + self.chunk]]
             yield self._mk._frames(parsed, arrival)
 
@@ -82,24 +92,78 @@ def _baseline(model, lines, path, width):
     return lat * 1e3, len(lines) / wall
 
 
-def _stream(model, method, lines, path, chunk):
+class _StubMethod:
+    """Returns fixed arrays of the gravity method's shapes at no cost: a stream with it measures
+    everything around the method."""
+
+    name = "stub"
+    state_read_only = True
+
+    def __init__(self, model):
+        self.model = model
+        self._out = {}
+
+    def init_state(self):
+        return {}
+
+    def step(self, state, time_s, f_g, valid):
+        from accmocap.methods import MethodOutput
+        n = len(time_s)
+        out = self._out.get(n)
+        if out is None:
+            d, j = self.model.ndof, len(self.model.joints)
+            out = self._out[n] = MethodOutput(np.full((n, d), 0.1), np.full((n, d), 0.01), np.zeros((n, j), np.int64))
+        return out, state
+
+
+def _stream(model, method, lines, path, chunk, stub=False):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pipe = CapturePipeline(model, method=method)
+    if stub:
+        pipe.method = _StubMethod(model)
     w = AnglesCsvWriter(path)
+    written: list[tuple[float, int]] = []      # (perf_counter after each write + flush, rows)
+    write = w.write
+
+    def timed_write(table):
+        write(table)
+        written.append((time.perf_counter(), len(table)))
+    w.write = timed_write
+    method_s = [0.0]
+    mstep = pipe.method.step
+
+    def timed_step(*a, **k):
+        t = time.thread_time()       # CPU time, as the per-frame CPU figures it is compared with
+        try:
+            return mstep(*a, **k)
+        finally:
+            method_s[0] += time.thread_time() - t
+    pipe.method.step = timed_step
     src = _ArrivingLines(model, lines, chunk)
     cpu_done: list[float] = []
-    # listeners run right after a chunk is written: thread CPU time from arrival to written, which leaves out
-    # the time the operating system gave to other processes (the machine is shared)
-    runner = StreamRunner(pipe, src, writer=w, listeners=[lambda table: cpu_done.append(time.thread_time())],
-                          record_latencies=True)
+    runner = StreamRunner(pipe, src, writer=w, record_latencies=True)
+    # thread CPU time from arrival to the chunk's rows computed and queued, which leaves out the time the
+    # operating system gave to other processes (the machine is shared); no listener (the live view's
+    # path costs one table per chunk)
+    process = runner._process
+
+    def timed_process(fr, *a, **k):
+        r = process(fr, *a, **k)
+        cpu_done.append(time.thread_time())
+        return r
+    runner._process = timed_process
     t0, c0 = time.perf_counter(), time.process_time()
     s = runner.run()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     w.close()
     assert s.frames_out == len(lines), s.format()
     cpu_lat = (np.array(cpu_done) - np.array(src.cpu_arrival[:len(cpu_done)])) * 1e3
-    return runner.latencies_ms(), len(lines) / wall, pipe.method.name, cpu / len(lines) * 1e3, cpu / wall, cpu_lat
+    t_written = np.repeat([t for t, _ in written], [n for _, n in written])
+    file_lat = (t_written - np.array(src.arrival[:len(t_written)])) * 1e3
+    return {"lat": runner.latencies_ms(), "fps": len(lines) / wall, "method": pipe.method.name,
+            "cpu_ms": cpu / len(lines) * 1e3, "share": cpu / wall, "cpu_lat": cpu_lat, "file_lat": file_lat,
+            "method_ms": method_s[0] / len(lines) * 1e3}
 
 
 _SENDER = r"""
@@ -130,8 +194,16 @@ def _udp_paced(model, method, lines, rate_hz, tmp):
     src.sock.setsockopt(__import__("socket").SOL_SOCKET, __import__("socket").SO_RCVBUF, 1 << 22)
     w = AnglesCsvWriter(Path(tmp) / "udp.csv")
     written: list[tuple[float, int]] = []
-    runner = StreamRunner(pipe, src, writer=w, listeners=[lambda tab: written.append((time.perf_counter(), len(tab)))],
-                          record_latencies=True)
+    runner = StreamRunner(pipe, src, writer=w, record_latencies=True)
+    process = runner._process
+
+    def timed_process(fr, *a, **k):
+        n0 = runner.summary.frames_out
+        r = process(fr, *a, **k)
+        if runner.summary.frames_out > n0:
+            written.append((time.perf_counter(), runner.summary.frames_out - n0))
+        return r
+    runner._process = timed_process
     sender = subprocess.Popen([sys.executable, "-c", _SENDER, str(src.address[1]), str(rate_hz), str(path)])
     try:
         # the last frames may be lost in transit (UDP): stop when the sender is done and the queue is empty
@@ -155,18 +227,29 @@ def _udp_paced(model, method, lines, rate_hz, tmp):
 
 
 def step_cpu_ms(name, motion, frames=400):
-    """CPU time (ms) of one ``CapturePipeline.step`` on one frame, the mean over ``frames`` frames."""
+    """CPU time (ms) of one ``CapturePipeline.step`` on one frame, the mean over ``frames`` frames, and of
+    the method's own ``step`` within it."""
     m = am.load_model(name)
     sim = am.simulate(m, am.make_motion(motion, m), duration_s=frames / 100.0, errors=am.REALISTIC, seed=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pipe = CapturePipeline(m, method="gravity")
     chunks = [sim.recording.slice(i, i + 1) for i in range(frames)]
+    mstep = pipe.method.step
+    inner = [0.0]
+
+    def timed(*a, **k):
+        c = time.thread_time()
+        try:
+            return mstep(*a, **k)
+        finally:
+            inner[0] += time.thread_time() - c
+    pipe.method.step = timed
     state = pipe.init_state()
     c0 = time.thread_time()
     for c in chunks:
         _, state = pipe.step(state, c)
-    return (time.thread_time() - c0) / frames * 1e3
+    return (time.thread_time() - c0) / frames * 1e3, inner[0] / frames * 1e3
 
 
 def main(argv=None):
@@ -183,10 +266,12 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.step_only:
         for name, motion in (("arm", "arm-swing"), ("fullbody", "swing")):
-            print(f"{name}: CapturePipeline.step on one frame: {step_cpu_ms(name, motion):.3f} ms CPU")
+            total, method = step_cpu_ms(name, motion)
+            print(f"{name}: CapturePipeline.step on one frame: {total:.3f} ms CPU, of which the method's own "
+                  f"step {method:.3f} ms, the pipeline around it {total - method:.3f} ms")
         return
     results = {}
-    targets = {"arm": 1.0, "fullbody": 5.0}
+    targets = {"arm": 0.5, "fullbody": 2.0}
     with tempfile.TemporaryDirectory() as tmp:
         for name, motion in (("arm", "arm-swing"), ("fullbody", "swing")):
             m = am.load_model(name)
@@ -195,33 +280,49 @@ def main(argv=None):
             gc.collect()
             base_lat, base_fps = _baseline(m, lines, Path(tmp) / "base.csv", width)
             _stream(m, args.method, lines[:100], Path(tmp) / "warm.csv", 1)        # warm-up
-            lat, fps1, method, cpu1, share, cpu_lat = _stream(m, args.method, lines, Path(tmp) / "a1.csv", 1)
-            _, fpsc, _, cpuc, _, _ = _stream(m, args.method, lines, Path(tmp) / "ac.csv", args.chunk)
-            r = {"model": name, "segments": len(m.segments), "units": len(m.units), "dof": m.ndof, "method": method,
-                 "frames": len(lines),
-                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
-                 "latency_max_ms": float(lat.max()), "cpu_latency_p50_ms": float(np.percentile(cpu_lat, 50)),
-                 "cpu_latency_p99_ms": float(np.percentile(cpu_lat, 99)), "cpu_ms_per_frame_one_at_a_time": cpu1,
-                 f"cpu_ms_per_frame_chunks_of_{args.chunk}": cpuc, "cpu_share": share, "fps_one_at_a_time": fps1,
-                 f"fps_chunks_of_{args.chunk}": fpsc,
-                 "baseline_p50_ms": float(np.percentile(base_lat, 50)),
-                 "baseline_p99_ms": float(np.percentile(base_lat, 99)), "baseline_fps": base_fps}
+            one = _stream(m, args.method, lines, Path(tmp) / "a1.csv", 1)
+            ch = _stream(m, args.method, lines, Path(tmp) / "ac.csv", args.chunk)
+            stub = _stream(m, args.method, lines, Path(tmp) / "as.csv", 1, stub=True)
+            lat, cpu_lat = one["lat"], one["cpu_lat"]
+            pct = lambda x, q: float(np.percentile(x, q))   # noqa: E731
+            r = {"model": name, "segments": len(m.segments), "units": len(m.units), "dof": m.ndof,
+                 "method": one["method"], "frames": len(lines), "flush_interval_s": FLUSH_INTERVAL_S,
+                 "latency_p50_ms": pct(lat, 50), "latency_p99_ms": pct(lat, 99), "latency_max_ms": float(lat.max()),
+                 "cpu_latency_p50_ms": pct(cpu_lat, 50), "cpu_latency_p99_ms": pct(cpu_lat, 99),
+                 "file_latency_p50_ms": pct(one["file_lat"], 50), "file_latency_p99_ms": pct(one["file_lat"], 99),
+                 "cpu_ms_per_frame_one_at_a_time": one["cpu_ms"], "method_ms_per_frame": one["method_ms"],
+                 "around_method_ms_per_frame": one["cpu_ms"] - one["method_ms"],
+                 f"cpu_ms_per_frame_chunks_of_{args.chunk}": ch["cpu_ms"], "cpu_share": one["share"],
+                 "fps_one_at_a_time": one["fps"], f"fps_chunks_of_{args.chunk}": ch["fps"],
+                 "stub_latency_p50_ms": pct(stub["lat"], 50), "stub_latency_p99_ms": pct(stub["lat"], 99),
+                 "stub_cpu_latency_p99_ms": pct(stub["cpu_lat"], 99), "stub_cpu_ms_per_frame": stub["cpu_ms"],
+                 "stub_fps_one_at_a_time": stub["fps"],
+                 "baseline_p50_ms": pct(base_lat, 50), "baseline_p99_ms": pct(base_lat, 99), "baseline_fps": base_fps}
             results[name] = r
             ok_lat = "meets" if r["latency_p99_ms"] < targets[name] else "MISSES"
-            print(f"{name}: {len(m.segments)} segments, {len(m.units)} units, {m.ndof} DOF, method '{method}', "
+            print(f"{name}: {len(m.segments)} segments, {len(m.units)} units, {m.ndof} DOF, method '{one['method']}', "
                   f"{len(lines)} frames")
-            print(f"  latency arrival->written  p50 {r['latency_p50_ms']:.3f} ms  p99 {r['latency_p99_ms']:.3f} ms  "
+            print(f"  latency arrival->computed p50 {r['latency_p50_ms']:.3f} ms  p99 {r['latency_p99_ms']:.3f} ms  "
                   f"max {r['latency_max_ms']:.3f} ms  ({ok_lat} the p99 < {targets[name]:g} ms target)")
             print(f"  the same in CPU time      p50 {r['cpu_latency_p50_ms']:.3f} ms  "
                   f"p99 {r['cpu_latency_p99_ms']:.3f} ms"
                   f"  (without the time other processes had the core)")
+            print(f"  arrival->in angles.csv    p50 {r['file_latency_p50_ms']:.3f} ms  "
+                  f"p99 {r['file_latency_p99_ms']:.3f} ms  (rows written and flushed at most every "
+                  f"{1e3 * FLUSH_INTERVAL_S:g} ms)")
             print(f"  baseline parse+write      p50 {r['baseline_p50_ms']:.3f} ms  p99 {r['baseline_p99_ms']:.3f} ms"
                   f"  -> stream/baseline p50 x{r['latency_p50_ms'] / r['baseline_p50_ms']:.1f}, "
                   f"p99 x{r['latency_p99_ms'] / r['baseline_p99_ms']:.1f}")
-            print(f"  CPU time per frame {cpu1:.3f} ms one at a time, {cpuc:.3f} ms in chunks of {args.chunk}; "
-                  f"this process got {100 * share:.0f} % of a core while streaming (the rest: other load)")
-            print(f"  sustained: {fps1:.0f} frames/s one at a time, {fpsc:.0f} frames/s in chunks of {args.chunk}; "
-                  f"baseline {base_fps:.0f} frames/s (ratios {fps1 / base_fps:.3f}, {fpsc / base_fps:.3f})")
+            print(f"  CPU time per frame {one['cpu_ms']:.3f} ms one at a time (the method's own step "
+                  f"{one['method_ms']:.3f} ms, everything around it {r['around_method_ms_per_frame']:.3f} ms), "
+                  f"{ch['cpu_ms']:.3f} ms in chunks of {args.chunk}; this process got {100 * one['share']:.0f} % "
+                  f"of a core while streaming (the rest: other load)")
+            print(f"  sustained: {one['fps']:.0f} frames/s one at a time, {ch['fps']:.0f} frames/s in chunks of "
+                  f"{args.chunk}; baseline {base_fps:.0f} frames/s (ratios {one['fps'] / base_fps:.3f}, "
+                  f"{ch['fps'] / base_fps:.3f})")
+            print(f"  with a stub method (fixed output, no cost): latency p50 {r['stub_latency_p50_ms']:.3f} ms  "
+                  f"p99 {r['stub_latency_p99_ms']:.3f} ms (CPU p99 {r['stub_cpu_latency_p99_ms']:.3f} ms), "
+                  f"{stub['cpu_ms']:.3f} ms CPU per frame, {stub['fps']:.0f} frames/s one at a time")
         m = am.load_model("fullbody")
         rate = args.udp_rate
         lines = _lines(m, "swing", int(rate * args.udp_seconds), rate_hz=rate)
@@ -231,13 +332,14 @@ def main(argv=None):
                                    "latency_p99_ms": float(np.percentile(lat, 99)), "fps": fps}
         print(f"fullbody over UDP, a sender process pacing {rate:g} frames/s for {args.udp_seconds:g} s: "
               f"{s.frames_out} of {len(lines)} frames written ({s.missed} lost in transit), {fps:.0f} frames/s "
-              f"sustained; latency datagram received->written p50 {np.percentile(lat, 50):.2f} ms, "
+              f"sustained; latency datagram received->computed p50 {np.percentile(lat, 50):.2f} ms, "
               f"p99 {np.percentile(lat, 99):.2f} ms")
     if "fullbody" in results:
         fb = results["fullbody"]
-        best = max(fb["fps_one_at_a_time"], fb[f"fps_chunks_of_{args.chunk}"])
-        verdict = "meets" if best >= 1000 else "MISSES"
-        print(f"fullbody sustained {best:.0f} frames/s: {verdict} the >= 1000 frames/s target")
+        one = fb["fps_one_at_a_time"]
+        verdict = "meets" if one >= 1000 else "MISSES"
+        print(f"fullbody sustained {one:.0f} frames/s one frame per read: {verdict} the >= 1000 frames/s target "
+              f"({fb[f'fps_chunks_of_{args.chunk}']:.0f} frames/s when {args.chunk} frames queue up)")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=2))

@@ -134,6 +134,19 @@ class CapturePipeline:
         """Process one chunk; return ``(AnglesTable, next_state)``.  ``state`` is not modified.
         Calibrated time offsets are not applied here (only :meth:`run` moves units onto the
         reference clock): a warning says so once."""
+        self._check_streamable(chunk)
+        return self._step(state, chunk, bad, None)
+
+    def step_into(self, state: dict, chunk: Recording, into, bad: np.ndarray | None = None, extra=()) -> dict:
+        """As :meth:`step`, but the chunk's rows are appended to ``into`` (an
+        :class:`~accmocap.io.tables.AnglesBuffer` with room for them) instead of returned as a table;
+        returns the next state.  ``extra``: more column groups ``(names, values (N, len(names)), dtype)``
+        for the same rows, after the pipeline's own (the stream runner's ``stream_*`` columns).  The
+        rows are those :meth:`step` returns, to the last bit (``tests/test_stream_speed.py``)."""
+        self._check_streamable(chunk)
+        return self._step(state, chunk, bad, None, into, extra)
+
+    def _check_streamable(self, chunk: Recording) -> None:
         if self.smooth:
             raise AccmocapError("the offline smoother (smooth=True) needs the whole recording: use "
                                 "CapturePipeline.run (batch capture), not step (streaming)", option="smooth")
@@ -143,9 +156,8 @@ class CapturePipeline:
                 import warnings
                 from ..errors import AccmocapWarning
                 warnings.warn("the calibration gives time offsets (time_offset_s); chunk-by-chunk capture "
-                              "(stream) does not apply them, only batch capture does", AccmocapWarning, stacklevel=2)
+                              "(stream) does not apply them, only batch capture does", AccmocapWarning, stacklevel=3)
             self._offsets_warned = True
-        return self._step(state, chunk, bad, None)
 
     def _smooth_run(self, recording: Recording, status: np.ndarray) -> AnglesTable:
         """The whole recording through the method's offline smoother (same columns as a step)."""
@@ -183,7 +195,7 @@ class CapturePipeline:
             cols.update({f"{c}_sd": sd[:, i] for i, c in enumerate(names)})
         return cols
 
-    def _step(self, state: dict, chunk: Recording, bad, status):
+    def _step(self, state: dict, chunk: Recording, bad, status, into=None, extra=()):
         t = chunk.time_s
         if len(t) and t[0] <= state["last_time"]:
             raise AccmocapError(f"chunk starts at t={t[0]} s, not after the previous chunk's last time "
@@ -205,15 +217,40 @@ class CapturePipeline:
             out, mstate = self.method.step(mstate_in, t, f, valid, omega_radps=omega)
         else:
             out, mstate = self.method.step(mstate_in, t, f, valid)
+        new_state = {"method": mstate, "frames": state["frames"] + len(t),
+                     "last_time": float(t[-1]) if len(t) else state["last_time"]}
+        if into is not None:
+            # streaming: the rows go straight into the runner's preallocated buffer, with the columns in
+            # groups (one block copy each), not one array per column in a dict
+            into.append(t, out.q_rad, out.sd_rad, self._column_groups(out, status) + tuple(extra),
+                        sd_max=SD_MAX_RAD, dof_names=self._dof_names)
+            return new_state
         flags = out.joint_flags
         extra = self._translation_columns(out, len(t))
         extra.update({c: flags[:, i] for i, c in enumerate(self._flag_cols)})
         extra.update({c: status[:, k] for k, c in enumerate(self._status_cols)})
         sd = None if out.sd_rad is None else np.minimum(out.sd_rad, SD_MAX_RAD)   # NaN stays NaN
         table = AnglesTable(t.copy(), out.q_rad, list(self._dof_names), sd, extra)
-        new_state = {"method": mstate, "frames": state["frames"] + len(t),
-                     "last_time": float(t[-1]) if len(t) else state["last_time"]}
         return table, new_state
+
+    def _column_groups(self, out, status) -> tuple:
+        """The extra columns of :meth:`_step`'s table as groups ``(names, values, dtype)`` for an
+        ``AnglesBuffer``, in the table's order: a free root's translation (NaN unless the method gives
+        it) and its sd, the joints' flags, the units' status."""
+        names = getattr(self, "_group_names", None)
+        if names is None:
+            tr = tuple(self.model.translation_names)
+            names = self._group_names = (tr, tuple(f"{c}_sd" for c in tr), tuple(self._flag_cols),
+                                         tuple(self._status_cols))
+        tr, tr_sd, fl, st = names
+        groups = ()
+        if tr:
+            t_m = getattr(out, "translation_m", None)
+            groups = ((tr, np.nan if t_m is None else t_m, float),)
+            sd = None if t_m is None else getattr(out, "translation_sd_m", None)
+            if sd is not None:
+                groups += ((tr_sd, sd, float),)
+        return groups + ((fl, out.joint_flags, np.int64), (st, status, np.int64))
 
     def _check_smoother(self) -> None:
         if not callable(getattr(self.method, "smooth", None)):

@@ -23,7 +23,8 @@ from .files import make_output_dir, output_error, read_text_file, replacing, wri
 
 __all__ = ["Recording", "AnglesTable", "read_recording_csv", "write_recording_csv", "recording_columns",
            "split_gyro_columns", "GYRO_AXES",
-           "read_angles_csv", "write_angles_csv", "AnglesCsvWriter", "read_numeric_csv", "parse_number"]
+           "read_angles_csv", "write_angles_csv", "AnglesCsvWriter", "AnglesBuffer", "read_numeric_csv",
+           "parse_number"]
 
 _NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)",
                      re.IGNORECASE | re.ASCII)
@@ -484,7 +485,8 @@ def write_angles_csv(path: str | Path, table: AnglesTable) -> None:
 
 class AnglesCsvWriter:
     """Writes an angles CSV chunk by chunk (the one writer of the format; :func:`write_angles_csv`
-    writes one table with it), flushing after each chunk so that a reader sees whole rows.
+    writes one table with it), flushing after each chunk so that a reader sees whole rows.  The stream
+    runner hands it its rows in batches (``StreamRunner(flush_interval_s=...)``), not frame by frame.
 
     Columns as :meth:`AnglesTable.column_names`: ``time`` (s, ``%.6f``), angles (degrees, ``%.6f``),
     sds (degrees, ``%.6g``), extra columns (``%d`` for int and bool arrays, else ``%.6g``).  Every chunk
@@ -499,37 +501,151 @@ class AnglesCsvWriter:
             raise output_error(self.path, exc) from None
         self._row = None
         self._cols = None
+        self._key = None
         self.rows = 0
 
     def write(self, table: AnglesTable) -> None:
+        # the full column list is rebuilt and compared only when the layout's key changes
+        key = (tuple(table.dof_names), table.sd_rad is not None, tuple(table.extra))
         if self._cols is None:
             self._cols = table.column_names()
+            self._key = key
             fmts = ["%.6f"] * (1 + table.q_rad.shape[1])
             if table.sd_rad is not None:
                 fmts += ["%.6g"] * table.sd_rad.shape[1]
+            self._int = []
             for v in table.extra.values():
                 v = np.asarray(v)
-                fmts.append("%d" if np.issubdtype(v.dtype, np.integer) or v.dtype == bool else "%.6g")
+                is_int = bool(np.issubdtype(v.dtype, np.integer) or v.dtype == bool)
+                self._int.append(is_int)
+                fmts.append("%d" if is_int else "%.6g")
             self._row = ",".join(fmts) + "\n"
             self.fh.write(",".join(self._cols) + "\n")
-        elif table.column_names() != self._cols:
-            raise RecordingFormatError(f"angles columns changed while writing: {', '.join(table.column_names())} "
-                                       f"after {', '.join(self._cols)}; every chunk needs the same columns",
-                                       path=str(self.path))
+        elif key != self._key:
+            if table.column_names() != self._cols:
+                raise RecordingFormatError(f"angles columns changed while writing: {', '.join(table.column_names())} "
+                                           f"after {', '.join(self._cols)}; every chunk needs the same columns",
+                                           path=str(self.path))
+            self._key = key
         if len(table):
-            parts = [table.time_s[:, None], np.degrees(table.q_rad)]
-            if table.sd_rad is not None:
-                parts.append(np.degrees(table.sd_rad))
-            numbers = np.hstack(parts).tolist()
-            extra = [np.asarray(v).tolist() for v in table.extra.values()]
-            rows = [tuple(r) + tuple(e) for r, e in zip(numbers, zip(*extra))] if extra else map(tuple, numbers)
-            self.fh.write("".join([self._row % r for r in rows]))
+            self.fh.write(self._format(table))
             self.rows += len(table)
         self.fh.flush()
+
+    def _format(self, table: AnglesTable) -> str:
+        """The rows of ``table`` as text: the float columns (time, degrees, float extras) and the integer
+        extras each go through one ``tolist`` per run of like columns, then one ``%`` per row."""
+        n = len(table)
+        runs: list[list] = [[table.time_s.reshape(n, 1), np.degrees(table.q_rad)]]
+        if table.sd_rad is not None:
+            runs[0].append(np.degrees(table.sd_rad))
+        kinds = [False]
+        for v, is_int in zip(table.extra.values(), self._int):
+            v = np.asarray(v).reshape(n, 1)
+            if is_int != kinds[-1]:
+                runs.append([])
+                kinds.append(is_int)
+            runs[-1].append(v)
+        lists = [np.hstack(r).tolist() if len(r) > 1 else r[0].tolist() for r in runs]
+        fmt = self._row
+        if len(lists) == 1:
+            return "".join([fmt % tuple(r) for r in lists[0]])
+        if len(lists) == 2:
+            return "".join([fmt % tuple(a + b) for a, b in zip(*lists)])
+        return "".join([fmt % tuple(x for part in r for x in part) for r in zip(*lists)])
+
+    def flush(self) -> None:
+        if not self.fh.closed:
+            self.fh.flush()
 
     def close(self) -> None:
         if not self.fh.closed:
             self.fh.close()
+
+
+class AnglesBuffer:
+    """Rows of an angles table in arrays allocated once, filled chunk by chunk: the stream runner
+    collects the rows of many one-frame chunks here and writes them as one table (no table, dict or
+    list per frame).
+
+    The layout (DOF names, whether there are sds, and the extra columns as *groups*: a tuple of
+    names with one dtype, stored as one ``(capacity, len(names))`` block) is fixed by the first
+    :meth:`append`; a later append with other groups is refused.  :meth:`table` gives the filled rows
+    as an :class:`AnglesTable` whose columns are views of the buffer (valid until :meth:`clear`), or
+    copies (``copy=True``); its columns are in the order of an ordinary table's.
+    """
+
+    def __init__(self, capacity: int = 1024):
+        self.capacity = max(int(capacity), 1)
+        self.n = 0
+        self.dof_names: list[str] | None = None
+        self.time_s = self.q_rad = self.sd_rad = None
+        self.groups: list[tuple[tuple, np.ndarray]] = []
+        self._names: tuple = ()
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def room(self) -> int:
+        return self.capacity - self.n
+
+    def _allocate(self, dof_names, d: int, has_sd: bool, groups) -> None:
+        c = self.capacity
+        self.dof_names = list(dof_names)
+        self.time_s = np.empty(c)
+        self.q_rad = np.empty((c, d))
+        self.sd_rad = np.empty((c, d)) if has_sd else None
+        self.groups = []
+        for names, values, dtype in groups:
+            self.groups.append((names, np.empty((c, len(names)), dtype)))
+        self._names = tuple(names for names, _, _ in groups)
+
+    def append(self, time_s, q_rad, sd_rad, groups, *, sd_max: float | None = None, dof_names=None) -> tuple[int, int]:
+        """Append ``n`` rows; return their ``(start, stop)``.  ``groups``: a sequence of
+        ``(names, values, dtype)``, ``values`` an ``(n, len(names))`` array (or anything that
+        broadcasts to it, such as ``nan``); ``sd_max``: sds are written capped at it (NaN stays NaN)."""
+        n = len(time_s)
+        if self.time_s is None:
+            self._allocate(dof_names, q_rad.shape[1], sd_rad is not None, groups)
+        elif len(groups) != len(self._names) or any(g[0] is not k and g[0] != k for g, k in zip(groups, self._names)):
+            raise RecordingFormatError("angles columns changed between chunks: "
+                                       f"{[list(g[0]) for g in groups]} after {[list(k) for k in self._names]}")
+        a, b = self.n, self.n + n
+        if b > self.capacity:
+            raise RecordingFormatError(f"AnglesBuffer: {n} rows do not fit ({self.n} of {self.capacity} used); "
+                                       "write and clear it first")
+        self.time_s[a:b] = time_s
+        self.q_rad[a:b] = q_rad
+        if self.sd_rad is not None:
+            if sd_max is None:
+                self.sd_rad[a:b] = sd_rad
+            else:
+                np.minimum(sd_rad, sd_max, out=self.sd_rad[a:b])       # NaN stays NaN
+        for (_, block), (_, values, _) in zip(self.groups, groups):
+            block[a:b] = values
+        self.n = b
+        return a, b
+
+    def table(self, start: int = 0, stop: int | None = None, *, copy: bool = False) -> AnglesTable:
+        """Rows ``start:stop`` (default: all filled) as an :class:`AnglesTable`."""
+        stop = self.n if stop is None else stop
+        c = (lambda x: x.copy()) if copy else (lambda x: x)
+        extra = {}
+        for names, block in self.groups:
+            part = block[start:stop]
+            if copy:
+                part = np.array(part.T)     # each column contiguous
+                for i, name in enumerate(names):
+                    extra[name] = part[i]
+            else:
+                for i, name in enumerate(names):
+                    extra[name] = part[:, i]
+        sd = None if self.sd_rad is None else c(self.sd_rad[start:stop])
+        return AnglesTable(c(self.time_s[start:stop]), c(self.q_rad[start:stop]), self.dof_names, sd, extra)
+
+    def clear(self) -> None:
+        self.n = 0
 
 
 def _write(path, cols, data, fmts):

@@ -217,7 +217,10 @@ class LineParser:
             return None
         vals = fields[i + 1:i + 1 + nf]
         try:
-            values = [float(v) if v.strip() else math.nan for v in vals]
+            try:
+                values = list(map(float, vals))        # every field a number: the usual line, fast
+            except ValueError:                        # an empty field (missing value), or not a number
+                values = [float(v) if v.strip() else math.nan for v in vals]
         except ValueError:
             cols = self._unit_cols if gyro is None else recording_columns(self.model.unit_names, gyro[0])[1:]
             for c, v in enumerate(vals):
@@ -227,7 +230,10 @@ class LineParser:
                     self.reject(f"value '{v.strip()[:20]}' of column {cols[c]} is not a number")
                     return None
             return None  # pragma: no cover - unreachable
-        if any(abs(v) > MAX_VALUE for v in values):        # NaN compares False: a missing value stays missing
+        # NaN compares False: a missing value stays missing.  min/max skip a NaN unless it comes first, and
+        # then the comparison fails too: the exact test below runs only when the quick one is not passed
+        if values and not (min(values) >= -MAX_VALUE and max(values) <= MAX_VALUE) \
+                and any(abs(v) > MAX_VALUE for v in values):
             c = next(c for c, v in enumerate(values) if abs(v) > MAX_VALUE)
             self.reject(f"value '{vals[c].strip()[:24]}' is beyond +-{MAX_VALUE:g} (g or rad/s): a corrupt field")
             return None

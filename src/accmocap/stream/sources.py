@@ -135,6 +135,16 @@ class _LineMixin:
 
     def _frames(self, parsed: list, arrival: list) -> Frames:
         n, k = len(parsed), self.k
+        if n == 1 and parsed[0].gyro_radps is None:
+            # one frame, the usual live case: a handful of small arrays, no generator per field
+            p = parsed[0]
+            mask = p.bad_mask
+            bad = np.zeros((1, k), bool)
+            if mask:
+                bad[0] = (mask >> np.arange(k)) & 1 > 0
+            return Frames(np.array([p.time_s], float), np.array(p.values_g, float).reshape(1, k, 3), bad,
+                          np.array([-1 if p.seq is None else p.seq], np.int64), np.array(arrival, float),
+                          np.array([p.rejected], np.int64))
         t = np.fromiter((p.time_s for p in parsed), float, n)
         f = np.array([p.values_g for p in parsed], float).reshape(n, k, 3)
         seq = np.fromiter((-1 if p.seq is None else p.seq for p in parsed), np.int64, n)

@@ -1,6 +1,8 @@
 """Run many recordings on a Dask distributed cluster: a local one by default, or any existing one.
 
-One Dask task per recording (:func:`accmocap.batch.worker.process_job`).  A local cluster has one
+One Dask task per group of recordings (:func:`accmocap.batch.worker.process_jobs`; groups shrink
+towards the end of the run, down to one recording, so that no worker waits long on another; see
+:func:`task_groups`), each recording as :func:`accmocap.batch.worker.process_job`.  A local cluster has one
 worker process per core, one thread each (Dask's nanny also pins OpenMP/BLAS to one thread per
 worker; see :func:`_local_worker_config` for the two settings changed from Dask's defaults).
 ``scheduler="tcp://HOST:PORT"`` sends the same tasks to an existing cluster instead; its workers need
@@ -22,9 +24,15 @@ from ..errors import AccmocapError
 from ..errors import SchedulerError, BatchError  # noqa: F401 (defined in errors.py, importable here too)
 from .jobs import Job
 from .summary import write_summary
-from .worker import failed_row, process_job
+from .worker import failed_row, process_job, process_jobs  # noqa: F401 (process_job: one recording)
 
-__all__ = ["BatchResult", "BatchError", "SchedulerError", "run_batch", "dask_client", "default_workers"]
+__all__ = ["BatchResult", "BatchError", "SchedulerError", "run_batch", "dask_client", "default_workers", "task_groups"]
+
+TASKS_PER_WORKER_LEFT = 4
+"""Guided grouping: each task takes this fraction (1 / (this x workers)) of the recordings not yet
+grouped, at least one.  Dask's own cost per task (scheduling, the result's round trip: a few
+milliseconds of CPU on a busy 2-core machine) is then paid by a handful of tasks per worker instead
+of every recording, and the last tasks are single recordings, so the workers finish together."""
 
 
 @dataclass
@@ -145,6 +153,26 @@ def _started_ignoring_sigint(factory, **kwargs):
         signal.signal(signal.SIGINT, previous)
 
 
+def task_groups(n: int, workers: int, per_worker: int = TASKS_PER_WORKER_LEFT) -> list[tuple[int, int]]:
+    """``(start, stop)`` of each task's recordings: guided self-scheduling, each group
+    ``ceil(left / (per_worker x workers))`` recordings, so groups shrink to single recordings at the end."""
+    out, a, k = [], 0, max(int(per_worker), 1) * max(int(workers), 1)
+    while a < n:
+        g = max(-(-(n - a) // k), 1)
+        out.append((a, a + g))
+        a += g
+    return out
+
+
+def _worker_threads(client) -> int:
+    """Worker threads of the cluster (at least 1)."""
+    try:
+        info = client.scheduler_info().get("workers", {})
+        return max(sum(int(w.get("nthreads", 1)) for w in info.values()), 1)
+    except Exception:  # noqa: BLE001 - an unusual client: group as for one worker
+        return 1
+
+
 def run_batch(jobs: list[Job], out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               client=None, progress: bool | None = None, echo: Callable[[str], None] = print) -> BatchResult:
     """Capture every job into ``out_dir/<name>/`` and write the summary table.
@@ -171,20 +199,34 @@ def run_batch(jobs: list[Job], out_dir: str | Path, *, workers: int | None = Non
     with (contextlib.nullcontext(client) if client is not None
           else dask_client(workers, scheduler, echo)) as cl:
         token = uuid.uuid4().hex[:8]
-        futures = {cl.submit(process_job, job, str(out), key=f"capture-{job.name}-{token}", pure=False): i
-                   for i, job in enumerate(jobs)}
+        n_workers = _worker_threads(cl)
+        futures = {}
+        for a, b in task_groups(len(jobs), n_workers):
+            key = f"capture-{jobs[a].name}" + (f"+{b - a - 1}" if b - a > 1 else "") + f"-{token}"
+            futures[cl.submit(process_jobs, jobs[a:b], str(out), key=key, pure=False)] = (a, b)
         failed = 0
         with tqdm(total=len(jobs), unit="rec", desc="batch", file=sys.stderr, dynamic_ncols=True,
                   disable=(not sys.stderr.isatty()) if progress is None else not progress) as bar:
-            for fut in as_completed(futures):
-                i = futures[fut]
+            pending = as_completed(futures)
+            for fut in pending:
+                a, b = futures[fut]
                 try:
-                    row = fut.result()
+                    got = fut.result()
                 except Exception as exc:  # noqa: BLE001 - a worker died (e.g. KilledWorker): report, go on
-                    row = failed_row(jobs[i], f"the Dask task failed: {type(exc).__name__}: {exc}")
-                rows[i] = row
-                failed += row["status"] != "ok"
+                    if b - a > 1:
+                        # a group: run its recordings one task each, so that one bad recording (a worker
+                        # that dies on it) fails alone
+                        for i in range(a, b):
+                            f1 = cl.submit(process_jobs, jobs[i:i + 1], str(out),
+                                           key=f"capture-{jobs[i].name}-retry-{token}", pure=False)
+                            futures[f1] = (i, i + 1)
+                            pending.add(f1)
+                        continue
+                    got = [failed_row(jobs[a], f"the Dask task failed: {type(exc).__name__}: {exc}")]
+                for i, row in zip(range(a, b), got):
+                    rows[i] = row
+                    failed += row["status"] != "ok"
                 bar.set_postfix(failed=failed, refresh=False)
-                bar.update(1)
+                bar.update(b - a)
     paths = write_summary(rows, out)
     return BatchResult(rows, paths)

@@ -12,6 +12,7 @@ checksum; anything else (no marker, a half-written or edited output, changed inp
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
@@ -24,7 +25,7 @@ from ..errors import AccmocapError, InputFileError
 from ..io.files import replacing
 from .jobs import Job
 
-__all__ = ["MARKER_NAME", "process_job", "job_fingerprint", "is_complete", "failed_row"]
+__all__ = ["MARKER_NAME", "process_job", "process_jobs", "job_fingerprint", "is_complete", "failed_row"]
 
 MARKER_NAME = ".accmocap-complete.json"
 OUTPUT_FILES = ("angles.csv", "summary.json")
@@ -42,9 +43,7 @@ def _sha256(path: Path) -> str:
 def job_fingerprint(job: Job) -> str:
     """SHA-256 over everything that decides the outputs: input file contents, the model (as data),
     method, calibration files, truth file, and the accmocap version."""
-    from ..model.load import load_model
-    model = load_model(job.model)
-    parts = {"version": __version__, "method": job.method, "model": model.to_dict(),
+    parts = {"version": __version__, "method": job.method, "model": _model_data(job.model, _file_key(job.model)),
              "recording": _sha256(Path(job.recording)),
              "calibrations": [_sha256(Path(c)) for c in job.calibrations],
              "truth": _sha256(Path(job.truth)) if job.truth else None}
@@ -55,6 +54,28 @@ def job_fingerprint(job: Job) -> str:
         if job.settings.noise_file:
             parts["noise_file"] = _sha256(Path(job.settings.noise_file))
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def _file_key(spec: str):
+    """What says a model file changed (size, modification time); None for a preset name."""
+    from ..model.load import PRESETS
+    if spec in PRESETS:
+        return None
+    try:
+        st = Path(spec).stat()
+    except OSError:
+        return "unreadable"      # load_model then raises with its own message
+    return (st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _model_data(spec: str, file_key) -> dict:
+    """The model as data (``BodyModel.to_dict``), once per model file version in a worker process: a
+    batch's recordings usually share one model, and loading it cost about a third of the per-recording
+    overhead (``benchmarks/bench_batch.py``).  ``file_key`` (:func:`_file_key`) makes an edited file a
+    new entry.  Callers must not change the dict."""
+    from ..model.load import load_model
+    return load_model(spec).to_dict()
 
 
 def is_complete(out_dir: Path, fingerprint: str) -> dict | None:
@@ -162,6 +183,12 @@ def process_job(job: Job, out_root: str) -> dict:
     row["warnings"] = _warning_text(caught)
     _write_marker(out, fingerprint, row)
     return row
+
+
+def process_jobs(jobs: list[Job], out_root: str) -> list[dict]:
+    """:func:`process_job` for each job in turn (one Dask task for a group of recordings: the engine's
+    cost per task is paid once per group); the rows in job order."""
+    return [process_job(job, out_root) for job in jobs]
 
 
 def _clear(out: Path) -> None:

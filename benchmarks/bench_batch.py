@@ -5,7 +5,8 @@ against calling capture in a loop in one process.
     PYTHONPATH=src python benchmarks/bench_batch.py --n 40 --duration 20   # a quick run
 
 Prints recordings per second for each engine, the speed-up of 2 workers over 1, and the per-recording
-overhead of the engine (Dask task + completion marker) over the plain loop.  Cluster start-up
+overhead of the engine (Dask tasks, each a group of recordings, + completion marker) over the plain loop,
+in wall time and in CPU time.  Cluster start-up
 (processes, imports) is timed apart from the run.  Every figure is a ratio against a baseline
 measured in the same run; the machine's load average (``os.getloadavg``) is printed beside them.
 """
@@ -126,11 +127,16 @@ def main():
           + "".join(f", dask {w} worker(s) {sum(r[4]) / n * 1000:.1f} ms (workers {r[4][0] / n * 1000:.1f} + "
                     f"scheduler/client process {r[4][1] / n * 1000:.1f})" for w, r in results.items())
           + "; CPU time depends far less on the machine's other load than wall time")
+    if 1 in results:
+        ov_cpu = (sum(results[1][4]) - cpu_loop) / n * 1000
+        print(f"engine overhead per recording in CPU time (dask 1 worker, workers + scheduler/client process, vs "
+              f"the loop): {ov_cpu:+.1f} ms (the wall-clock figure above needs a quiet machine; this one moves less "
+              f"with other load)")
     if 1 in results and 2 in results:
         s_run = results[1][1] / results[2][1]
         s_all = sum(results[1][:2]) / sum(results[2][:2])
         print(f"speed-up 2 workers vs 1: {s_run:.2f}x on the run, {s_all:.2f}x including cluster start "
-              f"(aim >= 1.7x); 2 workers vs the 1-process loop: {t_loop / results[2][1]:.2f}x")
+              f"(aim >= 1.8x); 2 workers vs the 1-process loop: {t_loop / results[2][1]:.2f}x")
         print("  (per-task wall time above its CPU time means the workers waited for a core: the machine's "
               "other load)")
     shutil.rmtree(tmp, ignore_errors=True)

@@ -80,13 +80,21 @@ def _local_worker_config() -> dict:
       than in a plain loop.  Our tasks are short and free what they allocate, so it is left unset.
     * The worker's statistical profiler (a stack sample every 10 ms) is switched off: it costs a
       few per cent and nobody reads it for this work.
+    * Every process (scheduler, nannies, workers) checks its event loop every 20 ms by default
+      (``distributed.admin.tick.interval``) and samples CPU and memory for the dashboard every
+      500 ms (``distributed.admin.system-monitor.interval``): an idle 2-worker cluster then burns
+      0.85-1.1 s of CPU every 10 s, taken from the captures on a small machine.  At 200 ms and 2 s it
+      burns 0.32 s (the event-loop check only warns later of a blocked loop; the dashboard's
+      resource plots are coarser).  The nannies' memory monitor (which restarts a worker over its
+      memory limit) keeps its 100 ms.
     The OpenMP/BLAS one-thread settings of the nanny are kept.
     """
     import dask
     import distributed  # noqa: F401 - registers the distributed.* defaults
     env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
            if k != "MALLOC_TRIM_THRESHOLD_"}
-    return {"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False}
+    return {"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False,
+            "distributed.admin.tick.interval": "200ms", "distributed.admin.system-monitor.interval": "2s"}
 
 
 @contextlib.contextmanager

@@ -240,3 +240,16 @@ def test_parser_fast_path_reads_what_the_field_by_field_path_reads():
         assert p.parse(line(v)) is None
     assert p.malformed == 3 and all("beyond" in e for e in p.examples)
     assert p.parse(line(["1_5"] + vals[1:])) is None and "plain decimal" in p.examples[-1]
+
+
+def test_process_takes_a_chunk_larger_than_the_buffer():
+    m = am.load_model("arm")
+    sim = am.simulate(m, am.make_motion("arm-swing", m), duration_s=3.0, rate_hz=100.0, errors=am.IDEAL, seed=0)
+    whole, = list(LineSource(m, _lines(sim.recording), name="t", batch=300))
+    runner = StreamRunner(_pipe(m), LineSource(m, [], name="t"), max_chunk=64)    # a buffer of 256 rows
+    tab = runner.process(whole)
+    runner.finish()
+    pipe = _pipe(m)
+    ref, _ = pipe.step(pipe.init_state(), am.Recording(whole.time_s, whole.f_g, m.unit_names))
+    assert len(tab) == 300 and np.array_equal(tab.q_rad, ref.q_rad)
+    assert runner.summary.capture["frames_out"] == 300

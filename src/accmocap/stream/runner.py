@@ -225,7 +225,13 @@ class StreamRunner:
         """Screen one chunk, run the pipeline on it, queue it for the writer; return its table (rows
         reach the writer at the next flush: :meth:`flush`, or the end of :meth:`run`)."""
         self.summary.frames_in += len(fr)
-        return self._process(fr, want_table=True)
+        if len(fr) <= self.max_chunk:
+            return self._process(fr, want_table=True)
+        from ..capture.pipeline import concat_tables
+        parts = [self._process(_slice(fr, a, a + self.max_chunk), want_table=True)
+                 for a in range(0, len(fr), self.max_chunk)]
+        parts = [t for t in parts if t is not None]
+        return concat_tables(parts) if parts else None
 
     def _process(self, fr: Frames, want_table: bool = False) -> AnglesTable | None:
         s = self.summary

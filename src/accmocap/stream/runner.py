@@ -90,7 +90,7 @@ class StreamSummary:
             lines.append("  unit samples missing: " + ", ".join(f"{u} {n}" for u, n in miss.items()))
         if self.latency_ms:
             lat = self.latency_ms
-            lines.append(f"  latency arrival->written p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, "
+            lines.append(f"  latency arrival->computed p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, "
                          f"max {lat['max']:.3f} ms; {self.frames_out / max(self.wall_s, 1e-9):.0f} frames/s over "
                          f"{self.wall_s:.2f} s")
         return "\n".join(lines)

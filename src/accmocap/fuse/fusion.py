@@ -39,6 +39,7 @@ from ..angles.jacobian import angle_gain2, angle_jacobian, propagate_cov, refere
 from ..angles.solve import TINY, joint_plan
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED,
                             solve_joint, sq_norms, wrap_into_limits, wrap_pi)
+from .._jit import jit_enabled
 from ..errors import AccmocapError
 from ..errors import FusionError  # noqa: F401 (defined in errors.py, importable here too)
 from ..model.body import Joint
@@ -126,13 +127,47 @@ def _fuse_readings(v_seg, Q_seg, valid):
     for units, sel in groups:
         if not len(units):
             continue
-        Qf = inv_small(Qinv[units].sum(axis=0))
-        W = Qf @ Qinv[units]                                                  # (u, 3, 3)
+        W, Qf, lam_f = _group_constants(Qinv, units)
         x = v_seg[sel] if len(units) == k else v_seg[sel][:, units]
         v[sel] = np.einsum("kij,nkj->ni", W, x)                               # sum_u W_u v_u
         Q[sel] = Qf
-        lam[sel] = np.linalg.eigvalsh(Qf)[0]
+        lam[sel] = lam_f
     return v, Q, count, lam
+
+
+def _group_constants(Qinv, units):
+    """For the units ``units`` (indices) of one valid-unit pattern: the weights ``W_u = Q_f Q_u^-1``
+    (u, 3, 3), ``Q_f = (sum_u Q_u^-1)^-1`` (3, 3) and the smallest eigenvalue of ``Q_f``."""
+    Qf = inv_small(Qinv[units].sum(axis=0))
+    W = Qf @ Qinv[units]                                                      # (u, 3, 3)
+    return W, Qf, np.linalg.eigvalsh(Qf)[0]
+
+
+MAX_TABLE_UNITS = 12
+"""Most units on one segment for the compiled fusion (its table has a row per valid-unit pattern,
+2**K); a segment with more takes the numpy path."""
+
+
+def group_table(Q_segs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The compiled fusion's table for segments with reading covariances ``Q_segs`` (a list of
+    (K_s, 3, 3) g^2): ``(W (T, Kmax, 3, 3), Q_f (T, 3, 3), lambda_min (T,))``, segment s owning the
+    2**K_s rows from the sum of the earlier segments' counts, row = its first + pattern (bit u: unit
+    u valid).  The same arithmetic as the numpy path (:func:`_group_constants`)."""
+    kmax = max([1] + [len(Q) for Q in Q_segs])
+    rows = sum(1 << len(Q) for Q in Q_segs)
+    W = np.zeros((rows, kmax, 3, 3))
+    Qf = np.zeros((rows, 3, 3))
+    lam = np.zeros(rows)
+    t = 0
+    for Q in Q_segs:
+        k = len(Q)
+        Qinv = inv_small(np.asarray(Q, float))
+        for code in range(1, 1 << k):
+            units = np.nonzero((code >> np.arange(k)) & 1)[0]
+            Wc, Qf[t + code], lam[t + code] = _group_constants(Qinv, units)
+            W[t + code, units] = Wc
+        t += 1 << k
+    return W, Qf, lam
 
 
 def fuse_information(x: np.ndarray, V: np.ndarray, valid: np.ndarray):
@@ -246,8 +281,11 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         estimates it); None: none.
     """
     check_mode(mode)
-    v_seg = np.asarray(v_seg, float)
+    v_seg = np.ascontiguousarray(v_seg, float)
     n, k, _ = v_seg.shape
+    if mode == "measurement" and k <= MAX_TABLE_UNITS and jit_enabled():
+        return _fuse_segment_compiled(joint, u_parent, v_seg, Q_seg, valid, prev_q, cov_u_parent, hold,
+                                      singular_deg, tuple(fixed_dofs), need_reference, extra_var_g2)
     plan = joint_plan(joint, hold)
     d = plan.ndof
     valid = np.asarray(valid, bool)
@@ -343,6 +381,55 @@ def fuse_segment(joint: Joint, u_parent: np.ndarray, v_seg: np.ndarray, Q_seg: n
         B = M_P + M_q @ JP
         cov_u = cov_u + propagate_cov(B, cov_u_parent)
     return SegmentFusion(q, V, flags.astype(np.int64, copy=False), count, norm_g, u_seg, cov_u)
+
+
+def _fuse_segment_compiled(joint, u_parent, v_seg, Q_seg, valid, prev_q, cov_u_parent, hold, singular_deg,
+                           fixed_dofs, need_reference, extra_var_g2) -> SegmentFusion:
+    """:func:`fuse_segment` (measurement mode) through the compiled kernel
+    (:func:`accmocap.fuse._kernels.chain_rows` on one joint); the same numbers as the numpy path."""
+    from ._kernels import CP_K, CP_NEED_REF, CP_PARENT, CP_T0, CP_U0, NC, run_chain
+    n, k, _ = v_seg.shape
+    ip, fp = packed_plan(joint, hold, fixed_dofs)
+    d = joint.ndof
+    ipc = np.zeros((1, NC), np.int64)
+    ipc[0, :len(ip)] = ip
+    ipc[0, CP_PARENT], ipc[0, CP_NEED_REF], ipc[0, CP_K], ipc[0, CP_U0], ipc[0, CP_T0] = -1, int(need_reference), k, 0, 0
+    W, Qft, lamt = group_table([Q_seg])
+    has_cp = cov_u_parent is not None
+    CP = np.ascontiguousarray(cov_u_parent, float) if has_cp else np.zeros((1, 3, 3))
+    has_ex = extra_var_g2 is not None
+    ex = np.ascontiguousarray(np.asarray(extra_var_g2, float)[None]) if has_ex else np.zeros((1, 1))
+    prev = np.zeros(d) if prev_q is None else np.asarray(prev_q, float)
+    q = np.empty((n, d))
+    V = np.empty((n, d, d))
+    flags = np.empty((n, 1), np.int64)
+    count = np.empty(n, np.int64)
+    norm_g = np.empty(n)
+    u_seg = np.empty((n, 3)) if need_reference else np.empty((1, 3))
+    cov_u = np.empty((n, 3, 3)) if need_reference else np.empty((1, 3, 3))
+    run_chain(ipc, fp[None].copy(), math.sin(math.radians(singular_deg)), v_seg, _EYE_K, True,
+               np.ascontiguousarray(valid, bool), np.arange(k, dtype=np.int64), _ZERO3, W, Qft, lamt, ex, has_ex,
+               np.inf, prev, prev_q is not None, np.zeros(d, bool), True, np.ascontiguousarray(u_parent, float), CP,
+               has_cp, q, q, flags, V, count, norm_g, u_seg, cov_u, np.empty((1, 3)))
+    if not need_reference:
+        return SegmentFusion(q, V, flags[:, 0], count, norm_g, None, None)
+    return SegmentFusion(q, V, flags[:, 0], count, norm_g, u_seg, cov_u)
+
+
+_EYE_K = np.zeros((1, 3, 3))      # R_su of the one-joint call: not used (the readings are in the segment frame)
+_ZERO3 = np.zeros(3)              # its "up": not used (the parent vector is given)
+
+
+@functools.lru_cache(maxsize=1024)
+def packed_plan(joint: Joint, hold: int | None, fixed_dofs: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+    """The compiled kernels' rows ``(ip, fp)`` of a joint (:func:`accmocap.angles._kernels.pack_plan`),
+    its held and unobservable DOFs fixed; cached (joints are immutable and hashed by identity)."""
+    from ..angles._kernels import pack_plan
+    plan = joint_plan(joint, hold)
+    ip, fp = pack_plan(plan, _free_fixed(plan.ndof, plan.h, tuple(fixed_dofs))[1])
+    ip.setflags(write=False)
+    fp.setflags(write=False)
+    return ip, fp
 
 
 @functools.lru_cache(maxsize=256)

@@ -33,8 +33,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._jit import jit_enabled
 from ..errors import MethodError, ObservabilityWarning, warn
-from ..fuse.fusion import DEFAULT_MODE, check_mode, fuse_segment, segment_noise_cov
+from ..fuse.fusion import (DEFAULT_MODE, MAX_TABLE_UNITS, check_mode, fuse_segment, group_table, packed_plan,
+                           segment_noise_cov)
 from ..fuse.noise import resolve_noise_cov
 from ..model.body import WORLD, BodyModel
 from ..angles.observability import unobservable_dofs
@@ -61,6 +63,18 @@ def rotate_units(R: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 def _all_identity(R: np.ndarray) -> bool:
     return bool(np.array_equal(R, np.broadcast_to(np.eye(3), R.shape)))
+
+
+# placeholders for the compiled chain's one-joint inputs and outputs (not used by the chain)
+_NO_UP = np.zeros((1, 3))
+_NO_UP.flags.writeable = False
+_NO_CP = np.zeros((1, 3, 3))
+_NO_CP.flags.writeable = False
+_OUT_U = np.zeros((1, 3))
+_OUT_CU = np.zeros((1, 3, 3))
+_NO_V = np.zeros((1, 1, 1))
+_NO_I = np.zeros(1, np.int64)
+_NO_F = np.zeros(1)
 
 
 class JointStep(NamedTuple):
@@ -148,6 +162,40 @@ class GravityMethod:
                                        self._unit_sel[j.segment], self._Q_by_seg[j.segment], self._hold[j.name],
                                        self._fixed[j.name], self._has_children[j.name])
                              for ji, j in enumerate(model.joints)]
+        self._chain = self._chain_plan()
+
+    def _chain_plan(self):
+        """The constants of the compiled pass down the chain (:func:`accmocap.fuse._kernels.gravity_chain`):
+        per joint its plan row, parent, DOF offset, units and fusion table; None where the compiled
+        path does not apply (information fusion, or a segment with more than MAX_TABLE_UNITS units)."""
+        from ..fuse._kernels import CP_K, CP_NEED_REF, CP_OFFSET, CP_PARENT, CP_T0, CP_U0, NC, ro
+        from ..angles._kernels import NF, NI
+        if self.fusion != "measurement" or any(len(ix) > MAX_TABLE_UNITS for ix in self._units_by_seg.values()):
+            return None
+        nj = len(self._joint_steps)
+        ipc = np.zeros((nj, NC), np.int64)
+        fpc = np.zeros((nj, NF))
+        seg_joint = {js.segment: js.index for js in self._joint_steps}
+        unit_idx, t0, u0 = [], 0, 0
+        for js in self._joint_steps:
+            ip, fp = packed_plan(js.joint, js.hold, tuple(js.fixed))
+            ipc[js.index, :NI], fpc[js.index] = ip, fp
+            ix = self._units_by_seg[js.segment]
+            ipc[js.index, CP_PARENT] = -1 if js.is_root else seg_joint[js.parent]
+            ipc[js.index, CP_NEED_REF] = int(js.has_children)
+            ipc[js.index, CP_OFFSET] = js.dofs.start
+            ipc[js.index, CP_K] = len(ix)
+            ipc[js.index, CP_U0] = u0
+            ipc[js.index, CP_T0] = t0
+            unit_idx += ix
+            u0 += len(ix)
+            t0 += 1 << len(ix)
+        W, Qf, lam = group_table([self._Q_by_seg[js.segment] for js in self._joint_steps])
+        unobs = np.zeros(self.model.ndof, bool)
+        unobs[self._unobs_idx] = True
+        return dict(ipc=ro(ipc), fpc=ro(fpc), unit_idx=ro(np.array(unit_idx, np.int64)), W=ro(W), Qf=ro(Qf),
+                    lam=ro(lam), R_su=ro(np.array(self._R_su, float)), unobs=ro(unobs),
+                    sing_sin=math.sin(math.radians(self.singular_deg)), up=ro(np.array(self._up, float)))
 
     def init_state(self) -> dict:
         return {"prev_q": None, "motion_mean": None, "motion_w": None, "motion_t": None}
@@ -198,6 +246,8 @@ class GravityMethod:
         return var, (last, w, float(time_s[-1]))
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+        if self._chain is not None and len(time_s) and jit_enabled():
+            return self._step_compiled(state, time_s, f_g, valid)
         model = self.model
         n = len(time_s)
         prev = state["prev_q"]
@@ -235,4 +285,34 @@ class GravityMethod:
         if self._unobs_idx:
             q[:, self._unobs_idx] = np.nan
             sd[:, self._unobs_idx] = np.nan
+        return MethodOutput(q, sd, flags), new_state
+
+    def _step_compiled(self, state, time_s, f_g, valid):
+        """:meth:`step` through the compiled pass down the chain: the same numbers as the numpy loop
+        over :func:`accmocap.fuse.fuse_segment` (``tests/test_kernels_jit.py``)."""
+        from ..fuse._kernels import run_chain
+        c = self._chain
+        model = self.model
+        n = len(time_s)
+        f = np.ascontiguousarray(f_g, float)
+        ok = np.ascontiguousarray(valid, bool)
+        prev = state["prev_q"]
+        motion_state = (state.get("motion_mean"), state.get("motion_w"), state.get("motion_t"))
+        mvar = None
+        if self.motion_tau_s > 0 or self._mount_var > 0:
+            mvar, motion_state = self._motion_var(state, np.asarray(time_s, float), f, ok)
+        ex = np.ascontiguousarray(mvar, float) if mvar is not None else np.zeros((1, 1))
+        q = np.empty((n, model.ndof))
+        sd = np.empty((n, model.ndof))
+        flags = np.empty((n, len(model.joints)), dtype=np.int64)
+        prev_arr = np.zeros(model.ndof) if prev is None else np.asarray(prev, float)
+        last = np.empty((len(model.joints), 3))
+        run_chain(c["ipc"], c["fpc"], c["sing_sin"], f, c["R_su"], self._units_square, ok, c["unit_idx"], c["up"],
+                   c["W"], c["Qf"], c["lam"], ex, mvar is not None, self.motion_tol_g, prev_arr, prev is not None,
+                   c["unobs"], False, _NO_UP, _NO_CP, False, q, sd, flags, _NO_V, _NO_I, _NO_F, _OUT_U, _OUT_CU, last)
+        prev_q = np.empty(model.ndof)
+        for js in self._joint_steps:
+            prev_q[js.dofs] = last[js.index, :js.joint.ndof]
+        new_state = {"prev_q": prev_q, "motion_mean": motion_state[0], "motion_w": motion_state[1],
+                     "motion_t": motion_state[2]}
         return MethodOutput(q, sd, flags), new_state

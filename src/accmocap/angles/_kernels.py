@@ -1,0 +1,107 @@
+"""The joint constants and scalar helpers of the compiled kernels (:mod:`accmocap.fuse._kernels`):
+the solver's wrap by 2 pi into the limits and into [-pi, pi), one angle at a time, as
+:mod:`accmocap.angles.solve` does for arrays (the numpy functions are the reference).
+
+The helpers take and return scalars only: a compiled function that passes arrays to another pays a
+reference count per array and call, which cost more than the arithmetic here (measured: about 1 us
+per sample and joint), so the per-sample work is written out in one function there.
+
+A joint's constants travel as two rows, ``ip`` (int64, :data:`NI` entries) and ``fp`` (float64,
+:data:`NF`), packed once by :func:`pack_plan` from a :class:`accmocap.angles.solve.JointPlan` (so
+that one compiled signature serves every joint).  Layout (indices are the ``IP_*`` / ``FP_*``
+constants below): the number of DOFs, of solved axes, the coordinate indices ``i1, i2, i3`` of the
+solved axes, the held DOF (-1: none), the DOF indices of the solved axes, whether the joint is
+solved in its axes frame, the branch rule, the coordinate index of every axis (for the reference
+vector), and per DOF whether it is fixed (held or unobservable: its Jacobian row, floor and
+reference column are zero); ``ps`` (a1 x a2 = ps e_i3), the limits, ``C`` and ``F^T C``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import njit
+from ..flags import FLAG_AMBIGUOUS, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR
+
+__all__ = ["pack_plan", "NI", "NF"]
+
+# ---------------------------------------------------------------- plan layout
+IP_D, IP_NSUB, IP_I1, IP_I2, IP_I3, IP_H, IP_IDX0, IP_IDX1, IP_FRAMED, IP_ZERO_FIRST = range(10)
+IP_AX = 10          # 3 entries: the coordinate index of each axis (-1 past ndof)
+IP_FIX = 13         # 3 entries: 1 where the DOF is fixed (held or unobservable)
+NI = 16
+FP_PS, FP_LO, FP_HI, FP_C, FP_FTC = 0, 1, 4, 7, 16
+NF = 25
+
+_SINGULAR = int(FLAG_SINGULAR)
+_AMBIGUOUS = int(FLAG_AMBIGUOUS)
+_OUT_OF_LIMITS = int(FLAG_OUT_OF_LIMITS)
+_TWO_PI = 2 * np.pi
+_PI = np.pi
+TINY = 1e-300
+IN_LIMITS_TOL_RAD = 1e-12
+REG = 1e-12
+
+
+def pack_plan(plan, fix=()) -> tuple[np.ndarray, np.ndarray]:
+    """``(ip (NI,) int64, fp (NF,) float64)``: a :class:`~accmocap.angles.solve.JointPlan`'s constants
+    in the layout above; ``fix``: DOF indices (within the joint) whose rows are zeroed."""
+    ip = np.full(NI, -1, np.int64)
+    fp = np.zeros(NF)
+    ip[IP_D] = plan.ndof
+    ip[IP_NSUB] = len(plan.ax_sub)
+    ip[IP_I1] = plan.ax_sub[0]
+    if len(plan.ax_sub) == 2:
+        ip[IP_I2], ip[IP_I3] = plan.i2, plan.i3
+        fp[FP_PS] = plan.ps
+    ip[IP_H] = -1 if plan.h is None else plan.h
+    ip[IP_IDX0] = plan.idx[0]
+    if len(plan.idx) == 2:
+        ip[IP_IDX1] = plan.idx[1]
+    ip[IP_FRAMED] = int(plan.framed)
+    ip[IP_ZERO_FIRST] = int(plan.zero_first)
+    ip[IP_AX:IP_AX + 3] = -1
+    ip[IP_AX:IP_AX + plan.ndof] = plan.ax
+    ip[IP_FIX:IP_FIX + 3] = 0
+    for k in fix:
+        ip[IP_FIX + k] = 1
+    fp[FP_LO:FP_LO + 3] = -np.inf
+    fp[FP_HI:FP_HI + 3] = np.inf
+    fp[FP_LO:FP_LO + plan.ndof] = plan.lo
+    fp[FP_HI:FP_HI + plan.ndof] = plan.hi
+    fp[FP_C:FP_C + 9] = np.asarray(plan.C, float).ravel()
+    fp[FP_FTC:FP_FTC + 9] = np.asarray(plan.FtC, float).ravel()
+    return ip, fp
+
+
+# ---------------------------------------------------------------- scalar helpers
+@njit(error_model="numpy")
+def maxz(x):
+    """``np.maximum(x, 0.0)`` for a scalar (NaN stays NaN)."""
+    return 0.0 if x < 0.0 else x
+
+
+@njit(error_model="numpy")
+def wrap_pi1(x):
+    """:func:`accmocap.angles.solve.wrap_pi` of a scalar."""
+    return (x + _PI) % _TWO_PI - _PI
+
+
+@njit(error_model="numpy")
+def wrap_lim1(q, lo, hi):
+    """:func:`accmocap.angles.solve.wrap_into_limits` (``prev=None``) of one angle: the shift by
+    -2 pi, 0, +2 pi with the lowest score ``1e3 * outside + 1e-6 * |shift|`` (the first on a tie; a
+    NaN score wins, as in ``np.argmin``)."""
+    best = 0
+    bs = 0.0
+    for s in range(3):
+        x = q + _TWO_PI * (s - 1.0)
+        sc = 1e3 * (maxz(lo - x) + maxz(x - hi)) + 1e-6 * abs(x - q)
+        if sc != sc:
+            best = s
+            break
+        if s == 0 or sc < bs:
+            best, bs = s, sc
+    return q + _TWO_PI * (best - 1.0)

@@ -8,8 +8,8 @@ numpy's), so they differ by a few roundoffs, ~1e-16; 1e-12 leaves room for the c
 from a singular pose (sin 10 deg).  At a singular pose (FLAG_SINGULAR) the regularised Jacobian is
 ~1e6 and the branch sign there is decided by a roundoff (c3 ~ 0), so the reference vector's
 covariance passed to the children (``cov_u_seg``) is not a stable number on either path: it is
-compared away from those samples only; the angles, their covariance and the flags are compared
-everywhere.  Flags, unit counts and NaN patterns must be equal.
+compared away from those samples only; the angles' covariance there to SINGULAR_TOL (below); the
+angles and the flags everywhere.  Flags, unit counts and NaN patterns must be equal.
 
 Without numba the kernel still runs as plain Python (``accmocap._jit.njit`` returns the function):
 the tests then call it directly on fewer samples, so its logic is tested in the core-only CI too.
@@ -20,6 +20,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import warnings
+import zlib
 
 import numpy as np
 import pytest
@@ -36,6 +37,10 @@ from accmocap.model.body import BodyModel
 UP = np.array([0.0, 1.0, 0.0])
 N = 240 if _jit.HAVE_NUMBA else 40
 TOL = 1e-12
+SINGULAR_TOL = 1e-6
+"""The angles' covariance at a singular pose: the gains there grow as 1/|u_perp|^2 (up to 1/reg,
+then the cap), so a roundoff of the input reaches the variance amplified by as much; 1e-6 is that
+amplification at |u_perp| ~ 1e-5 on a 1e-16 roundoff, with room."""
 
 
 def _framed_joints(rng):
@@ -64,7 +69,7 @@ def _joints():
 JOINTS = _joints()
 
 
-def _close(x, y, n, mask=None, what=""):
+def _close(x, y, n, mask=None, what="", tol=TOL):
     x, y = np.asarray(x, float), np.asarray(y, float)
     assert x.shape == y.shape, what
     assert np.array_equal(np.isnan(x), np.isnan(y)), what
@@ -72,7 +77,7 @@ def _close(x, y, n, mask=None, what=""):
     err = np.nanmax(np.abs(x - y).reshape(n, -1), axis=1, initial=0.0) / scale
     if mask is not None:
         err = err[mask]
-    assert err.size == 0 or err.max() <= TOL, (what, float(err.max()))
+    assert err.size == 0 or err.max() <= tol, (what, float(err.max()))
 
 
 def _inputs(joint, k, case, rng):
@@ -99,7 +104,7 @@ def _inputs(joint, k, case, rng):
 
 @pytest.mark.parametrize("label, joint", JOINTS, ids=[j[0] for j in JOINTS])
 def test_fuse_segment_compiled_equals_numpy(label, joint):
-    rng = np.random.default_rng(abs(hash(label)) % (1 << 31))
+    rng = np.random.default_rng(zlib.crc32(label.encode()))
     for k in (1, 2, 3):
         for case in range(3):
             uP, v, Q, valid, prev, kw = _inputs(joint, k, case, rng)
@@ -111,9 +116,11 @@ def test_fuse_segment_compiled_equals_numpy(label, joint):
             tag = f"{label} k={k} case={case}"
             np.testing.assert_array_equal(got.flags, ref.flags, err_msg=tag)
             np.testing.assert_array_equal(got.n_units, ref.n_units, err_msg=tag)
-            for name in ("q_rad", "cov_rad2", "norm_g", "u_seg"):
+            for name in ("q_rad", "norm_g", "u_seg"):
                 _close(getattr(got, name), getattr(ref, name), n, what=f"{tag} {name}")
             steady = (ref.flags & Flag.SINGULAR) == 0
+            _close(got.cov_rad2, ref.cov_rad2, n, steady, what=f"{tag} cov_rad2")
+            _close(got.cov_rad2, ref.cov_rad2, n, ~steady, what=f"{tag} cov_rad2 (singular)", tol=SINGULAR_TOL)
             _close(got.cov_u_seg, ref.cov_u_seg, n, steady, what=f"{tag} cov_u_seg")
             if _jit.jit_enabled():      # the public function takes the compiled path
                 pub = fuse_segment(joint, uP, v, Q, valid, prev, **kw)

@@ -161,6 +161,8 @@ def chain_rows(ipc, fpc, sing_sin, f, R_su, square, valid, unit_idx, up, Wt, Qft
     sc = np.zeros(3)
     vf = np.zeros(3)
     wv3 = np.zeros(3)
+    cosq = np.zeros(3)
+    sinq = np.zeros(3)
     for j in range(nj):
         off = ipc[j, CP_OFFSET]
         for r in range(ipc[j, IP_D]):
@@ -265,6 +267,8 @@ def chain_rows(ipc, fpc, sing_sin, f, R_su, square, valid, unit_idx, up, Wt, Qft
             PP = (p0, p1, p2)
             SS = (s0, s1, s2)
             flags = 0
+            c3_solve = 0.0
+            pick_solve = 0
             i1 = ipc[j, IP_I1]
             if ipc[j, IP_NSUB] == 1:
                 q1, mag = _about(i1, s0, s1, s2, p0, p1, p2)
@@ -342,6 +346,8 @@ def chain_rows(ipc, fpc, sing_sin, f, R_su, square, valid, unit_idx, up, Wt, Qft
                             pick = 0
                 for r in range(d):
                     q[r] = cand[pick, r]
+                c3_solve = c3
+                pick_solve = pick
             for r in range(d):
                 PQ[j, r] = q[r]
             HP[j] = True
@@ -370,11 +376,17 @@ def chain_rows(ipc, fpc, sing_sin, f, R_su, square, valid, unit_idx, up, Wt, Qft
                 i2, i3 = ipc[j, IP_I2], ipc[j, IP_I3]
                 ps = fpc[j, FP_PS]
                 c1, c2 = Pv[i1], Sv[i2]
-                ang = q[idx0]
-                cq, sq = math.cos(ang), math.sin(ang)
-                w0, w1, w2 = _rotT(i1, cq, sq, P0, P1, P2)
-                wv = (w0, w1, w2)
-                sign = 1.0 if ps * wv[i3] >= 0 else -1.0
+                if c3_solve > 1e-8:
+                    # the branch's sign of c3 = (R_a1(q1)^T P) . a3: +c3 on the '+' branch, -c3 on the
+                    # '-' one; numpy reads it from q (a cos and a sin), which gives the same sign
+                    # wherever c3 is well above a roundoff
+                    sign = 1.0 if pick_solve == 0 else -1.0
+                else:
+                    ang = q[idx0]
+                    cq, sq = math.cos(ang), math.sin(ang)
+                    w0, w1, w2 = _rotT(i1, cq, sq, P0, P1, P2)
+                    wv = (w0, w1, w2)
+                    sign = 1.0 if ps * wv[i3] >= 0 else -1.0
                 s1sq = 1.0 - c1 ** 2
                 c3 = sign * math.sqrt(maxz(s1sq - c2 ** 2) + REG)
                 dd1 = s1sq + REG
@@ -507,22 +519,25 @@ def chain_rows(ipc, fpc, sing_sin, f, R_su, square, valid, unit_idx, up, Wt, Qft
                 else:
                     z0, z1, z2 = uP0, uP1, uP2
                 for kq in range(d):
+                    cosq[kq] = math.cos(q[kq])
+                    sinq[kq] = math.sin(q[kq])
+                for kq in range(d):
                     axk = ipc[j, IP_AX + kq]
-                    z0, z1, z2 = _rotT(axk, math.cos(q[kq]), math.sin(q[kq]), z0, z1, z2)
+                    z0, z1, z2 = _rotT(axk, cosq[kq], sinq[kq], z0, z1, z2)
                     c0_, c1_, c2_ = _cross(axk, z0, z1, z2)
                     c0_, c1_, c2_ = -c0_, -c1_, -c2_
                     for r in range(kq + 1, d):
                         axr = ipc[j, IP_AX + r]
-                        c0_, c1_, c2_ = _rotT(axr, math.cos(q[r]), math.sin(q[r]), c0_, c1_, c2_)
+                        c0_, c1_, c2_ = _rotT(axr, cosq[r], sinq[r], c0_, c1_, c2_)
                     Mq[0, kq], Mq[1, kq], Mq[2, kq] = c0_, c1_, c2_
                 us0, us1, us2 = z0, z1, z2
                 if has_cp:     # M_P = (R_1 .. R_m)^T
                     for a in range(3):
                         for b in range(3):
                             MP[a, b] = 0.0
-                    _rot_into(ipc[j, IP_AX], math.cos(q[0]), math.sin(q[0]), MP)
+                    _rot_into(ipc[j, IP_AX], cosq[0], sinq[0], MP)
                     for kq in range(1, d):
-                        _rot_into(ipc[j, IP_AX + kq], math.cos(q[kq]), math.sin(q[kq]), R)
+                        _rot_into(ipc[j, IP_AX + kq], cosq[kq], sinq[kq], R)
                         for a in range(3):
                             y0 = MP[a, 0] * R[0, 0] + MP[a, 1] * R[1, 0] + MP[a, 2] * R[2, 0]
                             y1 = MP[a, 0] * R[0, 1] + MP[a, 1] * R[1, 1] + MP[a, 2] * R[2, 1]

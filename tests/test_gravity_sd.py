@@ -58,14 +58,17 @@ def test_at_rest_with_noise_only_the_motion_term_adds_almost_nothing():
 
 def test_mounting_prior_covers_mounting_errors():
     """Units strapped on up to +-3 deg off (uniform per axis, sd 1.7 deg), at rest, 24 poses x 3 seeds:
-    noise alone covers few errors; the 2 deg mounting prior covers about 95 %."""
+    noise alone covers few errors; the 2 deg mounting prior covers about 95 %.  The rotational term is
+    off in both: the simulator's poses jump without any acceleration, every 0.5 s, and the term reads
+    each jump as a rotation (its low-pass rings for about half a second), which would hide the prior."""
     rng = np.random.default_rng(0)
     poses = np.radians(rng.uniform(-60, 60, (24, 3)))
     errs = ErrorModel(noise_mg=2.0, bias_mg=0, scale_pct=0, misalign_deg=0, attach_deg=3.0, range_g=0, adc_bits=0)
     covs = {"plain": [], "prior": []}
     for seed in range(3):
         sim = simulate(ARM, PiecewiseStaticMotion(poses, 0.5), rate_hz=50.0, errors=errs, seed=seed)
-        for key, opts in (("plain", dict(mounting_sd_deg=0.0)), ("prior", {})):
+        for key, opts in (("plain", dict(mounting_sd_deg=0.0, rotation_cutoff_hz=0.0)),
+                          ("prior", dict(rotation_cutoff_hz=0.0))):
             r = CapturePipeline(ARM, method="gravity", **opts).run(sim.recording)
             covs[key].append(_coverage(r.angles.q_rad, r.angles.sd_rad, sim.truth.q_rad))
     assert np.mean(covs["plain"]) < 0.6, covs
@@ -85,7 +88,8 @@ def test_chunked_equals_whole_bit_for_bit(swing):
     assert np.array_equal(np.concatenate(parts), whole.sd_rad)
 
 
-@pytest.mark.parametrize("opt, value", [("motion_tau_s", -1.0), ("mounting_sd_deg", float("nan"))])
+@pytest.mark.parametrize("opt, value", [("motion_tau_s", -1.0), ("mounting_sd_deg", float("nan")),
+                                        ("rotation_cutoff_hz", -2.0)])
 def test_bad_options_are_refused_by_name(opt, value):
     with pytest.raises(MethodError, match=opt):
         GravityMethod(ARM, **{opt: value})
@@ -140,3 +144,48 @@ def test_ideal_static_readings_give_the_truth():
     sim = simulate(ARM, PiecewiseStaticMotion(poses, 1.0), rate_hz=100.0, errors=IDEAL, seed=0)
     r = CapturePipeline(ARM, method="gravity").run(sim.recording)
     assert np.max(np.abs(r.angles.q_rad - sim.truth.q_rad)) < 1e-9
+
+
+def _hinge_swing(freq_hz, noise_mg=3.0, seed=3):
+    """One hinge about a horizontal axis, its unit 0.3 m below: a pendulum swung at ``freq_hz``."""
+    from accmocap.simulate.motions import SinusoidMotion
+    m = BodyModel.build("hinge", [{"name": "j", "parent": "world", "segment": "s", "axes": "x", "origin": [0, 0, 0]}],
+                        [{"name": "u", "segment": "s", "position": [0, -0.3, 0]}])
+    errs = ErrorModel(noise_mg=noise_mg, bias_mg=0, scale_pct=0, misalign_deg=0, attach_deg=0, range_g=0, adc_bits=0)
+    motion = SinusoidMotion(np.radians([0.0]), np.radians([30.0]), [freq_hz], [0.0], default_duration_s=10.0)
+    return m, simulate(m, motion, duration_s=10.0, rate_hz=100.0, errors=errs, seed=seed)
+
+
+def test_rotation_term_covers_the_tangential_acceleration():
+    """A hinge swung at 0.5 Hz: its tangential acceleration lies across gravity, so ``|f| - 1`` does not
+    show it and the sd without the rotational term covers under half the errors; with it, about 90 %
+    (the truth's errors, not the code's sd, decide)."""
+    m, sim = _hinge_swing(0.5)
+    noise = {"u": np.eye(3) * 3e-3 ** 2}
+    cov = {}
+    for key, opts in (("without", dict(rotation_cutoff_hz=0.0)), ("with", {})):
+        r = CapturePipeline(m, method="gravity", noise_cov_g2=noise, mounting_sd_deg=0.0, **opts).run(sim.recording)
+        cov[key] = _coverage(r.angles.q_rad, r.angles.sd_rad, sim.truth.q_rad)
+    assert _rmse_deg(r.angles.q_rad, sim.truth.q_rad).max() > 3.0          # the motion error is real
+    assert cov["without"] < 0.6 and 0.85 < cov["with"] < 0.995, cov
+
+
+def test_rotation_filter_noise_gain_matches_monte_carlo():
+    """The white-noise gain the rotational term subtracts (``sum h^2``) against the variance of white
+    noise run through the same filter (2e5 samples: the estimate's relative sd is about 1 %)."""
+    from scipy.signal import sosfilt
+    from accmocap.methods.gravity import _rotation_filter
+    sos, _, gain2 = _rotation_filter(0.01, 2.0)
+    x = np.random.default_rng(0).standard_normal(200_000)
+    y = sosfilt(sos, x)[5000:]
+    assert abs(np.var(y) / gain2 - 1.0) < 0.05
+
+
+def test_rotation_filter_start_gives_zero_on_a_constant_direction():
+    """At rest on one pose with ideal readings the rotational term adds nothing (the filter starts at
+    rest on the first direction), so the sd is the noise's and the mounting prior's alone."""
+    poses = np.radians([[30.0, 20.0, 50.0]])
+    sim = simulate(ARM, PiecewiseStaticMotion(poses, 2.0), rate_hz=100.0, errors=IDEAL, seed=0)
+    a = CapturePipeline(ARM, method="gravity", rotation_cutoff_hz=0.0).run(sim.recording)
+    b = CapturePipeline(ARM, method="gravity").run(sim.recording)
+    assert np.allclose(a.angles.sd_rad, b.angles.sd_rad, rtol=1e-9, atol=0)

@@ -28,6 +28,7 @@ noise alone (the behaviour before).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -47,9 +48,56 @@ MOUNTING_SD_DEG = 2.0
 """Default sd (deg) of each unit's residual mounting error (a rotation of the unit on its segment that
 the calibration did not remove); it tilts the unit's "up" by as much, at rest too."""
 """Default time constant (s) of the causal mean of the motion variance (see the module docstring)."""
+ROTATION_CUTOFF_HZ = 2.0
+ROTATION_ORDER = 4
+"""Default cut-off (Hz) and order of the causal low-pass (Butterworth) through which each segment's
+reading direction is differentiated twice for the rotational term of the sd (module docstring);
+0 leaves the term out."""
+G0_MPS2 = 9.80665
 GATE_999 = 10.83
 """Chi-square 99.9 % level of one degree of freedom: a frame's ``(|f| - 1)^2`` above this many noise
 variances enters the motion variance at once."""
+
+
+def _lever_arms(model: BodyModel) -> np.ndarray:
+    """Per joint (index in ``model.joints``): the lever arm (m) over which its segment's angular
+    acceleration moves the segment's units: the distance from the joint centre (the segment frame's
+    origin) to the mean position of the segment's units (whose mean reading the fused one is, near
+    enough).  The acceleration the segments above add is left to them: it moves the parent's units
+    too, and the parent's error already reaches the child through ``C_P``."""
+    out = []
+    for j in model.joints:
+        units = model.units_on(j.segment)
+        out.append(float(np.linalg.norm(np.mean([u.position_m for u in units], axis=0))) if units else 0.0)
+    return np.array(out)
+
+
+@functools.lru_cache(maxsize=64)
+def _rotation_filter(dt_s: float, cutoff_hz: float):
+    """``(sos, zi_unit, gain2)``: the causal Butterworth low-pass (order :data:`ROTATION_ORDER`) at
+    ``cutoff_hz`` followed by the second difference (per sample: divide by ``dt_s^2``), as second-order
+    sections; the sections' state for a signal constant at 1 (zero output); and its white-noise gain
+    ``sum h_k^2``."""
+    from scipy.signal import butter, sosfilt, sosfilt_zi
+    wn = min(2.0 * cutoff_hz * dt_s, 0.99)                # a cut-off at or above Nyquist: just below it
+    sos = np.vstack([butter(ROTATION_ORDER, wn, output="sos"), [[1.0, -2.0, 1.0, 1.0, 0.0, 0.0]]])
+    zi = sosfilt_zi(sos)
+    h = sosfilt(sos, np.r_[1.0, np.zeros(int(40.0 / max(wn, 1e-3)) + 200)])
+    out = (sos, zi, float(np.sum(h * h)))
+    return out
+
+
+def _hold_last(d: np.ndarray, good: np.ndarray, prev) -> np.ndarray:
+    """Rows not ``good`` take the last good row before them (or ``prev``, or the first good row, or
+    zeros)."""
+    if good.all():
+        return d
+    n = len(d)
+    idx = np.where(good, np.arange(n), -1)
+    np.maximum.accumulate(idx, out=idx)
+    if prev is None:
+        prev = d[int(np.argmax(good))] if good.any() else np.zeros(3)
+    return np.where((idx >= 0)[:, None], d[np.maximum(idx, 0)], prev)
 
 
 def rotate_units(R: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -104,8 +152,13 @@ class GravityMethod:
 
     def __init__(self, model: BodyModel, *, singular_deg: float = 10.0, motion_tol_g: float = 0.1,
                  warn_unobservable: bool = True, noise_cov_g2: dict | None = None, fusion: str = DEFAULT_MODE,
-                 motion_tau_s: float = MOTION_TAU_S, mounting_sd_deg: float = MOUNTING_SD_DEG):
+                 motion_tau_s: float = MOTION_TAU_S, mounting_sd_deg: float = MOUNTING_SD_DEG,
+                 rotation_cutoff_hz: float = ROTATION_CUTOFF_HZ):
         self.model = model
+        self.rotation_cutoff_hz = float(rotation_cutoff_hz)
+        if not (self.rotation_cutoff_hz >= 0 and np.isfinite(self.rotation_cutoff_hz)):
+            raise MethodError(f"rotation_cutoff_hz must be a finite number >= 0 (Hz), got {rotation_cutoff_hz!r}",
+                              option="rotation_cutoff_hz")
         self.mounting_sd_deg = float(mounting_sd_deg)
         if not (self.mounting_sd_deg >= 0 and np.isfinite(self.mounting_sd_deg)):
             raise MethodError(f"mounting_sd_deg must be a finite number >= 0 (degrees), got {mounting_sd_deg!r}",
@@ -144,6 +197,7 @@ class GravityMethod:
         # each unit's per-axis noise variance (g^2): the share of (|f| - 1)^2 that noise explains
         self._noise_var_unit = (np.trace(self.noise_cov_g2_units, axis1=1, axis2=2) / 3.0
                                 if model.units else np.zeros(0))
+        self._lever = _lever_arms(model)
         self._joint_steps = [JointStep(ji, j, j.parent == WORLD, j.parent, j.segment, j.dof_slice,
                                        self._unit_sel[j.segment], self._Q_by_seg[j.segment], self._hold[j.name],
                                        self._fixed[j.name], self._has_children[j.name])
@@ -154,8 +208,9 @@ class GravityMethod:
 
     def _motion_var(self, state, time_s, f_g, valid):
         """Per joint (J, N): the motion variance (g^2 per axis) of its segment, causal (see the module
-        docstring), and the state's new ``(motion_mean (J,), motion_w (weight or None), motion_t (last
-        time))``."""
+        docstring), and the state's new ``(motion_mean, motion_w (weight or None), motion_t (last
+        time))``; ``motion_mean`` is ``{"ema": (J,), "dt": sample interval or None, "zi": the
+        rotational low-pass state or None, "d": (J, 3) the last reading directions}``."""
         n = len(time_s)
         nj = len(self._joint_steps)
         with np.errstate(invalid="ignore", over="ignore"):
@@ -165,24 +220,33 @@ class GravityMethod:
         E = np.empty((nj, n))
         NV = np.empty(nj)
         MV = np.empty((nj, n))
+        CNT = np.empty((nj, n))
         for js in self._joint_steps:
             ix = self._units_by_seg[js.segment]
             cnt = ok[:, ix].sum(axis=1)
+            CNT[js.index] = np.maximum(cnt, 1)
             E[js.index] = e[:, ix].sum(axis=1) / np.maximum(cnt, 1)
             MV[js.index] = self._mount_var / np.maximum(cnt, 1)
             NV[js.index] = self._noise_var_unit[ix].mean()
         if self.motion_tau_s <= 0:
             return MV, (None, None, None)
-        mean0, w, t_last = state.get("motion_mean"), state.get("motion_w"), state.get("motion_t")
+        ms = state.get("motion_mean") or {}
+        mean0, w, t_last = ms.get("ema"), state.get("motion_w"), state.get("motion_t")
+        dt = ms.get("dt")
         start = 0
         if mean0 is None:
             mean0, start = E[:, 0].copy(), 1
-        if w is None:
+        if dt is None:
             t0 = t_last if t_last is not None else time_s[0]
             later = time_s[start:] if t_last is not None else time_s[1:]
             if len(later):
                 dt = float(later[0] - t0)
-                w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
+        if w is None and dt is not None:
+            w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
+        rot_state = {}
+        if self.rotation_cutoff_hz > 0:
+            R2, rot_state = self._rotation_var(ms, dt, f_g, ok, CNT, NV)
+            E = E + R2
         from scipy.signal import lfilter
         M = np.empty((nj, n))
         if start:
@@ -195,7 +259,53 @@ class GravityMethod:
         gate = NV[:, None] * GATE_999
         M = np.maximum(M, np.where(E > gate, E, 0.0))
         var = np.maximum(M - NV[:, None], 0.0) + MV
-        return var, (last, w, float(time_s[-1]))
+        return var, (dict(rot_state, ema=last, dt=dt), w, float(time_s[-1]))
+
+    def _rotation_var(self, ms, dt, f_g, ok, CNT, NV):
+        """Per joint (J, N): ``(sum_a |alpha_a| L_a / g)^2`` (g^2), the tangential acceleration of the
+        segment's units that its own and its ancestors' angular accelerations ``alpha_a`` cause over
+        the lever arms ``L_a`` (:func:`_lever_arms`).  ``|alpha_a|`` (rad/s^2) is read from segment
+        a's reading direction (its units' mean reading in the segment frame, normalised: "up" as the
+        segment sees it, turned by the segment's tilting rotation) differentiated twice through a
+        causal 2nd-order Butterworth low-pass (``rotation_cutoff_hz``), less the share of the noise
+        (the filter's white-noise gain times the fused reading's noise, on the two axes across the
+        direction).  The low-pass keeps wobble and noise out; rotation about the vertical is not seen
+        (it does not tilt the segment either).  The filter starts at rest on the first direction,
+        whose own output is 0."""
+        n = f_g.shape[0]
+        nj = len(self._joint_steps)
+        f_seg = np.where(ok[..., None], rotate_units(self._R_su, f_g), 0.0) if not self._units_square \
+            else np.where(ok[..., None], f_g, 0.0)
+        D = np.empty((nj, n, 3))
+        d_last = ms.get("d")
+        for js in self._joint_steps:
+            ix = self._units_by_seg[js.segment]
+            u = f_seg[:, ix].sum(axis=1)
+            nrm = np.sqrt(np.einsum("ni,ni->n", u, u))
+            good = ok[:, ix].any(axis=1) & (nrm > 0.1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                d = u / nrm[:, None]
+            prev = None if d_last is None else d_last[js.index]
+            D[js.index] = _hold_last(d, good, prev)
+        first = d_last is None
+        d_new = D[:, -1].copy() if n else d_last
+        R2 = np.zeros((nj, n))
+        zi = ms.get("zi")
+        if dt is None or not dt > 0 or n == 0:
+            return R2, {"zi": zi, "d": d_new}
+        sos, zi_unit, gain2 = _rotation_filter(round(dt, 12), self.rotation_cutoff_hz)
+        from scipy.signal import sosfilt
+        s0 = 1 if first else 0                                   # the first direction only starts the filter
+        if zi is None:
+            d0 = D[:, 0] if first else d_last
+            zi = zi_unit[:, None, :, None] * d0[None, :, None, :]          # (sections, J, 2, 3)
+        if n > s0:
+            y, zi = sosfilt(sos, D[:, s0:], axis=1, zi=np.array(zi))   # (sosfilt needs writable arrays)
+            A2 = np.einsum("jni,jni->jn", y, y) / dt ** 4 - 2.0 * gain2 / dt ** 4 * (NV[:, None] / CNT[:, s0:])
+            # |alpha L|^2 of a tangential acceleration whose direction across "up" is unknown: half of
+            # it on each of the two axes across gravity (the isotropic per-axis variance)
+            R2[:, s0:] = 0.5 * np.maximum(A2, 0.0) * (self._lever / G0_MPS2)[:, None] ** 2
+        return R2, {"zi": zi, "d": d_new}
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
         model = self.model

@@ -94,10 +94,12 @@ class ImuMethod(GravityMethod):
         s2_raw = s2 + (float(np.radians(bias_sd_dps)) * tau_acc_s) ** 2
         s2_rest = s2 + (float(np.radians(bias_rest_sd_dps)) * tau_acc_s) ** 2
         super().__init__(model, singular_deg=singular_deg, motion_tol_g=np.inf, warn_unobservable=False,
-                         noise_cov_g2={u: s2_rest * np.eye(3) for u in model.unit_names}, fusion=fusion)
+                         noise_cov_g2={u: s2_rest * np.eye(3) for u in model.unit_names}, fusion=fusion,
+                         rotation_cutoff_hz=0.0)      # its inputs are filtered "up", not readings in motion
         # the same solver with the error of a unit whose bias is not learnt yet (used until every unit is)
         self._raw = GravityMethod(model, singular_deg=singular_deg, motion_tol_g=np.inf, warn_unobservable=False,
-                                  noise_cov_g2={u: s2_raw * np.eye(3) for u in model.unit_names}, fusion=fusion)
+                                  noise_cov_g2={u: s2_raw * np.eye(3) for u in model.unit_names}, fusion=fusion,
+                                  rotation_cutoff_hz=0.0)
         self.start_tilt_sd = float(np.radians(start_tilt_sd_deg))
         self.tau_acc = float(tau_acc_s)
         self.filter = InclinationFilter(InclinationParams(tau_acc_s=tau_acc_s, rate_sample=rate_sample))

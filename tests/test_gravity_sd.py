@@ -158,16 +158,20 @@ def _hinge_swing(freq_hz, noise_mg=3.0, seed=3):
 
 def test_rotation_term_covers_the_tangential_acceleration():
     """A hinge swung at 0.5 Hz: its tangential acceleration lies across gravity, so ``|f| - 1`` does not
-    show it and the sd without the rotational term covers under half the errors; with it, about 90 %
-    (the truth's errors, not the code's sd, decide)."""
+    show it and the sd without the rotational term covers under half the errors.  With it the sd is
+    about the error's size (a sinusoidal error of rms s stays within 1.41 s, so nearly all are inside
+    +-1.96 sd), and not much wider: its median is below twice the RMSE (the truth's errors decide)."""
     m, sim = _hinge_swing(0.5)
     noise = {"u": np.eye(3) * 3e-3 ** 2}
-    cov = {}
+    cov, sd = {}, {}
     for key, opts in (("without", dict(rotation_cutoff_hz=0.0)), ("with", {})):
         r = CapturePipeline(m, method="gravity", noise_cov_g2=noise, mounting_sd_deg=0.0, **opts).run(sim.recording)
         cov[key] = _coverage(r.angles.q_rad, r.angles.sd_rad, sim.truth.q_rad)
-    assert _rmse_deg(r.angles.q_rad, sim.truth.q_rad).max() > 3.0          # the motion error is real
-    assert cov["without"] < 0.6 and 0.85 < cov["with"] < 0.995, cov
+        sd[key] = float(np.degrees(np.median(r.angles.sd_rad)))
+    rmse = _rmse_deg(r.angles.q_rad, sim.truth.q_rad).max()
+    assert rmse > 3.0                                                       # the motion error is real
+    assert cov["without"] < 0.6 and cov["with"] > 0.9, cov
+    assert sd["with"] < 2.0 * rmse, (sd, rmse)
 
 
 def test_rotation_filter_noise_gain_matches_monte_carlo():

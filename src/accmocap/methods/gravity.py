@@ -10,7 +10,8 @@ Jacobian ``J_P``, so ``sd_rad`` of a child includes its parent's.
 
 Options: ``noise_cov_g2`` (unit name -> (3, 3) covariance of its reading in g^2, unit frame; None:
 the default :data:`accmocap.fuse.DEFAULT_NOISE_SD_MG` per axis), ``fusion`` ("measurement" or
-"information", default :data:`accmocap.fuse.DEFAULT_MODE`), ``motion_tau_s``.
+"information", default :data:`accmocap.fuse.DEFAULT_MODE`), ``motion_tau_s``, ``mounting_sd_deg``,
+``rotation_cutoff_hz``.
 
 Motion in the sd.  A reading in motion is gravity plus the unit's own acceleration ``a`` (in g), and
 ``a`` tilts the estimated "up" by about ``|a_perp|`` rad; the noise covariance alone does not know
@@ -24,6 +25,22 @@ frame whose ``(|f| - 1)^2`` exceeds the chi-square 99.9 % level of the noise ent
 follows it up without lag).  The mean starts at the first frame's value and its weight is fixed by
 the first time step, so one frame at a time gives what one call gives.  ``motion_tau_s=0``: sd from
 noise alone (the behaviour before).
+
+Rotation in the sd.  ``|f| - 1`` does not see an acceleration across gravity, and the tangential
+acceleration ``alpha x L`` of a segment swung about a horizontal axis lies there (a hinge in fast
+motion: the largest errors on the trust family).  So each segment's reading direction (its units'
+mean reading in the segment frame, normalised) is differentiated twice through a causal Butterworth
+low-pass (order :data:`ROTATION_ORDER`, ``rotation_cutoff_hz``, default :data:`ROTATION_CUTOFF_HZ`; the
+low-pass keeps noise and soft-tissue wobble out), which gives the segment's angular acceleration
+across "up", ``|alpha|^2``, less the noise's share (the filter's white-noise gain times the fused
+reading's noise variance on the two axes across the direction).  ``|alpha|^2 L^2`` (``L``: the
+distance from the joint centre to the mean position of the segment's units, in g) enters the same
+causal mean as ``(|f| - 1)^2``: all of it for a hinge (the one axis its angle reads), half for a joint
+of 2-3 DOF (two axes across gravity).  The segments above are left to their own terms (their error
+reaches the child through ``J_P``).  Limits: where the tangential acceleration tilts the reading
+with the segment (a swing near ``w^2 L = g``) the direction hardly turns and the term under-reads; the
+low-pass lags fast motion (about 0.2 s at 2 Hz) and rings for about half a second after a jump.
+``rotation_cutoff_hz=0`` leaves the term out (the ``imu`` method, whose inputs are filtered "up").
 """
 
 from __future__ import annotations
@@ -198,6 +215,10 @@ class GravityMethod:
         self._noise_var_unit = (np.trace(self.noise_cov_g2_units, axis1=1, axis2=2) / 3.0
                                 if model.units else np.zeros(0))
         self._lever = _lever_arms(model)
+        # the share of a tangential acceleration |alpha L|^2 that one axis across "up" takes: a hinge's is
+        # all on the one axis its angle reads (alpha along the hinge axis, alpha x L across it and across
+        # the segment); a joint of 2-3 DOF tilts about any axis, so half on each of the two across gravity
+        self._rot_share = np.array([1.0 if j.ndof == 1 else 0.5 for j in model.joints])
         self._joint_steps = [JointStep(ji, j, j.parent == WORLD, j.parent, j.segment, j.dof_slice,
                                        self._unit_sel[j.segment], self._Q_by_seg[j.segment], self._hold[j.name],
                                        self._fixed[j.name], self._has_children[j.name])
@@ -302,9 +323,9 @@ class GravityMethod:
         if n > s0:
             y, zi = sosfilt(sos, D[:, s0:], axis=1, zi=np.array(zi))   # (sosfilt needs writable arrays)
             A2 = np.einsum("jni,jni->jn", y, y) / dt ** 4 - 2.0 * gain2 / dt ** 4 * (NV[:, None] / CNT[:, s0:])
-            # |alpha L|^2 of a tangential acceleration whose direction across "up" is unknown: half of
-            # it on each of the two axes across gravity (the isotropic per-axis variance)
-            R2[:, s0:] = 0.5 * np.maximum(A2, 0.0) * (self._lever / G0_MPS2)[:, None] ** 2
+            A2 = np.maximum(A2, 0.0)
+            # |alpha L|^2 on each axis: the share one axis across "up" takes (``_rot_share``)
+            R2[:, s0:] = self._rot_share[:, None] * A2 * (self._lever / G0_MPS2)[:, None] ** 2
         return R2, {"zi": zi, "d": d_new}
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):

@@ -251,7 +251,8 @@ class GravityMethod:
             NV[js.index] = self._noise_var_unit[ix].mean()
         if self.motion_tau_s <= 0:
             return MV, (None, None, None)
-        ms = state.get("motion_mean") or {}
+        ms = state.get("motion_mean")
+        ms = ms if isinstance(ms, dict) else ({} if ms is None else {"ema": ms})   # (J,) alone: a state of before
         mean0, w, t_last = ms.get("ema"), state.get("motion_w"), state.get("motion_t")
         dt = ms.get("dt")
         start = 0

@@ -11,12 +11,18 @@ the motion terms of all units on a segment folded into one matrix per segment:
 ``S(alpha) + S(omega)^2 = S(alpha) + omega omega^T - |omega|^2 I``.
 
 It is tested against :func:`accmocap.kinematics.sensor_model` to 1e-12 g (``tests/test_estimate.py``).
+
+Where numba is installed (:mod:`accmocap._jit`) the same equations run as one compiled loop over the
+points (:func:`_sf_kernel`: per point, the chain once, 3-vectors and 3x3 matrices in registers),
+tens of times faster than the array calls for the few dozen points of a frame; the numpy path is
+the reference, and ``tests/test_estimate_jit.py`` checks the two agree to 1e-12 on random inputs.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .._jit import jit_enabled, njit
 from ..kinematics.forward import G0_MPS2
 from ..kinematics.rotations import AXIS_INDEX
 from ..model.body import WORLD, BodyModel
@@ -61,6 +67,135 @@ def _motion_matrix(w, al):
     return M
 
 
+@njit
+def _sf_kernel(q, qd, qdd, root_a, seg_parent, seg_origin, seg_off, seg_nax, seg_axes, unit_seg, unit_pos,
+               unit_RT, g_hat, inv_g0, gyro, f_out, w_out):
+    """The compiled twin of :meth:`SpecificForceModel._evaluate` (same equations, one point at a time).
+
+    q, qd, qdd (N, D) rad, rad/s, rad/s^2; root_a (N, 3) m/s^2 world (zeros: a fixed root); per segment
+    s (model order, parents first): ``seg_parent`` (-1: world), ``seg_origin`` (3,) m in the parent,
+    ``seg_off`` its first DOF, ``seg_nax`` its axes, ``seg_axes`` (S, 3) their indices (0 x, 1 y, 2 z);
+    per unit k: ``unit_seg``, ``unit_pos`` (K, 3) m segment frame, ``unit_RT`` (K, 3, 3) R_unit_segment;
+    ``g_hat`` (3,) the gravity direction (world); ``inv_g0`` 1 / g (s^2/m).  Writes f_out (N, K, 3) g and,
+    with ``gyro``, w_out (N, K, 3) rad/s (unit frames)."""
+    N = q.shape[0]
+    S = seg_parent.shape[0]
+    K = unit_seg.shape[0]
+    Rw = np.empty((S, 3, 3))
+    Wv = np.empty((S, 3))
+    AL = np.empty((S, 3))
+    Aj = np.empty((S, 3))
+    MR = np.empty((S, 3, 3))
+    R = np.empty((3, 3))
+    Rn = np.empty((3, 3))
+    M = np.empty((3, 3))
+    wr = np.empty(3)
+    ar = np.empty(3)
+    ax = np.empty(3)
+    v = np.empty(3)
+    for n in range(N):
+        for s in range(S):
+            off = seg_off[s]
+            for k in range(seg_nax[s]):
+                ai = seg_axes[s, k]
+                qk = q[n, off + k]
+                qdk = qd[n, off + k]
+                qddk = qdd[n, off + k]
+                c = np.cos(qk)
+                sn = np.sin(qk)
+                j = (ai + 1) % 3
+                l = (ai + 2) % 3
+                if k == 0:
+                    for r in range(3):
+                        wr[r] = 0.0
+                        ar[r] = 0.0
+                        for cc in range(3):
+                            R[r, cc] = 0.0
+                    wr[ai] = qdk
+                    ar[ai] = qddk
+                    R[ai, ai] = 1.0
+                    R[j, j] = c
+                    R[l, l] = c
+                    R[j, l] = -sn
+                    R[l, j] = sn
+                else:
+                    for r in range(3):
+                        ax[r] = R[r, ai]
+                    cx0 = wr[1] * ax[2] - wr[2] * ax[1]
+                    cx1 = wr[2] * ax[0] - wr[0] * ax[2]
+                    cx2 = wr[0] * ax[1] - wr[1] * ax[0]
+                    ar[0] += ax[0] * qddk + cx0 * qdk
+                    ar[1] += ax[1] * qddk + cx1 * qdk
+                    ar[2] += ax[2] * qddk + cx2 * qdk
+                    for r in range(3):
+                        wr[r] += ax[r] * qdk
+                    # R_rel @ R_axis(q): column ai unchanged, columns j, l rotated
+                    for r in range(3):
+                        rj = R[r, j]
+                        rl = R[r, l]
+                        Rn[r, ai] = R[r, ai]
+                        Rn[r, j] = rj * c + rl * sn
+                        Rn[r, l] = -rj * sn + rl * c
+                    for r in range(3):
+                        for cc in range(3):
+                            R[r, cc] = Rn[r, cc]
+            p = seg_parent[s]
+            if p < 0:
+                for r in range(3):
+                    Aj[s, r] = root_a[n, r]
+                    Wv[s, r] = wr[r]
+                    AL[s, r] = ar[r]
+                    for cc in range(3):
+                        Rw[s, r, cc] = R[r, cc]
+            else:
+                for r in range(3):
+                    Aj[s, r] = Aj[p, r] + MR[p, r, 0] * seg_origin[s, 0] + MR[p, r, 1] * seg_origin[s, 1] \
+                        + MR[p, r, 2] * seg_origin[s, 2]
+                for r in range(3):
+                    v[r] = Rw[p, r, 0] * wr[0] + Rw[p, r, 1] * wr[1] + Rw[p, r, 2] * wr[2]     # w_rel, world
+                c0 = Wv[p, 1] * v[2] - Wv[p, 2] * v[1]
+                c1 = Wv[p, 2] * v[0] - Wv[p, 0] * v[2]
+                c2 = Wv[p, 0] * v[1] - Wv[p, 1] * v[0]
+                AL[s, 0] = AL[p, 0] + (Rw[p, 0, 0] * ar[0] + Rw[p, 0, 1] * ar[1] + Rw[p, 0, 2] * ar[2]) + c0
+                AL[s, 1] = AL[p, 1] + (Rw[p, 1, 0] * ar[0] + Rw[p, 1, 1] * ar[1] + Rw[p, 1, 2] * ar[2]) + c1
+                AL[s, 2] = AL[p, 2] + (Rw[p, 2, 0] * ar[0] + Rw[p, 2, 1] * ar[1] + Rw[p, 2, 2] * ar[2]) + c2
+                for r in range(3):
+                    Wv[s, r] = Wv[p, r] + v[r]
+                    for cc in range(3):
+                        Rw[s, r, cc] = Rw[p, r, 0] * R[0, cc] + Rw[p, r, 1] * R[1, cc] + Rw[p, r, 2] * R[2, cc]
+            # S(alpha) + omega omega^T - |omega|^2 I, times R_world_segment
+            w0 = Wv[s, 0]
+            w1 = Wv[s, 1]
+            w2 = Wv[s, 2]
+            sq = w0 * w0 + w1 * w1 + w2 * w2
+            M[0, 0] = w0 * w0 - sq
+            M[1, 1] = w1 * w1 - sq
+            M[2, 2] = w2 * w2 - sq
+            M[0, 1] = w0 * w1 - AL[s, 2]
+            M[1, 0] = w1 * w0 + AL[s, 2]
+            M[0, 2] = w0 * w2 + AL[s, 1]
+            M[2, 0] = w2 * w0 - AL[s, 1]
+            M[1, 2] = w1 * w2 - AL[s, 0]
+            M[2, 1] = w2 * w1 + AL[s, 0]
+            for r in range(3):
+                for cc in range(3):
+                    MR[s, r, cc] = M[r, 0] * Rw[s, 0, cc] + M[r, 1] * Rw[s, 1, cc] + M[r, 2] * Rw[s, 2, cc]
+        for u in range(K):
+            s = unit_seg[u]
+            for r in range(3):
+                v[r] = (Aj[s, r] + MR[s, r, 0] * unit_pos[u, 0] + MR[s, r, 1] * unit_pos[u, 1]
+                        + MR[s, r, 2] * unit_pos[u, 2]) * inv_g0 - g_hat[r]
+            for r in range(3):       # R_world_segment^T v: segment frame
+                ax[r] = Rw[s, 0, r] * v[0] + Rw[s, 1, r] * v[1] + Rw[s, 2, r] * v[2]
+            for r in range(3):
+                f_out[n, u, r] = unit_RT[u, r, 0] * ax[0] + unit_RT[u, r, 1] * ax[1] + unit_RT[u, r, 2] * ax[2]
+            if gyro:
+                for r in range(3):
+                    ax[r] = Rw[s, 0, r] * Wv[s, 0] + Rw[s, 1, r] * Wv[s, 1] + Rw[s, 2, r] * Wv[s, 2]
+                for r in range(3):
+                    w_out[n, u, r] = unit_RT[u, r, 0] * ax[0] + unit_RT[u, r, 1] * ax[1] + unit_RT[u, r, 2] * ax[2]
+
+
 class SpecificForceModel:
     """``f_g(q, qd, qdd, root_a) -> (N, K, 3)``: every unit's ideal reading, in g, unit frame.
 
@@ -89,6 +224,23 @@ class SpecificForceModel:
                 RT = np.stack([u.R_segment_unit.T for u in us])                # (k_s, 3, 3) R_unit_segment
                 self._units.append((seg_index[s], [u.index for u in us], P, RT))
         self._g_hat = np.array(model.gravity_world)
+        # the same structure as flat arrays, for the compiled kernel
+        S = len(self._joints)
+        self._k_parent = np.array([jt[0] for jt in self._joints], dtype=np.int64)
+        self._k_origin = np.array([jt[1] for jt in self._joints], float).reshape(S, 3)
+        self._k_off = np.array([jt[2] for jt in self._joints], dtype=np.int64)
+        self._k_nax = np.array([len(jt[3]) for jt in self._joints], dtype=np.int64)
+        self._k_axes = np.zeros((S, 3), dtype=np.int64)
+        for s_i, jt in enumerate(self._joints):
+            for k, ax in enumerate(jt[3]):
+                self._k_axes[s_i, k] = ax[0]
+        u_seg = np.zeros(self.n_units, dtype=np.int64)
+        u_pos = np.zeros((self.n_units, 3))
+        u_RT = np.zeros((self.n_units, 3, 3))
+        for s_i, idx, Pm, RT in self._units:
+            for c, k in enumerate(idx):
+                u_seg[k], u_pos[k], u_RT[k] = s_i, Pm[:, c], RT[c]
+        self._k_useg, self._k_upos, self._k_uRT = u_seg, u_pos, u_RT
 
     def __call__(self, q, qd, qdd, root_a_world_mps2=None) -> np.ndarray:
         return self._evaluate(q, qd, qdd, root_a_world_mps2, False)
@@ -106,6 +258,27 @@ class SpecificForceModel:
             from ..kinematics.forward import sensor_model
             sk = sensor_model(self.model, q, qd, qdd, root_a_world_mps2)
             return (sk.f_unit_g, sk.omega_unit_radps) if gyro else sk.f_unit_g
+        if jit_enabled():
+            return self._compiled(q, qd, qdd, root_a_world_mps2, gyro)
+        return self._numpy(q, qd, qdd, root_a_world_mps2, gyro)
+
+    def _compiled(self, q, qd, qdd, root_a_world_mps2, gyro: bool):
+        """:func:`_sf_kernel` on contiguous float64 copies (one compiled signature)."""
+        q = np.ascontiguousarray(q, dtype=float)
+        n = q.shape[0]
+        if root_a_world_mps2 is None:
+            root = np.zeros((n, 3))
+        else:
+            root = np.ascontiguousarray(np.broadcast_to(np.asarray(root_a_world_mps2, float), (n, 3)))
+        f = np.empty((n, self.n_units, 3))
+        w = np.empty((n, self.n_units, 3)) if gyro else np.empty((0, self.n_units, 3))
+        _sf_kernel(q, np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(qdd, dtype=float), root,
+                   self._k_parent, self._k_origin, self._k_off, self._k_nax, self._k_axes, self._k_useg,
+                   self._k_upos, self._k_uRT, self._g_hat, 1.0 / G0_MPS2, gyro, f, w)
+        return (f, w) if gyro else f
+
+    def _numpy(self, q, qd, qdd, root_a_world_mps2, gyro: bool):
+        """The reference path: the chain as array calls over all points at once."""
         n = q.shape[0]
         n_seg = len(self._joints)
         R_w = [None] * n_seg

@@ -9,6 +9,13 @@
   slightly indefinite.
 
 Nothing here holds state or looks at the body model.
+
+Where numba is installed (:mod:`accmocap._jit`), :func:`cubature_update` runs its arithmetic as
+three compiled kernels (the points, the moments, the gain and covariance), one pass per hypothesis
+with BLAS products inside, instead of some thirty array calls; the numpy code below them is the
+reference (``tests/test_estimate_jit.py``: the two agree to 1e-12 relative on random banks).  A
+covariance whose Cholesky factorisation fails in the compiled path is handed to the numpy path,
+which repairs it (:func:`cholesky_psd`).
 """
 
 from __future__ import annotations
@@ -16,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .._jit import jit_enabled, njit
 
 __all__ = ["predict", "cubature_update", "cholesky_psd", "UpdateResult", "block_nis", "huber_noise"]
 
@@ -41,6 +50,86 @@ def cholesky_psd(P: np.ndarray) -> np.ndarray:
 def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
     """``(x F^T, F P F^T + Q)`` for x (H, n), P (H, n, n), F and Q (n, n)."""
     return x @ F.T, F @ P @ F.T + Q
+
+
+@njit
+def _cub_points(x, P, sqrt_n):
+    """The cubature points of every hypothesis: ``dX`` (H, 2n, n) = ``+-sqrt(n) L^T`` rows and ``pts``
+    (H, 2n + 1, n) = ``x + dX``, then ``x`` itself (raises ``LinAlgError`` where ``P`` is not
+    positive definite)."""
+    H, n = x.shape
+    pts = np.empty((H, 2 * n + 1, n))
+    dX = np.empty((H, 2 * n, n))
+    for h in range(H):
+        L = np.linalg.cholesky(P[h])
+        for i in range(n):
+            for r in range(n):
+                v = L[r, i] * sqrt_n
+                dX[h, i, r] = v
+                dX[h, n + i, r] = -v
+                pts[h, i, r] = v + x[h, r]
+                pts[h, n + i, r] = -v + x[h, r]
+        for r in range(n):
+            pts[h, 2 * n, r] = x[h, r]
+    return pts, dX
+
+
+@njit
+def _cub_moments(Zall, z):
+    """From the readings of the points (H, 2n + 1, m): their deviations from the mean ``dZ`` (H, 2n, m),
+    their spread ``Pzz0`` (H, m, m) and the innovation about the mean's reading (H, m)."""
+    H, N1, m = Zall.shape
+    n2 = N1 - 1
+    w = 1.0 / n2
+    dZ = np.empty((H, n2, m))
+    Pzz0 = np.empty((H, m, m))
+    innov = np.empty((H, m))
+    zm = np.empty(m)
+    for h in range(H):
+        for j in range(m):
+            acc = 0.0
+            for i in range(n2):
+                acc += Zall[h, i, j]
+            zm[j] = acc * w
+        for i in range(n2):
+            for j in range(m):
+                dZ[h, i, j] = Zall[h, i, j] - zm[j]
+        Pzz0[h] = w * (dZ[h].T @ dZ[h])
+        for j in range(m):
+            innov[h, j] = z[j] - Zall[h, n2, j]
+    return dZ, Pzz0, innov
+
+
+@njit
+def _cub_gain(x, dX, dZ, Pzz0, R, Lr_tw, innov):
+    """The update from the moments: R and Lr_tw (``Lr^T / sqrt(w)``) (1 or H, m, m).  Returns
+    ``(x_new (H, n), P_new (H, n, n), S_chol (H, m, m), nis (H,), Pxz (H, n, m))``."""
+    H, n = x.shape
+    n2 = dX.shape[1]
+    m = dZ.shape[2]
+    w = 1.0 / n2
+    x_new = np.empty((H, n))
+    P_new = np.empty((H, n, n))
+    S_chol = np.empty((H, m, m))
+    nis = np.empty(H)
+    Pxz_all = np.empty((H, n, m))
+    C = np.empty((n2 + m, n))
+    for h in range(H):
+        hr = h if R.shape[0] > 1 else 0
+        Pzz = Pzz0[h] + R[hr]
+        Pxz = w * (dX[h].T @ dZ[h])
+        Pxz_all[h] = Pxz
+        c = np.linalg.cholesky(Pzz)
+        S_chol[h] = c
+        Kt = np.linalg.solve(Pzz, np.ascontiguousarray(Pxz.T))                # (m, n) = K^T
+        x_new[h] = x[h] + innov[h] @ Kt
+        C[:n2] = dX[h] - dZ[h] @ Kt
+        C[n2:] = Lr_tw[hr] @ Kt
+        Pn = w * (C.T @ C)
+        P_new[h] = 0.5 * (Pn + Pn.T)
+        y = np.linalg.solve(c, np.ascontiguousarray(innov[h]))
+        nis[h] = y @ y
+    return x_new, P_new, S_chol, nis, Pxz_all
 
 
 @dataclass
@@ -79,11 +168,44 @@ def cubature_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, h, R: np.ndarra
     assumed noise.  The covariance update is ``w [sum_i (dX_i - K dZ_i)(dX_i - K dZ_i)^T + K (R / w) K^T]``
     (the sigma-point Joseph form, equal to ``P - K S K^T`` in exact arithmetic): one Gram matrix,
     positive semi-definite however small R is.  For a linear ``h`` this is the textbook update."""
+    if R_chol_T is None:
+        R_chol_T = np.swapaxes(np.linalg.cholesky(R), -1, -2)
+    if jit_enabled():
+        try:
+            return _cubature_update_compiled(x, P, z, h, R, R_chol_T, reweight)
+        except np.linalg.LinAlgError:
+            pass                       # a covariance rounding made indefinite: the numpy path repairs it
+    return _cubature_update_numpy(x, P, z, h, R, R_chol_T, reweight)
+
+
+def _as3(A):
+    """A (m, m) or (H, m, m) matrix as a contiguous (1 or H, m, m) float64 array."""
+    A = np.asarray(A, dtype=float)
+    return np.ascontiguousarray(A[None] if A.ndim == 2 else A)
+
+
+def _cubature_update_compiled(x, P, z, h, R, R_chol_T, reweight) -> UpdateResult:
+    """:func:`cubature_update` through the compiled kernels (same steps, same order)."""
+    H, n = x.shape
+    x = np.ascontiguousarray(x, dtype=float)
+    pts, dX = _cub_points(x, np.ascontiguousarray(P, dtype=float), np.sqrt(n))
+    Zall = np.ascontiguousarray(h(pts.reshape(-1, n)), dtype=float).reshape(H, 2 * n + 1, -1)
+    dZ, Pzz0, innov = _cub_moments(Zall, np.ascontiguousarray(z, dtype=float))
+    Lr_tw = R_chol_T * np.sqrt(2.0 * n)
+    if reweight is not None:
+        R2 = reweight(innov, Pzz0, R)
+        if R2 is not R:
+            R = R2
+            Lr_tw = np.swapaxes(np.linalg.cholesky(R), -1, -2) * np.sqrt(2.0 * n)
+    x_new, P_new, c, eps, Pxz = _cub_gain(x, dX, dZ, Pzz0, _as3(R), _as3(Lr_tw), innov)
+    return UpdateResult(x_new, P_new, innov, c, eps, Pzz0, Pxz)
+
+
+def _cubature_update_numpy(x, P, z, h, R, R_chol_T, reweight) -> UpdateResult:
+    """:func:`cubature_update` as array calls: the reference path."""
     H, n = x.shape
     sqrt_n = np.sqrt(n)
     w = 1.0 / (2 * n)
-    if R_chol_T is None:
-        R_chol_T = np.swapaxes(np.linalg.cholesky(R), -1, -2)
     Lr_tw = R_chol_T * np.sqrt(2.0 * n)                                     # Lr^T / sqrt(w)
     Lt = np.swapaxes(cholesky_psd(P), 1, 2) * sqrt_n                        # (H, n, n)
     # the 2n points of every hypothesis and its mean, in one call

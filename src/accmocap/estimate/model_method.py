@@ -97,6 +97,8 @@ from ..angles.observability import unobservable_dofs
 from ..angles.solve import (FLAG_AMBIGUOUS, FLAG_DISAGREE, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS,
                            FLAG_RESET, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED)
 from ..errors import AccmocapError, ObservabilityWarning, warn
+from .._jit import jit_enabled
+from ..kinematics.forward import G0_MPS2
 from ..model.body import WORLD, BodyModel
 from .fastmodel import SpecificForceModel
 from .kalman import cholesky_psd, cubature_update, huber_noise, predict
@@ -180,6 +182,7 @@ class ModelBasedMethod:
     name = "model"
     uses_gyro = True              # the pipeline passes a recording's gyroscope readings to step / smooth
     Params = ModelParams          # the options, as a frozen dataclass (the capture registry checks names against it)
+    _steady_loop = True           # steady frames through the compiled loop where numba is on (False: the Python loop)
 
     def __init__(self, model: BodyModel, params: ModelParams | None = None, *, monitor=None, **options):
         if params is None:
@@ -240,6 +243,7 @@ class ModelBasedMethod:
                                     p.recover_p, p.gap_frames)
         self._FQ_cache: dict = {}
         self._rows_cache: dict = {}
+        self._steady_consts = None          # the compiled steady loop's constants (built at first use)
         self._static_startup = bool(p.static_startup)
         self._honest_sd = bool(p.honest_sd)
         self._adapt = bool(p.adapt_noise)
@@ -297,6 +301,7 @@ class ModelBasedMethod:
         v._variants = {}
         v._FQ_cache = {}
         v._rows_cache = {}
+        v._steady_consts = None
         v._gyro = True
         v._gidx = np.array(gidx, dtype=int)
         ng = 3 * len(gidx) if self._est_gyro_bias else 0
@@ -914,7 +919,36 @@ class ModelBasedMethod:
         P = None if P is None else np.array(P, float)
         ll = None if ll is None else np.array(ll, float)
         unobs = self._unobs
-        for i in range(n_frames):
+        steady = self._steady_inputs(time_s, f_g, valid, t_prev, mon, record is not None or diagnostics is not None) \
+            if (self._steady_loop and omega is None and n_frames) else None
+        i = 0
+        while i < n_frames:
+            if steady is not None and x is not None and len(x) == 1:
+                # the compiled loop takes the steady frames from here on (steady.py); the frames it
+                # stops before are done below
+                st = np.array([t_prev, k, nis, 0.0 if dt_reg is None else dt_reg, dt_reg is not None, bad, restart,
+                               lost, lost_mon, dis, reset_left, n_alpha, win_i, q_good is not None], float)
+                x1, P1, qg = x[0].copy(), np.ascontiguousarray(P[0]), np.zeros(d) if q_good is None else q_good.copy()
+                P1 = P1.copy()
+                j = self._steady_run(steady, i, t_prev, x1, P1, st, alpha, win, qg, q_out, sd_out, flags)
+                if j > i and steady[-1] is not None:
+                    F_s, r_xp, r_Pp, r_x, r_P, r_d = steady[-1]
+                    for fi in range(i, j):
+                        if record is not None:
+                            record.append(((F_s[0], r_xp[fi].copy(), r_Pp[fi].copy()), r_x[fi].copy(), r_P[fi].copy()))
+                        if diagnostics is not None:
+                            diagnostics.append({"nis_m": float(r_d[fi, 0]), "nis": float(r_d[fi, 1]), "bank": 1,
+                                                "restart": False, "inconsistent": bool(r_d[fi, 2]),
+                                                "closed_form": False})
+                if j > i:
+                    x, P = x1[None], P1[None]
+                    t_prev, k, nis = float(st[0]), int(st[1]), float(st[2])
+                    dt_reg = float(st[3]) if st[4] else None
+                    bad, restart, lost, lost_mon = int(st[5]), bool(st[6]), bool(st[7]), bool(st[8])
+                    dis, reset_left, n_alpha, win_i = int(st[9]), int(st[10]), int(st[11]), int(st[12])
+                    q_good = qg if st[13] else None
+                    i = j
+                    continue
             t = float(time_s[i])
             vrow = np.asarray(valid[i], bool)
             grow = None if omega is None else np.isfinite(omega[i]).all(axis=1)
@@ -1146,6 +1180,7 @@ class ModelBasedMethod:
             if diagnostics is not None:
                 diagnostics.append({"nis_m": nis_m, "nis": nis, "bank": H, "restart": restarted,
                                     "inconsistent": inconsistent, "closed_form": closed})
+            i += 1
         t_start = state.get("t_start")
         if self._gyro and len(unobs) and n_frames:
             # an angle only the gyroscopes see: at least the drift allowed since the start (the
@@ -1169,6 +1204,83 @@ class ModelBasedMethod:
         if trans:
             return MethodOutput(q_out, sd_out, flags, tr_out, tr_sd), new_state
         return MethodOutput(q_out, sd_out, flags), new_state
+
+    def _steady_inputs(self, time_s, f_g, valid, t_prev, mon, recording: bool = False):
+        """What :func:`accmocap.estimate.steady.steady_run` needs for this chunk, or None where this
+        method never uses it (numba absent or off, gyroscopes, a free root's translation,
+        ``adapt_process``, joints the lean sensor model hands to the general one)."""
+        if not jit_enabled() or self._gyro or self.translating or self._adapt_q or self.h._general:
+            return None
+        consts = self._steady_consts
+        if consts is None:
+            from scipy.stats import chi2
+            h = self.h
+            sf = (h._k_parent, h._k_origin, h._k_off, h._k_nax, h._k_axes, h._k_useg, h._k_upos, h._k_uRT,
+                  np.ascontiguousarray(h._g_hat, dtype=float), 1.0 / G0_MPS2)
+            W = self._lock_frames
+            # the window's chi-square levels for every possible sum of its measurement counts (the values
+            # chi2_isf gives, element by element)
+            dof = np.arange(1, max(W, 1) * 3 * len(self.model.units) + 1, dtype=float)
+            chi2_lock = np.r_[np.nan, chi2.isf(self._lock_p, dof)]
+            chi2_cons = np.r_[np.nan, chi2.isf(1e-2, dof)]
+            c = np.array([self.ndof, self.policy.gap_frames, self._nis_gate, self._max_inflate, self._cap_var,
+                          self.moving_root, self.estimate_bias, self._b0, self._adapt, self._robust_gate,
+                          self._raw_weight, self._nis_memory, self.policy.recover_frames, self._noise_memory_s,
+                          W, self._honest_sd, self._mon_sigma, self._persist, self._lock_frames], float)
+            mask = np.zeros((len(self._joint_dofs), self.ndof), bool)
+            for ji, dofs in enumerate(self._joint_dofs):
+                mask[ji, dofs] = True
+            consts = self._steady_consts = (sf, c, np.ascontiguousarray(self._unobs, dtype=np.int64),
+                                            np.ascontiguousarray(self._alpha_max, dtype=float),
+                                            np.ascontiguousarray(self._P0_inv, dtype=float), chi2_lock, chi2_cons,
+                                            mask, np.array([FLAG_RESET, FLAG_DISAGREE], dtype=np.int64))
+        n_frames = len(time_s)
+        ts = np.ascontiguousarray(time_s, dtype=float)
+        # each frame's step, rounded as the F, Q cache keys it (the previous frame's time: t_prev)
+        prev = np.empty(n_frames)
+        prev[0] = np.nan if t_prev is None else t_prev
+        prev[1:] = ts[:-1]
+        keys = np.array([round(float(a) - float(b), 12) if b == b else np.nan for a, b in zip(ts, prev)])
+        if mon is not None:
+            q_cf, sd_cf, usable, e_st = (np.ascontiguousarray(mon[0], dtype=float),
+                                        np.ascontiguousarray(mon[1], dtype=float),
+                                        np.ascontiguousarray(mon[2], dtype=bool), np.ascontiguousarray(mon[3], dtype=float))
+        else:
+            q_cf = sd_cf = np.zeros((n_frames, self.ndof))
+            usable = np.zeros((n_frames, self.ndof), bool)
+            e_st = np.zeros((n_frames, len(self.model.units)))
+        rec = None
+        if recording:        # per frame: the prediction, the update and (nis_m, nis, inconsistent)
+            n = self.n
+            rec = ([None], np.empty((n_frames, n)), np.empty((n_frames, n, n)), np.empty((n_frames, n)),
+                   np.empty((n_frames, n, n)), np.empty((n_frames, 3)))
+        return (consts, ts, np.ascontiguousarray(f_g, dtype=float), np.ascontiguousarray(valid, dtype=bool), keys,
+                mon is not None, q_cf, sd_cf, usable, e_st, rec)
+
+    def _steady_run(self, steady, i, t_prev, x1, P1, st, alpha, win, q_good, q_out, sd_out, flags) -> int:
+        """Run the compiled steady loop from frame ``i`` (state in ``x1, P1, st, alpha, win, q_good``,
+        updated in place); returns the first frame it did not do (``i`` where it did none)."""
+        from .steady import steady_run
+        consts, ts, f_g, valid, keys, mon_on, q_cf, sd_cf, usable, e_st, rec = steady
+        sf, c, unobs, alpha_max, P0_inv, chi2_lock, chi2_cons, mask, flag_bits = consts
+        pat = valid[i]
+        if not pat.any() or not np.isfinite(keys[i]):
+            return i
+        idx, R0, Rct = self._rows(pat, chol=True)
+        F, Q = self._FQ(float(ts[i]) - t_prev)
+        fq_ok = keys == keys[i]
+        m = 3 * len(idx)
+        chi2_rec = chi2_isf(m, self.policy.recover_p) if self.policy.recover_frames > 0 else 0.0
+        if rec is not None:
+            rec[0][0] = F
+            rec_arrays = (True,) + rec[1:]
+        else:
+            z1, z3 = np.empty((0, 0)), np.empty((0, 0, 0))
+            rec_arrays = (False, z1, z3, z1, z3, z1)
+        return int(steady_run(i, ts, f_g, valid, pat, fq_ok, x1, P1, F, Q, st, alpha, win, q_good,
+                              np.ascontiguousarray(idx, dtype=np.int64), R0, np.ascontiguousarray(Rct), sf, c, unobs,
+                              alpha_max, P0_inv, chi2_rec, chi2_lock, chi2_cons, chi2_isf(m, 1e-3), mon_on, q_cf,
+                              sd_cf, usable, e_st, mask, q_out, sd_out, flags, flag_bits, *rec_arrays))
 
     def _flags(self, flags, q_out, sd_out, valid):
         """Add the per-joint flag bits that follow from the angles, sds and unit validity."""

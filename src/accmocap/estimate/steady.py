@@ -51,6 +51,68 @@ def _pymod(a, b):
 
 
 @njit
+def _fwd(L, B):
+    """``L^-1 B`` for a lower-triangular L (m, m) and B (m, k), rows at a time (in place on a copy)."""
+    X = B.copy()
+    m, k = X.shape
+    for i in range(m):
+        for j in range(i):
+            lij = L[i, j]
+            for c in range(k):
+                X[i, c] -= lij * X[j, c]
+        inv = 1.0 / L[i, i]
+        for c in range(k):
+            X[i, c] *= inv
+    return X
+
+
+@njit
+def _bwd(L, Y):
+    """``L^-T Y`` for a lower-triangular L (m, m) and Y (m, k) (in place)."""
+    m, k = Y.shape
+    for i in range(m - 1, -1, -1):
+        for j in range(i + 1, m):
+            lji = L[j, i]
+            for c in range(k):
+                Y[i, c] -= lji * Y[j, c]
+        inv = 1.0 / L[i, i]
+        for c in range(k):
+            Y[i, c] *= inv
+    return Y
+
+
+@njit
+def _cho_solve(L, B):
+    """``(L L^T)^-1 B`` (B (m, k)) from the Cholesky factor L."""
+    return _bwd(L, _fwd(L, B))
+
+
+@njit
+def _nis3(S, v):
+    """``v^T S^-1 v`` of a symmetric positive definite 3x3 block (its Cholesky factor by hand); NaN
+    where it is not positive definite."""
+    a = S[0, 0]
+    if not a > 0:
+        return np.nan
+    l00 = np.sqrt(a)
+    l10 = S[1, 0] / l00
+    l20 = S[2, 0] / l00
+    b = S[1, 1] - l10 * l10
+    if not b > 0:
+        return np.nan
+    l11 = np.sqrt(b)
+    l21 = (S[2, 1] - l20 * l10) / l11
+    c = S[2, 2] - l20 * l20 - l21 * l21
+    if not c > 0:
+        return np.nan
+    l22 = np.sqrt(c)
+    y0 = v[0] / l00
+    y1 = (v[1] - l10 * y0) / l11
+    y2 = (v[2] - l20 * y0 - l21 * y1) / l22
+    return y0 * y0 + y1 * y1 + y2 * y2
+
+
+@njit
 def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, sf, consts, unobs, alpha_max,
            P0_inv, chi2_rec_m, chi2_lock, chi2_cons, chi2_rest_m, mon_on, q_cf, sd_cf, usable, e_static,
            valid_row, joint_dof_mask, q_out, sd_out, flags_out, flag_bits, rec_on, rec_xp, rec_Pp, rec_x, rec_P,
@@ -196,26 +258,25 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
     Pzz0 = w * (dZ.T @ dZ)
     innov = z - Zall[n2]
 
-    # ---- the robust reweighting (Huber on each unit's own NIS)
+    # ---- the robust reweighting (Huber on each unit's own NIS), from the Cholesky factor of S
     S0 = Pzz0 + R
     try:
-        S_inv = np.linalg.inv(S0)
-    except Exception:  # noqa: B902
+        c0 = np.linalg.cholesky(S0)
+    except Exception:  # noqa: B902 (numba catches any exception only)
         return False
-    nis_raw = innov @ (S_inv @ innov)
+    u0 = _fwd(c0, innov.reshape(m, 1))
+    nis_raw = 0.0
+    for j in range(m):
+        nis_raw += u0[j, 0] * u0[j, 0]
     Ru = R
     Lr_tw = Rct * np.sqrt(2.0 * n)
+    over = False
     if robust_gate > 0 and nis_raw > robust_gate:
-        over = False
         scl = np.ones(m)
         for j in range(k_u):
-            blk = np.ascontiguousarray(S0[3 * j:3 * j + 3, 3 * j:3 * j + 3])
-            vb = np.ascontiguousarray(innov[3 * j:3 * j + 3])
-            try:
-                yb = np.linalg.solve(blk, vb)
-            except Exception:  # noqa: B902
+            e = _nis3(S0[3 * j:3 * j + 3, 3 * j:3 * j + 3], innov[3 * j:3 * j + 3])
+            if not np.isfinite(e):
                 return False
-            e = vb @ yb
             if e > robust_gate:
                 over = True
                 s = np.sqrt(e / robust_gate)
@@ -233,21 +294,27 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
                 return False
 
     # ---- the gain and the covariance (sigma-point Joseph form)
-    Pzz = Pzz0 + Ru
     Pxz = w * (dX.T @ dZ)
-    try:
-        cS = np.linalg.cholesky(Pzz)
-        Kt = np.linalg.solve(Pzz, np.ascontiguousarray(Pxz.T))
-        y = np.linalg.solve(cS, innov)
-    except Exception:  # noqa: B902
-        return False
+    if over:
+        Pzz = Pzz0 + Ru
+        try:
+            cS = np.linalg.cholesky(Pzz)
+        except Exception:  # noqa: B902
+            return False
+        yv = _fwd(cS, innov.reshape(m, 1))
+        eps = 0.0
+        for j in range(m):
+            eps += yv[j, 0] * yv[j, 0]
+    else:
+        cS = c0                      # S itself: the noise was not reweighted
+        eps = nis_raw
+    Kt = _cho_solve(cS, np.ascontiguousarray(Pxz.T))                           # (m, n) = K^T
     x_new = xp + innov @ Kt
     C = np.empty((n2 + m, n))
     C[:n2] = dX - dZ @ Kt
     C[n2:] = Lr_tw @ Kt
     Pn = w * (C.T @ C)
     P_new = 0.5 * (Pn + Pn.T)
-    eps = y @ y
 
     # ---- consistency statistics
     nis_m = min(nis_raw, eps * raw_weight) / m
@@ -283,7 +350,7 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
                 scm[3 * j + 2] = s
             ok = True
             try:
-                Hm = np.linalg.solve(Pp, Pxz).T
+                Hm = _cho_solve(L, Pxz).T
                 Rex = np.empty((m, m))
                 for r in range(m):
                     for cc in range(m):
@@ -297,8 +364,8 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
                 for r in range(d):
                     extra_var[r] = max(Cm[r, r], 0.0)
         # _adapt_noise (Sage-Husa, post-fit form)
-        ev = R @ (S_inv @ innov)
-        SP = S_inv @ Pzz0
+        ev = R @ _bwd(c0, u0)[:, 0]                         # R S^-1 innov
+        SP = _cho_solve(c0, Pzz0)                          # S^-1 Pzz0
         lam = min(math.exp(-dtm / noise_memory_s), n_alpha / (n_alpha + 1.0))
         for j in range(k_u):
             tr_m = 0.0

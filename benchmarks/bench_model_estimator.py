@@ -1,27 +1,40 @@
-"""Speed of the model-based estimator (capture method ``model``) on the ``arm`` preset.
+"""Speed of the model-based estimator (capture method ``model``) on the ``arm`` and ``fullbody`` presets.
 
-Prints frames per second of ``model`` beside the gravity-only method in the same run, the factor
-over real time at 100 Hz, and the per-call cost of the lean sensor model against
-``accmocap.kinematics.sensor_model`` for one frame's cubature points.
+Prints, in one run (one BLAS thread, wall time, best of ``--repeat``):
 
-    PYTHONPATH=src python benchmarks/bench_model_estimator.py [--seconds 20] [--repeat 3]
+* ``arm`` (arm swing, 100 Hz, ``CapturePipeline.run`` as ``capture`` calls it: the filter with its
+  closed-form monitor) beside the gravity method: frames per second and the factor over real time for
+  the whole recording (``--seconds``, start-up bank included) and for the frames after the start-up
+  (the marginal cost: a recording 6 times as long, minus this one), with the compiled kernels
+  (numba, ``accmocap._jit``) and with the numpy reference path (``jit_disabled``);
+* the lean sensor model for one frame's cubature points, compiled and numpy, against
+  ``accmocap.kinematics.sensor_model``;
+* with ``--fullbody``: the 27-DOF ``fullbody`` preset (swing, 100 Hz), whole recording and after the
+  start-up, compiled kernels only (the numpy path takes minutes there).
+
+    PYTHONPATH=src python benchmarks/bench_model_estimator.py [--seconds 20] [--repeat 3] [--fullbody]
 """
 
 from __future__ import annotations
 
-import argparse
-import time
-import warnings
-from dataclasses import replace
+import os
 
-import numpy as np
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
 
-from accmocap.capture import CapturePipeline
-from accmocap.estimate import SpecificForceModel
-from accmocap.kinematics import sensor_model
-from accmocap.model import load_model
-from accmocap.simulate import IDEAL, simulate
-from accmocap import make_motion
+import argparse  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from accmocap import _jit, make_motion  # noqa: E402
+from accmocap.capture import CapturePipeline  # noqa: E402
+from accmocap.estimate import SpecificForceModel  # noqa: E402
+from accmocap.kinematics import sensor_model  # noqa: E402
+from accmocap.model import load_model  # noqa: E402
+from accmocap.simulate import IDEAL, simulate  # noqa: E402
 
 
 def best_of(fn, repeat):
@@ -33,36 +46,66 @@ def best_of(fn, repeat):
     return best
 
 
+def run_times(model, motion, seconds, rate, repeat, method="model"):
+    """(whole-recording seconds, n frames, seconds for 5x more frames after the start-up) of
+    ``CapturePipeline(model, method).run``."""
+    short = simulate(model, make_motion(motion, model), duration_s=seconds, rate_hz=rate,
+                     errors=replace(IDEAL, noise_mg=5.0), seed=0)
+    long = simulate(model, make_motion(motion, model), duration_s=6 * seconds, rate_hz=rate,
+                    errors=replace(IDEAL, noise_mg=5.0), seed=0)
+    pipe = CapturePipeline(model, method=method)
+    pipe.run(short.recording)                      # compile / load the kernels outside the timing
+    t_short = best_of(lambda: pipe.run(short.recording), repeat)
+    t_long = best_of(lambda: pipe.run(long.recording), repeat)
+    n = len(short.recording)
+    return t_short, n, t_long - t_short, len(long.recording) - n
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=20.0, help="length of the simulated arm swing, s")
+    ap.add_argument("--seconds", type=float, default=20.0, help="length of the simulated recording, s")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    ap.add_argument("--fullbody", action="store_true", help="also the 27-DOF fullbody preset (slow)")
     args = ap.parse_args()
-    model = load_model("arm")
     rate = 100.0
-    sim = simulate(model, make_motion("arm-swing", model), duration_s=args.seconds, rate_hz=rate,
-                   errors=replace(IDEAL, noise_mg=5.0), seed=0)
-    n = len(sim.recording)
-    print(f"arm preset, arm swing, {n} frames at {rate:g} Hz ({args.seconds:g} s), best of {args.repeat}")
-    fps = {}
+    print(f"load average {os.getloadavg()[0]:.2f}; numba {'on' if _jit.jit_enabled() else 'off'}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for name in ("gravity", "model"):
-            pipe = CapturePipeline(model, method=name)
-            fps[name] = n / best_of(lambda: pipe.run(sim.recording), args.repeat)
-    print(f"{'method':10s} {'frames/s':>12s} {'x real time @100 Hz':>20s} {'relative to gravity':>20s}")
-    for name, v in fps.items():
-        print(f"{name:10s} {v:12.0f} {v / rate:20.1f} {v / fps['gravity']:20.4f}")
+        arm = load_model("arm")
+        rows = []
+        t, n, dt, dn = run_times(arm, "arm-swing", args.seconds, rate, args.repeat, "gravity")
+        rows.append(("arm gravity", n / t, dn / dt))
+        t, n, dt, dn = run_times(arm, "arm-swing", args.seconds, rate, args.repeat)
+        rows.append(("arm model, compiled", n / t, dn / dt))
+        with _jit.jit_disabled():
+            t, n, dt, dn = run_times(arm, "arm-swing", args.seconds, rate, max(1, args.repeat - 1))
+        rows.append(("arm model, numpy path", n / t, dn / dt))
+        if args.fullbody:
+            body = load_model("fullbody")
+            t, n, dt, dn = run_times(body, "swing", args.seconds / 2, rate, 1)
+            rows.append(("fullbody model, compiled", n / t, dn / dt))
+    print(f"{args.seconds:g} s recordings at {rate:g} Hz ('after start-up': 6x as long minus this one; fullbody "
+          f"{args.seconds / 2:g} s)")
+    print(f"{'method':28s} {'frames/s':>10s} {'x real time':>12s} {'after start-up':>16s} {'x real time':>12s}")
+    for name, whole, marg in rows:
+        print(f"{name:28s} {whole:10.0f} {whole / rate:12.1f} {marg:16.0f} {marg / rate:12.1f}")
+    comp = dict((r[0], r) for r in rows)
+    print(f"compiled / numpy path: whole {comp['arm model, compiled'][1] / comp['arm model, numpy path'][1]:.1f}x, "
+          f"after start-up {comp['arm model, compiled'][2] / comp['arm model, numpy path'][2]:.1f}x")
     # one frame's cubature points: 2 n_state = 18 points in one call
     pts = 18
     rng = np.random.default_rng(0)
-    q, qd, qdd = rng.normal(0, 1, (3, pts, model.ndof))
-    fast = SpecificForceModel(model)
+    q, qd, qdd = rng.normal(0, 1, (3, pts, arm.ndof))
+    fast = SpecificForceModel(arm)
     calls = 2000
+    fast(q, qd, qdd)
     t_fast = best_of(lambda: [fast(q, qd, qdd) for _ in range(calls)], args.repeat) / calls
-    t_ref = best_of(lambda: [sensor_model(model, q, qd, qdd) for _ in range(calls // 4)], args.repeat) / (calls // 4)
-    print(f"sensor model, {pts} points per call: lean {t_fast * 1e6:.0f} us, sensor_model {t_ref * 1e6:.0f} us "
-          f"(lean is {t_ref / t_fast:.1f}x faster)")
+    with _jit.jit_disabled():
+        t_np = best_of(lambda: [fast(q, qd, qdd) for _ in range(calls // 4)], args.repeat) / (calls // 4)
+    t_ref = best_of(lambda: [sensor_model(arm, q, qd, qdd) for _ in range(calls // 4)], args.repeat) / (calls // 4)
+    print(f"sensor model, {pts} points per call: lean compiled {t_fast * 1e6:.1f} us, lean numpy {t_np * 1e6:.0f} us, "
+          f"sensor_model {t_ref * 1e6:.0f} us")
+    print(f"load average {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -230,10 +230,10 @@ def test_rts_smoother_improves_offline_and_ends_on_the_filter(arm_swing):
 
 
 def test_auto_leaves_large_models_to_the_closed_form_methods():
-    """The model-based filter's cost grows with the cube of its state: beyond MODEL_MAX_DOF `auto` picks the
-    closed-form chain method, and asking for `model` says why it is refused."""
-    from accmocap.capture.methods import MODEL_MAX_DOF, MethodError, default_method, make_method
+    """The model-based filter's cost grows with the cube of its state: on the 27-DOF fullbody `auto` still
+    picks the closed-form chain method, while `model` is available there on request (MODEL_MAX_DOF, lifted
+    to 30 by its compiled kernels)."""
+    from accmocap.capture.methods import MODEL_MAX_DOF, METHODS, default_method
     body = load_model("fullbody")
-    assert body.ndof > MODEL_MAX_DOF and default_method(body) == "gravity"
-    with pytest.raises(MethodError, match=r"cannot run on model 'fullbody' \(27 DOF, 30 units\).*up to 12 DOF"):
-        make_method("model", body)
+    assert body.ndof <= MODEL_MAX_DOF and default_method(body) == "gravity"
+    assert METHODS["model"][2](body)

@@ -19,9 +19,10 @@ __all__ = ["METHODS", "register_method", "make_method", "default_method", "metho
 
 METHODS: dict[str, tuple] = {}  # name -> (factory, description, applies, rank)
 
-MODEL_MAX_DOF = 12
-"""Largest model (DOF) the model-based estimator takes: on the 27-DOF fullbody preset it runs at about
-16 frames/s and does not converge, where the closed-form chain methods work (measured 2026-12-13)."""
+MODEL_MAX_DOF = 30
+"""Largest model (DOF) the model-based estimator takes: the 27-DOF fullbody preset included since its
+compiled kernels (issue 17; its speed there is in docs/results.md, "Speed of the model-based method");
+``auto`` still picks the closed-form methods for it."""
 
 
 def register_method(name: str, factory: Callable, description: str, applies=None, rank: int = 0) -> None:
@@ -134,7 +135,8 @@ def _register_builtin():
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=25)
     register_method("model", _model_with_monitor,
                     f"cubature Kalman filter over the whole chain (all units at once); models of up to "
-                    f"{MODEL_MAX_DOF} DOF (its cost grows with the cube of the state)",
+                    f"{MODEL_MAX_DOF} DOF (its cost grows with the cube of the state: the 27-DOF fullbody runs "
+                    f"near real time, a 3-DOF arm hundreds of times faster)",
                     applies=lambda m: bool(m.units) and m.ndof <= MODEL_MAX_DOF, rank=20)
     from .hybrid import HybridMethod
     register_method("hybrid", HybridMethod,

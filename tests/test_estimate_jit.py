@@ -132,3 +132,33 @@ def test_the_compiled_steady_loop_gives_the_python_loops_output():
             np.testing.assert_allclose(got.q_rad, want.q_rad, rtol=0, atol=tol, equal_nan=True)
             np.testing.assert_allclose(got.sd_rad, want.sd_rad, rtol=0, atol=tol, equal_nan=True)
             np.testing.assert_array_equal(got.joint_flags, want.joint_flags)
+
+
+@needs_numba
+def test_the_compiled_steady_loop_with_gyroscopes():
+    """The gyroscope variant (bias states, rate-dependent gyroscope noise, a gyroscope dropout that
+    leaves the steady pattern): the compiled loop against the Python loop (1e-9 rad; measured 6e-14)
+    and against numpy everywhere (1e-7 rad; measured 2.6e-9, the start-up bank's rounding carried on)."""
+    from accmocap import ErrorModel, make_motion, simulate
+    from accmocap.estimate import ModelBasedMethod
+    from accmocap.simulate.gyro import GyroErrorModel
+    model = load_model("arm")
+    sim = simulate(model, make_motion("arm-swing", model), duration_s=6.0, rate_hz=100.0,
+                   errors=ErrorModel(bias_mg=2, scale_pct=0.2, misalign_deg=0.2), gyro=GyroErrorModel(), seed=3)
+    r = sim.recording
+    f = r.f_g.copy()
+    f[450:455, 1] += 0.3                                   # spikes on one accelerometer
+    om = r.omega_radps.copy()
+    om[300:305, 1] = np.nan                                # a gyroscope dropout
+    valid = np.ones(f.shape[:2], bool)
+    meth = ModelBasedMethod(model)
+    out, state = meth.step(meth.init_state(), r.time_s, f, valid, omega_radps=om)
+    assert len(state["gyro_units"]) == len(model.units)
+    meth._gyro_variant(tuple(state["gyro_units"]))._steady_loop = False
+    loop, _ = meth.step(meth.init_state(), r.time_s, f, valid, omega_radps=om)
+    with _jit.jit_disabled():
+        ref, _ = meth.step(meth.init_state(), r.time_s, f, valid, omega_radps=om)
+    for got, want, tol in ((out, loop, 1e-9), (out, ref, 1e-7)):
+        np.testing.assert_allclose(got.q_rad, want.q_rad, rtol=0, atol=tol, equal_nan=True)
+        np.testing.assert_allclose(got.sd_rad, want.sd_rad, rtol=0, atol=tol, equal_nan=True)
+        np.testing.assert_array_equal(got.joint_flags, want.joint_flags)

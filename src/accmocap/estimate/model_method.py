@@ -919,8 +919,8 @@ class ModelBasedMethod:
         P = None if P is None else np.array(P, float)
         ll = None if ll is None else np.array(ll, float)
         unobs = self._unobs
-        steady = self._steady_inputs(time_s, f_g, valid, t_prev, mon, record is not None or diagnostics is not None) \
-            if (self._steady_loop and omega is None and n_frames) else None
+        steady = self._steady_inputs(time_s, f_g, valid, t_prev, mon, record is not None or diagnostics is not None,
+                                     omega) if (self._steady_loop and n_frames) else None
         i = 0
         while i < n_frames:
             if steady is not None and x is not None and len(x) == 1:
@@ -1205,11 +1205,12 @@ class ModelBasedMethod:
             return MethodOutput(q_out, sd_out, flags, tr_out, tr_sd), new_state
         return MethodOutput(q_out, sd_out, flags), new_state
 
-    def _steady_inputs(self, time_s, f_g, valid, t_prev, mon, recording: bool = False):
+    def _steady_inputs(self, time_s, f_g, valid, t_prev, mon, recording: bool = False, omega=None):
         """What :func:`accmocap.estimate.steady.steady_run` needs for this chunk, or None where this
-        method never uses it (numba absent or off, gyroscopes, a free root's translation,
-        ``adapt_process``, joints the lean sensor model hands to the general one)."""
-        if not jit_enabled() or self._gyro or self.translating or self._adapt_q or self.h._general:
+        method never uses it (numba absent or off, a free root's translation, ``adapt_process``, joints
+        the lean sensor model hands to the general one).  ``omega``: the gyroscope readings of a
+        gyroscope variant (N, G, 3) rad/s."""
+        if not jit_enabled() or self.translating or self._adapt_q or self.h._general or (self._gyro != (omega is not None)):
             return None
         consts = self._steady_consts
         if consts is None:
@@ -1220,7 +1221,7 @@ class ModelBasedMethod:
             W = self._lock_frames
             # the window's chi-square levels for every possible sum of its measurement counts (the values
             # chi2_isf gives, element by element)
-            dof = np.arange(1, max(W, 1) * 3 * len(self.model.units) + 1, dtype=float)
+            dof = np.arange(1, max(W, 1) * 3 * (len(self.model.units) + len(self._gidx)) + 1, dtype=float)
             chi2_lock = np.r_[np.nan, chi2.isf(self._lock_p, dof)]
             chi2_cons = np.r_[np.nan, chi2.isf(1e-2, dof)]
             c = np.array([self.ndof, self.policy.gap_frames, self._nis_gate, self._max_inflate, self._cap_var,
@@ -1254,22 +1255,37 @@ class ModelBasedMethod:
             n = self.n
             rec = ([None], np.empty((n_frames, n)), np.empty((n_frames, n, n)), np.empty((n_frames, n)),
                    np.empty((n_frames, n, n)), np.empty((n_frames, 3)))
+        if omega is not None:
+            om = np.ascontiguousarray(omega, dtype=float)
+            gvalid = np.isfinite(om).all(axis=2)
+        else:
+            om, gvalid = np.zeros((n_frames, 0, 3)), np.zeros((n_frames, 0), bool)
         return (consts, ts, np.ascontiguousarray(f_g, dtype=float), np.ascontiguousarray(valid, dtype=bool), keys,
-                mon is not None, q_cf, sd_cf, usable, e_st, rec)
+                mon is not None, q_cf, sd_cf, usable, e_st, (om, gvalid), rec)
 
     def _steady_run(self, steady, i, t_prev, x1, P1, st, alpha, win, q_good, q_out, sd_out, flags) -> int:
         """Run the compiled steady loop from frame ``i`` (state in ``x1, P1, st, alpha, win, q_good``,
         updated in place); returns the first frame it did not do (``i`` where it did none)."""
         from .steady import steady_run
-        consts, ts, f_g, valid, keys, mon_on, q_cf, sd_cf, usable, e_st, rec = steady
+        consts, ts, f_g, valid, keys, mon_on, q_cf, sd_cf, usable, e_st, (om, gvalid), rec = steady
         sf, c, unobs, alpha_max, P0_inv, chi2_lock, chi2_cons, mask, flag_bits = consts
         pat = valid[i]
         if not pat.any() or not np.isfinite(keys[i]):
             return i
-        idx, R0, Rct = self._rows(pat, chol=True)
+        if self._gyro:
+            gpat = gvalid[i]
+            idx, gsel, R0, Rct = self._rows_gyro(pat, gpat)
+            gy = (True, om, gvalid, gpat, np.ascontiguousarray(gsel, dtype=np.int64),
+                  np.ascontiguousarray(self._gidx[gsel], dtype=np.int64), int(self._g0), int(self._g1),
+                  float(self._gyro_var), float(self._gyro_rel))
+            m = 3 * len(idx) + 3 * len(gsel)
+        else:
+            idx, R0, Rct = self._rows(pat, chol=True)
+            e0 = np.zeros(0, dtype=np.int64)
+            gy = (False, om, gvalid, np.zeros(0, bool), e0, e0, 0, 0, 0.0, 0.0)
+            m = 3 * len(idx)
         F, Q = self._FQ(float(ts[i]) - t_prev)
         fq_ok = keys == keys[i]
-        m = 3 * len(idx)
         chi2_rec = chi2_isf(m, self.policy.recover_p) if self.policy.recover_frames > 0 else 0.0
         if rec is not None:
             rec[0][0] = F
@@ -1279,8 +1295,8 @@ class ModelBasedMethod:
             rec_arrays = (False, z1, z3, z1, z3, z1)
         return int(steady_run(i, ts, f_g, valid, pat, fq_ok, x1, P1, F, Q, st, alpha, win, q_good,
                               np.ascontiguousarray(idx, dtype=np.int64), R0, np.ascontiguousarray(Rct), sf, c, unobs,
-                              alpha_max, P0_inv, chi2_rec, chi2_lock, chi2_cons, chi2_isf(m, 1e-3), mon_on, q_cf,
-                              sd_cf, usable, e_st, mask, q_out, sd_out, flags, flag_bits, *rec_arrays))
+                              alpha_max, P0_inv, chi2_rec, chi2_lock, chi2_cons, chi2_isf(3 * len(idx), 1e-3), mon_on, q_cf,
+                              sd_cf, usable, e_st, mask, q_out, sd_out, flags, flag_bits, *rec_arrays, gy))
 
     def _flags(self, flags, q_out, sd_out, valid):
         """Add the per-joint flag bits that follow from the angles, sds and unit validity."""

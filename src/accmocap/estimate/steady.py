@@ -15,7 +15,8 @@ and stops *before* the first frame that needs anything else, leaving it to the P
 
 Each frame's results are committed only at its end, so a frame the loop gives up on is redone by
 the Python path from the same state.  What the run does not cover at all (the method then never
-enters it): gyroscopes, a free root's translation, ``adapt_process``.  For the smoother it writes
+enters it): a free root's translation, ``adapt_process``.  With gyroscopes a frame whose valid
+gyroscopes differ from the run's pattern goes to the Python loop too.  For the smoother it writes
 each frame's prediction, update and consistency figures into arrays.  The Python path stays the reference: ``tests/test_estimate_jit.py`` checks the two
 give the same output (to a stated tolerance) on recordings with restarts and monitor disagreements.
 
@@ -116,7 +117,7 @@ def _nis3(S, v):
 def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, sf, consts, unobs, alpha_max,
            P0_inv, chi2_rec_m, chi2_lock, chi2_cons, chi2_rest_m, mon_on, q_cf, sd_cf, usable, e_static,
            valid_row, joint_dof_mask, q_out, sd_out, flags_out, flag_bits, rec_on, rec_xp, rec_Pp, rec_x, rec_P,
-           rec_diag):
+           rec_diag, gy):
     """One steady frame; returns False (nothing changed) where the Python path must do it.  With
     ``rec_on``, the frame's prediction (``rec_xp``, ``rec_Pp``), update (``rec_x``, ``rec_P``) and
     ``rec_diag`` = (nis_m, nis, inconsistent) are written at row ``i`` (for the smoother)."""
@@ -143,6 +144,8 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
     lock_frames = int(consts[18])
     flag_reset = flag_bits[0]
     flag_disagree = flag_bits[1]
+    (gyro_on, om, _gvalid, _gpat, gsel, gu, g0, g1, gyro_var, gyro_rel) = gy
+    k_g = gsel.shape[0] if gyro_on else 0
 
     # ---- the checks that send the frame to the Python path
     dt = t - st[T_PREV]
@@ -167,7 +170,16 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
     nis = st[NIS]
     if nis_gate > 0 and nis > nis_gate:
         c = min(nis / nis_gate, max_inflate)
-        Pp = Pp * c
+        if gyro_on and g1 > g0:
+            # not the gyroscope biases: slow random walks the readings barely see (as the Python loop)
+            scg = np.sqrt(c)
+            for r in range(n):
+                for cc in range(n):
+                    fr = scg if r < g0 else 1.0
+                    fc = scg if cc < g0 else 1.0
+                    Pp[r, cc] = Pp[r, cc] * fr * fc
+        else:
+            Pp = Pp * c
     if unobs.shape[0] > 0:
         big = False
         sc = np.ones(n)
@@ -183,7 +195,20 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
 
     # ---- the measurement noise (adapted per unit, never below nominal)
     k_u = idx.shape[0]
-    m = 3 * k_u
+    ma = 3 * k_u
+    m = ma + 3 * k_g
+    R0 = R0.copy()
+    R0_chol_T = R0_chol_T.copy()
+    if k_g > 0 and gyro_rel > 0:
+        # scale and axis errors: a gyroscope noise proportional to the rate (the reading's magnitude)
+        for j in range(k_g):
+            w0 = om[i, gsel[j], 0]
+            w1 = om[i, gsel[j], 1]
+            w2 = om[i, gsel[j], 2]
+            gv = gyro_var + (gyro_rel * np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)) ** 2
+            for r in range(3):
+                R0[ma + 3 * j + r, ma + 3 * j + r] = gv
+                R0_chol_T[ma + 3 * j + r, ma + 3 * j + r] = np.sqrt(gv)
     R = R0.copy()
     Rct = R0_chol_T.copy()
     if adapt:
@@ -206,6 +231,9 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
     for j in range(k_u):
         for r in range(3):
             z[3 * j + r] = f_row[idx[j], r]
+    for j in range(k_g):
+        for r in range(3):
+            z[ma + 3 * j + r] = om[i, gsel[j], r]
 
     # ---- the cubature points and their readings
     try:
@@ -234,8 +262,8 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
         root = np.zeros((n2 + 1, 3))
     K_all = useg.shape[0]
     fz = np.empty((n2 + 1, K_all, 3))
-    wz = np.empty((0, K_all, 3))
-    _sf_kernel(qa, qda, qdda, root, parent, origin, off, nax, axes, useg, upos, uRT, g_hat, inv_g0, False, fz, wz)
+    wz = np.empty((n2 + 1 if gyro_on else 0, K_all, 3))
+    _sf_kernel(qa, qda, qdda, root, parent, origin, off, nax, axes, useg, upos, uRT, g_hat, inv_g0, gyro_on, fz, wz)
     Zall = np.empty((n2 + 1, m))
     for p_i in range(n2 + 1):
         for j in range(k_u):
@@ -244,6 +272,12 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
                 if estimate_bias:
                     val = val + pts[p_i, b0 + 3 * idx[j] + r]
                 Zall[p_i, 3 * j + r] = val
+        for j in range(k_g):
+            for r in range(3):
+                val = wz[p_i, gu[j], r]
+                if g1 > g0:
+                    val = val + pts[p_i, g0 + 3 * gsel[j] + r]
+                Zall[p_i, ma + 3 * j + r] = val
     w = 1.0 / n2
     zm = np.empty(m)
     for j in range(m):
@@ -273,7 +307,7 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
     over = False
     if robust_gate > 0 and nis_raw > robust_gate:
         scl = np.ones(m)
-        for j in range(k_u):
+        for j in range(m // 3):                   # every unit's block, gyroscopes' too
             e = _nis3(S0[3 * j:3 * j + 3, 3 * j:3 * j + 3], innov[3 * j:3 * j + 3])
             if not np.isfinite(e):
                 return False
@@ -342,7 +376,7 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
             ex_max = max(ex_max, ex[j])
         if ex_max > 1e-3:
             # _mismatch_var: (H^T R_ex^-1 H + P0^-1)^-1, H = Pxz^T P^-1
-            scm = np.empty(m)
+            scm = np.ones(m)                          # gyroscope rows: no excess noise
             for j in range(k_u):
                 s = np.sqrt(ex[j])
                 scm[3 * j] = s
@@ -533,7 +567,7 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
 def steady_run(i0, time_s, f_g, valid, pattern, fq_ok, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T,
                sf, consts, unobs, alpha_max, P0_inv, chi2_rec_m, chi2_lock, chi2_cons, chi2_rest_m, mon_on, q_cf,
                sd_cf, usable, e_static, joint_dof_mask, q_out, sd_out, flags_out, flag_bits, rec_on, rec_xp, rec_Pp,
-               rec_x, rec_P, rec_diag):
+               rec_x, rec_P, rec_diag, gy):
     """Steady frames from ``i0`` on, while each qualifies; returns the first frame not done."""
     N = time_s.shape[0]
     Kn = valid.shape[1]
@@ -545,12 +579,18 @@ def steady_run(i0, time_s, f_g, valid, pattern, fq_ok, x, P, F, Q, st, alpha, wi
         for kk in range(Kn):
             if valid[i, kk] != pattern[kk]:
                 same = False
+        if gy[0]:
+            gvalid = gy[2]
+            gpat = gy[3]
+            for kk in range(gpat.shape[0]):
+                if gvalid[i, kk] != gpat[kk]:
+                    same = False
         if not same:
             break
         if not _frame(i, time_s[i], f_g[i], x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, sf, consts,
                       unobs, alpha_max, P0_inv, chi2_rec_m, chi2_lock, chi2_cons, chi2_rest_m, mon_on, q_cf, sd_cf,
                       usable, e_static, valid[i], joint_dof_mask, q_out, sd_out, flags_out, flag_bits, rec_on, rec_xp,
-                      rec_Pp, rec_x, rec_P, rec_diag):
+                      rec_Pp, rec_x, rec_P, rec_diag, gy):
             break
         i += 1
     return i

@@ -1,6 +1,7 @@
 """Speed of the model-based estimator (capture method ``model``) on the ``arm`` and ``fullbody`` presets.
 
-Prints, in one run (one BLAS thread, wall time, best of ``--repeat``):
+Prints, in one run (one BLAS thread, CPU time of this process -- steadier than wall time on a shared
+machine --, best of ``--repeat``):
 
 * ``arm`` (arm swing, 100 Hz, ``CapturePipeline.run`` as ``capture`` calls it: the filter with its
   closed-form monitor) beside the gravity method: frames per second and the factor over real time for
@@ -40,9 +41,9 @@ from accmocap.simulate import IDEAL, simulate  # noqa: E402
 def best_of(fn, repeat):
     best = np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 
@@ -54,7 +55,9 @@ def run_times(model, motion, seconds, rate, repeat, method="model"):
     long = simulate(model, make_motion(motion, model), duration_s=6 * seconds, rate_hz=rate,
                     errors=replace(IDEAL, noise_mg=5.0), seed=0)
     pipe = CapturePipeline(model, method=method)
-    pipe.run(short.recording)                      # compile / load the kernels outside the timing
+    res = pipe.run(short.recording)                # compile / load the kernels outside the timing
+    err = np.degrees((res.angles.q_rad - short.truth.q_rad + np.pi) % (2 * np.pi) - np.pi)
+    run_times.worst_rmse_deg = float(np.nanmax(np.sqrt(np.nanmean(err ** 2, axis=0))))
     t_short = best_of(lambda: pipe.run(short.recording), repeat)
     t_long = best_of(lambda: pipe.run(long.recording), repeat)
     n = len(short.recording)
@@ -84,6 +87,10 @@ def main():
             body = load_model("fullbody")
             t, n, dt, dn = run_times(body, "swing", args.seconds / 2, rate, 1)
             rows.append(("fullbody model, compiled", n / t, dn / dt))
+            acc_model = run_times.worst_rmse_deg
+            run_times(body, "swing", args.seconds / 2, rate, 1, "gravity")
+            print(f"fullbody {args.seconds / 2:g} s swing, 5 mg noise: worst-DOF RMSE model {acc_model:.2f} deg, "
+                  f"gravity {run_times.worst_rmse_deg:.2f} deg")
     print(f"{args.seconds:g} s recordings at {rate:g} Hz ('after start-up': 6x as long minus this one; fullbody "
           f"{args.seconds / 2:g} s)")
     print(f"{'method':28s} {'frames/s':>10s} {'x real time':>12s} {'after start-up':>16s} {'x real time':>12s}")

@@ -117,7 +117,7 @@ def _nis3(S, v):
 def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, sf, consts, unobs, alpha_max,
            P0_inv, chi2_rec_m, chi2_lock, chi2_cons, chi2_rest_m, mon_on, q_cf, sd_cf, usable, e_static,
            valid_row, joint_dof_mask, q_out, sd_out, flags_out, flag_bits, rec_on, rec_xp, rec_Pp, rec_x, rec_P,
-           rec_diag, gy):
+           rec_diag, gy, Fs):
     """One steady frame; returns False (nothing changed) where the Python path must do it.  With
     ``rec_on``, the frame's prediction (``rec_xp``, ``rec_Pp``), update (``rec_x``, ``rec_P``) and
     ``rec_diag`` = (nis_m, nis, inconsistent) are written at row ``i`` (for the smoother)."""
@@ -165,8 +165,24 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
         dt_reg_set = True
 
     # ---- prediction
-    xp = F @ x
-    Pp = F @ P @ F.T + Q
+    # F P F^T + Q over F's nonzeros (F is the identity plus the constant-acceleration blocks)
+    (f_ptr, f_col, f_val) = Fs
+    xp = np.zeros(n)
+    FP = np.zeros((n, n))
+    for r in range(n):
+        for q in range(f_ptr[r], f_ptr[r + 1]):
+            k = f_col[q]
+            fv = f_val[q]
+            xp[r] += fv * x[k]
+            for cc in range(n):
+                FP[r, cc] += fv * P[k, cc]
+    Pp = Q.copy()
+    for cc in range(n):
+        for q in range(f_ptr[cc], f_ptr[cc + 1]):
+            k = f_col[q]
+            fv = f_val[q]
+            for r in range(n):
+                Pp[r, cc] += FP[r, k] * fv
     nis = st[NIS]
     if nis_gate > 0 and nis > nis_gate:
         c = min(nis / nis_gate, max_inflate)
@@ -571,6 +587,25 @@ def steady_run(i0, time_s, f_g, valid, pattern, fq_ok, x, P, F, Q, st, alpha, wi
     """Steady frames from ``i0`` on, while each qualifies; returns the first frame not done."""
     N = time_s.shape[0]
     Kn = valid.shape[1]
+    n = F.shape[0]
+    # F's nonzeros by row (compressed rows), for the prediction
+    nnz = 0
+    for r in range(n):
+        for c in range(n):
+            if F[r, c] != 0.0:
+                nnz += 1
+    f_ptr = np.zeros(n + 1, dtype=np.int64)
+    f_col = np.empty(nnz, dtype=np.int64)
+    f_val = np.empty(nnz)
+    q = 0
+    for r in range(n):
+        for c in range(n):
+            if F[r, c] != 0.0:
+                f_col[q] = c
+                f_val[q] = F[r, c]
+                q += 1
+        f_ptr[r + 1] = q
+    Fs = (f_ptr, f_col, f_val)
     i = i0
     while i < N:
         if not fq_ok[i]:
@@ -590,7 +625,7 @@ def steady_run(i0, time_s, f_g, valid, pattern, fq_ok, x, P, F, Q, st, alpha, wi
         if not _frame(i, time_s[i], f_g[i], x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, sf, consts,
                       unobs, alpha_max, P0_inv, chi2_rec_m, chi2_lock, chi2_cons, chi2_rest_m, mon_on, q_cf, sd_cf,
                       usable, e_static, valid[i], joint_dof_mask, q_out, sd_out, flags_out, flag_bits, rec_on, rec_xp,
-                      rec_Pp, rec_x, rec_P, rec_diag, gy):
+                      rec_Pp, rec_x, rec_P, rec_diag, gy, Fs):
             break
         i += 1
     return i

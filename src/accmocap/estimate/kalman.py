@@ -53,6 +53,43 @@ def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
 
 
 @njit
+def _fwd(L, B):
+    """``L^-1 B`` for a lower-triangular L (m, m) and B (m, k), rows at a time (in place on a copy)."""
+    X = B.copy()
+    m, k = X.shape
+    for i in range(m):
+        for j in range(i):
+            lij = L[i, j]
+            for c in range(k):
+                X[i, c] -= lij * X[j, c]
+        inv = 1.0 / L[i, i]
+        for c in range(k):
+            X[i, c] *= inv
+    return X
+
+
+@njit
+def _bwd(L, Y):
+    """``L^-T Y`` for a lower-triangular L (m, m) and Y (m, k) (in place)."""
+    m, k = Y.shape
+    for i in range(m - 1, -1, -1):
+        for j in range(i + 1, m):
+            lji = L[j, i]
+            for c in range(k):
+                Y[i, c] -= lji * Y[j, c]
+        inv = 1.0 / L[i, i]
+        for c in range(k):
+            Y[i, c] *= inv
+    return Y
+
+
+@njit
+def _cho_solve(L, B):
+    """``(L L^T)^-1 B`` (B (m, k)) from the Cholesky factor L."""
+    return _bwd(L, _fwd(L, B))
+
+
+@njit
 def _cub_points(x, P, sqrt_n):
     """The cubature points of every hypothesis: ``dX`` (H, 2n, n) = ``+-sqrt(n) L^T`` rows and ``pts``
     (H, 2n + 1, n) = ``x + dX``, then ``x`` itself (raises ``LinAlgError`` where ``P`` is not
@@ -121,14 +158,17 @@ def _cub_gain(x, dX, dZ, Pzz0, R, Lr_tw, innov):
         Pxz_all[h] = Pxz
         c = np.linalg.cholesky(Pzz)
         S_chol[h] = c
-        Kt = np.linalg.solve(Pzz, np.ascontiguousarray(Pxz.T))                # (m, n) = K^T
+        Kt = _cho_solve(c, np.ascontiguousarray(Pxz.T))                        # (m, n) = K^T
         x_new[h] = x[h] + innov[h] @ Kt
         C[:n2] = dX[h] - dZ[h] @ Kt
         C[n2:] = Lr_tw[hr] @ Kt
         Pn = w * (C.T @ C)
         P_new[h] = 0.5 * (Pn + Pn.T)
-        y = np.linalg.solve(c, np.ascontiguousarray(innov[h]))
-        nis[h] = y @ y
+        y = _fwd(c, np.ascontiguousarray(innov[h]).reshape(m, 1))
+        acc = 0.0
+        for j in range(m):
+            acc += y[j, 0] * y[j, 0]
+        nis[h] = acc
     return x_new, P_new, S_chol, nis, Pxz_all
 
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from .._jit import njit
 from .fastmodel import _sf_kernel
+from .kalman import _bwd, _cho_solve, _fwd
 
 # indices into the scalar state array
 T_PREV, K, NIS, DT_REG, DT_REG_SET, BAD, RESTART, LOST, LOST_MON, DIS, RESET_LEFT, N_ALPHA, WIN_I, \
@@ -49,43 +50,6 @@ def _pymod(a, b):
     else:
         mod = math.copysign(0.0, b)
     return mod
-
-
-@njit
-def _fwd(L, B):
-    """``L^-1 B`` for a lower-triangular L (m, m) and B (m, k), rows at a time (in place on a copy)."""
-    X = B.copy()
-    m, k = X.shape
-    for i in range(m):
-        for j in range(i):
-            lij = L[i, j]
-            for c in range(k):
-                X[i, c] -= lij * X[j, c]
-        inv = 1.0 / L[i, i]
-        for c in range(k):
-            X[i, c] *= inv
-    return X
-
-
-@njit
-def _bwd(L, Y):
-    """``L^-T Y`` for a lower-triangular L (m, m) and Y (m, k) (in place)."""
-    m, k = Y.shape
-    for i in range(m - 1, -1, -1):
-        for j in range(i + 1, m):
-            lji = L[j, i]
-            for c in range(k):
-                Y[i, c] -= lji * Y[j, c]
-        inv = 1.0 / L[i, i]
-        for c in range(k):
-            Y[i, c] *= inv
-    return Y
-
-
-@njit
-def _cho_solve(L, B):
-    """``(L L^T)^-1 B`` (B (m, k)) from the Cholesky factor L."""
-    return _bwd(L, _fwd(L, B))
 
 
 @njit
@@ -414,7 +378,7 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
                 for r in range(d):
                     extra_var[r] = max(Cm[r, r], 0.0)
         # _adapt_noise (Sage-Husa, post-fit form)
-        ev = R @ _bwd(c0, u0)[:, 0]                         # R S^-1 innov
+        ev = R @ _bwd(c0, u0).reshape(m)                    # R S^-1 innov
         SP = _cho_solve(c0, Pzz0)                          # S^-1 Pzz0
         lam = min(math.exp(-dtm / noise_memory_s), n_alpha / (n_alpha + 1.0))
         for j in range(k_u):

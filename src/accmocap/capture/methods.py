@@ -135,8 +135,8 @@ def _register_builtin():
                     applies=lambda m: all(m.units_on(s) for s in m.segments), rank=25)
     register_method("model", _model_with_monitor,
                     f"cubature Kalman filter over the whole chain (all units at once); models of up to "
-                    f"{MODEL_MAX_DOF} DOF (its cost grows with the cube of the state: the 27-DOF fullbody runs "
-                    f"near real time, a 3-DOF arm hundreds of times faster)",
+                    f"{MODEL_MAX_DOF} DOF (its cost grows with the cube of the state: the 27-DOF fullbody runs a "
+                    f"few times faster than real time after a start-up of 10-20 s, a 3-DOF arm 150-400 times)",
                     applies=lambda m: bool(m.units) and m.ndof <= MODEL_MAX_DOF, rank=20)
     from .hybrid import HybridMethod
     register_method("hybrid", HybridMethod,

@@ -169,8 +169,17 @@ def test_gravity_chain_compiled_equals_numpy(name, options):
     _close(s1, s2, n, what="sd")
     _close(st1["prev_q"][None], st2["prev_q"][None], 1, what="state")
     for key in ("motion_mean", "motion_w", "motion_t"):
-        a, b = st1[key], st2[key]
-        assert (a is None and b is None) or np.allclose(a, b, rtol=0, atol=0), key
+        _same_state(st1[key], st2[key], key)
+
+
+def _same_state(a, b, key, rtol=0.0):
+    """Two states (numbers, arrays, dicts of them, None) equal to ``rtol``."""
+    if isinstance(a, dict) or isinstance(b, dict):
+        assert isinstance(a, dict) and isinstance(b, dict) and a.keys() == b.keys(), key
+        for k in a:
+            _same_state(a[k], b[k], f"{key}.{k}", rtol)
+        return
+    assert (a is None and b is None) or np.allclose(a, b, rtol=rtol, atol=0), key
 
 
 def test_capture_is_the_same_either_way():

@@ -313,6 +313,8 @@ class GravityMethod:
                 dt = float(later[0] - t0)
         if w is None and dt is not None:
             w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
+        if jit_enabled() and n and dt is not None and dt > 0 and w is not None:
+            return self._motion_var_compiled(ms, mean0, start, w, dt, time_s, f_g, valid)
         rot_state = {}
         if self.rotation_cutoff_hz > 0:
             R2, rot_state = self._rotation_var(ms, dt, f_g, ok, CNT, NV)
@@ -329,6 +331,42 @@ class GravityMethod:
         gate = NV[:, None] * GATE_999
         M = np.maximum(M, np.where(E > gate, E, 0.0))
         var = np.maximum(M - NV[:, None], 0.0) + MV
+        return var, (dict(rot_state, ema=last, dt=dt), w, float(time_s[-1]))
+
+    def _motion_var_compiled(self, ms, mean0, start, w, dt, time_s, f_g, valid):
+        """:meth:`_motion_var` in one compiled pass (``methods/_motion_kernel.py``; the numpy code
+        above is the reference, ``tests/test_motion_kernel.py``)."""
+        from ._motion_kernel import motion_var_kernel
+        nj = len(self._joint_steps)
+        n = len(time_s)
+        if not hasattr(self, "_seg_ptr"):
+            ix = [self._units_by_seg[js.segment] for js in self._joint_steps]
+            self._seg_ptr = np.cumsum([0] + [len(i) for i in ix]).astype(np.int64)
+            self._seg_idx = np.array([k for i in ix for k in i], dtype=np.int64)
+        rot_on = self.rotation_cutoff_hz > 0
+        d_last = ms.get("d")
+        has_d = d_last is not None
+        if rot_on:
+            sos, zi_unit, gain2 = _rotation_filter(round(dt, 12), self.rotation_cutoff_hz)
+            zi = ms.get("zi")
+            if zi is None:
+                d0 = np.asarray(d_last, float) if has_d else np.ones((nj, 3))   # no direction: set from the first
+                zi = zi_unit[:, None, :, None] * d0[None, :, None, :]
+            zi = np.ascontiguousarray(zi, float)
+        else:
+            sos, gain2, zi = np.zeros((0, 6)), 0.0, np.zeros((0, nj, 2, 3))
+        m0 = np.zeros(nj) if start else np.ascontiguousarray(mean0, float)
+        var = np.empty((nj, n))
+        last = np.empty(nj)
+        zi_out = np.empty_like(zi)
+        d_out = np.empty((nj, 3))
+        rot_w = self._rot_share * (self._lever / G0_MPS2) ** 2
+        motion_var_kernel(np.ascontiguousarray(f_g, float), np.ascontiguousarray(valid, bool), self._R_su,
+                          self._units_square, self._seg_ptr, self._seg_idx, self._noise_var_unit, self._mount_var,
+                          m0, int(start), float(w), GATE_999, rot_on, np.ascontiguousarray(sos, float), zi,
+                          np.ascontiguousarray(d_last, float) if has_d else np.zeros((nj, 3)), has_d, float(dt),
+                          float(gain2), rot_w, var, last, zi_out, d_out)
+        rot_state = {"zi": zi_out, "d": d_out} if rot_on else {}
         return var, (dict(rot_state, ema=last, dt=dt), w, float(time_s[-1]))
 
     def _rotation_var(self, ms, dt, f_g, ok, CNT, NV):

@@ -402,7 +402,14 @@ class ModelBasedMethod:
         Pn[:, :t0, :t0] = up.P
         Pn[:, t0:, :t0] = G @ up.P
         Pn[:, :t0, t0:] = np.swapaxes(Pn[:, t0:, :t0], 1, 2)
-        P22n = P22 - G @ (P11 - up.P) @ np.swapaxes(G, 1, 2)
+        # P22 - G (P11 - P11_post) G^T, as the Schur complement P22 - G P12 (the prior's variance the
+        # observed part does not explain, >= 0) plus G P11_post G^T (>= 0): the one subtraction is then
+        # of the prior alone, so rounding cannot turn a tiny posterior variance negative
+        schur = P22 - G @ np.swapaxes(P21, 1, 2)
+        schur = 0.5 * (schur + np.swapaxes(schur, 1, 2))
+        d = np.einsum("hii->hi", schur)
+        np.einsum("hii->hi", schur)[...] = np.maximum(d, 0.0)
+        P22n = schur + G @ up.P @ np.swapaxes(G, 1, 2)
         Pn[:, t0:, t0:] = 0.5 * (P22n + np.swapaxes(P22n, 1, 2))
         xn = np.concatenate([up.x, x[:, t0:] + np.einsum("hij,hj->hi", G, up.x - x[:, :t0])], axis=1)
         return xn, Pn

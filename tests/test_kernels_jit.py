@@ -168,18 +168,25 @@ def test_gravity_chain_compiled_equals_numpy(name, options):
     _close(q1, q2, n, what="q")
     _close(s1, s2, n, what="sd")
     _close(st1["prev_q"][None], st2["prev_q"][None], 1, what="state")
+    # the motion variance is compiled too (methods/_motion_kernel.py): its filters' states agree to 1e-12
+    # of their scale (tests/test_motion_kernel.py)
     for key in ("motion_mean", "motion_w", "motion_t"):
-        _same_state(st1[key], st2[key], key)
+        _same_state(st1[key], st2[key], key, rtol=1e-12)
 
 
 def _same_state(a, b, key, rtol=0.0):
-    """Two states (numbers, arrays, dicts of them, None) equal to ``rtol``."""
+    """Two states (numbers, arrays, dicts of them, None) equal to ``rtol`` (of each array's largest entry
+    where it has entries near 0)."""
     if isinstance(a, dict) or isinstance(b, dict):
         assert isinstance(a, dict) and isinstance(b, dict) and a.keys() == b.keys(), key
         for k in a:
             _same_state(a[k], b[k], f"{key}.{k}", rtol)
         return
-    assert (a is None and b is None) or np.allclose(a, b, rtol=rtol, atol=0), key
+    if a is None or b is None:
+        assert a is None and b is None, key
+        return
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert np.allclose(a, b, rtol=rtol, atol=rtol * float(np.abs(a).max(initial=0.0))), key
 
 
 def test_capture_is_the_same_either_way():

@@ -22,7 +22,7 @@ __all__ = ["motion_var_kernel"]
 
 @njit
 def motion_var_kernel(f, ok_in, R_su, square, seg_ptr, seg_idx, noise_var_unit, mount_var,
-                      mean0, start, w, gate_k, rot_on, sos, zi, d_last, has_d_last, dt, gain2, rot_w,
+                      mean0, start, w, gate_k, rot_on, filt_on, sos, zi, d_last, has_d_last, dt, gain2, rot_w,
                       var_out, last_out, zi_out, d_out):
     """Per joint j (J = len(seg_ptr) - 1) and sample i (N = f.shape[0]):
 
@@ -33,7 +33,8 @@ def motion_var_kernel(f, ok_in, R_su, square, seg_ptr, seg_idx, noise_var_unit, 
       starts it, ``w`` its weight, ``gate_k`` the gate in noise variances;
     - rotational term (``rot_on``): ``sos`` (S, 6) sections, ``zi`` (S, J, 2, 3) their state
       in (set), ``d_last`` (J, 3) the last direction before this chunk (``has_d_last``), ``dt`` s,
-      ``gain2`` the filter's white-noise gain, ``rot_w`` (J,) ``rot_share * (lever / g)^2``;
+      ``gain2`` the filter's white-noise gain, ``rot_w`` (J,) ``rot_share * (lever / g)^2``; without a
+      time step yet (``filt_on`` False: a first chunk of one frame) the direction is only followed;
 
     writes ``var_out`` (J, N) g^2, ``last_out`` (J,) the mean's last value, ``zi_out`` (S, J, 2, 3)
     and ``d_out`` (J, 3) (the last direction)."""
@@ -113,7 +114,9 @@ def motion_var_kernel(f, ok_in, R_su, square, seg_ptr, seg_idx, noise_var_unit, 
                             dx, dy, dz = vx / n2, vy / n2, vz / n2
                             break
                 # the first direction of a run without a state only starts the filter (output 0)
-                if i == 0 and not has_d_last:
+                if not filt_on:
+                    r2 = 0.0
+                elif i == 0 and not has_d_last:
                     r2 = 0.0
                     # start the sections at rest on this direction (zi given for a unit signal)
                     for s in range(ns):

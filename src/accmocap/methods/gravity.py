@@ -282,6 +282,19 @@ class GravityMethod:
         rotational low-pass state or None, "d": (J, 3) the last reading directions}``."""
         n = len(time_s)
         nj = len(self._joint_steps)
+        if jit_enabled() and n and self.motion_tau_s > 0:      # the same, in one compiled pass
+            ms = state.get("motion_mean")
+            ms = ms if isinstance(ms, dict) else ({} if ms is None else {"ema": ms})
+            mean0, w, t_last, dt = ms.get("ema"), state.get("motion_w"), state.get("motion_t"), ms.get("dt")
+            start = 1 if mean0 is None else 0
+            if dt is None:
+                t0 = t_last if t_last is not None else time_s[0]
+                later = time_s[start:] if t_last is not None else time_s[1:]
+                if len(later):
+                    dt = float(later[0] - t0)
+            if w is None and dt is not None:
+                w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
+            return self._motion_var_compiled(ms, mean0, start, w, dt, time_s, f_g, valid)
         with np.errstate(invalid="ignore", over="ignore"):
             e = (np.sqrt(np.einsum("nki,nki->nk", f_g, f_g)) - 1.0) ** 2          # (N, K)
         ok = valid & np.isfinite(e)
@@ -313,8 +326,6 @@ class GravityMethod:
                 dt = float(later[0] - t0)
         if w is None and dt is not None:
             w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
-        if jit_enabled() and n and dt is not None and dt > 0 and w is not None:
-            return self._motion_var_compiled(ms, mean0, start, w, dt, time_s, f_g, valid)
         rot_state = {}
         if self.rotation_cutoff_hz > 0:
             R2, rot_state = self._rotation_var(ms, dt, f_g, ok, CNT, NV)
@@ -344,11 +355,13 @@ class GravityMethod:
             self._seg_ptr = np.cumsum([0] + [len(i) for i in ix]).astype(np.int64)
             self._seg_idx = np.array([k for i in ix for k in i], dtype=np.int64)
         rot_on = self.rotation_cutoff_hz > 0
+        filt_on = dt is not None and dt > 0      # (no time step yet: a first chunk of one frame)
         d_last = ms.get("d")
         has_d = d_last is not None
-        if rot_on:
+        zi_in = ms.get("zi")
+        if rot_on and filt_on:
             sos, zi_unit, gain2 = _rotation_filter(round(dt, 12), self.rotation_cutoff_hz)
-            zi = ms.get("zi")
+            zi = zi_in
             if zi is None:
                 d0 = np.asarray(d_last, float) if has_d else np.ones((nj, 3))   # no direction: set from the first
                 zi = zi_unit[:, None, :, None] * d0[None, :, None, :]
@@ -363,10 +376,11 @@ class GravityMethod:
         rot_w = self._rot_share * (self._lever / G0_MPS2) ** 2
         motion_var_kernel(np.ascontiguousarray(f_g, float), np.ascontiguousarray(valid, bool), self._R_su,
                           self._units_square, self._seg_ptr, self._seg_idx, self._noise_var_unit, self._mount_var,
-                          m0, int(start), float(w), GATE_999, rot_on, np.ascontiguousarray(sos, float), zi,
-                          np.ascontiguousarray(d_last, float) if has_d else np.zeros((nj, 3)), has_d, float(dt),
-                          float(gain2), rot_w, var, last, zi_out, d_out)
-        rot_state = {"zi": zi_out, "d": d_out} if rot_on else {}
+                          m0, int(start), 0.0 if w is None else float(w), GATE_999, rot_on, filt_on,
+                          np.ascontiguousarray(sos, float), zi,
+                          np.ascontiguousarray(d_last, float) if has_d else np.zeros((nj, 3)), has_d,
+                          float(dt) if filt_on else 1.0, float(gain2), rot_w, var, last, zi_out, d_out)
+        rot_state = ({"zi": zi_out if filt_on else zi_in, "d": d_out} if rot_on else {})
         return var, (dict(rot_state, ema=last, dt=dt), w, float(time_s[-1]))
 
     def _rotation_var(self, ms, dt, f_g, ok, CNT, NV):

@@ -283,17 +283,7 @@ class GravityMethod:
         n = len(time_s)
         nj = len(self._joint_steps)
         if jit_enabled() and n and self.motion_tau_s > 0:      # the same, in one compiled pass
-            ms = state.get("motion_mean")
-            ms = ms if isinstance(ms, dict) else ({} if ms is None else {"ema": ms})
-            mean0, w, t_last, dt = ms.get("ema"), state.get("motion_w"), state.get("motion_t"), ms.get("dt")
-            start = 1 if mean0 is None else 0
-            if dt is None:
-                t0 = t_last if t_last is not None else time_s[0]
-                later = time_s[start:] if t_last is not None else time_s[1:]
-                if len(later):
-                    dt = float(later[0] - t0)
-            if w is None and dt is not None:
-                w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
+            ms, mean0, start, w, dt = self._mean_setup(state, time_s)
             return self._motion_var_compiled(ms, mean0, start, w, dt, time_s, f_g, valid)
         with np.errstate(invalid="ignore", over="ignore"):
             e = (np.sqrt(np.einsum("nki,nki->nk", f_g, f_g)) - 1.0) ** 2          # (N, K)
@@ -312,20 +302,9 @@ class GravityMethod:
             NV[js.index] = self._noise_var_unit[ix].mean()
         if self.motion_tau_s <= 0:
             return MV, (None, None, None)
-        ms = state.get("motion_mean")
-        ms = ms if isinstance(ms, dict) else ({} if ms is None else {"ema": ms})   # (J,) alone: a state of before
-        mean0, w, t_last = ms.get("ema"), state.get("motion_w"), state.get("motion_t")
-        dt = ms.get("dt")
-        start = 0
-        if mean0 is None:
-            mean0, start = E[:, 0].copy(), 1
-        if dt is None:
-            t0 = t_last if t_last is not None else time_s[0]
-            later = time_s[start:] if t_last is not None else time_s[1:]
-            if len(later):
-                dt = float(later[0] - t0)
-        if w is None and dt is not None:
-            w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
+        ms, mean0, start, w, dt = self._mean_setup(state, time_s)
+        if start:
+            mean0 = E[:, 0].copy()
         rot_state = {}
         if self.rotation_cutoff_hz > 0:
             R2, rot_state = self._rotation_var(ms, dt, f_g, ok, CNT, NV)
@@ -343,6 +322,24 @@ class GravityMethod:
         M = np.maximum(M, np.where(E > gate, E, 0.0))
         var = np.maximum(M - NV[:, None], 0.0) + MV
         return var, (dict(rot_state, ema=last, dt=dt), w, float(time_s[-1]))
+
+    def _mean_setup(self, state, time_s):
+        """``(motion state dict, mean before this chunk or None, start, weight, sample interval)`` of the
+        causal mean: ``start`` 1 where the first sample only starts it (no mean yet); the weight and the
+        interval are fixed by the run's first time step (None until there is one)."""
+        ms = state.get("motion_mean")
+        ms = ms if isinstance(ms, dict) else ({} if ms is None else {"ema": ms})   # (J,) alone: a state of before
+        mean0, w, t_last = ms.get("ema"), state.get("motion_w"), state.get("motion_t")
+        dt = ms.get("dt")
+        start = 1 if mean0 is None else 0
+        if dt is None:
+            t0 = t_last if t_last is not None else time_s[0]
+            later = time_s[start:] if t_last is not None else time_s[1:]
+            if len(later):
+                dt = float(later[0] - t0)
+        if w is None and dt is not None:
+            w = 1.0 - math.exp(-dt / self.motion_tau_s) if dt > 0 else 1.0
+        return ms, mean0, start, w, dt
 
     def _motion_var_compiled(self, ms, mean0, start, w, dt, time_s, f_g, valid):
         """:meth:`_motion_var` in one compiled pass (``methods/_motion_kernel.py``; the numpy code

@@ -18,6 +18,8 @@ D``                in the reported sd, deg (default 2)         ``accmocap.method
 ``--smooth``       offline smoother (uses the whole           ``ModelBasedMethod.smooth`` (Rauch-Tung-
                    recording): model, hybrid, imu              Striebel), ``ImuMethod.smooth`` (forward-
                                                                backward); capture and batch only
+``--dtype D``      readings taken and angles and sd given      ``dtype=D`` (gravity only;
+                   as D: float64 (default) or float32          ``accmocap.methods.gravity``, docs/fusion.md)
 =================  ==========================================  ===========================================
 
 Noise, batch and stream.  Without ``--noise-mg``/``--noise`` (and no noise in the calibration),
@@ -61,8 +63,12 @@ class MethodSettings:
     moving_root: bool = False
     smooth: bool = False
     mounting_sd_deg: float | None = None
+    dtype: str | None = None
 
     def __post_init__(self):
+        from ..methods.gravity import DTYPES
+        if self.dtype is not None and self.dtype not in DTYPES:
+            raise MethodOptionError(f"dtype must be one of {', '.join(DTYPES)}, got {self.dtype!r}", option="dtype")
         if self.mounting_sd_deg is not None and not (math.isfinite(self.mounting_sd_deg) and self.mounting_sd_deg >= 0):
             raise MethodOptionError(f"mounting_sd_deg must be a number of degrees >= 0, got {self.mounting_sd_deg!r}; "
                                     "e.g. 2 (the default) or 0.5 after a mounting calibration", option="mounting_sd_deg")
@@ -95,6 +101,11 @@ class MethodSettings:
                 raise MethodOptionError(f"mounting_sd_deg sets the closed-form methods' sd, but the method is "
                                         f"'{method_name}'; leave it out or use one of those", option="mounting_sd_deg")
             opts["mounting_sd_deg"] = float(self.mounting_sd_deg)
+        if self.dtype is not None and self.dtype != "float64":
+            if method_name != "gravity":
+                raise MethodOptionError(f"dtype {self.dtype} is an option of the gravity method only, but the method "
+                                        f"is '{method_name}'; use --method gravity (or leave it out)", option="dtype")
+            opts["dtype"] = self.dtype
         if self.noise_mg is not None:
             opts["noise_cov_g2"] = {u: np.eye(3) * (self.noise_mg / 1000.0) ** 2 for u in model.unit_names}
         elif self.noise_file is not None:
@@ -120,7 +131,8 @@ def model_method_defaults() -> dict:
     p = ModelParams()
     from ..methods.gravity import MOUNTING_SD_DEG
     return {"noise_mg": DEFAULT_NOISE_SD_MG, "process_noise_rad2ps5": float(np.asarray(p.jerk_psd, float)),
-            "moving_root": bool(p.moving_root), "smooth": False, "mounting_sd_deg": MOUNTING_SD_DEG}
+            "moving_root": bool(p.moving_root), "smooth": False, "mounting_sd_deg": MOUNTING_SD_DEG,
+            "dtype": "float64"}
 
 
 def write_noise_file(path: str | Path, cov_g2: dict, source: str) -> None:

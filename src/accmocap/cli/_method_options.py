@@ -9,7 +9,7 @@ from ..capture.options import MethodSettings
 
 
 def method_option_flags(f):
-    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd and --smooth to a command; the command
+    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd, --smooth and --dtype to a command; the command
     receives one ``settings`` argument (a :class:`MethodSettings`; bad values raise
     :class:`accmocap.capture.options.MethodOptionError`: one line, exit 2)."""
     opts = [
@@ -30,6 +30,10 @@ def method_option_flags(f):
                      help="model/hybrid method: offline Rauch-Tung-Striebel smoother over the whole recording; "
                           "imu method: the inclination filter forward and backward (zero phase); capture and "
                           "batch only"),
+        click.option("--dtype", type=click.Choice(["float64", "float32"]), default=None,
+                     help="gravity method: precision of the readings taken and of the angles and sd given (default "
+                          "float64; float32 rounds them, about 1e-5 deg, and halves the memory in and out; "
+                          "docs/fusion.md)"),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -37,7 +41,8 @@ def method_option_flags(f):
 
 
 def settings_from(kwargs: dict) -> MethodSettings:
-    """Pop the six options from a command's keyword arguments into a :class:`MethodSettings`."""
+    """Pop the seven options from a command's keyword arguments into a :class:`MethodSettings`."""
     return MethodSettings(noise_mg=kwargs.pop("noise_mg"), noise_file=kwargs.pop("noise_file"),
                           process_noise=kwargs.pop("process_noise"), moving_root=kwargs.pop("moving_root"),
-                          smooth=kwargs.pop("smooth"), mounting_sd_deg=kwargs.pop("mounting_sd_deg"))
+                          smooth=kwargs.pop("smooth"), mounting_sd_deg=kwargs.pop("mounting_sd_deg"),
+                          dtype=kwargs.pop("dtype"))

@@ -91,6 +91,8 @@ def capture(model, recording, out_dir, method, calibrations, truth, range_g, fus
                              range_g=range_g, method_options={"fusion": fusion} if fusion else None,
                              progress=bar.update, settings=settings)
     click.echo(format_summary(done.summary, m))
+    if settings.dtype == "float32":
+        click.echo("  float32: readings taken and angles and sd given as float32 (docs/fusion.md, \"float32\")")
     click.echo(f"wrote {done.paths['angles']}")
     if "noise" in done.paths:
         click.echo(f"wrote {done.paths['noise']} (the noise used; `accmocap stream ... --noise {done.paths['noise']}` "

@@ -11,7 +11,15 @@ Jacobian ``J_P``, so ``sd_rad`` of a child includes its parent's.
 Options: ``noise_cov_g2`` (unit name -> (3, 3) covariance of its reading in g^2, unit frame; None:
 the default :data:`accmocap.fuse.DEFAULT_NOISE_SD_MG` per axis), ``fusion`` ("measurement" or
 "information", default :data:`accmocap.fuse.DEFAULT_MODE`), ``motion_tau_s``, ``mounting_sd_deg``,
-``rotation_cutoff_hz``.
+``rotation_cutoff_hz``, ``dtype``.
+
+Precision (``dtype``).  ``"float64"`` (the default) or ``"float32"``: with float32 the readings are
+taken as float32 (rounded once, on the way in) and the angles and sd come out as float32 arrays
+(half the memory in and out); the arithmetic in between stays float64 in both paths, the compiled
+kernel and the numpy reference (``docs/fusion.md``, "float32": why, what it costs in accuracy, and
+that it does not make the kernel faster).  Flags and the state (the last angles, the causal means
+and the filters' states) stay as they are with float64, so a float32 stream chunked any way gives
+what one call gives.
 
 Motion in the sd.  A reading in motion is gravity plus the unit's own acceleration ``a`` (in g), and
 ``a`` tilts the estimated "up" by about ``|a_perp|`` rad; the noise covariance alone does not know
@@ -60,7 +68,10 @@ from ..model.body import WORLD, BodyModel
 from ..angles.observability import unobservable_dofs
 from ..angles.solve import FLAG_MOTION, held_dof
 
-__all__ = ["GravityMethod", "MethodOutput", "rotate_units", "MOTION_TAU_S"]
+__all__ = ["GravityMethod", "MethodOutput", "rotate_units", "MOTION_TAU_S", "DTYPES"]
+
+DTYPES = ("float64", "float32")
+"""The precisions of the gravity method's inputs and outputs (``GravityMethod(dtype=...)``)."""
 
 MOTION_TAU_S = 0.25
 MOUNTING_SD_DEG = 2.0
@@ -184,8 +195,14 @@ class GravityMethod:
     def __init__(self, model: BodyModel, *, singular_deg: float = 10.0, motion_tol_g: float = 0.1,
                  warn_unobservable: bool = True, noise_cov_g2: dict | None = None, fusion: str = DEFAULT_MODE,
                  motion_tau_s: float = MOTION_TAU_S, mounting_sd_deg: float = MOUNTING_SD_DEG,
-                 rotation_cutoff_hz: float = ROTATION_CUTOFF_HZ):
+                 rotation_cutoff_hz: float = ROTATION_CUTOFF_HZ, dtype: str = "float64"):
         self.model = model
+        name = np.dtype(dtype).name if isinstance(dtype, type) or isinstance(dtype, np.dtype) else dtype
+        if name not in DTYPES:
+            raise MethodError(f"dtype must be one of {', '.join(DTYPES)} (the precision of the readings taken "
+                              f"and of the angles and sd returned), got {dtype!r}", option="dtype")
+        self.dtype = name
+        self._f32 = name == "float32"
         self.rotation_cutoff_hz = float(rotation_cutoff_hz)
         if not (self.rotation_cutoff_hz >= 0 and np.isfinite(self.rotation_cutoff_hz)):
             raise MethodError(f"rotation_cutoff_hz must be a finite number >= 0 (Hz), got {rotation_cutoff_hz!r}",
@@ -371,7 +388,8 @@ class GravityMethod:
         zi_out = np.empty_like(zi)
         d_out = np.empty((nj, 3))
         rot_w = self._rot_share * (self._lever / G0_MPS2) ** 2
-        motion_var_kernel(np.ascontiguousarray(f_g, float), np.ascontiguousarray(valid, bool), self._R_su,
+        f_in = f_g if f_g.dtype == np.float32 and f_g.flags.c_contiguous else np.ascontiguousarray(f_g, float)
+        motion_var_kernel(f_in, np.ascontiguousarray(valid, bool), self._R_su,
                           self._units_square, self._seg_ptr, self._seg_idx, self._noise_var_unit, self._mount_var,
                           m0, int(start), 0.0 if w is None else float(w), GATE_999, rot_on, filt_on,
                           np.ascontiguousarray(sos, float), zi,
@@ -427,6 +445,8 @@ class GravityMethod:
         return R2, {"zi": zi, "d": d_new}
 
     def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+        if self._f32:       # the readings as float32 (once; float64 arithmetic from them on)
+            f_g = np.asarray(f_g, np.float32)
         if self._chain is not None and len(time_s) and jit_enabled():
             return self._step_compiled(state, time_s, f_g, valid)
         model = self.model
@@ -466,6 +486,8 @@ class GravityMethod:
         if self._unobs_idx:
             q[:, self._unobs_idx] = np.nan
             sd[:, self._unobs_idx] = np.nan
+        if self._f32:       # rounded once, at the end (the state keeps float64)
+            q, sd = q.astype(np.float32), sd.astype(np.float32)
         return MethodOutput(q, sd, flags), new_state
 
     def _step_compiled(self, state, time_s, f_g, valid):
@@ -475,7 +497,8 @@ class GravityMethod:
         c = self._chain
         model = self.model
         n = len(time_s)
-        f = np.ascontiguousarray(f_g, float)
+        out_dtype = np.float32 if self._f32 else np.float64
+        f = np.ascontiguousarray(f_g, out_dtype)      # float32: read as such, the kernel's arithmetic float64
         ok = np.ascontiguousarray(valid, bool)
         prev = state["prev_q"]
         motion_state = (state.get("motion_mean"), state.get("motion_w"), state.get("motion_t"))
@@ -483,8 +506,8 @@ class GravityMethod:
         if self.motion_tau_s > 0 or self._mount_var > 0:
             mvar, motion_state = self._motion_var(state, np.asarray(time_s, float), f, ok)
         ex = np.ascontiguousarray(mvar, float) if mvar is not None else np.zeros((1, 1))
-        q = np.empty((n, model.ndof))
-        sd = np.empty((n, model.ndof))
+        q = np.empty((n, model.ndof), out_dtype)
+        sd = np.empty((n, model.ndof), out_dtype)
         flags = np.empty((n, len(model.joints)), dtype=np.int64)
         prev_arr = np.zeros(model.ndof) if prev is None else np.asarray(prev, float)
         last = np.empty((len(model.joints), 3))

@@ -11,7 +11,13 @@ whether it meets its target.
 3. The memory floor: a pass that reads 3 and writes 2 float64 per sample over arrays far larger
    than the cache (a compiled loop where numba is installed, else numpy ``add`` into strided
    outputs), samples/s; the closed-form method's own kernel (``GravityMethod.step``, noise given) as
-   a fraction of it.  Issue 17 asks a float32 closed-form path within 3x of the floor.
+   a fraction of it.  The same for float32: the float32 floor (read 3 + write 2 float32 per sample)
+   and ``GravityMethod(dtype="float32").step`` on float32 readings, as a fraction of it and of the
+   float64 floor.  Issue 17 asks the float32 closed-form path within 3x of the (float32) floor.
+   Then why not (``--breakdown``): ns per sample of the parts (the causal motion variance, libm's
+   atan2 four times: what the 2-DOF solve calls), and a stripped float32 probe (the tilt and its
+   noise-only sd, a polynomial atan2, no flags, limits, motion, fusion table: not the method), on
+   the (N, 1, 3) readings and on one array per axis.
 
 Times are the best of ``--repeat`` runs, interleaved (CPU time of this process; wall time beside).
 
@@ -21,6 +27,7 @@ Times are the best of ``--repeat`` runs, interleaved (CPU time of this process; 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -72,18 +79,68 @@ def best_times(fns, repeat):
 
 @_jit.njit
 def _stream_3_2(a, out):
-    """Read 3, write 2 float64 per sample (the memory floor's pass)."""
+    """Read 3, write 2 per sample (the memory floor's pass; float64 or float32)."""
     for i in range(a.shape[0]):
         x, y, z = a[i, 0], a[i, 1], a[i, 2]
         out[i, 0] = x + y
         out[i, 1] = y + z
 
 
-def memory_floor(repeat, n=8_000_000):
-    """Samples/s of a read-3/write-2 float64 pass over (n, 3) -> (n, 2) arrays (320 MB, far beyond
-    any cache); the compiled loop where numba is installed, else two numpy adds."""
-    a = np.random.default_rng(1).normal(size=(n, 3))
-    out = np.empty((n, 2))
+@_jit.njit(error_model="numpy")
+def _atan2_x4(f, out):
+    """libm's atan2 four times per sample (the 2-DOF solve's count: two candidates, two angles each)."""
+    for i in range(f.shape[0]):
+        x, y, z = f[i, 0, 0], f[i, 0, 1], f[i, 0, 2]
+        out[i, 0] = math.atan2(x, y) + math.atan2(y, x)
+        out[i, 1] = math.atan2(z, y) + math.atan2(y, z)
+
+
+@_jit.njit(fastmath=True, error_model="numpy", inline="always")
+def _atan2_poly32(y, x):
+    """float32 atan2 by an 11th-order polynomial (max error 1.1e-4 deg), selects instead of branches."""
+    ax, ay = abs(x), abs(y)
+    a = min(ax, ay) / (max(ax, ay) + np.float32(1e-30))
+    s = a * a
+    r = a * (np.float32(0.99997726) + s * (np.float32(-0.33262347) + s * (np.float32(0.19354346) + s * (
+        np.float32(-0.11643287) + s * (np.float32(0.05265332) + s * np.float32(-0.01172120))))))
+    r = np.float32(1.57079637) - r if ay > ax else r
+    r = np.float32(3.14159274) - r if x < 0 else r
+    return -r if y < 0 else r
+
+
+@_jit.njit(fastmath=True, error_model="numpy")
+def _tilt_sd_probe32(f, q, sd, var_g2):
+    """A stripped float32 kernel: a one-unit 2-DOF tilt (two polynomial atan2) and a noise-only sd
+    (three square roots, two divisions) per sample; no fusion, flags, limits, branches or motion term.
+    A speed probe for what a kernel within 3x of the floor could still do, not the method."""
+    for i in range(f.shape[0]):
+        x, y, z = f[i, 0, 0], f[i, 0, 1], f[i, 0, 2]
+        r2 = y * y + z * z
+        q[i, 0] = _atan2_poly32(x, math.sqrt(r2))
+        q[i, 1] = _atan2_poly32(-z, y)
+        sd[i, 0] = math.sqrt(var_g2 / (r2 + x * x))
+        sd[i, 1] = math.sqrt(var_g2 / (r2 + np.float32(1e-12)))
+
+
+@_jit.njit(fastmath=True, error_model="numpy")
+def _tilt_sd_probe32_soa(x_, y_, z_, q0, q1, s0, s1, var_g2):
+    """:func:`_tilt_sd_probe32` on one array per axis (structure of arrays): LLVM vectorises this one
+    (8 float32 lanes), not the (N, 1, 3) one."""
+    for i in range(x_.shape[0]):
+        x, y, z = x_[i], y_[i], z_[i]
+        r2 = y * y + z * z
+        q0[i] = _atan2_poly32(x, math.sqrt(r2))
+        q1[i] = _atan2_poly32(-z, y)
+        s0[i] = math.sqrt(var_g2 / (r2 + x * x))
+        s1[i] = math.sqrt(var_g2 / (r2 + np.float32(1e-12)))
+
+
+def memory_floor(repeat, n=8_000_000, dtype=np.float64):
+    """Samples/s of a read-3/write-2 pass over (n, 3) -> (n, 2) arrays of ``dtype`` (320 MB float64,
+    160 MB float32: far beyond any cache); the compiled loop where numba is installed, else two
+    numpy adds."""
+    a = np.random.default_rng(1).normal(size=(n, 3)).astype(dtype)
+    out = np.empty((n, 2), dtype)
     if _jit.HAVE_NUMBA:
         _stream_3_2(a[:10], out[:10])
         fn, how = (lambda: _stream_3_2(a, out)), "numba loop"
@@ -100,12 +157,20 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--only3", action="store_true", help="item 3 (the floors and the method's kernel) only")
+    ap.add_argument("--breakdown", action="store_true", help="item 3: also the parts, ns per sample")
     args = ap.parse_args(argv)
     n = args.samples
     print(f"{n} samples, best of {args.repeat}; numba {'on' if _jit.jit_enabled() else 'off'}; "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     model = one_unit_model()
     t, f = tilt_recording(n)
+    if not args.only3:
+        items_1_2(args, n, model, t, f)
+    item_3(args, n, model, t, f)
+
+
+def items_1_2(args, n, model, t, f):
     rec = Recording(t, f, model.unit_names)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -134,18 +199,58 @@ def main(argv=None):
     print(f"2. fusion of two units with covariance: {n / cpu[1]:.3g} samples/s CPU; bare tilt of the same "
           f"(2 units) {n / cpu[0]:.3g}; ratio {r2:.3f} (wall {wall[0] / wall[1]:.3f}); target >= 0.33: "
           f"{'met' if r2 >= 0.33 else 'MISSES'}")
-    # 3. the memory floor and the method's own kernel (noise given: no estimate)
+
+
+def item_3(args, n, model, t, f):
+    """The float64 and float32 memory floors and the method's kernel in each precision, one run."""
     floor_wall, floor_cpu, how = memory_floor(args.repeat)
+    floor32_wall, floor32_cpu, _ = memory_floor(args.repeat, dtype=np.float32)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         meth = GravityMethod(model, noise_cov_g2={"imu": np.eye(3) * 25e-6})
+        meth32 = GravityMethod(model, noise_cov_g2={"imu": np.eye(3) * 25e-6}, dtype="float32")
     ok = np.ones((n, 1), bool)
+    f32 = f.astype(np.float32)                                    # float32 readings in
     meth.step(meth.init_state(), t[:10], f[:10], ok[:10])
-    cpu, wall = best_times([lambda: meth.step(meth.init_state(), t, f, ok)], args.repeat)
-    print(f"3. memory floor (read 3 + write 2 float64 per sample, {how}, 8e6 samples): {floor_wall:.3g} samples/s "
-          f"wall ({floor_cpu:.3g} CPU); GravityMethod.step (float64, sd, flags) {n / wall[0]:.3g} samples/s wall = "
-          f"1/{floor_wall / (n / wall[0]):.1f} of the floor; float32 path: not implemented (the kernel is "
-          f"compute-bound, see docs/fusion.md): target within 3x: MISSES")
+    meth32.step(meth32.init_state(), t[:10], f32[:10], ok[:10])
+    cpu, wall = best_times([lambda: meth.step(meth.init_state(), t, f, ok),
+                            lambda: meth32.step(meth32.init_state(), t, f32, ok)], args.repeat)
+    r64, r32 = n / wall[0], n / wall[1]
+    print(f"3. memory floor (read 3 + write 2 per sample, {how}, 8e6 samples): float64 {floor_wall:.3g} samples/s "
+          f"wall ({floor_cpu:.3g} CPU), float32 {floor32_wall:.3g} ({floor32_cpu:.3g} CPU)")
+    print(f"   GravityMethod.step float64 (sd, flags) {r64:.3g} samples/s wall = 1/{floor_wall / r64:.1f} of the "
+          f"float64 floor")
+    x32 = floor32_wall / r32
+    print(f"   GravityMethod.step float32 (float32 in and out) {r32:.3g} samples/s wall = 1/{x32:.1f} of the float32 "
+          f"floor (CPU: 1/{floor32_cpu * cpu[1] / n:.1f}), 1/{floor_wall / r32:.1f} of the float64 floor "
+          f"({wall[0] / wall[1]:.2f}x float64's speed); "
+          f"target within 3x of the floor: {'met' if x32 <= 3.0 else 'MISSES'}")
+    if not args.breakdown or not _jit.jit_enabled():      # (the probes are compiled loops)
+        return
+    st = meth.init_state()
+    out2 = np.empty((n, 2))
+    q32, s32 = np.empty((n, 2), np.float32), np.empty((n, 2), np.float32)
+    v32 = np.float32(25e-6)
+    xyz = [np.ascontiguousarray(f32[:, 0, k]) for k in range(3)]
+    outs = [np.empty(n, np.float32) for _ in range(4)]
+    out2_32 = np.empty((n, 2), np.float32)
+    _atan2_x4(f[:10], out2[:10])
+    _atan2_x4(f32[:10], out2_32[:10])
+    _tilt_sd_probe32(f32[:10], q32[:10], s32[:10], v32)
+    _tilt_sd_probe32_soa(*[a[:10] for a in xyz + outs], v32)
+    cpu, wall = best_times([lambda: meth._motion_var(st, t, f, ok), lambda: meth._motion_var(st, t, f32, ok),
+                            lambda: _atan2_x4(f, out2), lambda: _tilt_sd_probe32(f32, q32, s32, v32),
+                            lambda: _tilt_sd_probe32_soa(*xyz, *outs, v32), lambda: _atan2_x4(f32, out2_32)],
+                           args.repeat)
+    ns = [w / n * 1e9 for w in wall]
+    print(f"   ns/sample (wall): step float64 {1e9 / r64:.1f}, float32 {1e9 / r32:.1f}; of which the causal motion "
+          f"variance (compiled) {ns[0]:.1f} (float32 in: {ns[1]:.1f}); libm atan2 x4 alone {ns[2]:.1f} "
+          f"(atan2f x4: {ns[5]:.1f}); the float32 "
+          f"floor {1e9 / floor32_wall:.2f}, 3x of it {3e9 / floor32_wall:.2f}")
+    x_aos, x_soa = floor32_wall * ns[3] / 1e9, floor32_wall * ns[4] / 1e9
+    print(f"   stripped float32 probe (2 polynomial atan2 + 3 sqrt + 2 div, no flags/fusion/motion): (N, 1, 3) "
+          f"readings {ns[3]:.1f} ns/sample = {x_aos:.1f}x the float32 floor's time (scalar code); one array per axis "
+          f"{ns[4]:.2f} ns/sample = {x_soa:.2f}x (vectorised): within 3x {'yes' if x_soa <= 3 else 'no'}")
 
 
 if __name__ == "__main__":

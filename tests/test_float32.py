@@ -230,3 +230,8 @@ def test_cli_capture_dtype_float32(tmp_path, capsys):
                  "--dtype", "float32"]) == 2
     err = capsys.readouterr().err
     assert err.count("error:") == 1 and "dtype float32 is an option of the gravity method only" in err
+
+
+def test_inspect_prints_the_dtype_default(capsys):
+    assert main(["inspect", "link2dof"]) == 0
+    assert "--dtype float64" in capsys.readouterr().out

@@ -9,8 +9,8 @@ from ..capture.options import MethodSettings
 
 
 def method_option_flags(f):
-    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd, --smooth and --dtype to a command; the command
-    receives one ``settings`` argument (a :class:`MethodSettings`; bad values raise
+    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd, --smooth and --dtype to a command; the
+    command receives one ``settings`` argument (a :class:`MethodSettings`; bad values raise
     :class:`accmocap.capture.options.MethodOptionError`: one line, exit 2)."""
     opts = [
         click.option("--noise-mg", type=float, default=None,

@@ -49,6 +49,8 @@ def inspect(model, mode, noise_mg, rate_dps, accel_dps2, length_error_mm, as_jso
     click.echo(f"  --mounting-sd {d['mounting_sd_deg']:g}   gravity, hybrid, dual and rigid: sd of each unit's residual "
                "mounting error in the reported sd, deg")
     click.echo(f"  --smooth   model, hybrid and imu methods, capture/batch only: {'on' if d['smooth'] else 'off'} by default")
+    click.echo(f"  --dtype {d['dtype']}   gravity method: precision of the readings taken and of the angles and sd "
+               "given (float32: rounded once each way, float64 arithmetic between; docs/fusion.md)")
 
 
 def _simulated_experiment(name: str, short_help: str, duration_s: float):

@@ -119,7 +119,8 @@ def chain_rows(ipc, fpc, sing_sin, f, R_su, square, valid, unit_idx, up, Wt, Qft
     (``ext`` True), measurement fusion, sample by sample.
 
     ipc (J, NC), fpc (J, NF): the joints' rows, parents first; f (N, K, 3) readings (raw: rotated
-    here by R_su (K, 3, 3) unless ``square``); valid (N, K); unit_idx: the units of every segment,
+    here by R_su (K, 3, 3) unless ``square``; float64 or float32, the arithmetic float64 either way:
+    every reading meets a float64 at once); valid (N, K); unit_idx: the units of every segment,
     concatenated; up (3,) the root's reference; Wt, Qft, lamt: the fusion table; ex (J, N) the
     isotropic extra variance (g^2) where has_ex; prev (D,) the previous frame's angles where
     has_prev; unobs (D,) bool: reported as NaN.
@@ -129,7 +130,9 @@ def chain_rows(ipc, fpc, sing_sin, f, R_su, square, valid, unit_idx, up, Wt, Qft
     where ``| |v| - 1 | > motion_tol_g``).  One joint (ext True): the parent vector uPx (N, 3) and its
     covariance CPx (N, 3, 3) where has_cpx are given; writes q_out (N, d), V_out (N, d, d), flags_out
     (N, 1), count_out, norm_out (N,) and, where the joint needs its reference, U_out (N, 3) and
-    CU_out (N, 3, 3).  Always: last (J, 3) the last angles with data (the next chunk's ``prev``)."""
+    CU_out (N, 3, 3).  Always: last (J, 3) the last angles with data (the next chunk's ``prev``).
+    q_out and sd_out may be float32 (the gravity method's ``dtype="float32"``): each value is rounded
+    once, as it is written."""
     n = f.shape[0]
     nj = ipc.shape[0]
     kmax = 1

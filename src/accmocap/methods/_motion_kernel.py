@@ -26,8 +26,9 @@ def motion_var_kernel(f, ok_in, R_su, square, seg_ptr, seg_idx, noise_var_unit, 
                       var_out, last_out, zi_out, d_out):
     """Per joint j (J = len(seg_ptr) - 1) and sample i (N = f.shape[0]):
 
-    - ``f`` (N, K, 3) g (float64, or float32: read as such, the arithmetic float64), ``ok_in`` (N, K) bool, ``R_su`` (K, 3, 3), ``square`` (units square to their
-      segments: no rotation), ``seg_idx[seg_ptr[j]:seg_ptr[j+1]]`` the units of joint j's segment;
+    - ``f`` (N, K, 3) g (float64, or float32: read as such, the arithmetic float64), ``ok_in`` (N, K)
+      bool, ``R_su`` (K, 3, 3), ``square`` (units square to their segments: no rotation),
+      ``seg_idx[seg_ptr[j]:seg_ptr[j+1]]`` the units of joint j's segment;
     - ``noise_var_unit`` (K,) g^2 per axis, ``mount_var`` (sin of the mounting sd)^2;
     - ``mean0`` (J,) the exponential mean before this chunk, ``start`` 1 where the first sample only
       starts it, ``w`` its weight, ``gate_k`` the gate in noise variances;
@@ -66,7 +67,8 @@ def motion_var_kernel(f, ok_in, R_su, square, seg_ptr, seg_idx, noise_var_unit, 
             ux = uy = uz = 0.0
             for m in range(a, b):
                 k = seg_idx[m]
-                fx, fy, fz = np.float64(f[i, k, 0]), np.float64(f[i, k, 1]), np.float64(f[i, k, 2])   # (float32 in: float64)
+                # (float32 readings: float64 from here; numba keeps float() of a float32 a float32)
+                fx, fy, fz = np.float64(f[i, k, 0]), np.float64(f[i, k, 1]), np.float64(f[i, k, 2])
                 e = (math.sqrt(fx * fx + fy * fy + fz * fz) - 1.0) ** 2
                 if ok_in[i, k] and math.isfinite(e):
                     cnt += 1

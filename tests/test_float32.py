@@ -208,9 +208,10 @@ def test_dtype_values():
 
 def test_cli_capture_dtype_float32(tmp_path, capsys):
     """``capture --method gravity --dtype float32``: recorded in summary.json, said on the terminal, the
-    angles those of the library's float32 method (to the CSV's decimals); with another method: exit 2."""
+    angles those of the library's float32 method (to the CSV's decimals), and ``stream --dtype float32``
+    writes the same text; with another method: exit 2."""
     m = am.load_model("link2dof")
-    sim = am.simulate(m, am.make_motion("table1", m), duration_s=4.0, rate_hz=50.0, seed=3)
+    sim = am.simulate(m, am.make_motion("table1", m), duration_s=4.0, rate_hz=50.0, errors=am.REALISTIC, seed=3)
     sim.write(tmp_path / "s")
     rec = str(tmp_path / "s" / "recording.csv")
     assert main(["capture", "link2dof", rec, "--out", str(tmp_path / "c"), "--method", "gravity",
@@ -226,6 +227,13 @@ def test_cli_capture_dtype_float32(tmp_path, capsys):
     got = am.read_angles_csv(tmp_path / "c" / "angles.csv", m)
     np.testing.assert_allclose(got.q_rad, ref.angles.q_rad, rtol=0, atol=np.radians(1e-6), equal_nan=True)
     np.testing.assert_allclose(got.sd_rad, ref.angles.sd_rad, rtol=1e-5, atol=np.radians(1e-6), equal_nan=True)
+    # stream, one frame at a time, writes the same angles (the batch-equals-stream rule holds for float32)
+    assert main(["stream", "link2dof", "--source", rec, "--out", str(tmp_path / "s"), "--method", "gravity",
+                 "--noise-mg", "4", "--dtype", "float32"]) == 0
+    streamed = am.read_angles_csv(tmp_path / "s" / "angles.csv", m)
+    np.testing.assert_array_equal(streamed.q_rad, got.q_rad)
+    np.testing.assert_array_equal(streamed.sd_rad, got.sd_rad)
+    capsys.readouterr()
     assert main(["capture", "link2dof", rec, "--out", str(tmp_path / "d"), "--method", "model",
                  "--dtype", "float32"]) == 2
     err = capsys.readouterr().err

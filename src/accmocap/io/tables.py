@@ -536,9 +536,10 @@ class AnglesCsvWriter:
         """The rows of ``table`` as text: the float columns (time, degrees, float extras) and the integer
         extras each go through one ``tolist`` per run of like columns, then one ``%`` per row."""
         n = len(table)
-        runs: list[list] = [[table.time_s.reshape(n, 1), np.degrees(table.q_rad)]]
+        # degrees in float64 whatever the table's precision (float32 angles: the same text as a stream's buffer)
+        runs: list[list] = [[table.time_s.reshape(n, 1), np.degrees(np.asarray(table.q_rad, np.float64))]]
         if table.sd_rad is not None:
-            runs[0].append(np.degrees(table.sd_rad))
+            runs[0].append(np.degrees(np.asarray(table.sd_rad, np.float64)))
         kinds = [False]
         for v, is_int in zip(table.extra.values(), self._int):
             v = np.asarray(v).reshape(n, 1)

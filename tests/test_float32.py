@@ -61,7 +61,10 @@ def _run(meth, t, f, valid, cuts, compiled):
     directly (plain Python where numba is absent), else the numpy path."""
     state, res = meth.init_state(), []
     for a, b in cuts:
-        if compiled:
+        if compiled == "chain only":      # the compiled chain beside the numpy motion variance (ACCMOCAP_JIT=0)
+            with _jit.jit_disabled():
+                out, state = meth._step_compiled(state, t[a:b], f[a:b], valid[a:b])
+        elif compiled:
             out, state = meth._step_compiled(state, t[a:b], f[a:b], valid[a:b])
         else:
             with _jit.jit_disabled():
@@ -88,7 +91,7 @@ CASES = [("arm", {}), ("fullbody", {}), ("pendulum", {"singular_deg": 30.0}),
 
 
 @pytest.mark.parametrize("name, options", CASES)
-@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("compiled", [True, False, "chain only"])
 def test_float32_is_float64_arithmetic_on_float32_readings(name, options, compiled):
     """Bit for bit: the float32 method == the float64 method on the readings rounded to float32, its
     angles and sd rounded to float32; flags and the state (float64) equal; chunked."""

@@ -302,6 +302,7 @@ class GravityMethod:
         if jit_enabled() and n and self.motion_tau_s > 0:      # the same, in one compiled pass
             ms, mean0, start, w, dt = self._mean_setup(state, time_s)
             return self._motion_var_compiled(ms, mean0, start, w, dt, time_s, f_g, valid)
+        f_g = np.asarray(f_g, float)        # (float32 readings: float64 arithmetic, as in the kernel)
         with np.errstate(invalid="ignore", over="ignore"):
             e = (np.sqrt(np.einsum("nki,nki->nk", f_g, f_g)) - 1.0) ** 2          # (N, K)
         ok = valid & np.isfinite(e)

@@ -38,7 +38,7 @@ ANGLE_TOL_SWING_DEG = 2e-5
 """float32 vs float64 on the seed's arm swing through capture: measured max 6.8e-6 deg."""
 SD_REL_TOL = 1e-5
 """float32 vs float64, the sd's relative difference away from samples with a singular joint: measured
-max 2.5e-6 (random readings), 8.3e-7 (arm swing)."""
+max 2.5e-6 (random readings), 5.9e-8 (arm swing)."""
 
 
 def _random_readings(model, n, rng):

@@ -15,6 +15,10 @@ P``                rad^2/s^5: larger follows faster motion,
 ``--moving-root``  estimate the root's linear acceleration     ``moving_root=True`` (model method)
 ``--mounting-sd    sd of each unit's residual mounting error   ``mounting_sd_deg`` (gravity, hybrid, dual, rigid;
 D``                in the reported sd, deg (default 2)         ``accmocap.methods.gravity``)
+``--translation-   a free root's translation: the leak of     ``translation_tau_s`` (model method, a model
+tau S``            its double integration, s (default 2)      with a ``free`` root joint)
+``--translation-   a free root's acceleration prior: how far  ``translation_sd_m`` (model method, a model
+sd M``             it strays from its centre, m (default 0.1)  with a ``free`` root joint)
 ``--smooth``       offline smoother (uses the whole           ``ModelBasedMethod.smooth`` (Rauch-Tung-
                    recording): model, hybrid, imu              Striebel), ``ImuMethod.smooth`` (forward-
                                                                backward); capture and batch only
@@ -61,8 +65,16 @@ class MethodSettings:
     moving_root: bool = False
     smooth: bool = False
     mounting_sd_deg: float | None = None
+    translation_tau_s: float | None = None
+    translation_sd_m: float | None = None
 
     def __post_init__(self):
+        for name, unit, eg in (("translation_tau_s", "seconds", "2 (the default)"),
+                               ("translation_sd_m", "metres", "0.1 (the default)")):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise MethodOptionError(f"{name} must be a positive number of {unit}, got {v!r}; e.g. {eg}",
+                                        option=name)
         if self.mounting_sd_deg is not None and not (math.isfinite(self.mounting_sd_deg) and self.mounting_sd_deg >= 0):
             raise MethodOptionError(f"mounting_sd_deg must be a number of degrees >= 0, got {self.mounting_sd_deg!r}; "
                                     "e.g. 2 (the default) or 0.5 after a mounting calibration", option="mounting_sd_deg")
@@ -79,7 +91,9 @@ class MethodSettings:
     def model_only(self) -> list[str]:
         """The options set that only the model-based method has (their names here)."""
         return [n for n, on in (("process_noise", self.process_noise is not None),
-                                ("moving_root", self.moving_root), ("smooth", self.smooth)) if on]
+                                ("moving_root", self.moving_root), ("smooth", self.smooth),
+                                ("translation_tau_s", self.translation_tau_s is not None),
+                                ("translation_sd_m", self.translation_sd_m is not None)) if on]
 
     def method_options(self, model: BodyModel, method_name: str) -> dict:
         """Keyword options for the method's constructor (``method_name`` after ``auto`` is resolved)."""
@@ -103,6 +117,15 @@ class MethodSettings:
             opts["jerk_psd"] = float(self.process_noise)
         if self.moving_root:
             opts["moving_root"] = True
+        for name in ("translation_tau_s", "translation_sd_m"):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            if not any(j.free for j in model.joints):
+                raise MethodOptionError(f"{name} sets a free root's translation, but model '{model.name}' has no "
+                                        "free root joint (`free = true` on its root joint, docs/formats.md); "
+                                        "leave it out", option=name)
+            opts[name] = float(v)
         return opts
 
     def to_summary(self) -> dict:
@@ -120,7 +143,8 @@ def model_method_defaults() -> dict:
     p = ModelParams()
     from ..methods.gravity import MOUNTING_SD_DEG
     return {"noise_mg": DEFAULT_NOISE_SD_MG, "process_noise_rad2ps5": float(np.asarray(p.jerk_psd, float)),
-            "moving_root": bool(p.moving_root), "smooth": False, "mounting_sd_deg": MOUNTING_SD_DEG}
+            "moving_root": bool(p.moving_root), "smooth": False, "mounting_sd_deg": MOUNTING_SD_DEG,
+            "translation_tau_s": float(p.translation_tau_s), "translation_sd_m": float(p.translation_sd_m)}
 
 
 def write_noise_file(path: str | Path, cov_g2: dict, source: str) -> None:

@@ -9,7 +9,8 @@ from ..capture.options import MethodSettings
 
 
 def method_option_flags(f):
-    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd and --smooth to a command; the command
+    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd, --translation-tau, --translation-sd
+    and --smooth to a command; the command
     receives one ``settings`` argument (a :class:`MethodSettings`; bad values raise
     :class:`accmocap.capture.options.MethodOptionError`: one line, exit 2)."""
     opts = [
@@ -26,6 +27,12 @@ def method_option_flags(f):
         click.option("--mounting-sd", "mounting_sd_deg", type=float, default=None,
                      help="gravity, hybrid, dual and rigid: sd of each unit's residual mounting error, deg, in the "
                           "reported sd (default 2; lower it after a mounting calibration)"),
+        click.option("--translation-tau", "translation_tau_s", type=float, default=None,
+                     help="model method, free root: the leak of the translation's double integration, s "
+                          "(default 2): the output is the displacement from a centre that moves over this time"),
+        click.option("--translation-sd", "translation_sd_m", type=float, default=None,
+                     help="model method, free root: how far the root strays from its centre, m (default 0.1), "
+                          "in its acceleration prior"),
         click.option("--smooth", is_flag=True,
                      help="model/hybrid method: offline Rauch-Tung-Striebel smoother over the whole recording; "
                           "imu method: the inclination filter forward and backward (zero phase); capture and "
@@ -37,7 +44,9 @@ def method_option_flags(f):
 
 
 def settings_from(kwargs: dict) -> MethodSettings:
-    """Pop the six options from a command's keyword arguments into a :class:`MethodSettings`."""
+    """Pop the eight options from a command's keyword arguments into a :class:`MethodSettings`."""
     return MethodSettings(noise_mg=kwargs.pop("noise_mg"), noise_file=kwargs.pop("noise_file"),
                           process_noise=kwargs.pop("process_noise"), moving_root=kwargs.pop("moving_root"),
-                          smooth=kwargs.pop("smooth"), mounting_sd_deg=kwargs.pop("mounting_sd_deg"))
+                          smooth=kwargs.pop("smooth"), mounting_sd_deg=kwargs.pop("mounting_sd_deg"),
+                          translation_tau_s=kwargs.pop("translation_tau_s"),
+                          translation_sd_m=kwargs.pop("translation_sd_m"))

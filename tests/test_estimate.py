@@ -137,8 +137,13 @@ def test_moving_root():
     sim = simulate(model, motion, duration_s=4.0, rate_hz=100.0, errors=NOISE_ONLY, seed=2)
     with_root = _rmse(CapturePipeline(model, method="model", moving_root=True).run(sim.recording), sim)
     without = _rmse(CapturePipeline(model, method="model").run(sim.recording), sim)
-    assert with_root.max() < 2.5, with_root          # measured 0.52, 1.59, 0.20 deg
+    assert with_root.max() < 2.5, with_root          # measured 0.66, 0.87, 0.19 deg
     assert without.max() > 5.0, without              # a fixed-root model cannot explain the readings
+    # the centred root prior (a body that stays near a centre) fits this zero-mean sway too, a little
+    # less well than the random walk here (measured 1.59, 0.95, 0.19 deg)
+    centred = _rmse(CapturePipeline(model, method="model", moving_root=True, root_prior="centred").run(sim.recording),
+                    sim)
+    assert centred.max() < 2.5, centred
 
 
 def test_one_unit_per_segment_off_axis():

@@ -143,11 +143,23 @@ def test_running_with_pelvis_as_moving_root(shared_data):
     np.testing.assert_allclose(fd, a, atol=1e-3 * np.abs(a).max())
     assert np.abs(a[:, 1]).max() > 5.0                       # running: the pelvis bounces (m/s^2)
     sim = simulate(ARM, m, duration_s=3.0, rate_hz=100.0, errors=replace(IDEAL, noise_mg=5.0), seed=1)
-    res = CapturePipeline(ARM, method="model", moving_root=True, root_accel_psd=3000.0).run(sim.recording)
-    err = np.degrees(np.sqrt(np.mean((res.angles.q_rad - sim.truth.q_rad) ** 2, axis=0)))
-    assert err[1:].max() < 2.0, err                           # abduction and elbow still tracked
-    # flexion is confounded with the root's sagittal acceleration: reported, not hidden
-    assert ((res.angles.extra["shoulder_flags"] & 1) > 0).mean() > 0.75   # measured 0.84
+    res = CapturePipeline(ARM, method="model", moving_root=True, root_prior="centred").run(sim.recording)
+    e = np.degrees(res.angles.q_rad - sim.truth.q_rad)
+    err = np.sqrt(np.mean(e ** 2, axis=0))
+    assert err[1:].max() < 2.0, err                           # abduction and elbow tracked (measured 0.48, 0.22)
+    # flexion is what the root's sagittal acceleration looks like to the accelerometers; the "centred"
+    # root prior (the body stays near a centre: its acceleration averages out) tells them apart:
+    # measured 5.9 deg RMSE over these 3 s (start-up included), against 17.4 with the random walk
+    assert err[0] < 10.0, err
+    # and where it is far off, it says so: every frame > 5 deg off is flagged singular or within 3 sd
+    sd = np.degrees(res.angles.sd_rad[:, 0])
+    flagged = (res.angles.extra["shoulder_flags"] & 1) > 0
+    big = np.abs(e[:, 0]) > 5.0
+    assert np.all(flagged[big] | (np.abs(e[big, 0]) <= 3.0 * sd[big]))
+    walk = CapturePipeline(ARM, method="model", moving_root=True, root_prior="random-walk",
+                           root_accel_psd=3000.0).run(sim.recording)
+    err_walk = np.sqrt(np.mean(np.degrees(walk.angles.q_rad[:, 0] - sim.truth.q_rad[:, 0]) ** 2))
+    assert err_walk > 2.0 * err[0], (err_walk, err[0])      # the random walk holds a forward acceleration
     with pytest.raises(MotionError, match="with_root is available for OpenSim .mot"):
         human_motion("cmu:131_01", data_dir=shared_data, with_root=True)
 

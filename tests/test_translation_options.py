@@ -1,6 +1,7 @@
-"""A free root's translation options on the command line (issue 13 item 5 with issue 11 item 4):
-``--translation-tau`` and ``--translation-sd`` reach the model-based method, are recorded in
-``summary.json``, printed by ``inspect``, and refused with one line where they cannot apply."""
+"""The root's options on the command line (issue 13 item 5 with issue 11 item 4): a free root's
+``--translation-tau`` and ``--translation-sd``, and a moving root's ``--root-prior``, reach the
+model-based method, are recorded in ``summary.json``, printed by ``inspect``, and are refused with one
+line where they cannot apply."""
 
 import json
 import warnings
@@ -115,3 +116,37 @@ def test_translation_options_on_a_model_without_a_free_root_are_refused():
     arm = am.load_model("arm")
     with pytest.raises(MethodOptionError, match="model 'arm' has no free root joint"):
         MethodSettings(translation_sd_m=0.2).method_options(arm, "model")
+
+
+def test_root_prior_reaches_the_model_method(tmp_path):
+    """``--moving-root --root-prior centred``: the CLI's angles equal the library's with the same
+    options (to the CSV's decimals) and differ from the random walk's."""
+    arm = am.load_model("arm")
+    sim = am.simulate(arm, am.make_motion("arm-swing", arm), duration_s=2.0, errors=am.ErrorModel(
+        noise_mg=5, bias_mg=0, scale_pct=0, misalign_deg=0), seed=5)
+    am.write_recording_csv(tmp_path / "rec.csv", sim.recording)
+    args = ["capture", "arm", str(tmp_path / "rec.csv"), "--method", "model", "--noise-mg", "5", "--moving-root"]
+    assert main(args + ["--out", str(tmp_path / "c"), "--root-prior", "centred"]) == 0
+    assert main(args + ["--out", str(tmp_path / "w")]) == 0
+    o = json.loads((tmp_path / "c" / "summary.json").read_text())["method_options"]
+    assert o["root_prior"] == "centred" and o["defaults"]["root_prior"] == ModelParams().root_prior == "random-walk"
+    r = read_recording_csv(tmp_path / "rec.csv", arm)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pipe = CapturePipeline(arm, method="model", noise_cov_g2={u: np.eye(3) * 25e-6 for u in arm.unit_names},
+                               moving_root=True, root_prior="centred")
+    ref, _ = pipe.step(pipe.init_state(), r)
+    got = read_angles_csv(tmp_path / "c" / "angles.csv", arm)
+    np.testing.assert_allclose(got.q_rad, ref.q_rad, atol=np.radians(1e-6) * 0.51)
+    walk = read_angles_csv(tmp_path / "w" / "angles.csv", arm)
+    assert np.abs(walk.q_rad - got.q_rad).max() > np.radians(1e-3)
+
+
+def test_root_prior_needs_a_moving_root(tmp_path, capsys):
+    arm = am.load_model("arm")
+    with pytest.raises(MethodOptionError, match="give it with moving_root"):
+        MethodSettings(root_prior="centred").method_options(arm, "model")
+    with pytest.raises(MethodOptionError, match="root_prior must be one of random-walk, centred"):
+        MethodSettings(root_prior="fixed")
+    assert main(["inspect", "arm"]) == 0
+    assert "--root-prior random-walk " in capsys.readouterr().out

@@ -15,6 +15,9 @@ P``                rad^2/s^5: larger follows faster motion,
 ``--moving-root``  estimate the root's linear acceleration     ``moving_root=True`` (model method)
 ``--mounting-sd    sd of each unit's residual mounting error   ``mounting_sd_deg`` (gravity, hybrid, dual, rigid;
 D``                in the reported sd, deg (default 2)         ``accmocap.methods.gravity``)
+``--root-prior     the moving root's acceleration prior:      ``root_prior`` (model method)
+P``                ``random-walk`` (default) or ``centred``
+                   (the body goes nowhere on average)
 ``--translation-   a free root's translation: the leak of     ``translation_tau_s`` (model method, a model
 tau S``            its double integration, s (default 2)      with a ``free`` root joint)
 ``--translation-   a free root's acceleration prior: how far  ``translation_sd_m`` (model method, a model
@@ -50,6 +53,8 @@ __all__ = ["MethodSettings", "MethodOptionError", "read_noise_file", "write_nois
 NOISE_FORMAT = "accmocap-noise"
 MODEL_FAMILY = ("model", "hybrid")
 """The methods that contain the model-based filter and take its options."""
+ROOT_PRIORS = ("random-walk", "centred")
+"""A moving root's acceleration priors (``accmocap.estimate.params.ModelParams.root_prior``)."""
 SMOOTHERS = MODEL_FAMILY + ("imu",)
 """The methods with an offline smoother (``smooth``): the model-based filter's Rauch-Tung-Striebel
 smoother, and the imu method's forward-backward one (``accmocap.methods.imu.ImuMethod.smooth``)."""
@@ -67,8 +72,12 @@ class MethodSettings:
     mounting_sd_deg: float | None = None
     translation_tau_s: float | None = None
     translation_sd_m: float | None = None
+    root_prior: str | None = None
 
     def __post_init__(self):
+        if self.root_prior is not None and self.root_prior not in ROOT_PRIORS:
+            raise MethodOptionError(f"root_prior must be one of {', '.join(ROOT_PRIORS)}, got {self.root_prior!r}",
+                                    option="root_prior")
         for name, unit, eg in (("translation_tau_s", "seconds", "2 (the default)"),
                                ("translation_sd_m", "metres", "0.1 (the default)")):
             v = getattr(self, name)
@@ -93,7 +102,8 @@ class MethodSettings:
         return [n for n, on in (("process_noise", self.process_noise is not None),
                                 ("moving_root", self.moving_root), ("smooth", self.smooth),
                                 ("translation_tau_s", self.translation_tau_s is not None),
-                                ("translation_sd_m", self.translation_sd_m is not None)) if on]
+                                ("translation_sd_m", self.translation_sd_m is not None),
+                                ("root_prior", self.root_prior is not None)) if on]
 
     def method_options(self, model: BodyModel, method_name: str) -> dict:
         """Keyword options for the method's constructor (``method_name`` after ``auto`` is resolved)."""
@@ -117,6 +127,11 @@ class MethodSettings:
             opts["jerk_psd"] = float(self.process_noise)
         if self.moving_root:
             opts["moving_root"] = True
+        if self.root_prior is not None:
+            if not self.moving_root and not any(j.free for j in model.joints):
+                raise MethodOptionError("root_prior is the moving root's acceleration prior; give it with "
+                                        "moving_root (--moving-root), or leave it out", option="root_prior")
+            opts["root_prior"] = self.root_prior
         for name in ("translation_tau_s", "translation_sd_m"):
             v = getattr(self, name)
             if v is None:
@@ -144,7 +159,8 @@ def model_method_defaults() -> dict:
     from ..methods.gravity import MOUNTING_SD_DEG
     return {"noise_mg": DEFAULT_NOISE_SD_MG, "process_noise_rad2ps5": float(np.asarray(p.jerk_psd, float)),
             "moving_root": bool(p.moving_root), "smooth": False, "mounting_sd_deg": MOUNTING_SD_DEG,
-            "translation_tau_s": float(p.translation_tau_s), "translation_sd_m": float(p.translation_sd_m)}
+            "translation_tau_s": float(p.translation_tau_s), "translation_sd_m": float(p.translation_sd_m),
+            "root_prior": p.root_prior}
 
 
 def write_noise_file(path: str | Path, cov_g2: dict, source: str) -> None:

@@ -9,8 +9,8 @@ from ..capture.options import MethodSettings
 
 
 def method_option_flags(f):
-    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd, --translation-tau, --translation-sd
-    and --smooth to a command; the command
+    """Add --noise-mg, --noise, --process-noise, --moving-root, --mounting-sd, --root-prior, --translation-tau,
+    --translation-sd and --smooth to a command; the command
     receives one ``settings`` argument (a :class:`MethodSettings`; bad values raise
     :class:`accmocap.capture.options.MethodOptionError`: one line, exit 2)."""
     opts = [
@@ -27,6 +27,10 @@ def method_option_flags(f):
         click.option("--mounting-sd", "mounting_sd_deg", type=float, default=None,
                      help="gravity, hybrid, dual and rigid: sd of each unit's residual mounting error, deg, in the "
                           "reported sd (default 2; lower it after a mounting calibration)"),
+        click.option("--root-prior", type=click.Choice(["random-walk", "centred"]), default=None,
+                     help="model method, with --moving-root: the root's acceleration prior; 'random-walk' "
+                          "(default) or 'centred' for a body that goes nowhere on average (walking, running, "
+                          "swaying in place)"),
         click.option("--translation-tau", "translation_tau_s", type=float, default=None,
                      help="model method, free root: the leak of the translation's double integration, s "
                           "(default 2): the output is the displacement from a centre that moves over this time"),
@@ -44,9 +48,9 @@ def method_option_flags(f):
 
 
 def settings_from(kwargs: dict) -> MethodSettings:
-    """Pop the eight options from a command's keyword arguments into a :class:`MethodSettings`."""
+    """Pop the nine options from a command's keyword arguments into a :class:`MethodSettings`."""
     return MethodSettings(noise_mg=kwargs.pop("noise_mg"), noise_file=kwargs.pop("noise_file"),
                           process_noise=kwargs.pop("process_noise"), moving_root=kwargs.pop("moving_root"),
                           smooth=kwargs.pop("smooth"), mounting_sd_deg=kwargs.pop("mounting_sd_deg"),
                           translation_tau_s=kwargs.pop("translation_tau_s"),
-                          translation_sd_m=kwargs.pop("translation_sd_m"))
+                          translation_sd_m=kwargs.pop("translation_sd_m"), root_prior=kwargs.pop("root_prior"))

@@ -48,6 +48,8 @@ def inspect(model, mode, noise_mg, rate_dps, accel_dps2, length_error_mm, as_jso
     click.echo(f"  --moving-root   model method: {'on' if d['moving_root'] else 'off'} by default")
     click.echo(f"  --mounting-sd {d['mounting_sd_deg']:g}   gravity, hybrid, dual and rigid: sd of each unit's residual "
                "mounting error in the reported sd, deg")
+    click.echo(f"  --root-prior {d['root_prior']}   model method, with --moving-root: the root's acceleration prior "
+               "(random-walk or centred)")
     click.echo(f"  --translation-tau {d['translation_tau_s']:g}   model method, free root: leak of the translation's "
                "double integration, s")
     click.echo(f"  --translation-sd {d['translation_sd_m']:g}   model method, free root: how far the root strays from "

@@ -14,7 +14,9 @@ Process model (linear, so the prediction is exact):
 * each DOF: constant acceleration driven by white jerk of power spectral density ``jerk_psd``
   (rad^2/s^5): ``F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]]``,
   ``Q = psd [[dt^5/20, dt^4/8, dt^3/6], [dt^4/8, dt^3/3, dt^2/2], [dt^3/6, dt^2/2, dt]]``;
-* root acceleration (``moving_root=True``): a random walk with PSD ``root_accel_psd`` ((m/s^2)^2/s);
+* root acceleration (``moving_root=True``): a random walk with PSD ``root_accel_psd`` ((m/s^2)^2/s)
+  (``root_prior="random-walk"``, the default), or with ``root_prior="centred"`` the free root's prior
+  below, the body staying near a centre (no translation reported where the root is not free);
 * unit biases (``estimate_bias=True``): random walks with PSD ``bias_psd_g2ps`` (g^2/s);
 * a free root (the model's only root joint, ``estimate_translation``): the root acceleration's
   prior says the body stays near a centre, and the reported translation ``p`` is the acceleration
@@ -200,7 +202,9 @@ class ModelBasedMethod:
         # a free root (the model's only root joint) translates: its translation's second derivative is
         # the root acceleration, so the filter estimates that and integrates it (leaky) to a translation
         roots = [j for j in model.joints if j.parent == WORLD]
-        self.translating = bool(p.estimate_translation) and len(roots) == 1 and roots[0].free
+        self.reports_translation = bool(p.estimate_translation) and len(roots) == 1 and roots[0].free
+        # the centred prior's states (below): a free root's, or a moving root's with root_prior="centred"
+        self.translating = self.reports_translation or (bool(p.moving_root) and p.root_prior == "centred")
         self.moving_root = bool(p.moving_root) or self.translating
         self.estimate_bias = bool(p.estimate_bias)
         self._b0 = 3 * d + (3 if self.moving_root else 0)          # first bias state
@@ -1208,7 +1212,7 @@ class ModelBasedMethod:
                      "mon": mon_state, "beta": beta.copy(), "rho": rho.copy()}
         if self._gyro and t_start is not None:
             new_state["t_start"] = float(t_start)
-        if trans:
+        if trans and self.reports_translation:
             return MethodOutput(q_out, sd_out, flags, tr_out, tr_sd), new_state
         return MethodOutput(q_out, sd_out, flags), new_state
 
@@ -1350,7 +1354,7 @@ class ModelBasedMethod:
         flags = self._flags(flags, q, sd, valid)
         if len(self._unobs) and not self._gyro:
             q[:, self._unobs] = np.nan
-        if self.translating:
+        if self.reports_translation:
             tp = self._tr_p
             return MethodOutput(q, sd, flags, xs[:, tp].copy(),
                                 np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, tp], 0.0)))

@@ -47,7 +47,11 @@ class ModelParams:
     ``translation_sd_m`` in m, returning over ``root_return_tau_s`` s, acceleration time constant
     ``root_accel_tau_s`` s; this replaces the random walk of ``root_accel_psd``), and report its
     translation, the acceleration through a leaky double integration with time constant
-    ``translation_tau_s`` (s) (``docs/model-based.md``, "Free root translation").
+    ``translation_tau_s`` (s) (``docs/model-based.md``, "Free root translation").  ``root_prior``
+    chooses the prior of a moving root that is not free (``moving_root``): ``"random-walk"`` (the
+    default: the random walk of ``root_accel_psd``) or ``"centred"`` (the free root's prior above, with
+    ``translation_sd_m``, ``root_return_tau_s`` and ``root_accel_tau_s``; no translation is reported,
+    the model having no translation columns; ``docs/model-based.md``, "A moving root").
 
     Gyroscopes (``docs/model-based.md``, "Gyroscopes"; used where the recording carries them and
     ``use_gyro``): white noise ``gyro_noise_dps`` (deg/s sd per axis) plus ``gyro_rate_error_pct`` (%
@@ -62,6 +66,7 @@ class ModelParams:
     jerk_psd: object = 2.0e3
     moving_root: bool = False
     root_accel_psd: float = 50.0
+    root_prior: str = "random-walk"
     init_sd_deg: float = 20.0
     init_rate_sd_degps: float = 60.0
     init_accel_sd_degps2: float = 600.0
@@ -141,6 +146,9 @@ class ModelParams:
         _positive("monitor_sigma", self.monitor_sigma, "joint sd; 0: off", allow_zero=True)
         if not float(self.gap_frames) >= 0.0:
             raise EstimatorError(f"gap_frames must be >= 0 (0: off), got {self.gap_frames!r}")
+        if self.root_prior not in ("random-walk", "centred"):
+            raise EstimatorError(f"root_prior must be 'random-walk' or 'centred' (the moving root's acceleration "
+                                 f"prior), got {self.root_prior!r}", option="root_prior")
         if not isinstance(self.estimate_translation, (bool, np.bool_)):
             raise EstimatorError(f"estimate_translation must be True or False (a free root's translation), got "
                                  f"{self.estimate_translation!r}", option="estimate_translation")

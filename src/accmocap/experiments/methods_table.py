@@ -14,8 +14,9 @@ results).  Two sensor conditions:
 The model-based estimator assumes 5 mg measurement noise under ``noise`` and 15 mg under
 ``realistic`` (:data:`METHOD_OPTIONS`; noise plus an allowance for the errors it cannot model).
 A last case adds the running subject's pelvis translation (vertical accelerations up to 1.8 g) as
-a moving root; there the model-based rows estimate the root acceleration
-(``moving_root=True, root_accel_psd=3000``).
+a moving root; there the model-based rows estimate the root acceleration under the centred prior
+(``moving_root=True, root_prior="centred"``: a running body's acceleration averages out;
+``docs/model-based.md``, "A moving root").
 With ``gyro=True`` (``--gyro``) every unit also carries a gyroscope: white noise only (0.1 deg/s)
 under ``noise``, a consumer MEMS gyroscope (:data:`accmocap.simulate.gyro.GYRO_REALISTIC`:
 +-1 deg/s bias, +-1 % scale, ...) under ``realistic``; the methods that use gyroscopes (``model``,
@@ -75,7 +76,7 @@ METHOD_OPTIONS = {
 def _options(condition: str, method: str, model, moving_root: bool = False) -> dict:
     opts = dict(METHOD_OPTIONS.get((condition, method), {}))
     if moving_root and method == "model":
-        opts.update(moving_root=True, root_accel_psd=3000.0)
+        opts.update(moving_root=True, root_prior="centred")     # a running body: it goes nowhere on average
     if opts.get("noise_cov_g2") == "15mg":
         opts["noise_cov_g2"] = {u: (0.015 ** 2) * np.eye(3) for u in model.unit_names}
     return opts

@@ -37,11 +37,14 @@ written in the one calibration file format; ``capture --calibration`` applies th
 
 from __future__ import annotations
 
+import warnings
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
-from ..errors import CalibrationError
+from ..errors import CalibrationError, ObservabilityWarning
 from ..io.tables import Recording
 from ..kinematics.forward import G0_MPS2
 from ..model.body import WORLD, BodyModel
@@ -49,7 +52,8 @@ from ..io.calibration import CalibrationResult, utc_now
 from ..model.unit_calibration import UnitCalibration
 from ..kinematics.forward import sensor_model
 
-__all__ = ["calibrate_geometry", "calibrate_geometry_accel", "PATH_GYRO", "PATH_ACCEL", "lever_arm_residuals", "angular_acceleration", "NULL_REL", "split_half_agreement"]
+__all__ = ["calibrate_geometry", "calibrate_geometry_accel", "PATH_GYRO", "PATH_ACCEL", "lever_arm_residuals", "angular_acceleration", "NULL_REL", "split_half_agreement",
+           "IntrinsicPriors", "NO_PRIORS", "long_run_covariance"]
 
 PATH_GYRO = "gyroscope"
 PATH_ACCEL = "accelerometer-only"
@@ -91,8 +95,109 @@ def _eff_factor(r: np.ndarray, blocks: int) -> float:
     return (1 + rho) / (1 - rho)
 
 
+@dataclass(frozen=True)
+class IntrinsicPriors:
+    """How well the units' intrinsics are known when geometry is calibrated: standard deviations, per axis
+    and unit, of what an intrinsic calibration leaves (or of the factory calibration's errors).
+
+    ``acc_bias_mg`` (mg), ``acc_scale_pct`` (%), ``gyro_bias_dps`` (deg/s), ``gyro_scale_pct`` (%).  The
+    defaults are generic for MEMS units after a calibration (a few mg, half a percent, a fraction of a
+    deg/s), not fitted to any recording; 0 leaves a source out.  A uniform error of half-width ``a`` (as
+    the simulator draws them) has ``sd = a / sqrt(3)``."""
+
+    acc_bias_mg: float = 2.0
+    acc_scale_pct: float = 0.3
+    gyro_bias_dps: float = 0.3
+    gyro_scale_pct: float = 0.3
+
+    def __post_init__(self):
+        for name in ("acc_bias_mg", "acc_scale_pct", "gyro_bias_dps", "gyro_scale_pct"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise CalibrationError(f"intrinsic prior {name} must be a finite number >= 0 (0 leaves it out), "
+                                       f"got {v!r}")
+
+    def sd_vector(self) -> np.ndarray:
+        """(12,) per unit: accelerometer bias (m/s^2) and scale (1), gyroscope bias (rad/s) and scale (1),
+        three axes each, in :data:`NUISANCE_ORDER`."""
+        return np.repeat([self.acc_bias_mg * 1e-3 * G0_MPS2, self.acc_scale_pct / 100.0,
+                          np.radians(self.gyro_bias_dps), self.gyro_scale_pct / 100.0], 3)
+
+
+NO_PRIORS = IntrinsicPriors(0.0, 0.0, 0.0, 0.0)
+"""Intrinsics taken as exact (the standard errors are the noise's only)."""
+
+NUISANCE_ORDER = ("acc_bias", "acc_scale", "gyro_bias", "gyro_scale")
+N_NUIS = 12
+"""Nuisance parameters per unit (:meth:`IntrinsicPriors.sd_vector`)."""
+
+
+def _nuisance_jacobian(fj, wj, wdj, o, pairs, fixed, sd):
+    """``dr / dtheta`` (m, 12 K): the residuals' change per unit change of each unit's intrinsic errors,
+    by central differences over +-1 prior sd (so it is the secant over the prior's range); columns of a
+    source whose sd is 0 are 0.  ``fj`` (N, K, 3) m/s^2, ``wj`` / ``wdj`` (N, K, 3) rad/s, rad/s^2."""
+    K = fj.shape[1]
+    m = len(lever_arm_residuals(fj[:1], wj[:1], wdj[:1], o, pairs, fixed)) * len(fj)
+    Jn = np.zeros((m, N_NUIS * K))
+    for k in range(K):
+        for q in range(N_NUIS):
+            h = sd[q]
+            if h <= 0:
+                continue
+            src, a = divmod(q, 3)
+            out = []
+            for sgn in (1.0, -1.0):
+                f2, w2, wd2 = fj, wj, wdj
+                if src == 0:
+                    f2 = fj.copy(); f2[:, k, a] += sgn * h
+                elif src == 1:
+                    f2 = fj.copy(); f2[:, k, a] *= 1 + sgn * h
+                elif src == 2:
+                    w2 = wj.copy(); w2[:, k, a] += sgn * h
+                else:
+                    w2 = wj.copy(); w2[:, k, a] *= 1 + sgn * h
+                    wd2 = wdj.copy(); wd2[:, k, a] *= 1 + sgn * h
+                out.append(lever_arm_residuals(f2, w2, wd2, o, pairs, fixed))
+            Jn[:, N_NUIS * k + q] = (out[0] - out[1]) / (2 * h)
+    return Jn
+
+
+def _ar1_bandwidth(g: np.ndarray) -> int:
+    """Bartlett-kernel lag truncation for the long-run covariance of the score series ``g`` (T, p):
+    Andrews (1991, Econometrica 59, eq. 6.4) with an AR(1) fitted to each standardised column,
+    ``L = 1.1447 (alpha(1) T)^(1/3)``, at most ``T / 4``."""
+    T = len(g)
+    if T < 8:
+        return 0
+    sd = g.std(axis=0)
+    z = g[:, sd > 0] / sd[sd > 0]
+    if z.shape[1] == 0:
+        return 0
+    rho = np.clip(np.sum(z[1:] * z[:-1], axis=0) / np.sum(z[:-1] ** 2, axis=0), -0.97, 0.97)
+    s2 = np.mean((z[1:] - rho * z[:-1]) ** 2, axis=0)
+    num = np.sum(4 * rho ** 2 * s2 ** 2 / ((1 - rho) ** 6 * (1 + rho) ** 2))
+    den = np.sum(s2 ** 2 / (1 - rho) ** 4)
+    alpha = num / den if den > 0 else 0.0
+    return int(min(np.floor(1.1447 * (alpha * T) ** (1.0 / 3.0)), T // 4))
+
+
+def long_run_covariance(g: np.ndarray, lags: int | None = None) -> tuple[np.ndarray, int]:
+    """Newey-West (1987) estimate of ``sum_l E[g_t g_{t+l}^T]`` from the series ``g`` (T, p): the
+    lag-``l`` autocovariances (sums over t, not means) weighted by the Bartlett kernel ``1 - l / (L + 1)``
+    up to ``L`` (:func:`_ar1_bandwidth` unless ``lags`` is given).  Returns ``(S (p, p), L)``: ``S`` is
+    the covariance of ``sum_t g_t`` (heteroscedasticity- and autocorrelation-consistent)."""
+    g = np.asarray(g, float)
+    L = _ar1_bandwidth(g) if lags is None else int(lags)
+    S = g.T @ g
+    for lag in range(1, L + 1):
+        G = g[lag:].T @ g[:-lag]
+        S += (1.0 - lag / (L + 1.0)) * (G + G.T)
+    return S, L
+
+
 def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: float = 0.1,
-                       min_rate_radps: float = 0.0, accel_options: dict | None = None) -> CalibrationResult:
+                       min_rate_radps: float = 0.0, accel_options: dict | None = None,
+                       priors: IntrinsicPriors | None = None, max_sd_m: float | None = None) -> CalibrationResult:
     """Joint centres and unit lever arms of ``model`` from ``recording`` (accelerometer and gyroscope).
 
     A recording without gyroscope columns takes the accelerometer-only path,
@@ -103,10 +208,29 @@ def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: floa
     report has ``joints``: ``{name: {"origin_m", "origin_sd_m", "units", "rms_residual_mps2", ...}}``.
     ``min_rate_radps``: samples where every unit of the joint turns slower than this are left out (they
     carry no lever-arm information, only noise); 0 keeps all.
+
+    Gyroscope path: the standard errors (``std_errors["position_m"]``, ``origin_sd_m``) are the noise's
+    (heteroscedasticity- and autocorrelation-consistent: ``position_noise_m``, ``origin_sd_noise_m``) and
+    the units' intrinsic errors' (``priors``, default :class:`IntrinsicPriors`; :data:`NO_PRIORS` leaves
+    them out), see :func:`_fit_lever_arms`.  A joint whose worst standard error (a unit position on its
+    segment, or its centre) exceeds ``max_sd_m`` (metres, default :data:`ACCEL_MAX_SD_M`, 20 mm, as on the
+    accelerometer-only path) is not estimated: its units keep the model's geometry, and one line in
+    ``warnings`` (an :class:`~accmocap.errors.ObservabilityWarning`) and the joint's ``skipped`` say why;
+    when no joint is left, :class:`CalibrationError` says it.
     """
+    return _calibrate_geometry(model, recording, window_s=window_s, min_rate_radps=min_rate_radps,
+                               accel_options=accel_options, priors=priors, max_sd_m=max_sd_m)[0]
+
+
+def _calibrate_geometry(model, recording, *, window_s=0.1, min_rate_radps=0.0, accel_options=None,
+                        priors=None, max_sd_m=None):
+    """:func:`calibrate_geometry`, and the covariance parts ``{"unit U" | "joint J": (cov_noise (3, 3),
+    D (3, 12 K))}`` (empty on the accelerometer-only path)."""
     recording.check_against(model, "recording")
     if recording.omega_radps is None or not np.any(recording.has_gyro):
-        return calibrate_geometry_accel(model, recording, **(accel_options or {}))
+        return calibrate_geometry_accel(model, recording, **(accel_options or {})), {}
+    priors = IntrinsicPriors() if priors is None else priors
+    max_sd_m = ACCEL_MAX_SD_M if max_sd_m is None else float(max_sd_m)
     rate = recording.rate_hz
     w_all = recording.omega_radps
     wd_all = np.full_like(w_all, np.nan)
@@ -114,37 +238,70 @@ def calibrate_geometry(model: BodyModel, recording: Recording, *, window_s: floa
         if recording.has_gyro[u.index]:
             wd_all[:, u.index] = angular_acceleration(np.nan_to_num(w_all[:, u.index]), rate, window_s)
     positions, joint_report = _fit_lever_arms(model, recording.f_g * G0_MPS2, w_all, wd_all,
-                                              np.asarray(recording.has_gyro, bool), min_rate_radps)
+                                              np.asarray(recording.has_gyro, bool), min_rate_radps,
+                                              priors=priors, max_sd_m=max_sd_m)
+    weak = [r["skipped"] for r in joint_report.values() if r.get("weak")]
     if not positions:
+        if weak:
+            why = "; ".join(f"{jn}: {r['weak']}" for jn, r in joint_report.items() if r.get("weak"))
+            raise CalibrationError(f"geometry: {WEAK_MOTION} on any joint ({why}; above max_sd_m="
+                                   f"{1e3 * max_sd_m:g} mm); {WEAK_FIX}")
         raise CalibrationError("geometry: no joint could be estimated (each needs units with gyroscopes on its "
                                f"segment and, for a child joint, on its parent): {joint_report}")
-    return _result(positions, joint_report, rate, "Seel 2012 norm equality, gyroscope", PATH_GYRO)
+    parts = {f"unit {n}": (t[2], t[3]) for n, t in positions.items()}
+    for jn, r in joint_report.items():
+        if "_origin_parts" in r:
+            parts[f"joint {jn}"] = r.pop("_origin_parts")
+    res = _result(positions, joint_report, rate, "Seel 2012 norm equality, gyroscope", PATH_GYRO,
+                  extra={"intrinsic_priors": {"acc_bias_mg": priors.acc_bias_mg, "acc_scale_pct": priors.acc_scale_pct,
+                                              "gyro_bias_dps": priors.gyro_bias_dps,
+                                              "gyro_scale_pct": priors.gyro_scale_pct},
+                         "max_sd_m": max_sd_m})
+    for msg in weak:
+        res.warnings.append("geometry: " + msg)
+        warnings.warn("geometry: " + msg, ObservabilityWarning, stacklevel=3)
+    return res, parts
 
 
 def _result(positions, joint_report, rate, method, path, extra=None) -> CalibrationResult:
     now = utc_now()
     units = {}
-    for name, (p, c) in positions.items():
-        units[name] = UnitCalibration(
-            name=name, position_m=p, method="geometry", date_utc=now,
-            std_errors={"position_m": np.sqrt(np.maximum(np.diag(c), 0)).tolist()})
+    for name, t in positions.items():
+        se = {"position_m": np.sqrt(np.maximum(np.diag(t[1]), 0)).tolist()}
+        if len(t) > 2:
+            se["position_noise_m"] = np.sqrt(np.maximum(np.diag(t[2]), 0)).tolist()
+        units[name] = UnitCalibration(name=name, position_m=t[0], method="geometry", date_utc=now, std_errors=se)
     report = {"joints": joint_report, "rate_hz": rate, "method": method, "path": path}
     report.update(extra or {})
     return CalibrationResult("geometry", units, report=report, warnings=[])
 
 
-def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=None, model_nulls=False):
+def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=None, model_nulls=False,
+                    priors: IntrinsicPriors | None = None, max_sd_m: float | None = None):
     """The norm-equality fit, joint by joint.  ``f`` (N, K, 3) m/s^2, ``w_all`` / ``wd_all`` (N, K, 3) each
     unit's angular rate (rad/s) and acceleration (rad/s^2) in its own frame, ``has_w`` (K,) the units that
     have them.  Returns ``(positions, joint_report)``: unit -> (position (3,), covariance (3, 3)) in its
     segment's frame (metres), and the per-joint report.  ``model_nulls``: a hinge has at least one
     unobservable direction (the smallest singular value's) whatever the singular values' sizes (the
     accelerometer-only path: its rates' errors blur the threshold ``NULL_REL`` for the hinge's axis, and a
-    direction that is null in one iteration and not in the next would make the iteration jump)."""
+    direction that is null in one iteration and not in the next would make the iteration jump).
+
+    Covariance.  ``priors`` None (the accelerometer-only path): the Gauss-Newton covariance
+    ``s^2 (J^T J)^+`` with the residual variance inflated by ``eff_factor`` (default the lag-1 factor
+    :func:`_eff_factor`).  ``priors`` given (the gyroscope path): the sandwich
+    ``(J^T J)^+ S (J^T J)^+`` with ``S`` the Newey-West long-run covariance of the per-sample scores
+    ``g_t = sum_b J_bt r_bt`` (:func:`long_run_covariance`: residuals of unequal size, correlated between
+    the pairs of one sample and over time), plus the intrinsic errors marginalised,
+    ``D Sigma D^T`` with ``D = -(J^T J)^+ J^T dr/dtheta`` and ``Sigma`` the priors' variances
+    (:func:`_nuisance_jacobian`).  Each position then carries ``(p, cov, cov_noise, D_global)``:
+    ``D_global`` (3, 12 K) its sensitivity to every unit's intrinsic errors (unit ``k``'s at columns
+    ``12 k .. 12 k + 11``), so that two estimates sharing units can be compared (:func:`split_half_agreement`)."""
     eff_factor = eff_factor or _eff_factor
+    K_all = len(model.units)
+    sd_prior = None if priors is None else priors.sd_vector()
     ok_rows = np.isfinite(f).all(axis=(1, 2))
     units_by_seg = {s: [u for u in model.units_on(s) if has_w[u.index]] for s in model.segments}
-    positions: dict[str, tuple[np.ndarray, np.ndarray]] = {}      # unit -> (p (3,), cov (3,3)) in segment frame
+    positions: dict[str, tuple] = {}   # unit -> (p (3,), cov (3,3)[, cov_noise, D (3, 12 K)]) in segment frame
     to_joint: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}   # (unit, joint) -> (o, cov) unit frame
     joint_report: dict = {}
     for j in model.joints:
@@ -203,22 +360,49 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
         m = len(r)
         dof = max(m - (len(x) - len(null)), 1)
         blocks = max(len(pairs) + len(fixed), 1)
-        s2 = float(r @ r / dof) * eff_factor(r, blocks)
         s_inv = np.where(s > tol, 1.0 / np.where(s > tol, s, 1.0), 0.0)
-        cov = (Vt.T * s_inv ** 2) @ Vt * s2
+        H_pinv = (Vt.T * s_inv ** 2) @ Vt                  # (J^T J)^+ on the observable directions
+        extra_rep = {}
+        if priors is None:
+            s2 = float(r @ r / dof) * eff_factor(r, blocks)
+            cov = H_pinv * s2
+            cov_noise, Dg = cov, None
+        else:
+            scores = np.einsum("btp,bt->tp", J.reshape(blocks, n, -1), r.reshape(blocks, n))
+            S_lr, lags = long_run_covariance(scores)
+            cov_noise = H_pinv @ S_lr @ H_pinv * (m / dof)
+            Jn = _nuisance_jacobian(fj, wj, wdj, x.reshape(-1, 3), pairs, fixed, sd_prior)
+            D = -H_pinv @ (J.T @ Jn)                         # d x / d theta, (3 U, 12 U)
+            cov = cov_noise + (D * sd_prior[np.tile(np.arange(N_NUIS), len(us))] ** 2) @ D.T
+            Dg = np.zeros((len(x), N_NUIS * K_all))
+            for k, u in enumerate(us):
+                Dg[:, N_NUIS * u.index:N_NUIS * u.index + N_NUIS] = D[:, N_NUIS * k:N_NUIS * k + N_NUIS]
+            extra_rep = {"hac_lags": lags}
         o = x.reshape(-1, 3)
         for k, u in enumerate(us):
             ck = cov[3 * k:3 * k + 3, 3 * k:3 * k + 3]
             to_joint[(u.name, j.name)] = (o[k], ck)
             if k >= npar:        # a unit on the joint's own segment: its position is minus R o
                 R = u.R_segment_unit
-                positions[u.name] = (-(R @ o[k]), R @ ck @ R.T)
+                if priors is None:
+                    positions[u.name] = (-(R @ o[k]), R @ ck @ R.T)
+                else:
+                    cn = cov_noise[3 * k:3 * k + 3, 3 * k:3 * k + 3]
+                    positions[u.name] = (-(R @ o[k]), R @ ck @ R.T, R @ cn @ R.T, -(R @ Dg[3 * k:3 * k + 3]))
         origins = []
         for k, u in enumerate(parent):
-            p, pc = positions.get(u.name, (u.position_m, np.zeros((3, 3))))
+            prev = positions.get(u.name)
             R = u.R_segment_unit
             ck = cov[3 * k:3 * k + 3, 3 * k:3 * k + 3]
-            origins.append((p + R @ o[k], pc + R @ ck @ R.T))
+            if prev is None:
+                p, pc, pcn, pD = u.position_m, np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, N_NUIS * K_all))
+            else:
+                p, pc = prev[0], prev[1]
+                pcn, pD = (prev[2], prev[3]) if len(prev) > 2 else (pc, None)
+            if priors is None:
+                origins.append((p + R @ o[k], pc + R @ ck @ R.T))
+            else:
+                origins.append((p + R @ o[k], None, pcn, pD + R @ Dg[3 * k:3 * k + 3]))
         rep = {"units": [u.name for u in us], "samples": n, "singular_values_rel": joint_sv, "rms_residual_mps2": float(np.sqrt(np.mean(r ** 2))),
                "axial": None if axial else "observed",
                "lever_arms_m": {u.name: o[k].tolist() for k, u in enumerate(us)},
@@ -228,17 +412,61 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
             rep["axial"] = None
             rep["note"] = ("a hinge: the position along its axis is not observable; set to the point nearest the "
                            "units (standard errors for the other directions)")
+        rep.update(extra_rep)
         if origins:
             # the parent units agree on one joint centre: their mean (covariance of the mean of the estimates)
-            po = np.mean([p for p, _ in origins], axis=0)
-            pcov = np.mean([c for _, c in origins], axis=0) / len(origins)
+            po = np.mean([t[0] for t in origins], axis=0)
+            if priors is None:
+                pcov = np.mean([t[1] for t in origins], axis=0) / len(origins)
+            else:
+                # this fit's part exactly (the parent units' lever arms are correlated), the parent
+                # positions' (earlier fits, cross-covariances not kept) as fully correlated; the intrinsic
+                # errors through the mean's sensitivity
+                P = len(origins)
+                Rs = np.zeros((3, 3 * P))
+                for k, u in enumerate(parent):
+                    Rs[:, 3 * k:3 * k + 3] = u.R_segment_unit / P
+                pcn = Rs @ cov_noise[:3 * P, :3 * P] @ Rs.T + np.mean([t[2] for t in origins], axis=0)
+                pD = np.mean([t[3] for t in origins], axis=0)
+                pcov = pcn + (pD * np.tile(sd_prior, K_all) ** 2) @ pD.T
+                rep["origin_sd_noise_m"] = np.sqrt(np.maximum(np.diag(pcn), 0)).tolist()
+                rep["_origin_parts"] = (pcn, pD)
             rep["origin_m"] = po.tolist()
             rep["origin_sd_m"] = np.sqrt(np.maximum(np.diag(pcov), 0)).tolist()
         else:
             rep["origin_m"] = list(map(float, j.origin_m))     # a fixed base: the origin is the world's choice
             rep["origin_sd_m"] = None
+        if max_sd_m is not None:
+            # a hinge's centre is any point of its axis: only the components across the axis count
+            Pa = np.eye(3)
+            if j.ndof == 1:
+                ax = j.axis_vectors[0]
+                Pa = Pa - np.outer(ax, ax)
+            worst = max([(_sd_across(positions[u.name][1], Pa), f"unit {u.name}") for u in child]
+                        + ([(_sd_across(pcov, Pa), f"joint {j.name}")] if origins else []))
+            if not np.isfinite(worst[0]) or worst[0] > max_sd_m:
+                size = f"{1e3 * worst[0]:.3g} mm" if np.isfinite(worst[0]) and worst[0] < 1.0 else "above 1 m"
+                for u in child:
+                    positions.pop(u.name, None)
+                for u in us:
+                    to_joint.pop((u.name, j.name), None)
+                joint_report[j.name] = {
+                    "skipped": (f"joint {j.name} not estimated: {WEAK_MOTION} (standard error {size} on {worst[1]}, "
+                                f"above max_sd_m={1e3 * max_sd_m:g} mm); its units keep the model's geometry; "
+                                f"{WEAK_FIX}"),
+                    "weak": f"standard error {size} on {worst[1]}", "worst_sd_m": worst[0], "samples": n}
+                continue
         joint_report[j.name] = rep
     return positions, joint_report
+
+
+WEAK_MOTION = "the motion does not excite the lever arms enough"
+WEAK_FIX = "record faster motion (every joint turning, about 1 rad/s or more)"
+
+
+def _sd_across(cov: np.ndarray, P: np.ndarray) -> float:
+    """The largest standard error (metres) of a coordinate of ``P x``, ``x`` of covariance ``cov``."""
+    return float(np.sqrt(np.max(np.maximum(np.diag(P @ cov @ P.T), 0))))
 
 
 ACCEL_MAX_SD_M = 2e-2
@@ -472,12 +700,22 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
 
 def split_half_agreement(model: BodyModel, recording: Recording, **options) -> list[dict]:
     """Geometry from the first and the second half of ``recording``: per unit position and joint
-    origin, the two estimates, their difference and ``z = |diff| / sqrt(se1^2 + se2^2)`` per component.
-    For a hinge, the component along its axis (not observable) is left out (``z`` NaN there; for a hinge
-    about a coordinate axis of its segment, as in the shipped models)."""
+    origin, the two estimates, their difference and ``z = |diff| / se`` per component.
+
+    ``se`` is the standard error of the difference.  On the gyroscope path the two halves share the
+    units, so their intrinsic errors are the same in both: the difference's covariance is
+    ``C_noise,1 + C_noise,2 + (D_1 - D_2) Sigma (D_1 - D_2)^T`` (``D``: each half's sensitivity to the
+    intrinsic errors, ``Sigma`` the priors'), not the sum of the two total covariances (which would count
+    a common error as two independent ones); ``se_indep_m`` is that naive ``sqrt(se1^2 + se2^2)``.  On
+    the accelerometer-only path ``se`` is ``sqrt(se1^2 + se2^2)``.  For a hinge, the component along its
+    axis (not observable) is left out (``z`` NaN there; for a hinge about a coordinate axis of its
+    segment, as in the shipped models).  A joint either half does not estimate is left out.
+    ``options``: :func:`calibrate_geometry`'s."""
     n = len(recording)
     h = n // 2
-    a, b = (calibrate_geometry(model, recording.slice(s, e), **options) for s, e in ((0, h), (h, n)))
+    (a, pa_), (b, pb_) = (_calibrate_geometry(model, recording.slice(s, e), **options) for s, e in ((0, h), (h, n)))
+    pri = options.get("priors")
+    sd_prior = np.tile((IntrinsicPriors() if pri is None else pri).sd_vector(), len(model.units))
     rows = []
 
     def axial_mask(joint):
@@ -486,22 +724,32 @@ def split_half_agreement(model: BodyModel, recording: Recording, **options) -> l
             return np.abs(ax) > 0.9        # a hinge about a coordinate axis: that component
         return np.zeros(3, bool)
 
+    def diff_se(key, se1, se2):
+        naive = np.hypot(se1, se2)
+        if key not in pa_ or key not in pb_:
+            return naive, naive
+        (c1, d1), (c2, d2) = pa_[key], pb_[key]
+        dd = d1 - d2
+        c = c1 + c2 + (dd * sd_prior ** 2) @ dd.T
+        return np.sqrt(np.maximum(np.diag(c), 0)), naive
+
     for u in model.units:
         if u.name not in a.units or u.name not in b.units:
             continue
         pa, pb = a.units[u.name].position_m, b.units[u.name].position_m
-        se = np.hypot(a.units[u.name].std_errors["position_m"], b.units[u.name].std_errors["position_m"])
+        se, naive = diff_se(f"unit {u.name}", a.units[u.name].std_errors["position_m"],
+                            b.units[u.name].std_errors["position_m"])
         z = np.abs(pa - pb) / np.maximum(se, 1e-12)
         z[axial_mask(model.joint_of_segment(u.segment))] = np.nan
         rows.append({"what": f"unit {u.name}", "half1_m": pa.tolist(), "half2_m": pb.tolist(), "se_m": se.tolist(),
-                     "z": z.tolist()})
+                     "se_indep_m": naive.tolist(), "z": z.tolist()})
     for j in model.joints:
         ra, rb = a.report["joints"][j.name], b.report["joints"][j.name]
         if "skipped" in ra or "skipped" in rb or ra.get("origin_sd_m") is None or rb.get("origin_sd_m") is None:
             continue
-        se = np.hypot(ra["origin_sd_m"], rb["origin_sd_m"])
+        se, naive = diff_se(f"joint {j.name}", ra["origin_sd_m"], rb["origin_sd_m"])
         z = np.abs(np.subtract(ra["origin_m"], rb["origin_m"])) / np.maximum(se, 1e-12)
         z[axial_mask(j)] = np.nan
         rows.append({"what": f"joint {j.name}", "half1_m": ra["origin_m"], "half2_m": rb["origin_m"],
-                     "se_m": se.tolist(), "z": z.tolist()})
+                     "se_m": se.tolist(), "se_indep_m": naive.tolist(), "z": z.tolist()})
     return rows

@@ -15,9 +15,12 @@ frames: their **norms** are equal at every sample, whatever the joint angles are
 
 For a root joint on a fixed base (parent ``world``, not free) the joint centre does not accelerate, so
 ``|g0 f_2 + K_2 o_2| = g0``.  The lever arms ``o`` of every unit of the joint's two segments are found
-together by least squares (Gauss-Newton from the model's nominal geometry).  Standard errors come from
-the Jacobian, with the residual variance inflated for the residuals' correlation in time (the effective
-number of samples ``n (1 - rho) / (1 + rho)``, ``rho`` their lag-1 autocorrelation).
+together by least squares (Gauss-Newton from the model's nominal geometry).  Standard errors (gyroscope
+path): a sandwich ``(J^T J)^+ S (J^T J)^+`` with ``S`` the Newey-West long-run covariance of the
+per-sample scores (residuals of unequal size, correlated between a joint's pairs and over time), plus
+the units' residual intrinsic errors (:class:`IntrinsicPriors`) carried through the fit's Jacobian;
+a joint whose standard error exceeds ``max_sd_m`` (20 mm) is not estimated (``docs/calibration.md``,
+"How certain it is (with gyroscopes)").
 
 A hinge (1 DOF) leaves the position **along its axis** unobservable (moving every ``o`` along the axis
 changes no residual): that direction is found from the Jacobian's null space, the estimate is moved along

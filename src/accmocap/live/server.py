@@ -42,12 +42,20 @@ __all__ = ["LiveServer", "model_json"]
 
 
 def model_json(model: BodyModel, method: str = "") -> dict:
-    """What the page needs to draw ``model``: joints (parents first) and units, metres, radians."""
+    """What the page needs to draw ``model``: joints (parents first) and units, metres, radians.  Each
+    joint's ``axis_vectors`` (parent frame) and ``frame_rotation`` (row-major 3x3) are what the page
+    turns about; ``axes`` (letters) is kept for labels.  A free root's translation is not sent (the
+    frames carry angles): the page draws it at its origin."""
     return {
         "name": model.name, "method": method, "up": [float(x) for x in model.up_world],
         "dof_names": list(model.dof_names),
         "joints": [{"name": j.name, "parent": j.parent, "segment": j.segment, "origin": [float(x) for x in j.origin_m],
                     "axes": j.axes, "dof_offset": j.dof_offset, "ndof": j.ndof,
+                    # the axes as unit vectors in the parent frame (letters name them in the joint's own axes
+                    # frame, which for vector axes is not the parent's) and the fixed frame rotation F,
+                    # row-major: R_parent_segment = R_v1(q1) R_v2(q2) ... F
+                    "axis_vectors": [[float(x) for x in v] for v in j.axis_vectors],
+                    "frame_rotation": [float(x) for x in np.asarray(j.frame_rotation).ravel()],
                     "limits": None if j.limits_rad is None else j.limits_rad.tolist()} for j in model.joints],
         "units": [{"name": u.name, "segment": u.segment, "position": [float(x) for x in u.position_m]}
                   for u in model.units],

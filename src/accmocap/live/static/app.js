@@ -1,7 +1,8 @@
 // accmocap live view: its own forward kinematics of the received joint angles, drawn on a canvas.
 // No libraries, no network access beyond this page's own server.
 // Conventions (docs/conventions.md): world y up, x forward, z to the right; R_parent_segment =
-// R_a1(q1) R_a2(q2) ... about moving axes; a segment's frame sits at its joint centre.
+// R_v1(q1) R_v2(q2) ... F about moving axes (v: each axis as a unit vector in the parent frame, F the
+// joint's fixed frame rotation); a segment's frame sits at its joint centre.
 "use strict";
 
 const state = {
@@ -32,6 +33,13 @@ function axisRot(axis, q) {
   return [c, -s, 0, s, c, 0, 0, 0, 1];
 }
 const EYE = [1, 0, 0, 0, 1, 0, 0, 0, 1];
+// rotation by q about the unit vector v (Rodrigues), row-major
+function vecRot(v, q) {
+  const c = Math.cos(q), s = Math.sin(q), t = 1 - c, x = v[0], y = v[1], z = v[2];
+  return [c + t * x * x, t * x * y - s * z, t * x * z + s * y,
+          t * x * y + s * z, c + t * y * y, t * y * z - s * x,
+          t * x * z - s * y, t * y * z + s * x, c + t * z * z];
+}
 
 // Forward kinematics: q (radians, model DOF order; null drawn as 0) -> segment origins and unit positions (world, m)
 function forwardKinematics(model, q) {
@@ -41,9 +49,12 @@ function forwardKinematics(model, q) {
     if (j.parent !== "world") { Rp = seg[j.parent].R; pp = seg[j.parent].p; }
     let R = Rp;
     for (let k = 0; k < j.ndof; k++) {
-      const v = q[j.dof_offset + k];
-      R = matMul(R, axisRot(j.axes[k], v === null || v === undefined ? 0 : v));
+      const v = q[j.dof_offset + k], qk = v === null || v === undefined ? 0 : v;
+      // about the axis as a vector in the parent frame (a joint given with vector axes has letters that
+      // name its own axes frame, not the parent's); letters only from a server that sends no vectors
+      R = matMul(R, j.axis_vectors ? vecRot(j.axis_vectors[k], qk) : axisRot(j.axes[k], qk));
     }
+    if (j.frame_rotation) R = matMul(R, j.frame_rotation);
     const o = matVec(Rp, j.origin);
     seg[j.segment] = {R: R, p: [pp[0] + o[0], pp[1] + o[1], pp[2] + o[2]]};
   }

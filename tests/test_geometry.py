@@ -262,3 +262,34 @@ def test_a_weak_joint_is_left_out_with_one_line_and_the_others_kept():
                 np.testing.assert_allclose(o, full.report["joints"][jn]["lever_arms_m"][u], atol=1e-6)
             if CHAIN.joint(jn).parent != CHAIN.joint(weak).segment:
                 np.testing.assert_allclose(r["origin_m"], full.report["joints"][jn]["origin_m"], atol=1e-6)
+
+
+def test_cli_geometry_applies_intrinsics_first_and_takes_the_priors(tmp_path, capsys):
+    """``calibrate --geometry --calibration INTR``: the intrinsics are applied before the fit (a 30 mg
+    bias put into unit s's readings and taken out by the file gives the geometry of the clean
+    readings); ``--prior-*`` set the priors (recorded in the file; all 0: the noise part alone)."""
+    from accmocap.io.calibration import CalibrationResult, write_calibration
+    from accmocap.model.unit_calibration import UnitCalibration
+    (tmp_path / "chain3.toml").write_text(CHAIN.to_toml())
+    rec = _sim(CHAIN, 1, duration_s=10.0).recording
+    k = CHAIN.unit("s").index
+    f = rec.f_g.copy()
+    f[:, k, 0] += 0.03
+    write_recording_csv(tmp_path / "rec.csv", _replace(rec, f_g=f))
+    write_calibration(tmp_path / "intr.json", CalibrationResult("test", {"s": UnitCalibration(
+        name="s", K=np.eye(3), bias_g=np.array([0.03, 0.0, 0.0]))}))
+    base = [str(tmp_path / "chain3.toml"), str(tmp_path / "rec.csv"), "--geometry"]
+    assert main(["calibrate", *base, "--out", str(tmp_path / "g0.json")]) == 0
+    assert main(["calibrate", *base, "--calibration", str(tmp_path / "intr.json"), "--prior-acc-bias-mg", "0",
+                 "--prior-acc-scale-pct", "0", "--prior-gyro-bias-dps", "0", "--prior-gyro-scale-pct", "0",
+                 "--out", str(tmp_path / "g1.json")]) == 0
+    capsys.readouterr()
+    g0, g1 = (json.loads((tmp_path / n).read_text()) for n in ("g0.json", "g1.json"))
+    clean = calibrate_geometry(CHAIN, rec, priors=NO_PRIORS)
+    np.testing.assert_allclose(g1["units"]["s"]["position_m"], clean.units["s"].position_m, atol=2e-5)
+    assert np.abs(np.subtract(g0["units"]["s"]["position_m"], clean.units["s"].position_m)).max() > 1e-3
+    assert g1["report"]["intrinsic_priors"] == {"acc_bias_mg": 0.0, "acc_scale_pct": 0.0, "gyro_bias_dps": 0.0,
+                                                "gyro_scale_pct": 0.0}
+    assert g0["report"]["intrinsic_priors"]["acc_bias_mg"] == PRIORS.acc_bias_mg
+    np.testing.assert_allclose(g1["units"]["s"]["std_errors"]["position_m"],
+                               clean.units["s"].std_errors["position_m"], rtol=1e-3)

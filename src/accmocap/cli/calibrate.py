@@ -34,7 +34,15 @@ def _csv_list(s):
               help="reference-pose: full (K and b, default) or psi (the seed's 6 angles); "
                    "multi-position: auto (default), full or bias-scale")
 @click.option("--calibration", "calibrations", multiple=True, type=click.Path(),
-              help="--mounting: intrinsics to apply first (repeatable)")
+              help="--mounting, --geometry: intrinsics to apply first (repeatable)")
+@click.option("--prior-acc-bias-mg", type=float, default=2.0, show_default=True,
+              help="--geometry: sd of the accelerometer bias left after the intrinsics, mg per axis (in the standard errors)")
+@click.option("--prior-acc-scale-pct", type=float, default=0.3, show_default=True,
+              help="--geometry: sd of the accelerometer scale error left, % per axis")
+@click.option("--prior-gyro-bias-dps", type=float, default=0.3, show_default=True,
+              help="--geometry: sd of the gyroscope bias left, deg/s per axis")
+@click.option("--prior-gyro-scale-pct", type=float, default=0.3, show_default=True,
+              help="--geometry: sd of the gyroscope scale error left, % per axis")
 @click.option("--no-functional", is_flag=True, help="--mounting: use static poses only")
 @click.option("--columns", default=None, help="multi-position: reading columns x,y,z per unit, e.g. acc_x,acc_y,acc_z")
 @click.option("--time-column", default=None, help="multi-position: time column in seconds (default 'time')")
@@ -49,7 +57,8 @@ def _csv_list(s):
 @click.option("--min-static-s", type=float, default=1.0, show_default=True, help="shortest static stretch used, s")
 @click.option("--static-tol-g", type=float, default=None,
               help="largest moving sd counted as still, g (default: max(0.01, 3 x quietest noise))")
-def calibrate(args, out_path, reference, multi_position, mounting, geometry, params, calibrations, no_functional, columns,
+def calibrate(args, out_path, reference, multi_position, mounting, geometry, params, calibrations, prior_acc_bias_mg,
+              prior_acc_scale_pct, prior_gyro_bias_dps, prior_gyro_scale_pct, no_functional, columns,
               time_column, rate, units, counts_per_g, unit_names, compare_imucal, static_window_s, min_static_s,
               static_tol_g):
     """Find calibration parameters and write them to --out (read by `capture --calibration`).
@@ -69,11 +78,15 @@ def calibrate(args, out_path, reference, multi_position, mounting, geometry, par
     if geometry:
         if len(args) != 2:
             raise click.UsageError("--geometry takes MODEL RECORDING")
-        from ..calibrate.geometry import calibrate_geometry
+        from ..calibrate.geometry import IntrinsicPriors, calibrate_geometry
         model = load_model(args[0])
         rec = read_recording_csv(args[1], model)
-        result = calibrate_geometry(model, rec)
-        write_calibration(out_path, result, model=model.name, source={"recording": args[1]})
+        if calibrations:
+            rec = load_calibrations(calibrations, model).apply(rec)
+        priors = IntrinsicPriors(prior_acc_bias_mg, prior_acc_scale_pct, prior_gyro_bias_dps, prior_gyro_scale_pct)
+        result = calibrate_geometry(model, rec, priors=priors)
+        write_calibration(out_path, result, model=model.name,
+                          source={"recording": args[1], "intrinsics": list(calibrations)})
         rp = result.report
         click.echo(f"geometry path: {rp['path']}" + (f" ({rp['iterations']} iterations)" if "iterations" in rp else ""))
         for jn, r in result.report["joints"].items():

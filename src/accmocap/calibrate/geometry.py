@@ -441,11 +441,13 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
             rep["origin_sd_m"] = None
         if max_sd_m is not None:
             # a hinge's centre is any point of its axis: only the components across the axis count
-            Pa = np.eye(3)
+            # (the axis: a in the parent frame, F^T a in the segment's, F the joint's frame rotation)
+            Pa = Ps = np.eye(3)
             if j.ndof == 1:
                 ax = j.axis_vectors[0]
-                Pa = Pa - np.outer(ax, ax)
-            worst = max([(_sd_across(positions[u.name][1], Pa), f"unit {u.name}") for u in child]
+                axs = np.asarray(j.frame_rotation).T @ ax
+                Pa, Ps = np.eye(3) - np.outer(ax, ax), np.eye(3) - np.outer(axs, axs)
+            worst = max([(_sd_across(positions[u.name][1], Ps), f"unit {u.name}") for u in child]
                         + ([(_sd_across(pcov, Pa), f"joint {j.name}")] if origins else []))
             if not np.isfinite(worst[0]) or worst[0] > max_sd_m:
                 size = f"{1e3 * worst[0]:.3g} mm" if np.isfinite(worst[0]) and worst[0] < 1.0 else "above 1 m"
@@ -721,9 +723,11 @@ def split_half_agreement(model: BodyModel, recording: Recording, **options) -> l
     sd_prior = np.tile((IntrinsicPriors() if pri is None else pri).sd_vector(), len(model.units))
     rows = []
 
-    def axial_mask(joint):
+    def axial_mask(joint, segment_frame=False):
         if joint.ndof == 1:          # a hinge (also on a fixed base: its whole axis is still)
-            ax = joint.axis_vectors[0]
+            ax = joint.axis_vectors[0]             # parent frame; in the segment's: F^T a
+            if segment_frame:
+                ax = np.asarray(joint.frame_rotation).T @ ax
             return np.abs(ax) > 0.9        # a hinge about a coordinate axis: that component
         return np.zeros(3, bool)
 
@@ -743,7 +747,7 @@ def split_half_agreement(model: BodyModel, recording: Recording, **options) -> l
         se, naive = diff_se(f"unit {u.name}", a.units[u.name].std_errors["position_m"],
                             b.units[u.name].std_errors["position_m"])
         z = np.abs(pa - pb) / np.maximum(se, 1e-12)
-        z[axial_mask(model.joint_of_segment(u.segment))] = np.nan
+        z[axial_mask(model.joint_of_segment(u.segment), segment_frame=True)] = np.nan
         rows.append({"what": f"unit {u.name}", "half1_m": pa.tolist(), "half2_m": pb.tolist(), "se_m": se.tolist(),
                      "se_indep_m": naive.tolist(), "z": z.tolist()})
     for j in model.joints:

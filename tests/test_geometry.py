@@ -293,3 +293,36 @@ def test_cli_geometry_applies_intrinsics_first_and_takes_the_priors(tmp_path, ca
     assert g0["report"]["intrinsic_priors"]["acc_bias_mg"] == PRIORS.acc_bias_mg
     np.testing.assert_allclose(g1["units"]["s"]["std_errors"]["position_m"],
                                clean.units["s"].std_errors["position_m"], rtol=1e-3)
+
+
+def test_nuisance_jacobian_matches_differences_of_the_whole_residual_vector():
+    """The per-unit shortcut (only ``c_k`` changes) against central differences of
+    lever_arm_residuals itself, for pairs and a fixed base; 1e-9 relative."""
+    from accmocap.calibrate.geometry import _nuisance_jacobian, lever_arm_residuals
+    rng = np.random.default_rng(3)
+    N, K = 50, 3
+    f = rng.normal(0, 3, (N, K, 3)) + [0, 9.8, 0]
+    w, wd = rng.normal(0, 2, (N, K, 3)), rng.normal(0, 10, (N, K, 3))
+    o = rng.normal(0, 0.2, (K, 3))
+    sd = PRIORS.sd_vector()
+    for pairs, fixed in (([(0, 1), (0, 2)], []), ([], [0, 1, 2]), ([(0, 2)], [1])):
+        got = _nuisance_jacobian(f, w, wd, o, pairs, fixed, sd)
+        want = np.zeros_like(got)
+        for k in range(K):
+            for q in range(12):
+                src, a = divmod(q, 3)
+                out = []
+                for sgn in (1.0, -1.0):
+                    f2, w2, wd2 = f.copy(), w.copy(), wd.copy()
+                    if src == 0:
+                        f2[:, k, a] += sgn * sd[q]
+                    elif src == 1:
+                        f2[:, k, a] *= 1 + sgn * sd[q]
+                    elif src == 2:
+                        w2[:, k, a] += sgn * sd[q]
+                    else:
+                        w2[:, k, a] *= 1 + sgn * sd[q]
+                        wd2[:, k, a] *= 1 + sgn * sd[q]
+                    out.append(lever_arm_residuals(f2, w2, wd2, o, pairs, fixed))
+                want[:, 12 * k + q] = (out[0] - out[1]) / (2 * sd[q])
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())

@@ -138,30 +138,38 @@ N_NUIS = 12
 def _nuisance_jacobian(fj, wj, wdj, o, pairs, fixed, sd):
     """``dr / dtheta`` (m, 12 K): the residuals' change per unit change of each unit's intrinsic errors,
     by central differences over +-1 prior sd (so it is the secant over the prior's range); columns of a
-    source whose sd is 0 are 0.  ``fj`` (N, K, 3) m/s^2, ``wj`` / ``wdj`` (N, K, 3) rad/s, rad/s^2."""
-    K = fj.shape[1]
-    m = len(lever_arm_residuals(fj[:1], wj[:1], wdj[:1], o, pairs, fixed)) * len(fj)
-    Jn = np.zeros((m, N_NUIS * K))
+    source whose sd is 0 are 0.  ``fj`` (N, K, 3) m/s^2, ``wj`` / ``wdj`` (N, K, 3) rad/s, rad/s^2.
+    Unit ``k``'s errors change only its own norm ``c_k = |f_k + K_k o_k|``, which enters each residual
+    block with the sign it has there (:func:`lever_arm_residuals`)."""
+    N, K = fj.shape[0], fj.shape[1]
+    blocks = [(i, k) for i, k in pairs] + [(k, None) for k in fixed]
+    Jn = np.zeros((N * len(blocks), N_NUIS * K))
     for k in range(K):
+        signs = [(b, 1.0 if i == k else (-1.0 if k2 == k else 0.0)) for b, (i, k2) in enumerate(blocks)]
+        signs = [(b, sg) for b, sg in signs if sg != 0.0]
+        if not signs:
+            continue
         for q in range(N_NUIS):
             h = sd[q]
             if h <= 0:
                 continue
             src, a = divmod(q, 3)
-            out = []
+            c = []
             for sgn in (1.0, -1.0):
-                f2, w2, wd2 = fj, wj, wdj
+                f2, w2, wd2 = fj[:, k], wj[:, k], wdj[:, k]
                 if src == 0:
-                    f2 = fj.copy(); f2[:, k, a] += sgn * h
+                    f2 = f2.copy(); f2[:, a] += sgn * h
                 elif src == 1:
-                    f2 = fj.copy(); f2[:, k, a] *= 1 + sgn * h
+                    f2 = f2.copy(); f2[:, a] *= 1 + sgn * h
                 elif src == 2:
-                    w2 = wj.copy(); w2[:, k, a] += sgn * h
+                    w2 = w2.copy(); w2[:, a] += sgn * h
                 else:
-                    w2 = wj.copy(); w2[:, k, a] *= 1 + sgn * h
-                    wd2 = wdj.copy(); wd2[:, k, a] *= 1 + sgn * h
-                out.append(lever_arm_residuals(f2, w2, wd2, o, pairs, fixed))
-            Jn[:, N_NUIS * k + q] = (out[0] - out[1]) / (2 * h)
+                    w2 = w2.copy(); w2[:, a] *= 1 + sgn * h
+                    wd2 = wd2.copy(); wd2[:, a] *= 1 + sgn * h
+                c.append(np.linalg.norm(f2 + _K_times(w2, wd2, o[k]), axis=1))
+            dc = (c[0] - c[1]) / (2 * h)
+            for b, sg in signs:
+                Jn[b * N:(b + 1) * N, N_NUIS * k + q] = sg * dc
     return Jn
 
 

@@ -313,6 +313,7 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
     ok_rows = np.isfinite(f).all(axis=(1, 2))
     units_by_seg = {s: [u for u in model.units_on(s) if has_w[u.index]] for s in model.segments}
     positions: dict[str, tuple] = {}   # unit -> (p (3,), cov (3,3)[, cov_noise, D (3, 12 K)]) in segment frame
+    seg_mean_cov: dict[str, np.ndarray] = {}     # segment -> noise covariance of its units' mean position
     to_joint: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}   # (unit, joint) -> (o, cov) unit frame
     joint_report: dict = {}
     for j in model.joints:
@@ -400,6 +401,14 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
                 else:
                     cn = cov_noise[3 * k:3 * k + 3, 3 * k:3 * k + 3]
                     positions[u.name] = (-(R @ o[k]), R @ ck @ R.T, R @ cn @ R.T, -(R @ Dg[3 * k:3 * k + 3]))
+        if priors is not None:
+            # the noise covariance of the mean position of this segment's units (cross terms kept), for
+            # the next joint's centre, which is placed from them
+            Rc = np.zeros((3, 3 * len(child)))
+            for k, u in enumerate(child):
+                Rc[:, 3 * k:3 * k + 3] = u.R_segment_unit / len(child)
+            cb = slice(3 * npar, 3 * (npar + len(child)))
+            seg_mean_cov[j.segment] = Rc @ cov_noise[cb, cb] @ Rc.T
         origins = []
         for k, u in enumerate(parent):
             prev = positions.get(u.name)
@@ -430,14 +439,18 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
             if priors is None:
                 pcov = np.mean([t[1] for t in origins], axis=0) / len(origins)
             else:
-                # this fit's part exactly (the parent units' lever arms are correlated), the parent
-                # positions' (earlier fits, cross-covariances not kept) as fully correlated; the intrinsic
-                # errors through the mean's sensitivity
+                # this fit's part exactly (the parent units' lever arms are correlated), plus the parent
+                # units' mean position's (their own fit, cross terms kept; the two fits' correlation, from
+                # the parent units' readings used in both, is left out); the intrinsic errors through the
+                # mean's sensitivity
                 P = len(origins)
                 Rs = np.zeros((3, 3 * P))
                 for k, u in enumerate(parent):
                     Rs[:, 3 * k:3 * k + 3] = u.R_segment_unit / P
-                pcn = Rs @ cov_noise[:3 * P, :3 * P] @ Rs.T + np.mean([t[2] for t in origins], axis=0)
+                prev_mean = seg_mean_cov.get(j.parent)
+                if prev_mean is None or any(u.name not in positions for u in parent):
+                    prev_mean = np.mean([t[2] for t in origins], axis=0)
+                pcn = Rs @ cov_noise[:3 * P, :3 * P] @ Rs.T + prev_mean
                 pD = np.mean([t[3] for t in origins], axis=0)
                 pcov = pcn + (pD * np.tile(sd_prior, K_all) ** 2) @ pD.T
                 rep["origin_sd_noise_m"] = np.sqrt(np.maximum(np.diag(pcn), 0)).tolist()
@@ -461,6 +474,7 @@ def _fit_lever_arms(model, f, w_all, wd_all, has_w, min_rate_radps, eff_factor=N
                 size = f"{1e3 * worst[0]:.3g} mm" if np.isfinite(worst[0]) and worst[0] < 1.0 else "above 1 m"
                 for u in child:
                     positions.pop(u.name, None)
+                seg_mean_cov.pop(j.segment, None)
                 for u in us:
                     to_joint.pop((u.name, j.name), None)
                 joint_report[j.name] = {

@@ -573,49 +573,67 @@ class ModelBasedMethod:
         R_inv = np.linalg.inv(R)
         P0_inv = np.linalg.inv(P0)
         step = 1e-6                          # rad, rad/s, rad/s^2, m/s^2, g: all well scaled
-        offsets = np.concatenate([np.eye(n) * step, -np.eye(n) * step, np.zeros((1, n))])   # (2n+1, n)
+        offsets = np.concatenate([np.eye(n) * step, -np.eye(n) * step])                    # (2n, n)
 
-        def evaluate(X):
-            """Readings at X (H, m) and their Jacobian (H, m, n), from one call."""
+        # Each hypothesis is a separate problem: every quantity below is computed row by row, on
+        # the rows that still need it (the readings at a trial step first, their Jacobian only
+        # where the step is taken), which gives every row the numbers it had when all the rows
+        # were computed at every step (the sensor model is evaluated point by point).
+        def readings(X):
+            """Readings at X (h, m)."""
+            return self._predict_readings(X)[:, idx].reshape(len(X), m)
+
+        def jacobian(X):
+            """Central-difference Jacobian (h, m, n) at X (h, n), from one call."""
             pts = (X[:, None, :] + offsets[None]).reshape(-1, n)
-            Z = self._predict_readings(pts)[:, idx].reshape(Hn, 2 * n + 1, m)
-            return Z[:, 2 * n], np.swapaxes(Z[:, :n] - Z[:, n:2 * n], 1, 2) / (2 * step)
+            Z = self._predict_readings(pts)[:, idx].reshape(len(X), 2 * n, m)
+            return np.swapaxes(Z[:, :n] - Z[:, n:2 * n], 1, 2) / (2 * step)
 
-        def cost(X, h):
-            e, dx = z[None] - h, X - X0
-            return np.einsum("hm,mk,hk->h", e, R_inv, e) + np.einsum("hn,hnk,hk->h", dx, P0_inv, dx)
+        def cost(X, h, rows):
+            e, dx = z[None] - h, X - X0[rows]
+            return np.einsum("hm,mk,hk->h", e, R_inv, e) + np.einsum("hn,hnk,hk->h", dx, P0_inv[rows], dx)
 
-        def gain(Jac):
-            S = Jac @ P0 @ np.swapaxes(Jac, 1, 2) + R
-            return S, np.swapaxes(np.linalg.solve(S, Jac @ P0), 1, 2)            # K (H, n, m)
+        def gain(Jac, rows):
+            JP = Jac @ P0[rows]
+            S = JP @ np.swapaxes(Jac, 1, 2) + R
+            return S, np.swapaxes(np.linalg.solve(S, JP), 1, 2)                  # K (h, n, m)
 
         x = np.array(X0, float)
-        h, Jac = evaluate(x)
-        J = cost(x, h)
+        h = readings(x)
+        Jac = jacobian(x)
+        J = cost(x, h, slice(None))
         active = np.ones(Hn, bool)
         for _ in range(iterations):
-            _, K = gain(Jac)
-            dx = X0 + np.einsum("hnm,hm->hn", K, z[None] - h - np.einsum("hmn,hn->hm", Jac, X0 - x)) - x
-            dx[~active] = 0.0
+            act = np.nonzero(active)[0]
+            _, K = gain(Jac[act], act)
+            xa = x[act]
+            dxa = X0[act] + np.einsum("hnm,hm->hn", K, z[None] - h[act]
+                                      - np.einsum("hmn,hn->hm", Jac[act], X0[act] - xa)) - xa
+            dx = np.zeros_like(x)
+            dx[act] = dxa
             pending = active.copy()
             moved = np.zeros(Hn, bool)
             for _half in range(20):          # the Gauss-Newton step, halved where the cost would rise
-                xt = x + dx
-                ht, Jt = evaluate(xt)
-                Jt_cost = cost(xt, ht)
-                ok = pending & (Jt_cost <= J)
-                conv = ok & (np.abs(xt - x).max(axis=1) < 1e-10)
-                x[ok], h[ok], Jac[ok], J[ok] = xt[ok], ht[ok], Jt[ok], Jt_cost[ok]
-                moved |= ok
-                active &= ~conv
-                pending &= ~ok
+                pr = np.nonzero(pending)[0]
+                xt = x[pr] + dx[pr]
+                ht = readings(xt)
+                Jt_cost = cost(xt, ht, pr)
+                okr = Jt_cost <= J[pr]
+                ok = pr[okr]
+                conv = ok[np.abs(xt[okr] - x[ok]).max(axis=1) < 1e-10]
+                if len(ok):
+                    x[ok], h[ok], J[ok] = xt[okr], ht[okr], Jt_cost[okr]
+                    Jac[ok] = jacobian(x[ok])
+                moved[ok] = True
+                active[conv] = False
+                pending[ok] = False
                 if not pending.any():
                     break
                 dx[pending] *= 0.5
             active &= moved                  # no step lowers the cost: that one is at its minimum
             if not active.any():
                 break
-        S, K = gain(Jac)
+        S, K = gain(Jac, slice(None))
         A = np.eye(n)[None] - K @ Jac
         P = A @ P0 @ np.swapaxes(A, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)          # Joseph form
         ll = -0.5 * J - np.log(np.diagonal(np.linalg.cholesky(S), axis1=1, axis2=2)).sum(axis=1)

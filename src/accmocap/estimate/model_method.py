@@ -240,7 +240,7 @@ class ModelBasedMethod:
         self._nis_memory = float(p.nis_memory)
         self._max_inflate = float(p.max_inflate)
         self.policy = RestartPolicy(p.startup_frames, np.radians(float(p.startup_rate_degps)), p.recover_frames,
-                                    p.recover_p, p.gap_frames)
+                                    p.recover_p, p.gap_frames, p.startup_prune_nats)
         self._FQ_cache: dict = {}
         self._rows_cache: dict = {}
         self._steady_consts = None          # the compiled steady loop's constants (built at first use)
@@ -1056,6 +1056,9 @@ class ModelBasedMethod:
             extra_var = None
             if first and vrow.any():
                 x, P, ll = self._first_update(x, P, f_g[i], vrow)
+                keep = self.policy.survivors(ll)
+                if keep is not None:             # hypotheses far behind the best: dropped (RestartPolicy.survivors)
+                    x, P, ll = x[keep], P[keep], ll[keep]
             elif vrow.any() or (grow is not None and grow.any()):
                 if grow is None:
                     idx, R0, R_chol_T = self._rows(vrow, chol=True)
@@ -1085,6 +1088,9 @@ class ModelBasedMethod:
                         x, P = up.x, up.P
                     eps = up.nis
                     ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
+                    keep = self.policy.survivors(ll)
+                    if keep is not None:
+                        x, P, ll = x[keep], P[keep], ll[keep]
                 else:
                     R = R0
                     if self._adapt:

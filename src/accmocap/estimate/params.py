@@ -70,6 +70,7 @@ class ModelParams:
     unobservable_sd_cap_deg: float = 180.0
     startup_frames: int = 25
     startup_rate_degps: float = 150.0
+    startup_prune_nats: float = 100.0
     nis_gate: float = 3.0
     nis_memory: float = 0.9
     max_inflate: float = 1.5
@@ -118,6 +119,7 @@ class ModelParams:
                            ("init_bias_sd_mg", "mg"), ("max_inflate", "a factor")):
             _positive(name, getattr(self, name), unit)
         for name, unit in (("startup_rate_degps", "deg/s"), ("nis_gate", "0: off"),
+                           ("startup_prune_nats", "nats of log-likelihood behind the best; 0: off"),
                            ("bias_psd_g2ps", "g^2/s")):
             _positive(name, getattr(self, name), unit, allow_zero=True)
         if not 0.0 <= float(self.nis_memory) < 1.0:

@@ -2,7 +2,8 @@
 
 :class:`RestartPolicy` holds the decisions that are not Kalman arithmetic:
 
-* the start-up bank's rate hypotheses (:meth:`RestartPolicy.rate_grid`) and when it collapses;
+* the start-up bank's rate hypotheses (:meth:`RestartPolicy.rate_grid`), which of them it drops on
+  the way (:meth:`RestartPolicy.survivors`) and when it collapses;
 * what counts as a time gap (:meth:`RestartPolicy.is_gap`);
 * the per-frame consistency test of the innovation (chi-square at ``recover_p``) and the count of
   consecutive inconsistent frames that asks for a restart (:meth:`RestartPolicy.observe`).
@@ -37,15 +38,18 @@ class RestartPolicy:
     recover_frames, recover_p : a restart is asked for after this many consecutive frames whose
         normalised innovation squared exceeds its chi-square level at ``recover_p`` (0: off).
     gap_frames : a time step longer than this many regular sample periods is a gap (0: off).
+    prune_nats : a hypothesis of the bank whose log-likelihood falls more than this far behind the
+        best one's is dropped (0: never), the best two always kept (see :meth:`survivors`).
     """
 
     def __init__(self, startup_frames: int, startup_rate_radps: float, recover_frames: int, recover_p: float,
-                 gap_frames: float):
+                 gap_frames: float, prune_nats: float = 0.0):
         self.startup_frames = int(startup_frames)
         self.startup_rate = float(startup_rate_radps)
         self.recover_frames = int(recover_frames)
         self.recover_p = float(recover_p)
         self.gap_frames = float(gap_frames)
+        self.prune_nats = float(prune_nats)
 
     def uses_bank(self) -> bool:
         return self.startup_rate > 0 and self.startup_frames > 1
@@ -60,6 +64,26 @@ class RestartPolicy:
         for k in range(d):
             grid[1 + 2 * k, k], grid[2 + 2 * k, k] = -r, r
         return grid
+
+    def survivors(self, loglik: np.ndarray):
+        """The hypotheses of a bank to keep, given their log-likelihoods (H,): indices in their order,
+        or None to keep them all.
+
+        A hypothesis ``prune_nats`` behind the best has a posterior weight of at most
+        ``exp(-prune_nats)`` against it (``e^-100 = 4e-44``: nothing in float64 beside the best's
+        weight of 1), so the bank's output (the best hypothesis, the weighted mixture's sd) is the
+        same without it; it could only matter by overtaking the best later, gaining that many nats
+        in the frames left (on the methods table's recordings the eventual winner was never more
+        than 6 behind).  The best two are kept whatever their gap, so a bank stays a bank (two or
+        more hypotheses) until it collapses."""
+        if self.prune_nats <= 0 or len(loglik) <= 2:
+            return None
+        keep = loglik >= loglik.max() - self.prune_nats
+        if keep.all():
+            return None
+        if keep.sum() < 2:
+            keep[np.argsort(-loglik, kind="stable")[:2]] = True
+        return np.nonzero(keep)[0]
 
     def collapses(self, frames_since_start: int) -> bool:
         """Does a bank that has seen this many frames collapse now?"""

@@ -117,6 +117,21 @@ _TR_INIT_VAR = 1e-8
 the centre (where the root starts), made positive so that P stays invertible."""
 
 
+_CHI2_TABLES: dict = {}
+
+
+def _chi2_table(p: float, top: int) -> np.ndarray:
+    """``[nan, chi2.isf(p, 1), ..., chi2.isf(p, top)]`` (the upper ``p`` quantile for every number of
+    degrees of freedom up to ``top``), computed once per process for each ``(p, top)``: the compiled
+    steady loop's tables (a method is built per run, and scipy takes milliseconds for them)."""
+    key = (float(p), int(top))
+    hit = _CHI2_TABLES.get(key)
+    if hit is None:
+        from scipy.stats import chi2
+        hit = _CHI2_TABLES[key] = np.r_[np.nan, chi2.isf(float(p), np.arange(1, int(top) + 1, dtype=float))]
+    return hit
+
+
 def _translation_prior(sd_m: float, return_tau_s: float, accel_tau_s: float, tau_s: float):
     """The free root's model, per world axis, over ``[a, v_c, p_c, m, v, p]`` (m/s^2, m/s, m, m/s^2,
     m/s, m; world frame).
@@ -533,6 +548,8 @@ class ModelBasedMethod:
 
     def _h_rows(self, idx):
         """The measurement function of the units ``idx``: state points (N, n) -> readings (N, 3 len(idx)), g."""
+        if len(idx) == len(self.model.units):          # every unit, in order: no copy
+            return lambda X: self._predict_readings(X).reshape(len(X), -1)
         return lambda X: self._predict_readings(X)[:, idx].reshape(len(X), -1)
 
     def _predict_readings(self, X: np.ndarray) -> np.ndarray:
@@ -579,14 +596,16 @@ class ModelBasedMethod:
         # the rows that still need it (the readings at a trial step first, their Jacobian only
         # where the step is taken), which gives every row the numbers it had when all the rows
         # were computed at every step (the sensor model is evaluated point by point).
+        h_rows = self._h_rows(idx)
+
         def readings(X):
             """Readings at X (h, m)."""
-            return self._predict_readings(X)[:, idx].reshape(len(X), m)
+            return h_rows(X)
 
         def jacobian(X):
             """Central-difference Jacobian (h, m, n) at X (h, n), from one call."""
             pts = (X[:, None, :] + offsets[None]).reshape(-1, n)
-            Z = self._predict_readings(pts)[:, idx].reshape(len(X), 2 * n, m)
+            Z = h_rows(pts).reshape(len(X), 2 * n, m)
             return np.swapaxes(Z[:, :n] - Z[:, n:2 * n], 1, 2) / (2 * step)
 
         def cost(X, h, rows):
@@ -1245,16 +1264,14 @@ class ModelBasedMethod:
             return None
         consts = self._steady_consts
         if consts is None:
-            from scipy.stats import chi2
             h = self.h
             sf = (h._k_parent, h._k_origin, h._k_off, h._k_nax, h._k_axes, h._k_useg, h._k_upos, h._k_uRT,
                   np.ascontiguousarray(h._g_hat, dtype=float), 1.0 / G0_MPS2)
             W = self._lock_frames
             # the window's chi-square levels for every possible sum of its measurement counts (the values
             # chi2_isf gives, element by element)
-            dof = np.arange(1, max(W, 1) * 3 * (len(self.model.units) + len(self._gidx)) + 1, dtype=float)
-            chi2_lock = np.r_[np.nan, chi2.isf(self._lock_p, dof)]
-            chi2_cons = np.r_[np.nan, chi2.isf(1e-2, dof)]
+            top = max(W, 1) * 3 * (len(self.model.units) + len(self._gidx))
+            chi2_lock, chi2_cons = _chi2_table(self._lock_p, top), _chi2_table(1e-2, top)
             c = np.array([self.ndof, self.policy.gap_frames, self._nis_gate, self._max_inflate, self._cap_var,
                           self.moving_root, self.estimate_bias, self._b0, self._adapt, self._robust_gate,
                           self._raw_weight, self._nis_memory, self.policy.recover_frames, self._noise_memory_s,

@@ -612,8 +612,13 @@ class ModelBasedMethod:
             e, dx = z[None] - h, X - X0[rows]
             return np.einsum("hm,mk,hk->h", e, R_inv, e) + np.einsum("hn,hnk,hk->h", dx, P0_inv[rows], dx)
 
+        # a diagonal prior (the usual start; not a restart that carries a block over): J P0 as a
+        # column scaling, which is the product J @ P0 term by term (its other terms are exact zeros)
+        p0_diag = np.einsum("hii->hi", P0)
+        diag = np.count_nonzero(P0) == np.count_nonzero(p0_diag)
+
         def gain(Jac, rows):
-            JP = Jac @ P0[rows]
+            JP = Jac * p0_diag[rows][:, None, :] if diag else Jac @ P0[rows]
             S = JP @ np.swapaxes(Jac, 1, 2) + R
             return S, np.swapaxes(np.linalg.solve(S, JP), 1, 2)                  # K (h, n, m)
 
@@ -654,7 +659,8 @@ class ModelBasedMethod:
                 break
         S, K = gain(Jac, slice(None))
         A = np.eye(n)[None] - K @ Jac
-        P = A @ P0 @ np.swapaxes(A, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)          # Joseph form
+        AP = A * p0_diag[:, None, :] if diag else A @ P0
+        P = AP @ np.swapaxes(A, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)               # Joseph form
         ll = -0.5 * J - np.log(np.diagonal(np.linalg.cholesky(S), axis1=1, axis2=2)).sum(axis=1)
         r = slice(d, 2 * d)
         P[:, r, :] = 0.0

@@ -90,39 +90,6 @@ def _cho_solve(L, B):
 
 
 @njit
-def _pxz_pairs(dX, dZ, w):
-    """``w dX^T dZ`` for the cubature deviations, whose points come in pairs ``dX[n + i] = -dX[i]``:
-    ``w dX[:n]^T (dZ[:n] - dZ[n:])``, half the products (the same sum, grouped by pair)."""
-    n = dX.shape[1]
-    A = np.ascontiguousarray(dX[:n])
-    D = np.ascontiguousarray(dZ[:n]) - np.ascontiguousarray(dZ[n:2 * n])
-    return w * (A.T @ D)
-
-
-@njit
-def _lr_times(Lr, Kt):
-    """``Lr @ Kt`` for a noise factor Lr (m, m) that is block diagonal (units' 3 x 3 blocks; the
-    usual case) over its nonzeros only; a dense Lr through the BLAS product."""
-    m = Lr.shape[0]
-    nnz = 0
-    for r in range(m):
-        for c in range(m):
-            if Lr[r, c] != 0.0:
-                nnz += 1
-    if nnz > 3 * m:
-        return np.ascontiguousarray(Lr) @ Kt
-    k = Kt.shape[1]
-    out = np.zeros((m, k))
-    for r in range(m):
-        for c in range(m):
-            v = Lr[r, c]
-            if v != 0.0:
-                for j in range(k):
-                    out[r, j] += v * Kt[c, j]
-    return out
-
-
-@njit
 def _cub_points(x, P, sqrt_n):
     """The cubature points of every hypothesis: ``dX`` (H, 2n, n) = ``+-sqrt(n) L^T`` rows and ``pts``
     (H, 2n + 1, n) = ``x + dX``, then ``x`` itself (raises ``LinAlgError`` where ``P`` is not
@@ -187,14 +154,14 @@ def _cub_gain(x, dX, dZ, Pzz0, R, Lr_tw, innov):
     for h in range(H):
         hr = h if R.shape[0] > 1 else 0
         Pzz = Pzz0[h] + R[hr]
-        Pxz = _pxz_pairs(dX[h], dZ[h], w)
+        Pxz = w * (dX[h].T @ dZ[h])
         Pxz_all[h] = Pxz
         c = np.linalg.cholesky(Pzz)
         S_chol[h] = c
         Kt = _cho_solve(c, np.ascontiguousarray(Pxz.T))                        # (m, n) = K^T
         x_new[h] = x[h] + innov[h] @ Kt
         C[:n2] = dX[h] - dZ[h] @ Kt
-        C[n2:] = _lr_times(Lr_tw[hr], Kt)
+        C[n2:] = Lr_tw[hr] @ Kt
         Pn = w * (C.T @ C)
         P_new[h] = 0.5 * (Pn + Pn.T)
         y = _fwd(c, np.ascontiguousarray(innov[h]).reshape(m, 1))

@@ -32,7 +32,7 @@ import numpy as np
 
 from .._jit import njit
 from .fastmodel import _sf_kernel
-from .kalman import _bwd, _cho_solve, _fwd, _lr_times, _pxz_pairs
+from .kalman import _bwd, _cho_solve, _fwd
 
 # indices into the scalar state array
 T_PREV, K, NIS, DT_REG, DT_REG_SET, BAD, RESTART, LOST, LOST_MON, DIS, RESET_LEFT, N_ALPHA, WIN_I, \
@@ -308,7 +308,7 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
                 return False
 
     # ---- the gain and the covariance (sigma-point Joseph form)
-    Pxz = _pxz_pairs(dX, dZ, w)
+    Pxz = w * (dX.T @ dZ)
     if over:
         Pzz = Pzz0 + Ru
         try:
@@ -326,7 +326,7 @@ def _frame(i, t, f_row, x, P, F, Q, st, alpha, win, q_good, idx, R0, R0_chol_T, 
     x_new = xp + innov @ Kt
     C = np.empty((n2 + m, n))
     C[:n2] = dX - dZ @ Kt
-    C[n2:] = _lr_times(Lr_tw, Kt)
+    C[n2:] = Lr_tw @ Kt
     Pn = w * (C.T @ C)
     P_new = 0.5 * (Pn + Pn.T)
 

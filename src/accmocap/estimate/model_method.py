@@ -1081,9 +1081,6 @@ class ModelBasedMethod:
             extra_var = None
             if first and vrow.any():
                 x, P, ll = self._first_update(x, P, f_g[i], vrow)
-                keep = self.policy.survivors(ll)
-                if keep is not None:             # hypotheses far behind the best: dropped (RestartPolicy.survivors)
-                    x, P, ll = x[keep], P[keep], ll[keep]
             elif vrow.any() or (grow is not None and grow.any()):
                 if grow is None:
                     idx, R0, R_chol_T = self._rows(vrow, chol=True)
@@ -1113,8 +1110,8 @@ class ModelBasedMethod:
                         x, P = up.x, up.P
                     eps = up.nis
                     ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
-                    keep = self.policy.survivors(ll)
-                    if keep is not None:
+                    keep = self.policy.survivors(ll, k + 1 - k0)
+                    if keep is not None:         # hypotheses far behind the best: dropped (RestartPolicy.survivors)
                         x, P, ll = x[keep], P[keep], ll[keep]
                 else:
                     R = R0

@@ -70,7 +70,7 @@ class ModelParams:
     unobservable_sd_cap_deg: float = 180.0
     startup_frames: int = 25
     startup_rate_degps: float = 150.0
-    startup_prune_nats: float = 100.0
+    startup_prune_nats: float = 1000.0
     nis_gate: float = 3.0
     nis_memory: float = 0.9
     max_inflate: float = 1.5

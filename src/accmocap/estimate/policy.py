@@ -39,7 +39,8 @@ class RestartPolicy:
         normalised innovation squared exceeds its chi-square level at ``recover_p`` (0: off).
     gap_frames : a time step longer than this many regular sample periods is a gap (0: off).
     prune_nats : a hypothesis of the bank whose log-likelihood falls more than this far behind the
-        best one's is dropped (0: never), the best two always kept (see :meth:`survivors`).
+        best one's is dropped (0: never), from the bank's ``prune_from_frame``-th frame on, the best
+        two always kept (see :meth:`survivors`).
     """
 
     def __init__(self, startup_frames: int, startup_rate_radps: float, recover_frames: int, recover_p: float,
@@ -65,18 +66,26 @@ class RestartPolicy:
             grid[1 + 2 * k, k], grid[2 + 2 * k, k] = -r, r
         return grid
 
-    def survivors(self, loglik: np.ndarray):
+    prune_from_frame = 5
+    """Frames a bank has seen before it prunes: over the first few the order of the hypotheses can
+    still turn over by hundreds of nats (a trust case with fast motion and faults: the eventual best
+    was 100 nats behind at its second frame)."""
+
+    def survivors(self, loglik: np.ndarray, frames_seen: int | None = None):
         """The hypotheses of a bank to keep, given their log-likelihoods (H,): indices in their order,
         or None to keep them all.
 
         A hypothesis ``prune_nats`` behind the best has a posterior weight of at most
-        ``exp(-prune_nats)`` against it (``e^-100 = 4e-44``: nothing in float64 beside the best's
-        weight of 1), so the bank's output (the best hypothesis, the weighted mixture's sd) is the
-        same without it; it could only matter by overtaking the best later, gaining that many nats
-        in the frames left (on the methods table's recordings the eventual winner was never more
-        than 6 behind).  The best two are kept whatever their gap, so a bank stays a bank (two or
+        ``exp(-prune_nats)`` against it (``e^-1000``: nothing in float64 beside the best's weight of
+        1), so the bank's output (the best hypothesis, the weighted mixture's sd) is the same without
+        it; it could only matter by overtaking the best later, gaining that many nats in the frames
+        left (on the methods table's recordings the eventual winner was never more than 6 behind;
+        on a trust case with faults, 100 nats at the bank's second frame: hence ``frames_seen``, the
+        frames the bank has seen, and nothing pruned before ``prune_from_frame``).  The best two are kept whatever their gap, so a bank stays a bank (two or
         more hypotheses) until it collapses."""
         if self.prune_nats <= 0 or len(loglik) <= 2:
+            return None
+        if frames_seen is not None and frames_seen < self.prune_from_frame:
             return None
         keep = loglik >= loglik.max() - self.prune_nats
         if keep.all():

@@ -11,9 +11,12 @@ machine --, best of ``--repeat``):
 * the lean sensor model for one frame's cubature points, compiled and numpy, against
   ``accmocap.kinematics.sensor_model``;
 * with ``--fullbody``: the 27-DOF ``fullbody`` preset (swing, 100 Hz), whole recording and after the
-  start-up, compiled kernels only (the numpy path takes minutes there).
+  start-up, compiled kernels only (the numpy path takes minutes there);
+* with ``--breakdown``: where one whole run's CPU time goes inside the method (the first frame's
+  fit, the cubature updates of the start-up bank, the compiled steady loop, the closed-form checks
+  of the bank frames), compiled kernels, for ``arm`` and (with ``--fullbody``) ``fullbody``.
 
-    PYTHONPATH=src python benchmarks/bench_model_estimator.py [--seconds 20] [--repeat 3] [--fullbody]
+    PYTHONPATH=src python benchmarks/bench_model_estimator.py [--seconds 20] [--repeat 3] [--fullbody] [--breakdown]
 """
 
 from __future__ import annotations
@@ -64,11 +67,49 @@ def run_times(model, motion, seconds, rate, repeat, method="model"):
     return t_short, n, t_long - t_short, len(long.recording) - n
 
 
+def breakdown(model, motion, seconds, rate):
+    """{part: CPU seconds} of one whole ``CapturePipeline.run`` (after a warm-up run), by wrapping the
+    method's parts; 'bank updates' are the cubature updates outside the steady loop."""
+    from accmocap.estimate import model_method as mm
+    rec = simulate(model, make_motion(motion, model), duration_s=seconds, rate_hz=rate,
+                   errors=replace(IDEAL, noise_mg=5.0), seed=0).recording
+    acc = {}
+    saved = []
+
+    def wrap(owner, attr, key):
+        f = getattr(owner, attr)
+        saved.append((owner, attr, f))
+
+        def timed(*a, **k):
+            t0 = time.process_time()
+            try:
+                return f(*a, **k)
+            finally:
+                acc[key] = acc.get(key, 0.0) + time.process_time() - t0
+        setattr(owner, attr, timed)
+
+    pipe = CapturePipeline(model, method="model")
+    pipe.run(rec)
+    for attr, key in (("_first_update", "first-frame fit"), ("_steady_run", "steady loop"),
+                      ("_static_output", "closed-form checks")):
+        wrap(mm.ModelBasedMethod, attr, key)
+    wrap(mm, "cubature_update", "bank updates")
+    try:
+        t0 = time.process_time()
+        pipe.run(rec)
+        acc["whole run"] = time.process_time() - t0
+    finally:
+        for owner, attr, f in saved:
+            setattr(owner, attr, f)
+    return acc, len(rec)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="length of the simulated recording, s")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
     ap.add_argument("--fullbody", action="store_true", help="also the 27-DOF fullbody preset (slow)")
+    ap.add_argument("--breakdown", action="store_true", help="also where one run's time goes inside the method")
     args = ap.parse_args()
     rate = 100.0
     print(f"load average {os.getloadavg()[0]:.2f}; numba {'on' if _jit.jit_enabled() else 'off'}")
@@ -112,6 +153,17 @@ def main():
     t_ref = best_of(lambda: [sensor_model(arm, q, qd, qdd) for _ in range(calls // 4)], args.repeat) / (calls // 4)
     print(f"sensor model, {pts} points per call: lean compiled {t_fast * 1e6:.1f} us, lean numpy {t_np * 1e6:.0f} us, "
           f"sensor_model {t_ref * 1e6:.0f} us")
+    if args.breakdown:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            runs = [("arm", arm, "arm-swing", args.seconds)]
+            if args.fullbody:
+                runs.append(("fullbody", body, "swing", args.seconds / 2))
+            for name, mdl, motion, secs in runs:
+                acc, n = breakdown(mdl, motion, secs, rate)
+                parts = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in acc.items() if k != "whole run")
+                print(f"{name} {secs:g} s ({n} frames), one run: whole {acc['whole run'] * 1e3:.1f} ms "
+                      f"({n / acc['whole run'] / rate:.1f}x real time); {parts}")
     print(f"load average {os.getloadavg()[0]:.2f}")
 
 

@@ -119,6 +119,21 @@ _TR_INIT_VAR = 1e-8
 the centre (where the root starts), made positive so that P stays invertible."""
 
 
+_CHI2_TABLES: dict = {}
+
+
+def _chi2_table(p: float, top: int) -> np.ndarray:
+    """``[nan, chi2.isf(p, 1), ..., chi2.isf(p, top)]`` (the upper ``p`` quantile for every number of
+    degrees of freedom up to ``top``), computed once per process for each ``(p, top)``: the compiled
+    steady loop's tables (a method is built per run, and scipy takes milliseconds for them)."""
+    key = (float(p), int(top))
+    hit = _CHI2_TABLES.get(key)
+    if hit is None:
+        from scipy.stats import chi2
+        hit = _CHI2_TABLES[key] = np.r_[np.nan, chi2.isf(float(p), np.arange(1, int(top) + 1, dtype=float))]
+    return hit
+
+
 def _translation_prior(sd_m: float, return_tau_s: float, accel_tau_s: float, tau_s: float):
     """The free root's model, per world axis, over ``[a, v_c, p_c, m, v, p]`` (m/s^2, m/s, m, m/s^2,
     m/s, m; world frame).
@@ -244,7 +259,7 @@ class ModelBasedMethod:
         self._nis_memory = float(p.nis_memory)
         self._max_inflate = float(p.max_inflate)
         self.policy = RestartPolicy(p.startup_frames, np.radians(float(p.startup_rate_degps)), p.recover_frames,
-                                    p.recover_p, p.gap_frames)
+                                    p.recover_p, p.gap_frames, p.startup_prune_nats)
         self._FQ_cache: dict = {}
         self._rows_cache: dict = {}
         self._steady_consts = None          # the compiled steady loop's constants (built at first use)
@@ -537,6 +552,8 @@ class ModelBasedMethod:
 
     def _h_rows(self, idx):
         """The measurement function of the units ``idx``: state points (N, n) -> readings (N, 3 len(idx)), g."""
+        if len(idx) == len(self.model.units):          # every unit, in order: no copy
+            return lambda X: self._predict_readings(X).reshape(len(X), -1)
         return lambda X: self._predict_readings(X)[:, idx].reshape(len(X), -1)
 
     def _predict_readings(self, X: np.ndarray) -> np.ndarray:
@@ -577,51 +594,77 @@ class ModelBasedMethod:
         R_inv = np.linalg.inv(R)
         P0_inv = np.linalg.inv(P0)
         step = 1e-6                          # rad, rad/s, rad/s^2, m/s^2, g: all well scaled
-        offsets = np.concatenate([np.eye(n) * step, -np.eye(n) * step, np.zeros((1, n))])   # (2n+1, n)
+        offsets = np.concatenate([np.eye(n) * step, -np.eye(n) * step])                    # (2n, n)
 
-        def evaluate(X):
-            """Readings at X (H, m) and their Jacobian (H, m, n), from one call."""
+        # Each hypothesis is a separate problem: every quantity below is computed row by row, on
+        # the rows that still need it (the readings at a trial step first, their Jacobian only
+        # where the step is taken), which gives every row the numbers it had when all the rows
+        # were computed at every step (the sensor model is evaluated point by point).
+        h_rows = self._h_rows(idx)
+
+        def readings(X):
+            """Readings at X (h, m)."""
+            return h_rows(X)
+
+        def jacobian(X):
+            """Central-difference Jacobian (h, m, n) at X (h, n), from one call."""
             pts = (X[:, None, :] + offsets[None]).reshape(-1, n)
-            Z = self._predict_readings(pts)[:, idx].reshape(Hn, 2 * n + 1, m)
-            return Z[:, 2 * n], np.swapaxes(Z[:, :n] - Z[:, n:2 * n], 1, 2) / (2 * step)
+            Z = h_rows(pts).reshape(len(X), 2 * n, m)
+            return np.swapaxes(Z[:, :n] - Z[:, n:2 * n], 1, 2) / (2 * step)
 
-        def cost(X, h):
-            e, dx = z[None] - h, X - X0
-            return np.einsum("hm,mk,hk->h", e, R_inv, e) + np.einsum("hn,hnk,hk->h", dx, P0_inv, dx)
+        def cost(X, h, rows):
+            e, dx = z[None] - h, X - X0[rows]
+            return np.einsum("hm,mk,hk->h", e, R_inv, e) + np.einsum("hn,hnk,hk->h", dx, P0_inv[rows], dx)
 
-        def gain(Jac):
-            S = Jac @ P0 @ np.swapaxes(Jac, 1, 2) + R
-            return S, np.swapaxes(np.linalg.solve(S, Jac @ P0), 1, 2)            # K (H, n, m)
+        # a diagonal prior (the usual start; not a restart that carries a block over): J P0 as a
+        # column scaling, which is the product J @ P0 term by term (its other terms are exact zeros)
+        p0_diag = np.einsum("hii->hi", P0)
+        diag = np.count_nonzero(P0) == np.count_nonzero(p0_diag)
+
+        def gain(Jac, rows):
+            JP = Jac * p0_diag[rows][:, None, :] if diag else Jac @ P0[rows]
+            S = JP @ np.swapaxes(Jac, 1, 2) + R
+            return S, np.swapaxes(np.linalg.solve(S, JP), 1, 2)                  # K (h, n, m)
 
         x = np.array(X0, float)
-        h, Jac = evaluate(x)
-        J = cost(x, h)
+        h = readings(x)
+        Jac = jacobian(x)
+        J = cost(x, h, slice(None))
         active = np.ones(Hn, bool)
         for _ in range(iterations):
-            _, K = gain(Jac)
-            dx = X0 + np.einsum("hnm,hm->hn", K, z[None] - h - np.einsum("hmn,hn->hm", Jac, X0 - x)) - x
-            dx[~active] = 0.0
+            act = np.nonzero(active)[0]
+            _, K = gain(Jac[act], act)
+            xa = x[act]
+            dxa = X0[act] + np.einsum("hnm,hm->hn", K, z[None] - h[act]
+                                      - np.einsum("hmn,hn->hm", Jac[act], X0[act] - xa)) - xa
+            dx = np.zeros_like(x)
+            dx[act] = dxa
             pending = active.copy()
             moved = np.zeros(Hn, bool)
             for _half in range(20):          # the Gauss-Newton step, halved where the cost would rise
-                xt = x + dx
-                ht, Jt = evaluate(xt)
-                Jt_cost = cost(xt, ht)
-                ok = pending & (Jt_cost <= J)
-                conv = ok & (np.abs(xt - x).max(axis=1) < 1e-10)
-                x[ok], h[ok], Jac[ok], J[ok] = xt[ok], ht[ok], Jt[ok], Jt_cost[ok]
-                moved |= ok
-                active &= ~conv
-                pending &= ~ok
+                pr = np.nonzero(pending)[0]
+                xt = x[pr] + dx[pr]
+                ht = readings(xt)
+                Jt_cost = cost(xt, ht, pr)
+                okr = Jt_cost <= J[pr]
+                ok = pr[okr]
+                conv = ok[np.abs(xt[okr] - x[ok]).max(axis=1) < 1e-10]
+                if len(ok):
+                    x[ok], h[ok], J[ok] = xt[okr], ht[okr], Jt_cost[okr]
+                    Jac[ok] = jacobian(x[ok])
+                moved[ok] = True
+                active[conv] = False
+                pending[ok] = False
                 if not pending.any():
                     break
                 dx[pending] *= 0.5
             active &= moved                  # no step lowers the cost: that one is at its minimum
             if not active.any():
                 break
-        S, K = gain(Jac)
+        S, K = gain(Jac, slice(None))
         A = np.eye(n)[None] - K @ Jac
-        P = A @ P0 @ np.swapaxes(A, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)          # Joseph form
+        AP = A * p0_diag[:, None, :] if diag else A @ P0
+        P = AP @ np.swapaxes(A, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)               # Joseph form
         ll = -0.5 * J - np.log(np.diagonal(np.linalg.cholesky(S), axis1=1, axis2=2)).sum(axis=1)
         r = slice(d, 2 * d)
         P[:, r, :] = 0.0
@@ -1071,6 +1114,9 @@ class ModelBasedMethod:
                         x, P = up.x, up.P
                     eps = up.nis
                     ll = ll - 0.5 * eps - np.log(np.diagonal(up.S_chol, axis1=1, axis2=2)).sum(axis=1)
+                    keep = self.policy.survivors(ll, k + 1 - k0)
+                    if keep is not None:         # hypotheses far behind the best: dropped (RestartPolicy.survivors)
+                        x, P, ll = x[keep], P[keep], ll[keep]
                 else:
                     R = R0
                     if self._adapt:
@@ -1225,16 +1271,14 @@ class ModelBasedMethod:
             return None
         consts = self._steady_consts
         if consts is None:
-            from scipy.stats import chi2
             h = self.h
             sf = (h._k_parent, h._k_origin, h._k_off, h._k_nax, h._k_axes, h._k_useg, h._k_upos, h._k_uRT,
                   np.ascontiguousarray(h._g_hat, dtype=float), 1.0 / G0_MPS2)
             W = self._lock_frames
             # the window's chi-square levels for every possible sum of its measurement counts (the values
             # chi2_isf gives, element by element)
-            dof = np.arange(1, max(W, 1) * 3 * (len(self.model.units) + len(self._gidx)) + 1, dtype=float)
-            chi2_lock = np.r_[np.nan, chi2.isf(self._lock_p, dof)]
-            chi2_cons = np.r_[np.nan, chi2.isf(1e-2, dof)]
+            top = max(W, 1) * 3 * (len(self.model.units) + len(self._gidx))
+            chi2_lock, chi2_cons = _chi2_table(self._lock_p, top), _chi2_table(1e-2, top)
             c = np.array([self.ndof, self.policy.gap_frames, self._nis_gate, self._max_inflate, self._cap_var,
                           self.moving_root, self.estimate_bias, self._b0, self._adapt, self._robust_gate,
                           self._raw_weight, self._nis_memory, self.policy.recover_frames, self._noise_memory_s,

@@ -136,7 +136,7 @@ def _register_builtin():
     register_method("model", _model_with_monitor,
                     f"cubature Kalman filter over the whole chain (all units at once); models of up to "
                     f"{MODEL_MAX_DOF} DOF (its cost grows with the cube of the state: the 27-DOF fullbody runs a "
-                    f"few times faster than real time after a start-up of 10-20 s, a 3-DOF arm 150-400 times)",
+                    f"few times faster than real time after a start-up of about 1 s, a 3-DOF arm 200-600 times; with numba)",
                     applies=lambda m: bool(m.units) and m.ndof <= MODEL_MAX_DOF, rank=20)
     from .hybrid import HybridMethod
     register_method("hybrid", HybridMethod,

@@ -22,12 +22,16 @@ the angle covariance is ``J_P C_P J_P^T + J_S C_S J_S^T`` with the Jacobians of
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from .._jit import jit_enabled
 from ..methods.gravity import MethodOutput
 from ..angles.jacobian import angle_jacobian
+from ..angles._kernels import pack_plan
 from ..angles.observability import unobservable_dofs
-from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, solve_joint, sq_norms
+from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, joint_plan, solve_joint, sq_norms
 from ..errors import AccmocapWarning, ObservabilityWarning, warn
 from ..errors import GeometryWarning  # noqa: F401 (defined in errors.py, importable here too)
 from ..model.body import WORLD, BodyModel
@@ -120,6 +124,11 @@ class SeparationMethod:
                     A.transpose(0, 2, 1, 3).reshape(len(W), 3, 3 * plan.m))
         up = model.up_world
         self._hold = {j.name: held_dof(j, up) for j in model.joints}
+        # the constants of the compiled kernels (accmocap.separate._kernels): each joint's packed plan,
+        # each query's distances |p_k - x| from the units (m), as _extra_var computes them
+        self._packed = {j.name: pack_plan(joint_plan(j, self._hold[j.name])) for j in model.joints}
+        self._dist_m = {(seg, key): np.linalg.norm(plan.positions_m - qw.point_m[None], axis=1)
+                        for seg, plan in self.plans.items() for key, qw in plan.queries.items()}
         self.unobservable = unobservable_dofs(model)
         if warn_unobservable and self.unobservable:
             warn(f"{mode} cannot observe " + "; ".join(f"{d} ({why})" for d, why in self.unobservable.items())
@@ -223,7 +232,8 @@ class SeparationMethod:
         through the motion term ``K``, whose size is read from the units' own spread (``|f_k - u| /
         |p_k - x|``, the largest over the units).  A fixed geometry error does not average out, so it is
         added to every frame's variance."""
-        n = f_g.shape[0]
+        if jit_enabled():
+            return self._extra_var_compiled(f_g, valid, est)
         out = {}
         for seg, plan in self.plans.items():
             idx = plan.unit_index
@@ -238,7 +248,7 @@ class SeparationMethod:
             for key, qw in plan.queries.items():
                 W = np.asarray(qw.W_by_pattern, float)[codes]          # (N, m)
                 u = est[(seg, key)][0]
-                d = np.linalg.norm(plan.positions_m - qw.point_m[None], axis=1)        # (m,) m
+                d = self._dist_m[(seg, key)]                           # (m,) m
                 with np.errstate(invalid="ignore", divide="ignore"):
                     k_est = np.where(v & (d[None] > 1e-3), np.linalg.norm(fs - u[:, None], axis=2) / d[None], 0.0)
                 kk = np.nan_to_num(k_est.max(axis=1))                  # (N,) g/m, the size of K
@@ -247,12 +257,32 @@ class SeparationMethod:
                 out[(seg, key)] = np.nan_to_num(ev)
         return out
 
+    def _extra_var_compiled(self, f_g, valid, est) -> dict:
+        """:meth:`_extra_var` by :func:`accmocap.separate._kernels.extra_rows` (the numpy code above is
+        the reference)."""
+        from ._kernels import extra_rows
+        from ..fuse._kernels import ro
+        f = ro(np.asarray(f_g, float))
+        v = ro(np.zeros((1, 1), bool) if valid is None else np.asarray(valid, bool))
+        out = {}
+        for seg, plan in self.plans.items():
+            idx, R = ro(plan.unit_index.astype(np.int64)), ro(plan.R_segment_unit)
+            for key, qw in plan.queries.items():
+                ev = np.empty(f.shape[0])
+                extra_rows(f, idx, v, valid is not None, R, ro(np.asarray(qw.W_by_pattern, float)),
+                           ro(self._dist_m[(seg, key)]), float(qw.offset_m), ro(est[(seg, key)][0]),
+                           self._mount_var, self._pos_var_m2, ev)
+                out[(seg, key)] = ev
+        return out
+
     # ------------------------------------------------------------------ separation (shared with `separate`)
     def segment_estimates(self, f_g: np.ndarray, valid: np.ndarray | None = None) -> dict:
         """Per segment and query point: ``(u (N,3) g in the segment frame, C (N,3,3) or (3,3) g^2,
         excluded (N,) bool, lost (N,) bool, none (N,) bool)``.  Keys ``(segment, "origin")`` (the
         segment's joint centre) and ``(segment, child_joint_name)``.  ``lost``: too few valid units
         remained to separate (gravity and motion mixed); ``none``: no valid unit."""
+        if jit_enabled():
+            return self._segment_estimates_compiled(f_g, valid)
         n = f_g.shape[0]
         out = {}
         zeros = np.zeros(n, dtype=bool)
@@ -280,33 +310,48 @@ class SeparationMethod:
                 out[(seg, key)] = (u, qw.C_by_pattern[codes], excluded, qw.lost_by_pattern[codes], none)
         return out
 
+    def _segment_estimates_compiled(self, f_g, valid) -> dict:
+        """:meth:`segment_estimates` by :func:`accmocap.separate._kernels.separate_rows` (the same bits:
+        the same products summed in the same order)."""
+        from ._kernels import separate_rows
+        from ..fuse._kernels import ro
+        f = ro(np.asarray(f_g, float))
+        n = f.shape[0]
+        v = ro(np.zeros((1, 1), bool) if valid is None else np.asarray(valid, bool))
+        zeros = np.zeros(n, dtype=bool)
+        out = {}
+        for seg, plan in self.plans.items():
+            idx = ro(plan.unit_index.astype(np.int64))
+            full = (1 << plan.m) - 1
+            for key, qw in plan.queries.items():
+                u = np.empty((n, 3))
+                codes = np.empty(n, np.int64)
+                separate_rows(f, idx, v, valid is not None, ro(self._A[(seg, key)]), u, codes)
+                if valid is None or valid[:, plan.unit_index].all():
+                    out[(seg, key)] = (u, qw.C_by_pattern[full], zeros,
+                                       np.full(n, bool(qw.lost_by_pattern[full])), zeros)
+                else:
+                    out[(seg, key)] = (u, qw.C_by_pattern[codes], codes != full, qw.lost_by_pattern[codes],
+                                       codes == 0)
+        return out
+
     # ------------------------------------------------------------------ one step
-    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+    def _joints_numpy(self, est, extra, scale, prev, q, sd, flags):
+        """Every joint's angles, sd and flags from the separated vectors, into q, sd (N, D) and flags
+        (N, J): numpy, vectorised over time (the reference of :meth:`_joints_compiled`)."""
         model = self.model
-        n = len(time_s)
-        prev = state["prev_q"]
-        q = np.zeros((n, model.ndof))
-        sd = np.zeros((n, model.ndof)) if self.with_sd else None
-        flags = np.zeros((n, len(model.joints)), dtype=np.int64)
-        est = self.segment_estimates(f_g, valid)
-        extra = self._extra_var(f_g, valid, est) if self.with_sd and (self._mount_var > 0 or self._pos_var_m2 > 0) \
-            else None
-        new_state = dict(state)
-        scale = None
-        if self.track_jerk is not None and n:
-            est, scale = self._track(state, new_state, time_s, est)
+        n = len(q)
         up = model.up_world
         for ji, j in enumerate(model.joints):
             uS, CS, exS, lostS, noneS = est[(j.segment, "origin")]
+            n2S = sq_norms(uS)
             if j.parent == WORLD:
                 uP, CP = np.broadcast_to(up, (n, 3)), None
                 exP = noneP = np.zeros(n, dtype=bool)
                 # a fixed base sees gravity alone at the root joint: |f0| = 1 g; otherwise the base accelerates
-                n2S = sq_norms(uS)
                 lostP = np.abs(np.sqrt(n2S) - 1.0) > self.root_tol_g
             else:
                 uP, CP, exP, lostP, noneP = est[(j.parent, j.name)]
-                n2S = sq_norms(uS)
             n2 = (sq_norms(uP), n2S)                     # computed once for the solver and the Jacobian
             prev_j = None if prev is None else prev[j.dof_slice]
             hold = self._hold[j.name]
@@ -331,6 +376,59 @@ class SeparationMethod:
                     sd[none, j.dof_slice] = np.nan
             q[:, j.dof_slice] = qj
             flags[:, ji] = fj
+
+    def _joints_compiled(self, est, extra, scale, prev, q, sd, flags):
+        """:meth:`_joints_numpy` by :func:`accmocap.separate._kernels.joint_rows`, one joint per call."""
+        from ._kernels import joint_rows
+        from ..fuse._kernels import ro
+        up = ro(np.asarray(self.model.up_world, float))
+        sing_sin = math.sin(math.radians(self.singular_deg))
+        no_extra = ro(np.zeros(1))
+        no_cov = ro(np.zeros((1, 3, 3)))
+        sd_out = np.zeros((0, q.shape[1])) if sd is None else sd
+
+        def per_row(x):     # the variance factor, a constant or one per sample: 1 or N rows
+            return ro(np.atleast_1d(np.asarray(x, float)))
+
+        for ji, j in enumerate(self.model.joints):
+            uS, CS, exS, lostS, noneS = est[(j.segment, "origin")]
+            sS = 1.0 if scale is None else scale[(j.segment, "origin")]
+            eS = no_extra if extra is None else extra[(j.segment, "origin")]
+            root = j.parent == WORLD
+            if root:
+                uP, CP, sP, eP = uS, no_cov, 1.0, no_extra
+                excluded, lost, none = exS, lostS, noneS
+            else:
+                uP, CP, exP, lostP, noneP = est[(j.parent, j.name)]
+                sP = 1.0 if scale is None else scale[(j.parent, j.name)]
+                eP = no_extra if extra is None else extra[(j.parent, j.name)]
+                excluded, lost, none = exS | exP, lostS | lostP, noneS | noneP
+            ip, fp = self._packed[j.name]
+            d = j.ndof
+            prev_j = np.zeros(d) if prev is None else np.asarray(prev[j.dof_slice], float)
+            joint_rows(ip, fp, sing_sin, root, up, ro(uP), ro(uS),
+                       ro(CS.reshape(-1, 3, 3)), per_row(sS), ro(eS), ro(CP.reshape(-1, 3, 3)), per_row(sP),
+                       ro(eP), ro(excluded), ro(lost), ro(none), self.root_tol_g, ro(prev_j), prev is not None,
+                       sd is not None, j.dof_offset, q, sd_out, flags, ji)
+
+    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+        model = self.model
+        n = len(time_s)
+        prev = state["prev_q"]
+        q = np.zeros((n, model.ndof))
+        sd = np.zeros((n, model.ndof)) if self.with_sd else None
+        flags = np.zeros((n, len(model.joints)), dtype=np.int64)
+        est = self.segment_estimates(f_g, valid)
+        extra = self._extra_var(f_g, valid, est) if self.with_sd and (self._mount_var > 0 or self._pos_var_m2 > 0) \
+            else None
+        new_state = dict(state)
+        scale = None
+        if self.track_jerk is not None and n:
+            est, scale = self._track(state, new_state, time_s, est)
+        if jit_enabled():
+            self._joints_compiled(est, extra, scale, prev, q, sd, flags)
+        else:
+            self._joints_numpy(est, extra, scale, prev, q, sd, flags)
         new_state["prev_q"] = q[-1].copy() if n else prev
         new_state["t_last"] = np.array([float(time_s[-1])]) if n else state["t_last"]
         if self._unobs_idx:

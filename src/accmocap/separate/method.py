@@ -234,6 +234,7 @@ class SeparationMethod:
         added to every frame's variance."""
         if jit_enabled():
             return self._extra_var_compiled(f_g, valid, est)
+        n = f_g.shape[0]
         out = {}
         for seg, plan in self.plans.items():
             idx = plan.unit_index
@@ -242,18 +243,23 @@ class SeparationMethod:
                 n2 = np.einsum("nki,nki->nk", fk, fk)
             v = np.isfinite(n2) if valid is None else valid[:, idx] & np.isfinite(n2)
             n2 = np.where(v, n2, 0.0)
-            # readings in the segment frame, for the spread
-            fs = np.einsum("kij,nkj->nki", plan.R_segment_unit, np.where(v[..., None], fk, 0.0))
             codes = v.astype(np.int64) @ (1 << np.arange(plan.m))
+            # each unit's reading in the segment frame, for the spread
+            fs = [np.einsum("ij,nj->ni", plan.R_segment_unit[k], np.where(v[:, k, None], fk[:, k], 0.0))
+                  for k in range(plan.m)]
             for key, qw in plan.queries.items():
-                W = np.asarray(qw.W_by_pattern, float)[codes]          # (N, m)
+                W2 = np.square(np.asarray(qw.W_by_pattern, float))[codes]          # (N, m) the weights squared
                 u = est[(seg, key)][0]
-                d = self._dist_m[(seg, key)]                           # (m,) m
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    k_est = np.where(v & (d[None] > 1e-3), np.linalg.norm(fs - u[:, None], axis=2) / d[None], 0.0)
-                kk = np.nan_to_num(k_est.max(axis=1))                  # (N,) g/m, the size of K
-                ev = (W * W * n2).sum(axis=1) * self._mount_var \
-                    + kk * kk * ((W * W).sum(axis=1) * self._pos_var_m2 + qw.offset_m ** 2)
+                d = self._dist_m[(seg, key)]                                    # (m,) m
+                kk = np.zeros(n)              # the size of K, g/m: the largest |f_k - u| / |p_k - x| (NaN wins)
+                with np.errstate(invalid="ignore", over="ignore"):
+                    for k in range(plan.m):
+                        if d[k] > 1e-3:
+                            kk = np.maximum(kk, np.where(v[:, k], np.sqrt(sq_norms(fs[k] - u)) / d[k], 0.0))
+                kk = np.nan_to_num(kk)
+                # sums over the m units by einsum (a reduction over a short axis is several times slower)
+                ev = np.einsum("nk,nk->n", W2, n2) * self._mount_var \
+                    + kk * kk * (np.einsum("nk->n", W2) * self._pos_var_m2 + qw.offset_m ** 2)
                 out[(seg, key)] = np.nan_to_num(ev)
         return out
 
@@ -454,8 +460,11 @@ def _apply_rows(A, FT):
 
 
 def _quad(J, C):
-    """Diagonal of ``J C J^T``: J (N, d, 3), C (3, 3) or (N, 3, 3) -> (N, d)."""
-    return np.einsum("nai,ij,naj->na" if C.ndim == 2 else "nai,nij,naj->na", J, C, J)
+    """Diagonal of ``J C J^T``: J (N, d, 3), C (3, 3) or (N, 3, 3) -> (N, d).  Two einsums (``J C``,
+    then the row products): the three-operand einsum loops over the 9 entries of C per row, 2-3x
+    slower; no matrix product, whose summation order changes with the number of rows."""
+    JC = np.einsum("nai,ij->naj" if C.ndim == 2 else "nai,nij->naj", J, C)
+    return np.einsum("nai,nai->na", JC, J)
 
 
 def _col(s):

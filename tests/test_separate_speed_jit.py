@@ -146,15 +146,20 @@ def test_kernels_equal_numpy_parts(name, mode):
         with _jit.jit_disabled():
             est_ref = meth.segment_estimates(f, valid)
             extra_ref = meth._extra_var(f, valid, est_ref)
-        est = meth._segment_estimates_compiled(f, valid)
-        for key, ref in est_ref.items():
-            got = est[key]
-            np.testing.assert_array_equal(got[0], ref[0], err_msg=f"{key} u")     # same sums, same order
-            for a, b in zip(got[1:], ref[1:]):
-                np.testing.assert_array_equal(a, b, err_msg=f"{key}")
-        extra = meth._extra_var_compiled(f, valid, est_ref)
-        for key in extra_ref:
-            _close(extra[key], extra_ref[key], f"{key} extra")
+        for with_extra in (True, False):
+            est, extra = meth._estimates_compiled(f, valid, with_extra)
+            assert est.keys() == est_ref.keys()
+            for key, ref in est_ref.items():
+                got = est[key]
+                np.testing.assert_array_equal(got[0], ref[0], err_msg=f"{key} u")     # same sums, same order
+                for a, b in zip(got[1:], ref[1:]):
+                    np.testing.assert_array_equal(a, b, err_msg=f"{key}")
+            if with_extra:
+                assert extra.keys() == extra_ref.keys()
+                for key in extra_ref:
+                    _close(extra[key], extra_ref[key], f"{key} extra")
+            else:
+                assert extra is None
         # the joints, with and without a previous frame, tracker factors per sample or constant
         for prev in (None, rng.uniform(-1, 1, model.ndof)):
             scale = {k: (rng.uniform(0.2, 1.0, N) if i % 2 else 0.7) for i, k in enumerate(est_ref)}
@@ -205,7 +210,7 @@ def test_kernels_off_under_jit_disabled(monkeypatch):
 
     def boom(*a, **k):
         raise AssertionError("compiled kernel called under jit_disabled()")
-    for name in ("joint_rows", "extra_rows", "separate_rows"):
+    for name in ("joint_rows", "segment_rows"):
         monkeypatch.setattr(K, name, boom)
     with _jit.jit_disabled():
         out, _ = meth.step(meth.init_state(), np.arange(20) * 0.01, f, valid)

@@ -11,8 +11,8 @@ limit):
   the previous sample), the analytic Jacobians of :func:`accmocap.angles.jacobian.angle_jacobian`,
   the angles' variance ``diag(J_S C_S J_S^T) s_S + |J_S|^2 e_S (+ the parent's terms)``, the flags and
   the hold of the last angles where no unit has data (``_forward_fill``).
-* :func:`extra_rows`: one separated vector's geometry-prior variance
-  (:meth:`SeparationMethod._extra_var`).
+* :func:`segment_rows`: one segment's separated vectors (:meth:`SeparationMethod.segment_estimates`,
+  the same bits) and their geometry-prior variance (:meth:`SeparationMethod._extra_var`).
 
 A joint's constants are the ``ip``/``fp`` rows of :func:`accmocap.angles._kernels.pack_plan` (the
 layout the gravity method's kernel uses); the scalar helpers are shared with
@@ -33,7 +33,7 @@ from ..angles._kernels import (FP_C, FP_FTC, FP_HI, FP_LO, FP_PS, IP_D, IP_FRAME
 from ..flags import FLAG_AMBIGUOUS, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED
 from ..fuse._kernels import _about, _cross, _rotT
 
-__all__ = ["joint_rows", "extra_rows"]
+__all__ = ["joint_rows", "segment_rows"]
 
 _NO_DATA = int(FLAG_NO_DATA)
 _SINGULAR = int(FLAG_SINGULAR)
@@ -312,72 +312,73 @@ def joint_rows(ip, fp, sing_sin, root, up, uP, uS, CS, sS, eS, CP, sP, eP, exclu
 
 
 @njit(error_model="numpy")
-def extra_rows(f, unit_idx, valid, has_valid, R, W, dist_m, offset_m, u, mount_var, pos_var_m2, out):
-    """:meth:`SeparationMethod._extra_var` of one separated vector over N samples.
+def segment_rows(f, unit_idx, valid, has_valid, A, with_extra, R, W, dist_m, offset_m, mount_var, pos_var_m2,
+                 U, codes, EV):
+    """One segment's separated vectors over N samples (:meth:`SeparationMethod.segment_estimates`) and,
+    ``with_extra``, their geometry-prior variance (:meth:`SeparationMethod._extra_var`), for its Q
+    query points at once (the readings are read once per sample).
 
-    f (N, K, 3) the readings (unit frames, g); unit_idx (m,) the segment's units; valid (N, K) where
-    ``has_valid``; R (m, 3, 3) ``R_segment_unit``; W (2^m, m) the weights per valid-unit pattern;
-    dist_m (m,) each unit's distance from the query point; offset_m: the point's offset from the
-    units' span; u (N, 3) the separated vector (segment frame, g).  Writes out (N,) g^2."""
+    f (N, K, 3) the readings, unit frames, g; unit_idx (m,) the segment's units; valid (N, K) where
+    ``has_valid``; A (Q, 2^m, 3, 3m) per query and valid-unit pattern, ``u = A_c f`` with ``f`` the
+    stacked readings (a unit without data reads 0), summed over the 3m inputs in the order of
+    ``_apply_rows`` (the same bits); R (m, 3, 3) ``R_segment_unit``; W (Q, 2^m, m) the weights;
+    dist_m (Q, m) each unit's distance from the query point; offset_m (Q,) the point's offset from
+    the units' span.  Writes U (Q, N, 3) segment frame, g; codes (N,) the pattern (bit k: unit k
+    valid); EV (Q, N) g^2 where ``with_extra``."""
     n = f.shape[0]
     m = unit_idx.shape[0]
+    nq = A.shape[0]
+    x = np.zeros(3 * m)
+    fs = np.zeros((m, 3))
     n2 = np.zeros(m)
     ok = np.zeros(m, np.bool_)
     for i in range(n):
+        # ---- the separation
         code = 0
         for k in range(m):
             ui = unit_idx[k]
-            x = f[i, ui, 0] * f[i, ui, 0] + f[i, ui, 1] * f[i, ui, 1] + f[i, ui, 2] * f[i, ui, 2]
-            ok[k] = np.isfinite(x) and (valid[i, ui] if has_valid else True)
-            n2[k] = x if ok[k] else 0.0
-            if ok[k]:
-                code |= 1 << k
-        mount = 0.0
-        ww = 0.0
-        kmax = 0.0
-        for k in range(m):
-            w2 = W[code, k] * W[code, k]
-            mount += w2 * n2[k]
-            ww += w2
-            ke = 0.0
-            if ok[k] and dist_m[k] > 1e-3:    # |R_k f_k - u| / |p_k - x|: the size of K
-                ui = unit_idx[k]
-                e2 = 0.0
-                for a in range(3):
-                    fs = R[k, a, 0] * f[i, ui, 0] + R[k, a, 1] * f[i, ui, 1] + R[k, a, 2] * f[i, ui, 2]
-                    e2 += (fs - u[i, a]) ** 2
-                ke = math.sqrt(e2) / dist_m[k]
-            if ke != ke or kmax != kmax:     # np.max: a NaN wins
-                kmax = np.nan
-            elif ke > kmax:
-                kmax = ke
-        kk = _nan_to_num(kmax)
-        out[i] = _nan_to_num(mount * mount_var + kk * kk * (ww * pos_var_m2 + offset_m ** 2))
-
-
-@njit(error_model="numpy")
-def separate_rows(f, unit_idx, valid, has_valid, A, u_out, code_out):
-    """:meth:`SeparationMethod.segment_estimates` of one query point over N samples: ``u = A_c f``
-    with ``f`` the segment's stacked readings (a unit without data reads 0) and ``c`` the sample's
-    valid-unit pattern, summed over the 3m inputs in the order of ``_apply_rows`` (the same bits).
-
-    f (N, K, 3) unit frames, g; unit_idx (m,); valid (N, K) where ``has_valid``; A (2^m, 3, 3m).
-    Writes u_out (N, 3) segment frame, g, and code_out (N,) the pattern (bit k: unit k valid)."""
-    n = f.shape[0]
-    m = unit_idx.shape[0]
-    x = np.zeros(3 * m)
-    for i in range(n):
-        code = 0
-        for k in range(m):
-            ui = unit_idx[k]
-            ok = valid[i, ui] if has_valid else True
-            if ok:
+            v = valid[i, ui] if has_valid else True
+            if v:
                 code |= 1 << k
             for a in range(3):
-                x[3 * k + a] = f[i, ui, a] if ok else 0.0
-        for a in range(3):
-            acc = x[0] * A[code, a, 0]
-            for r in range(1, 3 * m):
-                acc += x[r] * A[code, a, r]
-            u_out[i, a] = acc
-        code_out[i] = code
+                x[3 * k + a] = f[i, ui, a] if v else 0.0
+        codes[i] = code
+        for c in range(nq):
+            for a in range(3):
+                acc = x[0] * A[c, code, a, 0]
+                for r in range(1, 3 * m):
+                    acc += x[r] * A[c, code, a, r]
+                U[c, i, a] = acc
+        if not with_extra:
+            continue
+        # ---- the geometry priors: the units valid and finite
+        ecode = 0
+        for k in range(m):
+            ui = unit_idx[k]
+            f0, f1, f2 = f[i, ui, 0], f[i, ui, 1], f[i, ui, 2]
+            s2 = (f0 * f0 + f2 * f2) + f1 * f1          # numpy's einsum order
+            ok[k] = np.isfinite(s2) and (valid[i, ui] if has_valid else True)
+            n2[k] = s2 if ok[k] else 0.0
+            if ok[k]:
+                ecode |= 1 << k
+                for a in range(3):
+                    fs[k, a] = R[k, a, 0] * f0 + R[k, a, 1] * f1 + R[k, a, 2] * f2
+        for c in range(nq):
+            mount = 0.0
+            ww = 0.0
+            kmax = 0.0
+            for k in range(m):
+                w2 = W[c, ecode, k] * W[c, ecode, k]
+                mount += w2 * n2[k]
+                ww += w2
+                if ok[k] and dist_m[c, k] > 1e-3:    # |R_k f_k - u| / |p_k - x|: the size of K
+                    e0 = fs[k, 0] - U[c, i, 0]
+                    e1 = fs[k, 1] - U[c, i, 1]
+                    e2 = fs[k, 2] - U[c, i, 2]
+                    ke = math.sqrt((e0 * e0 + e2 * e2) + e1 * e1) / dist_m[c, k]
+                    if ke != ke or kmax != kmax:     # np.maximum: a NaN wins
+                        kmax = np.nan
+                    elif ke > kmax:
+                        kmax = ke
+            kk = _nan_to_num(kmax)
+            EV[c, i] = _nan_to_num(mount * mount_var + kk * kk * (ww * pos_var_m2 + offset_m[c] ** 2))

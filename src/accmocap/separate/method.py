@@ -129,6 +129,17 @@ class SeparationMethod:
         self._packed = {j.name: pack_plan(joint_plan(j, self._hold[j.name])) for j in model.joints}
         self._dist_m = {(seg, key): np.linalg.norm(plan.positions_m - qw.point_m[None], axis=1)
                         for seg, plan in self.plans.items() for key, qw in plan.queries.items()}
+        # and per segment, its queries' tables stacked (accmocap.separate._kernels.segment_rows)
+        self._seg_tables = {}
+        for seg, plan in self.plans.items():
+            keys = list(plan.queries)
+            qws = [plan.queries[k] for k in keys]
+            self._seg_tables[seg] = {
+                "keys": keys, "idx": _ro(plan.unit_index.astype(np.int64)), "R": _ro(plan.R_segment_unit),
+                "A": _ro(np.stack([self._A[(seg, k)] for k in keys])),
+                "W": _ro(np.stack([np.asarray(qw.W_by_pattern, float) for qw in qws])),
+                "dist": _ro(np.stack([self._dist_m[(seg, k)] for k in keys])),
+                "offset": _ro(np.array([qw.offset_m for qw in qws], float))}
         self.unobservable = unobservable_dofs(model)
         if warn_unobservable and self.unobservable:
             warn(f"{mode} cannot observe " + "; ".join(f"{d} ({why})" for d, why in self.unobservable.items())
@@ -232,8 +243,6 @@ class SeparationMethod:
         through the motion term ``K``, whose size is read from the units' own spread (``|f_k - u| /
         |p_k - x|``, the largest over the units).  A fixed geometry error does not average out, so it is
         added to every frame's variance."""
-        if jit_enabled():
-            return self._extra_var_compiled(f_g, valid, est)
         n = f_g.shape[0]
         out = {}
         for seg, plan in self.plans.items():
@@ -263,24 +272,6 @@ class SeparationMethod:
                 out[(seg, key)] = np.nan_to_num(ev)
         return out
 
-    def _extra_var_compiled(self, f_g, valid, est) -> dict:
-        """:meth:`_extra_var` by :func:`accmocap.separate._kernels.extra_rows` (the numpy code above is
-        the reference)."""
-        from ._kernels import extra_rows
-        from ..fuse._kernels import ro
-        f = ro(np.asarray(f_g, float))
-        v = ro(np.zeros((1, 1), bool) if valid is None else np.asarray(valid, bool))
-        out = {}
-        for seg, plan in self.plans.items():
-            idx, R = ro(plan.unit_index.astype(np.int64)), ro(plan.R_segment_unit)
-            for key, qw in plan.queries.items():
-                ev = np.empty(f.shape[0])
-                extra_rows(f, idx, v, valid is not None, R, ro(np.asarray(qw.W_by_pattern, float)),
-                           ro(self._dist_m[(seg, key)]), float(qw.offset_m), ro(est[(seg, key)][0]),
-                           self._mount_var, self._pos_var_m2, ev)
-                out[(seg, key)] = ev
-        return out
-
     # ------------------------------------------------------------------ separation (shared with `separate`)
     def segment_estimates(self, f_g: np.ndarray, valid: np.ndarray | None = None) -> dict:
         """Per segment and query point: ``(u (N,3) g in the segment frame, C (N,3,3) or (3,3) g^2,
@@ -288,7 +279,7 @@ class SeparationMethod:
         segment's joint centre) and ``(segment, child_joint_name)``.  ``lost``: too few valid units
         remained to separate (gravity and motion mixed); ``none``: no valid unit."""
         if jit_enabled():
-            return self._segment_estimates_compiled(f_g, valid)
+            return self._estimates_compiled(f_g, valid, False)[0]
         n = f_g.shape[0]
         out = {}
         zeros = np.zeros(n, dtype=bool)
@@ -316,30 +307,38 @@ class SeparationMethod:
                 out[(seg, key)] = (u, qw.C_by_pattern[codes], excluded, qw.lost_by_pattern[codes], none)
         return out
 
-    def _segment_estimates_compiled(self, f_g, valid) -> dict:
-        """:meth:`segment_estimates` by :func:`accmocap.separate._kernels.separate_rows` (the same bits:
-        the same products summed in the same order)."""
-        from ._kernels import separate_rows
+    def _estimates_compiled(self, f_g, valid, with_extra: bool):
+        """``(segment_estimates(f_g, valid), _extra_var(...) if with_extra else None)`` by
+        :func:`accmocap.separate._kernels.segment_rows`, one call per segment (the separated vectors
+        the same bits; the numpy code is the reference)."""
+        from ._kernels import segment_rows
         from ..fuse._kernels import ro
         f = ro(np.asarray(f_g, float))
         n = f.shape[0]
         v = ro(np.zeros((1, 1), bool) if valid is None else np.asarray(valid, bool))
         zeros = np.zeros(n, dtype=bool)
-        out = {}
+        est, extra = {}, ({} if with_extra else None)
         for seg, plan in self.plans.items():
-            idx = ro(plan.unit_index.astype(np.int64))
+            t = self._seg_tables[seg]
+            nq = len(t["keys"])
+            U = np.empty((nq, n, 3))
+            codes = np.empty(n, np.int64)
+            EV = np.empty((nq, n if with_extra else 0))
+            segment_rows(f, t["idx"], v, valid is not None, t["A"], with_extra, t["R"], t["W"], t["dist"],
+                         t["offset"], self._mount_var, self._pos_var_m2, U, codes, EV)
             full = (1 << plan.m) - 1
-            for key, qw in plan.queries.items():
-                u = np.empty((n, 3))
-                codes = np.empty(n, np.int64)
-                separate_rows(f, idx, v, valid is not None, ro(self._A[(seg, key)]), u, codes)
-                if valid is None or valid[:, plan.unit_index].all():
-                    out[(seg, key)] = (u, qw.C_by_pattern[full], zeros,
-                                       np.full(n, bool(qw.lost_by_pattern[full])), zeros)
+            all_valid = valid is None or valid[:, plan.unit_index].all()
+            for c, key in enumerate(t["keys"]):
+                qw = plan.queries[key]
+                if all_valid:
+                    est[(seg, key)] = (U[c], qw.C_by_pattern[full], zeros, np.full(n, bool(qw.lost_by_pattern[full])),
+                                       zeros)
                 else:
-                    out[(seg, key)] = (u, qw.C_by_pattern[codes], codes != full, qw.lost_by_pattern[codes],
+                    est[(seg, key)] = (U[c], qw.C_by_pattern[codes], codes != full, qw.lost_by_pattern[codes],
                                        codes == 0)
-        return out
+                if with_extra:
+                    extra[(seg, key)] = EV[c]
+        return est, extra
 
     # ------------------------------------------------------------------ one step
     def _joints_numpy(self, est, extra, scale, prev, q, sd, flags):
@@ -424,9 +423,12 @@ class SeparationMethod:
         q = np.zeros((n, model.ndof))
         sd = np.zeros((n, model.ndof)) if self.with_sd else None
         flags = np.zeros((n, len(model.joints)), dtype=np.int64)
-        est = self.segment_estimates(f_g, valid)
-        extra = self._extra_var(f_g, valid, est) if self.with_sd and (self._mount_var > 0 or self._pos_var_m2 > 0) \
-            else None
+        want_extra = self.with_sd and (self._mount_var > 0 or self._pos_var_m2 > 0)
+        if jit_enabled():
+            est, extra = self._estimates_compiled(f_g, valid, want_extra)
+        else:
+            est = self.segment_estimates(f_g, valid)
+            extra = self._extra_var(f_g, valid, est) if want_extra else None
         new_state = dict(state)
         scale = None
         if self.track_jerk is not None and n:
@@ -457,6 +459,13 @@ def _apply_rows(A, FT):
             o += FT[r] * A[..., i, r]
         out[:, i] = o
     return out
+
+
+def _ro(a):
+    """A read-only C-contiguous copy (the kernels' constant inputs: one compiled signature)."""
+    a = np.array(a, order="C")
+    a.flags.writeable = False
+    return a
 
 
 def _quad(J, C):

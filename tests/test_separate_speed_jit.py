@@ -210,8 +210,33 @@ def test_kernels_off_under_jit_disabled(monkeypatch):
 
     def boom(*a, **k):
         raise AssertionError("compiled kernel called under jit_disabled()")
-    for name in ("joint_rows", "segment_rows"):
+    for name in ("joint_rows", "segment_rows", "iir_rows"):
         monkeypatch.setattr(K, name, boom)
     with _jit.jit_disabled():
         out, _ = meth.step(meth.init_state(), np.arange(20) * 0.01, f, valid)
     assert out.q_rad.shape == (20, model.ndof)
+
+
+def test_iir_rows_equals_lfilter():
+    """The compiled tracking filter gives scipy's lfilter bits: the tracker's own filters, and random
+    coefficients with a[0] != 1 and a random state.  An empty input leaves the state as it is (scipy
+    1.17 returns an uninitialised state there; _track never filters an empty input)."""
+    from scipy.signal import lfilter
+
+    from accmocap.separate._kernels import iir_rows
+    from accmocap.separate.tracking import ca_tracker
+    rng = np.random.default_rng(5)
+    filters = [ca_tracker(dt, sd, 200.0)[:2] for dt, sd in ((0.01, 0.005), (0.002, 0.02))]
+    filters.append((rng.normal(size=4), np.r_[1.7, rng.normal(size=3) * 0.3]))
+    for b, a in filters:
+        for n in (0, 1, N):
+            x = rng.normal(size=(n, 3))
+            z = rng.normal(size=(len(b) - 1, 3))
+            y, zz = np.empty((n, 3)), z.copy()
+            iir_rows(np.asarray(b, float), np.asarray(a, float), x, zz, y)
+            if n == 0:
+                np.testing.assert_array_equal(zz, z)
+                continue
+            y_ref, z_ref = lfilter(b, a, x, axis=0, zi=z)
+            np.testing.assert_array_equal(y, y_ref)
+            np.testing.assert_array_equal(zz, z_ref)

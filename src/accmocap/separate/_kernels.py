@@ -13,6 +13,8 @@ limit):
   the hold of the last angles where no unit has data (``_forward_fill``).
 * :func:`segment_rows`: one segment's separated vectors (:meth:`SeparationMethod.segment_estimates`,
   the same bits) and their geometry-prior variance (:meth:`SeparationMethod._extra_var`).
+* :func:`iir_rows`: the tracking filter (``scipy.signal.lfilter`` of :meth:`SeparationMethod._track`,
+  the same bits).
 
 A joint's constants are the ``ip``/``fp`` rows of :func:`accmocap.angles._kernels.pack_plan` (the
 layout the gravity method's kernel uses); the scalar helpers are shared with
@@ -33,7 +35,7 @@ from ..angles._kernels import (FP_C, FP_FTC, FP_HI, FP_LO, FP_PS, IP_D, IP_FRAME
 from ..flags import FLAG_AMBIGUOUS, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED
 from ..fuse._kernels import _about, _cross, _rotT
 
-__all__ = ["joint_rows", "segment_rows"]
+__all__ = ["joint_rows", "segment_rows", "iir_rows"]
 
 _NO_DATA = int(FLAG_NO_DATA)
 _SINGULAR = int(FLAG_SINGULAR)
@@ -382,3 +384,22 @@ def segment_rows(f, unit_idx, valid, has_valid, A, with_extra, R, W, dist_m, off
                         kmax = ke
             kk = _nan_to_num(kmax)
             EV[c, i] = _nan_to_num(mount * mount_var + kk * kk * (ww * pos_var_m2 + offset_m[c] ** 2))
+
+
+@njit(error_model="numpy")
+def iir_rows(b, a, x, z, y):
+    """``y, z = scipy.signal.lfilter(b, a, x, axis=0, zi=z)`` for x (N, 3), in place: z (order, 3) the
+    filter state in and out, y (N, 3) written.  The same operations in the same order as scipy's
+    direct form II transposed (coefficients over a[0], then per sample ``y = z0 + b0 x``,
+    ``z_k = (z_{k+1} + b_{k+1} x) - a_{k+1} y``, the last ``b x - a y``): the same bits."""
+    order = z.shape[0]
+    bn = b / a[0]
+    an = a / a[0]
+    for c in range(x.shape[1]):
+        for i in range(x.shape[0]):
+            xi = x[i, c]
+            yi = z[0, c] + bn[0] * xi
+            for k in range(order - 1):
+                z[k, c] = z[k + 1, c] + xi * bn[k + 1] - yi * an[k + 1]
+            z[order - 1, c] = xi * bn[order] - yi * an[order]
+            y[i, c] = yi

@@ -189,7 +189,6 @@ class SeparationMethod:
     def _track(self, state, new_state, time_s, est):
         """Causal smoothing of every separated vector; returns the new estimates and, per key, the
         factor (scalar or (N,)) by which the smoothing scales the noise variance."""
-        from scipy.signal import lfilter
         n = len(time_s)
         n_seen = 0 if state["n_seen"] is None else int(state["n_seen"][0])
         new_state["n_seen"] = np.array([n_seen + n])
@@ -219,12 +218,12 @@ class SeparationMethod:
                 # next sample -- exactly what a first chunk of one sample does (below), so that a run
                 # gives the same bits however it is split into chunks
                 zi = zi0[:, None] * u[0]
-                y1, zf = lfilter(b, a, u[1:], axis=0, zi=zi)
+                y1, zf = _lfilter(b, a, u[1:], zi)
                 y = np.concatenate([u[:1], y1])
             else:
                 if zi is None:   # the filter at rest on the first sample (a first chunk of one sample)
                     zi = zi0[:, None] * last
-                y, zf = lfilter(b, a, u, axis=0, zi=zi)
+                y, zf = _lfilter(b, a, u, zi)
             new_state[f"zi:{seg}:{key}"] = zf
             new_state[f"last:{seg}:{key}"] = u[-1].copy() if n else last
             out[(seg, key)] = (y, C, ex, lost, none)
@@ -459,6 +458,20 @@ def _apply_rows(A, FT):
             o += FT[r] * A[..., i, r]
         out[:, i] = o
     return out
+
+
+def _lfilter(b, a, u, zi):
+    """``scipy.signal.lfilter(b, a, u, axis=0, zi=zi)`` for u (N, 3): by the compiled
+    :func:`accmocap.separate._kernels.iir_rows` (the same bits) where numba is enabled."""
+    if not jit_enabled():
+        from scipy.signal import lfilter
+        return lfilter(b, a, u, axis=0, zi=zi)
+    from ._kernels import iir_rows
+    from ..fuse._kernels import ro
+    y = np.empty((len(u), 3))
+    z = np.array(zi, float)
+    iir_rows(ro(np.asarray(b, float)), ro(np.asarray(a, float)), ro(np.asarray(u, float)), z, y)
+    return y, z
 
 
 def _ro(a):

@@ -62,6 +62,15 @@ def _nan_to_num(x):
 
 
 @njit(error_model="numpy")
+def _wrap(q, lo, hi):
+    """:func:`accmocap.angles._kernels.wrap_lim1`, whose result inside the limits is ``q + 0.0`` (the
+    unshifted angle scores 0, every shift more): that case without the scoring."""
+    if lo <= q <= hi:
+        return q + 0.0
+    return wrap_lim1(q, lo, hi)
+
+
+@njit(error_model="numpy")
 def joint_rows(ip, fp, sing_sin, root, up, uP, uS, CS, sS, eS, CP, sP, eP, excluded, lost, none, root_tol_g,
                prev, has_prev, with_sd, off, q_out, sd_out, flags_out, jcol):
     """One joint of :meth:`SeparationMethod.step` over N samples.
@@ -129,7 +138,7 @@ def joint_rows(ip, fp, sing_sin, root, up, uP, uS, CS, sS, eS, CP, sP, eP, exclu
             if mag < sing_sin ** 2:
                 flags |= _SINGULAR
             lo, hi = fp[FP_LO], fp[FP_HI]
-            xq = wrap_lim1(q1, lo, hi)
+            xq = _wrap(q1, lo, hi)
             if not maxz(lo - xq) + maxz(xq - hi) <= IN_LIMITS_TOL_RAD:
                 flags |= _OUT_OF_LIMITS
             q[0] = xq
@@ -155,7 +164,7 @@ def joint_rows(ip, fp, sing_sin, root, up, uP, uS, CS, sS, eS, CP, sP, eP, exclu
                 dl = 0.0
                 for r in range(d):
                     lo, hi = fp[FP_LO + r], fp[FP_HI + r]
-                    xq = wrap_lim1(cand[b, r], lo, hi)
+                    xq = _wrap(cand[b, r], lo, hi)
                     cand[b, r] = xq
                     dl += maxz(lo - xq) + maxz(xq - hi)
                 if b == 0:

@@ -18,6 +18,10 @@ Uncertainty: each estimate is a weighted sum of readings, so its covariance is
 ``sum_i w_i^2 R_i Sigma_i R_i^T`` (the ``k/(k-1)`` and ``1/(k-1)`` weights of eq. 33-37);
 the angle covariance is ``J_P C_P J_P^T + J_S C_S J_S^T`` with the Jacobians of
 :func:`accmocap.angles.jacobian.angle_jacobian` (the parent's units enter through ``C_P``).
+
+Speed: where numba is enabled (:mod:`accmocap._jit`) the per-frame work (separation, geometry-prior
+variance, tracking filter, the joints) runs in the compiled kernels of
+:mod:`accmocap.separate._kernels`; the numpy code here is the reference they are tested against.
 """
 
 from __future__ import annotations

@@ -75,7 +75,8 @@ def _arm_plus_one():
 
 MODELS = {"arm": lambda: am.load_model("arm"), "arm+1": _arm_plus_one, "fullbody": lambda: am.load_model("fullbody"),
           "chain7": lambda: _chain_model(7), "chain11": lambda: _chain_model(11)}
-CASES = [(name, mode) for name in MODELS for mode in ("dual", "rigid") if not (mode == "rigid" and name in ("arm", "fullbody"))]
+CASES = [(name, mode) for name in MODELS for mode in ("dual", "rigid")
+         if not (mode == "rigid" and name in ("arm", "fullbody"))]     # rigid needs 3 units on a segment
 
 
 def _method(model, mode, **kw):
@@ -177,7 +178,8 @@ def test_kernels_equal_numpy_parts(name, mode):
 @pytest.mark.skipif(not _jit.HAVE_NUMBA, reason="the whole step compiled needs numba (the parts run without it above)")
 @pytest.mark.parametrize("name, mode", CASES, ids=[f"{n}-{m}" for n, m in CASES])
 @pytest.mark.parametrize("opts", [{}, {"with_sd": False}, {"track_jerk_g_ps3": None},
-                                  {"mounting_sd_deg": 0.0, "position_sd_mm": 0.0}], ids=["default", "nosd", "persample", "nopriors"])
+                                  {"mounting_sd_deg": 0.0, "position_sd_mm": 0.0}],
+                         ids=["default", "nosd", "persample", "nopriors"])
 def test_step_compiled_equals_numpy(name, mode, opts):
     """``step`` with the kernels and with numpy, in chunks (the state carried across them)."""
     model = MODELS[name]()

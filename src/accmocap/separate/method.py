@@ -18,16 +18,24 @@ Uncertainty: each estimate is a weighted sum of readings, so its covariance is
 ``sum_i w_i^2 R_i Sigma_i R_i^T`` (the ``k/(k-1)`` and ``1/(k-1)`` weights of eq. 33-37);
 the angle covariance is ``J_P C_P J_P^T + J_S C_S J_S^T`` with the Jacobians of
 :func:`accmocap.angles.jacobian.angle_jacobian` (the parent's units enter through ``C_P``).
+
+Speed: where numba is enabled (:mod:`accmocap._jit`) the per-frame work (separation, geometry-prior
+variance, tracking filter, the joints) runs in the compiled kernels of
+:mod:`accmocap.separate._kernels`; the numpy code here is the reference they are tested against.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from .._jit import jit_enabled
 from ..methods.gravity import MethodOutput
 from ..angles.jacobian import angle_jacobian
+from ..angles._kernels import pack_plan
 from ..angles.observability import unobservable_dofs
-from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, solve_joint, sq_norms
+from ..angles.solve import FLAG_MOTION, FLAG_NO_DATA, FLAG_UNIT_EXCLUDED, held_dof, joint_plan, solve_joint, sq_norms
 from ..errors import AccmocapWarning, ObservabilityWarning, warn
 from ..errors import GeometryWarning  # noqa: F401 (defined in errors.py, importable here too)
 from ..model.body import WORLD, BodyModel
@@ -120,6 +128,22 @@ class SeparationMethod:
                     A.transpose(0, 2, 1, 3).reshape(len(W), 3, 3 * plan.m))
         up = model.up_world
         self._hold = {j.name: held_dof(j, up) for j in model.joints}
+        # the constants of the compiled kernels (accmocap.separate._kernels): each joint's packed plan,
+        # each query's distances |p_k - x| from the units (m), as _extra_var computes them
+        self._packed = {j.name: pack_plan(joint_plan(j, self._hold[j.name])) for j in model.joints}
+        self._dist_m = {(seg, key): np.linalg.norm(plan.positions_m - qw.point_m[None], axis=1)
+                        for seg, plan in self.plans.items() for key, qw in plan.queries.items()}
+        # and per segment, its queries' tables stacked (accmocap.separate._kernels.segment_rows)
+        self._seg_tables = {}
+        for seg, plan in self.plans.items():
+            keys = list(plan.queries)
+            qws = [plan.queries[k] for k in keys]
+            self._seg_tables[seg] = {
+                "keys": keys, "idx": _ro(plan.unit_index.astype(np.int64)), "R": _ro(plan.R_segment_unit),
+                "A": _ro(np.stack([self._A[(seg, k)] for k in keys])),
+                "W": _ro(np.stack([np.asarray(qw.W_by_pattern, float) for qw in qws])),
+                "dist": _ro(np.stack([self._dist_m[(seg, k)] for k in keys])),
+                "offset": _ro(np.array([qw.offset_m for qw in qws], float))}
         self.unobservable = unobservable_dofs(model)
         if warn_unobservable and self.unobservable:
             warn(f"{mode} cannot observe " + "; ".join(f"{d} ({why})" for d, why in self.unobservable.items())
@@ -169,7 +193,6 @@ class SeparationMethod:
     def _track(self, state, new_state, time_s, est):
         """Causal smoothing of every separated vector; returns the new estimates and, per key, the
         factor (scalar or (N,)) by which the smoothing scales the noise variance."""
-        from scipy.signal import lfilter
         n = len(time_s)
         n_seen = 0 if state["n_seen"] is None else int(state["n_seen"][0])
         new_state["n_seen"] = np.array([n_seen + n])
@@ -199,12 +222,12 @@ class SeparationMethod:
                 # next sample -- exactly what a first chunk of one sample does (below), so that a run
                 # gives the same bits however it is split into chunks
                 zi = zi0[:, None] * u[0]
-                y1, zf = lfilter(b, a, u[1:], axis=0, zi=zi)
+                y1, zf = _lfilter(b, a, u[1:], zi)
                 y = np.concatenate([u[:1], y1])
             else:
                 if zi is None:   # the filter at rest on the first sample (a first chunk of one sample)
                     zi = zi0[:, None] * last
-                y, zf = lfilter(b, a, u, axis=0, zi=zi)
+                y, zf = _lfilter(b, a, u, zi)
             new_state[f"zi:{seg}:{key}"] = zf
             new_state[f"last:{seg}:{key}"] = u[-1].copy() if n else last
             out[(seg, key)] = (y, C, ex, lost, none)
@@ -232,18 +255,23 @@ class SeparationMethod:
                 n2 = np.einsum("nki,nki->nk", fk, fk)
             v = np.isfinite(n2) if valid is None else valid[:, idx] & np.isfinite(n2)
             n2 = np.where(v, n2, 0.0)
-            # readings in the segment frame, for the spread
-            fs = np.einsum("kij,nkj->nki", plan.R_segment_unit, np.where(v[..., None], fk, 0.0))
             codes = v.astype(np.int64) @ (1 << np.arange(plan.m))
+            # each unit's reading in the segment frame, for the spread
+            fs = [np.einsum("ij,nj->ni", plan.R_segment_unit[k], np.where(v[:, k, None], fk[:, k], 0.0))
+                  for k in range(plan.m)]
             for key, qw in plan.queries.items():
-                W = np.asarray(qw.W_by_pattern, float)[codes]          # (N, m)
+                W2 = np.square(np.asarray(qw.W_by_pattern, float))[codes]          # (N, m) the weights squared
                 u = est[(seg, key)][0]
-                d = np.linalg.norm(plan.positions_m - qw.point_m[None], axis=1)        # (m,) m
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    k_est = np.where(v & (d[None] > 1e-3), np.linalg.norm(fs - u[:, None], axis=2) / d[None], 0.0)
-                kk = np.nan_to_num(k_est.max(axis=1))                  # (N,) g/m, the size of K
-                ev = (W * W * n2).sum(axis=1) * self._mount_var \
-                    + kk * kk * ((W * W).sum(axis=1) * self._pos_var_m2 + qw.offset_m ** 2)
+                d = self._dist_m[(seg, key)]                                    # (m,) m
+                kk = np.zeros(n)              # the size of K, g/m: the largest |f_k - u| / |p_k - x| (NaN wins)
+                with np.errstate(invalid="ignore", over="ignore"):
+                    for k in range(plan.m):
+                        if d[k] > 1e-3:
+                            kk = np.maximum(kk, np.where(v[:, k], np.sqrt(sq_norms(fs[k] - u)) / d[k], 0.0))
+                kk = np.nan_to_num(kk)
+                # sums over the m units by einsum (a reduction over a short axis is several times slower)
+                ev = np.einsum("nk,nk->n", W2, n2) * self._mount_var \
+                    + kk * kk * (np.einsum("nk->n", W2) * self._pos_var_m2 + qw.offset_m ** 2)
                 out[(seg, key)] = np.nan_to_num(ev)
         return out
 
@@ -253,6 +281,8 @@ class SeparationMethod:
         excluded (N,) bool, lost (N,) bool, none (N,) bool)``.  Keys ``(segment, "origin")`` (the
         segment's joint centre) and ``(segment, child_joint_name)``.  ``lost``: too few valid units
         remained to separate (gravity and motion mixed); ``none``: no valid unit."""
+        if jit_enabled():
+            return self._estimates_compiled(f_g, valid, False)[0]
         n = f_g.shape[0]
         out = {}
         zeros = np.zeros(n, dtype=bool)
@@ -280,33 +310,56 @@ class SeparationMethod:
                 out[(seg, key)] = (u, qw.C_by_pattern[codes], excluded, qw.lost_by_pattern[codes], none)
         return out
 
+    def _estimates_compiled(self, f_g, valid, with_extra: bool):
+        """``(segment_estimates(f_g, valid), _extra_var(...) if with_extra else None)`` by
+        :func:`accmocap.separate._kernels.segment_rows`, one call per segment (the separated vectors
+        the same bits; the numpy code is the reference)."""
+        from ._kernels import segment_rows
+        from ..fuse._kernels import ro
+        f = ro(np.asarray(f_g, float))
+        n = f.shape[0]
+        v = ro(np.zeros((1, 1), bool) if valid is None else np.asarray(valid, bool))
+        zeros = np.zeros(n, dtype=bool)
+        est, extra = {}, ({} if with_extra else None)
+        for seg, plan in self.plans.items():
+            t = self._seg_tables[seg]
+            nq = len(t["keys"])
+            U = np.empty((nq, n, 3))
+            codes = np.empty(n, np.int64)
+            EV = np.empty((nq, n if with_extra else 0))
+            segment_rows(f, t["idx"], v, valid is not None, t["A"], with_extra, t["R"], t["W"], t["dist"],
+                         t["offset"], self._mount_var, self._pos_var_m2, U, codes, EV)
+            full = (1 << plan.m) - 1
+            all_valid = valid is None or valid[:, plan.unit_index].all()
+            for c, key in enumerate(t["keys"]):
+                qw = plan.queries[key]
+                if all_valid:
+                    est[(seg, key)] = (U[c], qw.C_by_pattern[full], zeros, np.full(n, bool(qw.lost_by_pattern[full])),
+                                       zeros)
+                else:
+                    est[(seg, key)] = (U[c], qw.C_by_pattern[codes], codes != full, qw.lost_by_pattern[codes],
+                                       codes == 0)
+                if with_extra:
+                    extra[(seg, key)] = EV[c]
+        return est, extra
+
     # ------------------------------------------------------------------ one step
-    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+    def _joints_numpy(self, est, extra, scale, prev, q, sd, flags):
+        """Every joint's angles, sd and flags from the separated vectors, into q, sd (N, D) and flags
+        (N, J): numpy, vectorised over time (the reference of :meth:`_joints_compiled`)."""
         model = self.model
-        n = len(time_s)
-        prev = state["prev_q"]
-        q = np.zeros((n, model.ndof))
-        sd = np.zeros((n, model.ndof)) if self.with_sd else None
-        flags = np.zeros((n, len(model.joints)), dtype=np.int64)
-        est = self.segment_estimates(f_g, valid)
-        extra = self._extra_var(f_g, valid, est) if self.with_sd and (self._mount_var > 0 or self._pos_var_m2 > 0) \
-            else None
-        new_state = dict(state)
-        scale = None
-        if self.track_jerk is not None and n:
-            est, scale = self._track(state, new_state, time_s, est)
+        n = len(q)
         up = model.up_world
         for ji, j in enumerate(model.joints):
             uS, CS, exS, lostS, noneS = est[(j.segment, "origin")]
+            n2S = sq_norms(uS)
             if j.parent == WORLD:
                 uP, CP = np.broadcast_to(up, (n, 3)), None
                 exP = noneP = np.zeros(n, dtype=bool)
                 # a fixed base sees gravity alone at the root joint: |f0| = 1 g; otherwise the base accelerates
-                n2S = sq_norms(uS)
                 lostP = np.abs(np.sqrt(n2S) - 1.0) > self.root_tol_g
             else:
                 uP, CP, exP, lostP, noneP = est[(j.parent, j.name)]
-                n2S = sq_norms(uS)
             n2 = (sq_norms(uP), n2S)                     # computed once for the solver and the Jacobian
             prev_j = None if prev is None else prev[j.dof_slice]
             hold = self._hold[j.name]
@@ -331,6 +384,62 @@ class SeparationMethod:
                     sd[none, j.dof_slice] = np.nan
             q[:, j.dof_slice] = qj
             flags[:, ji] = fj
+
+    def _joints_compiled(self, est, extra, scale, prev, q, sd, flags):
+        """:meth:`_joints_numpy` by :func:`accmocap.separate._kernels.joint_rows`, one joint per call."""
+        from ._kernels import joint_rows
+        from ..fuse._kernels import ro
+        up = ro(np.asarray(self.model.up_world, float))
+        sing_sin = math.sin(math.radians(self.singular_deg))
+        no_extra = ro(np.zeros(1))
+        no_cov = ro(np.zeros((1, 3, 3)))
+        sd_out = np.zeros((0, q.shape[1])) if sd is None else sd
+
+        def per_row(x):     # the variance factor, a constant or one per sample: 1 or N rows
+            return ro(np.atleast_1d(np.asarray(x, float)))
+
+        for ji, j in enumerate(self.model.joints):
+            uS, CS, exS, lostS, noneS = est[(j.segment, "origin")]
+            sS = 1.0 if scale is None else scale[(j.segment, "origin")]
+            eS = no_extra if extra is None else extra[(j.segment, "origin")]
+            root = j.parent == WORLD
+            if root:
+                uP, CP, sP, eP = uS, no_cov, 1.0, no_extra
+                excluded, lost, none = exS, lostS, noneS
+            else:
+                uP, CP, exP, lostP, noneP = est[(j.parent, j.name)]
+                sP = 1.0 if scale is None else scale[(j.parent, j.name)]
+                eP = no_extra if extra is None else extra[(j.parent, j.name)]
+                excluded, lost, none = exS | exP, lostS | lostP, noneS | noneP
+            ip, fp = self._packed[j.name]
+            d = j.ndof
+            prev_j = np.zeros(d) if prev is None else np.asarray(prev[j.dof_slice], float)
+            joint_rows(ip, fp, sing_sin, root, up, ro(uP), ro(uS),
+                       ro(CS.reshape(-1, 3, 3)), per_row(sS), ro(eS), ro(CP.reshape(-1, 3, 3)), per_row(sP),
+                       ro(eP), ro(excluded), ro(lost), ro(none), self.root_tol_g, ro(prev_j), prev is not None,
+                       sd is not None, j.dof_offset, q, sd_out, flags, ji)
+
+    def step(self, state: dict, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray):
+        model = self.model
+        n = len(time_s)
+        prev = state["prev_q"]
+        q = np.zeros((n, model.ndof))
+        sd = np.zeros((n, model.ndof)) if self.with_sd else None
+        flags = np.zeros((n, len(model.joints)), dtype=np.int64)
+        want_extra = self.with_sd and (self._mount_var > 0 or self._pos_var_m2 > 0)
+        if jit_enabled():
+            est, extra = self._estimates_compiled(f_g, valid, want_extra)
+        else:
+            est = self.segment_estimates(f_g, valid)
+            extra = self._extra_var(f_g, valid, est) if want_extra else None
+        new_state = dict(state)
+        scale = None
+        if self.track_jerk is not None and n:
+            est, scale = self._track(state, new_state, time_s, est)
+        if jit_enabled():
+            self._joints_compiled(est, extra, scale, prev, q, sd, flags)
+        else:
+            self._joints_numpy(est, extra, scale, prev, q, sd, flags)
         new_state["prev_q"] = q[-1].copy() if n else prev
         new_state["t_last"] = np.array([float(time_s[-1])]) if n else state["t_last"]
         if self._unobs_idx:
@@ -355,9 +464,33 @@ def _apply_rows(A, FT):
     return out
 
 
+def _lfilter(b, a, u, zi):
+    """``scipy.signal.lfilter(b, a, u, axis=0, zi=zi)`` for u (N, 3): by the compiled
+    :func:`accmocap.separate._kernels.iir_rows` (the same bits) where numba is enabled."""
+    if not jit_enabled():
+        from scipy.signal import lfilter
+        return lfilter(b, a, u, axis=0, zi=zi)
+    from ._kernels import iir_rows
+    from ..fuse._kernels import ro
+    y = np.empty((len(u), 3))
+    z = np.array(zi, float)
+    iir_rows(ro(np.asarray(b, float)), ro(np.asarray(a, float)), ro(np.asarray(u, float)), z, y)
+    return y, z
+
+
+def _ro(a):
+    """A read-only C-contiguous copy (the kernels' constant inputs: one compiled signature)."""
+    a = np.array(a, order="C")
+    a.flags.writeable = False
+    return a
+
+
 def _quad(J, C):
-    """Diagonal of ``J C J^T``: J (N, d, 3), C (3, 3) or (N, 3, 3) -> (N, d)."""
-    return np.einsum("nai,ij,naj->na" if C.ndim == 2 else "nai,nij,naj->na", J, C, J)
+    """Diagonal of ``J C J^T``: J (N, d, 3), C (3, 3) or (N, 3, 3) -> (N, d).  Two einsums (``J C``,
+    then the row products): the three-operand einsum loops over the 9 entries of C per row, 2-3x
+    slower; no matrix product, whose summation order changes with the number of rows."""
+    JC = np.einsum("nai,ij->naj" if C.ndim == 2 else "nai,nij->naj", J, C)
+    return np.einsum("nai,nai->na", JC, J)
 
 
 def _col(s):

@@ -55,17 +55,21 @@ def _fit(seed):
     return SWING[seed]
 
 
-def report(seeds=(1, 2, 3), duration_s=60.0):
+def report(seeds=(1, 2, 3), duration_s=60.0, refine=True):
     """Print errors and standard errors (mm) per seed: ``PYTHONPATH=src python -c "import sys;
-    sys.path.insert(0, 'tests'); import test_geometry_accel as t; t.report()"``."""
+    sys.path.insert(0, 'tests'); import test_geometry_accel as t; t.report()"``; ``refine=False``: the
+    fixed-point iteration alone (run to 0.2 mm, as before the refinement)."""
     for seed in seeds:
         try:
-            res = calibrate_geometry(_wrong(), _sim("swing", seed, duration_s=duration_s).recording)
+            res = calibrate_geometry(_wrong(), _sim("swing", seed, duration_s=duration_s).recording,
+                                     accel_options={"refine": refine})
         except CalibrationError as e:
             print(f"seed {seed}, {duration_s:g} s: refused: {e}")
             continue
-        print(f"seed {seed}, {duration_s:g} s: {res.report['iterations']} iterations, sd inflation up to "
-              f"{res.report['sd_inflation_max']:.1f}")
+        ref = res.report.get("refinement")
+        print(f"seed {seed}, {duration_s:g} s: {res.report['iterations']} iterations, "
+              + (f"refinement {len(ref['steps_m'])} steps, {ref['evaluations']} smoother runs" if ref else
+                 f"sd inflation up to {res.report['sd_inflation_max']:.1f}"))
         for what, err, se in _errors(res):
             print(f"  {what:8s} error {np.round(err * 1e3, 2)} mm, sd {np.round(se * 1e3, 2)} mm, "
                   f"|err|/sd {np.round(np.abs(err) / se, 2)}")
@@ -88,22 +92,20 @@ def _errors(res):
     return out
 
 
-# one seed in the suite (each fit takes 1-2 min on 2 cores); seed 1 passes the same checks (report())
+# one seed in the suite (each fit takes about a minute on 2 cores); the others pass the same checks (report())
 @pytest.mark.parametrize("seed", [2])
-def test_without_gyroscopes_lever_arms_within_5_mm_and_the_standard_errors_cover_the_error(seed):
-    """Measured (mm; |error| / standard error), seeds 1 and 2: unit positions 0.1-2.5 mm off (the issue's
-    5 mm, asserted); the elbow centre 3.8 and 8.9 mm off, with standard errors 2.3 and 11.9 mm: the 5 mm
-    target is missed there on seed 2 (by 3.9 mm), and its standard error says so (asserted: under 10 mm,
-    the band its standard error allows).  Every observable component within 3.5 standard errors (measured
-    at most 2.8; 3.5 leaves room for 26 components drawn from a normal with honest errors).  The
-    norm-equality fit's own standard errors (rates held fixed) are 5-15 times smaller: carried through the
-    fixed point (docs/calibration.md).  Seed 3 of the same motion is refused (elbow standard error 28 mm)."""
+def test_without_gyroscopes_lever_arms_and_joint_centre_within_5_mm_and_the_standard_errors_cover_them(seed):
+    """Measured (mm), 60 s, seeds 1-5: unit positions and the elbow centre within 0.1-1.6 mm (the issue's
+    5 mm, asserted on every observable component); seed 2's elbow centre was 8.9 mm off before the
+    refinement (the fixed point alone).  Every observable component within 3.5 standard errors
+    (measured at most 2.4; 3.5 leaves room for 26 components drawn from a normal with honest errors)."""
     res = _fit(seed)
     assert res.report["path"] == PATH_ACCEL
+    assert res.report["refinement"]["converged"]
     for what, err, se in _errors(res):
         ok = np.isfinite(err)
         assert np.all(se[ok] > 0), what
-        assert np.all(np.abs(err[ok]) < (10e-3 if what == "elbow" else 5e-3)), (what, err)
+        assert np.all(np.abs(err[ok]) < 5e-3), (what, err)
         assert np.all(np.abs(err[ok]) < 3.5 * se[ok]), (what, err, se)
 
 
@@ -155,3 +157,30 @@ def test_smooth_states_are_the_smoothers_and_track_the_true_rates():
     assert np.degrees(np.sqrt(np.mean((qd - qd_t)[inner] ** 2, axis=0))).max() < 3.0
     assert np.degrees(np.sqrt(np.mean((qdd - qdd_t)[inner] ** 2, axis=0))).max() < 40.0
     assert np.all(sqd > 0) and np.all(sqdd > 0)
+
+
+def test_refinement_parameters_leave_out_exactly_the_hinge_axis():
+    """The refinement's directions (_profile_parameters): moving the geometry along the elbow's axis (its
+    centre and the forearm's units together) leaves every reading the same (Newton-Euler, independent of
+    the basis), and each kept direction moves the readings; the basis is orthonormal."""
+    from accmocap.calibrate.geometry import _geometry_vector, _profile_parameters, _with_geometry
+    from accmocap.kinematics.forward import sensor_model
+    idx, Q = _profile_parameters(TRUE)
+    k = len(TRUE.units)
+    assert len(idx) == 3 * k + 3 and Q.shape == (len(idx), len(idx) - 1)      # the elbow's origin, one hinge
+    np.testing.assert_allclose(Q.T @ Q, np.eye(Q.shape[1]), atol=1e-12)
+    rng = np.random.default_rng(0)
+    q, qd, qdd = (rng.normal(0, s, (50, TRUE.ndof)) for s in (0.6, 2.0, 10.0))
+    x = _geometry_vector(TRUE)
+    f0 = sensor_model(TRUE, q, qd, qdd).f_unit_g
+    null = np.zeros(len(idx))
+    null[[3 * TRUE.units[2].index + 2, 3 * TRUE.units[3].index + 2]] = -1.0    # forearm units' z
+    null[-1] = 1.0                                                            # the elbow's z
+    np.testing.assert_allclose(Q.T @ null, 0.0, atol=1e-12)
+    xn = x.copy()
+    xn[idx] += 0.05 * null
+    np.testing.assert_allclose(sensor_model(_with_geometry(TRUE, xn), q, qd, qdd).f_unit_g, f0, atol=1e-12)
+    for c in range(Q.shape[1]):
+        xc = x.copy()
+        xc[idx] += 0.01 * Q[:, c]
+        assert np.max(np.abs(sensor_model(_with_geometry(TRUE, xc), q, qd, qdd).f_unit_g - f0)) > 1e-4

@@ -29,9 +29,11 @@ reported for the observable directions only (``axial: null`` in the report).
 
 ``w'`` is a Savitzky-Golay derivative (quadratic, ~0.1 s window) of the gyroscope.  Without gyroscope
 columns, :func:`calibrate_geometry_accel` takes ``w`` and ``w'`` from the model-based estimator's smoothed
-angles, rates and accelerations (through the Newton-Euler recursion) and iterates estimator and fit to
-their fixed point; it refuses a recording whose motion does not excite the lever arms
-(``docs/calibration.md``, "Without gyroscopes").  The report's ``path`` names the path taken.
+angles, rates and accelerations (through the Newton-Euler recursion) and iterates estimator and fit
+towards their fixed point, then refines the geometry by Gauss-Newton on the readings' residuals with the
+smoother re-run for every geometry (a profile least squares); it refuses a recording whose motion does
+not excite the lever arms (``docs/calibration.md``, "Without gyroscopes").  The report's ``path`` names
+the path taken.
 
 Results (metres): each unit's ``position_m`` in its segment's frame (minus ``R_segment_unit o``), and each
 joint's ``origin_m`` in its parent's frame (the parent units' positions plus ``R_segment_unit o``),
@@ -600,25 +602,152 @@ def _fixed_point_inflation(m: BodyModel, pos: dict, rep: dict, hx: np.ndarray, h
     return amp
 
 
+def _profile_parameters(model: BodyModel):
+    """The accelerometer-only refinement's parameters: indices into :func:`_geometry_vector` (every unit
+    position, every non-root joint origin; a fixed root's origin moves no reading) and an orthonormal basis
+    ``Q`` (P, P - H) of the directions that move the readings: each hinge's axis is taken out (its centre
+    and the units and joint origins of its segment moved together along it change no reading)."""
+    k = len(model.units)
+    idx = list(range(3 * k))
+    for i, j in enumerate(model.joints):
+        if j.parent != WORLD:
+            idx.extend(range(3 * (k + i), 3 * (k + i) + 3))
+    where = {g: n for n, g in enumerate(idx)}
+    nulls = []
+    for i, j in enumerate(model.joints):
+        if j.ndof != 1:
+            continue
+        a = j.axis_vectors[0]                                  # parent frame
+        a_s = np.asarray(j.frame_rotation).T @ a               # segment frame
+        v = np.zeros(len(idx))
+        if j.parent != WORLD:
+            v[[where[3 * (k + i) + c] for c in range(3)]] = a
+        for u in model.units_on(j.segment):
+            v[[where[3 * u.index + c] for c in range(3)]] = -a_s
+        for i2, j2 in enumerate(model.joints):
+            if j2.parent == j.segment:
+                v[[where[3 * (k + i2) + c] for c in range(3)]] = -a_s
+        nulls.append(v / np.linalg.norm(v))
+    if nulls:
+        N = np.linalg.qr(np.array(nulls).T)[0]
+        U = np.linalg.svd(np.eye(len(idx)) - N @ N.T)[0]
+        Q = U[:, :len(idx) - N.shape[1]]
+    else:
+        Q = np.eye(len(idx))
+    return np.array(idx), Q
+
+
+REFINE_EDGE_S = 1.0
+"""Seconds left out at each end of the recording by the accelerometer-only refinement: the estimator's
+start-up frames keep their filtered values (not smoothed) and its first second is still settling; on
+the simulated arm they biased a unit position by 3.5 mm (60 s, seed 2), left out, 0.5 mm."""
+
+REFINE_HANDOVER_M = 1e-3
+"""With the refinement on, the fixed-point iteration hands over once no coordinate changes by more than
+this (metres), or after ``REFINE_MAX_FIXED_POINT`` iterations: it only supplies the starting point."""
+
+REFINE_MAX_FIXED_POINT = 4
+
+REFINE_STOP_CHI2 = 0.1
+"""The refinement stops when its next step would lower the residuals' sum of squares by less than this
+many residual variances (the step then lies within ``sqrt(0.1)``, a third, of a standard error)."""
+
+PROFILE_STEP_M = 1e-3
+"""Finite-difference step (metres) of the accelerometer-only refinement's Jacobian."""
+
+
+def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: int = 4, tol_m: float = 5e-5):
+    """Gauss-Newton on the profile residuals ``r(x)``: the readings (g) minus the readings the model with
+    geometry ``x`` predicts from the smoother's own trajectory for that geometry (the smoother re-run at
+    every ``x``), over the directions that move the readings (:func:`_profile_parameters`).  The Jacobian
+    is taken by forward differences (``PROFILE_STEP_M``) at every step (a step is halved while the sum of
+    squares grows; at most ``max_steps``), until no coordinate moves more than ``tol_m`` or the next step
+    would lower the sum of squares by less than ``REFINE_STOP_CHI2`` residual variances.  Returns ``(x, cov (n, n) over the whole geometry vector, info)``; ``cov`` is
+    ``s^2 Q (J^T J)^-1 Q^T`` with ``s^2`` the residual variance times the integrated autocorrelation time of
+    the residuals (:func:`_eff_factor_iat`), zero off the parameters and along the hinges' axes."""
+    idx, Q = _profile_parameters(model)
+    r, blocks = residuals(x)
+    cost = float(r @ r)
+    steps, evals, converged = [], 1, False
+
+    def jacobian(x, r):
+        J = np.empty((len(r), Q.shape[1]))
+        for c in range(Q.shape[1]):
+            xp = x.copy()
+            xp[idx] += PROFILE_STEP_M * Q[:, c]
+            J[:, c] = (residuals(xp)[0] - r) / PROFILE_STEP_M
+        return J
+
+    J = jacobian(x, r)
+    evals += Q.shape[1]
+    for _ in range(max_steps):
+        d = -np.linalg.lstsq(J, r, rcond=None)[0]
+        s2_now = cost / max(len(r) - Q.shape[1], 1)
+        if float(np.sum((J @ d) ** 2)) <= REFINE_STOP_CHI2 * s2_now:
+            converged = True                 # the step would lower the sum of squares by less than a tenth
+            break                            # of a residual variance: within a third of a standard error
+        lam = 1.0
+        while True:
+            xn = x.copy()
+            xn[idx] += lam * (Q @ d)
+            rn, _ = residuals(xn)
+            evals += 1
+            cn = float(rn @ rn)
+            if cn <= cost or lam < 0.1:
+                break
+            lam *= 0.5
+        if cn > cost:
+            break
+        step = float(np.max(np.abs(lam * (Q @ d))))
+        x, r, cost = xn, rn, cn
+        steps.append(step)
+        if step <= tol_m:
+            converged = True
+            break                            # the Jacobian of a point within tol_m serves the covariance
+        J = jacobian(x, r)
+        evals += Q.shape[1]
+    m, p = len(r), Q.shape[1]
+    s2 = cost / max(m - p, 1) * _eff_factor_iat(r, blocks)
+    sv, Vt = np.linalg.svd(J, full_matrices=False)[1:]
+    cov = np.zeros((len(x), len(x)))
+    if len(sv) and sv[-1] > sv[0] * 1e-8:
+        cov[np.ix_(idx, idx)] = Q @ ((Vt.T / sv ** 2) @ Vt) @ Q.T * s2
+    else:                                    # a direction the readings do not see: no standard error
+        cov[np.ix_(idx, idx)] = np.inf
+    return x, cov, {"steps_m": steps, "evaluations": evals, "converged": converged, "rms_residual_g": float(np.sqrt(cost / m))}
+
+
 def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter: int = 40, tol_m: float = 2e-4,
                              max_sd_m: float = ACCEL_MAX_SD_M, anderson: int = 5,
-                             estimator_options: dict | None = None, progress=None) -> CalibrationResult:
-    """Joint centres and unit lever arms from accelerometers alone (no gyroscope).
+                             estimator_options: dict | None = None, progress=None, refine: bool = True,
+                             refine_steps: int = 8) -> CalibrationResult:
+    """Joint centres and unit lever arms from accelerometers alone (no gyroscope), in two stages.
 
-    Each iteration: the model-based estimator (:class:`accmocap.estimate.ModelBasedMethod`, forward filter
-    and Rauch-Tung-Striebel smoother) gives the chain's angles, rates and accelerations with the current
-    geometry; the Newton-Euler recursion turns them into each unit's angular rate and acceleration in its
-    own frame; the norm-equality fit of the gyroscope path gives the new geometry.  The fixed point is
-    found with Anderson mixing (depth ``anderson``; 0: plain iteration), until no unit position or joint
-    origin changes by more than ``tol_m`` (metres) or ``max_iter`` iterations.  The start is the model's
-    nominal geometry.
+    1. The start.  Each iteration: the model-based estimator (:class:`accmocap.estimate.ModelBasedMethod`,
+       forward filter and Rauch-Tung-Striebel smoother) gives the chain's angles, rates and accelerations
+       with the current geometry; the Newton-Euler recursion turns them into each unit's angular rate and
+       acceleration in its own frame; the norm-equality fit of the gyroscope path gives the new geometry.
+       Anderson mixing (depth ``anderson``; 0: plain iteration) from the model's nominal geometry.  With
+       ``refine`` it hands over once no unit position or joint origin changes by more than
+       ``REFINE_HANDOVER_M`` (1 mm) or after ``REFINE_MAX_FIXED_POINT`` (12) iterations; without, it runs
+       until ``tol_m`` (metres) or ``max_iter`` iterations (then :class:`CalibrationError`).
+    2. ``refine`` (default): :func:`_profile_refine`, Gauss-Newton (at most ``refine_steps`` steps) on the
+       readings (g) minus the readings the model predicts from the smoother's trajectory for the same
+       geometry (the smoother re-run at every geometry), the first and last ``REFINE_EDGE_S`` seconds left
+       out.  The fixed point of stage 1 is not the minimum of these residuals and lies up to 15 mm from
+       the truth on the simulated arm, where the refinement's minimum is within about 2 mm
+       (``docs/calibration.md``).  Its standard errors are the profile fit's Gauss-Newton covariance
+       (residual variance times the residuals' integrated autocorrelation time); the fixed point's are
+       kept in the report (``origin_sd_fixed_point_m``, ``refinement.fixed_point_units``).
 
-    Standard errors are the norm-equality fit's, with the residual variance inflated by the integrated
-    autocorrelation time of the residuals (:func:`_eff_factor_iat`).  "Where the motion allows it": when
+    Without ``refine``, the standard errors are the norm-equality fit's, with the residual variance
+    inflated by the integrated autocorrelation time of the residuals (:func:`_eff_factor_iat`) and carried
+    through the fixed point (:func:`_fixed_point_inflation`).  "Where the motion allows it": when
     any observable component's standard error exceeds ``max_sd_m`` (metres), at the first iteration or at
-    the end, :class:`CalibrationError` says the motion does not excite the lever arms and names the fix.
-    ``estimator_options``: options of the model-based estimator (e.g. ``noise_cov_g2``).  ``progress``:
-    called as ``progress(iteration, largest_change_m)`` after each iteration.
+    the end, :class:`CalibrationError` says the motion does not excite the lever arms and names the fix;
+    so does a refinement that does not converge.  ``estimator_options``: options of the model-based
+    estimator (e.g. ``noise_cov_g2``).  ``progress``: called as ``progress(iteration, largest_change_m)``
+    after each iteration of stage 1.
     """
     from ..estimate.model_method import ModelBasedMethod       # same layer (calibrate, estimate)
     if any(j.free for j in model.joints):
@@ -693,10 +822,10 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         steps.append(float(np.max(np.abs(g))))
         if progress is not None:
             progress(it, steps[-1])
-        if steps[-1] <= tol_m:
+        if steps[-1] <= (max(tol_m, REFINE_HANDOVER_M) if refine else tol_m):
             converged = True
             break
-        if it >= max_iter:
+        if it >= (min(max_iter, REFINE_MAX_FIXED_POINT) if refine else max_iter):
             break
         xs.append(x)
         gs.append(g)
@@ -713,16 +842,55 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         m = _with_geometry(model, x)
         pos, rep = F(m)
         it += 1
-    if not converged:
+    if not converged and not refine:
         raise CalibrationError(
             f"geometry from accelerometers alone did not converge in max_iter={max_iter} iterations (last change "
             f"{1e3 * steps[-1]:.3g} mm, tol_m={1e3 * tol_m:g} mm): the motion does not pin the lever arms down; "
             "record faster motion (every joint turning), or add gyroscopes")
     amp = _fixed_point_inflation(m, pos, rep, np.array(hist_x), np.array(hist_f))
+    extra = {"iterations": it, "changes_m": steps, "sd_inflation_max": amp}
+    method = "Seel 2012 norm equality, rates from the model-based estimator (accelerometers only)"
+    if refine:
+        rows = valid.all(axis=1)
+        edge = int(round(REFINE_EDGE_S * recording.rate_hz))
+        rows[:edge] = False
+        rows[len(rows) - edge:] = False
+
+        def residuals(xg):
+            mg = _with_geometry(model, xg)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                (q, qd, qdd), _ = ModelBasedMethod(mg, **opts).smooth_states(recording.time_s, f_in, valid)
+            r = (recording.f_g - sensor_model(mg, q, qd, qdd).f_unit_g)[rows]      # g, (n, K, 3)
+            return r.transpose(1, 2, 0).reshape(-1), r.shape[1] * 3
+
+        x_fp = to_vector(m, pos, rep)
+        fp_units = {name: {"position_m": t[0].tolist(), "sd_m": np.sqrt(np.maximum(np.diag(t[1]), 0)).tolist()}
+                    for name, t in pos.items()}
+        xr, cov, info = _profile_refine(model, x_fp, residuals, max_steps=refine_steps)
+        if not info["converged"]:
+            last = f"{1e3 * info['steps_m'][-1]:.3g} mm" if info["steps_m"] else "no step lowered the residuals"
+            raise CalibrationError(
+                f"geometry from accelerometers alone did not converge (refinement: {len(info['steps_m'])} of "
+                f"refine_steps={refine_steps} steps, last {last}, after {it} fixed-point iterations): the motion "
+                "does not pin the lever arms down; record faster motion (every joint turning), or add gyroscopes")
+        k = len(model.units)
+        for u in model.units:
+            if u.name in pos:
+                sl = slice(3 * u.index, 3 * u.index + 3)
+                pos[u.name] = (xr[sl], cov[sl, sl])
+        for i, j in enumerate(model.joints):
+            r_j = rep.get(j.name, {})
+            if r_j.get("origin_sd_m") is not None:
+                sl = slice(3 * (k + i), 3 * (k + i) + 3)
+                r_j["origin_fixed_point_m"] = r_j["origin_m"]
+                r_j["origin_sd_fixed_point_m"] = r_j["origin_sd_m"]
+                r_j["origin_m"] = xr[sl].tolist()
+                r_j["origin_sd_m"] = np.sqrt(np.maximum(np.diag(cov[sl, sl]), 0)).tolist()
+        extra["refinement"] = dict(info, fixed_point_m=x_fp.tolist(), fixed_point_units=fp_units)
+        method += ", refined on the smoother's readings residuals"
     refuse_if_weak(pos, rep, "at convergence")
-    return _result(pos, rep, recording.rate_hz, "Seel 2012 norm equality, rates from the model-based estimator "
-                   "(accelerometers only)", PATH_ACCEL,
-                   extra={"iterations": it, "changes_m": steps, "sd_inflation_max": amp})
+    return _result(pos, rep, recording.rate_hz, method, PATH_ACCEL, extra=extra)
 
 
 def split_half_agreement(model: BodyModel, recording: Recording, **options) -> list[dict]:

@@ -92,13 +92,15 @@ def _errors(res):
     return out
 
 
-# one seed in the suite (each fit takes about a minute on 2 cores); the others pass the same checks (report())
+# one seed in the suite (each fit takes about 30 s with numba); the others pass the same checks (report())
 @pytest.mark.parametrize("seed", [2])
-def test_without_gyroscopes_lever_arms_and_joint_centre_within_5_mm_and_the_standard_errors_cover_them(seed):
-    """Measured (mm), 60 s, seeds 1-5: unit positions and the elbow centre within 0.1-1.6 mm (the issue's
-    5 mm, asserted on every observable component); seed 2's elbow centre was 8.9 mm off before the
-    refinement (the fixed point alone).  Every observable component within 3.5 standard errors
-    (measured at most 2.4; 3.5 leaves room for 26 components drawn from a normal with honest errors)."""
+def test_without_gyroscopes_lever_arms_and_joint_centre_within_5_mm_and_the_standard_errors_cover_them(seed, compiled):
+    """Measured (mm), 60 s, seeds 1-5: unit positions within 0.4-0.9 mm and the elbow centre within
+    0.3-1.8 mm (the issue's 5 mm, asserted on every observable component); seed 2's elbow centre was
+    8.9 mm off before the refinement (the fixed point alone).  Every observable component within 3.5
+    standard errors (measured at most 2.8; 3.5 leaves room for 12 components drawn from a normal with
+    honest errors).  Only the arm preset: on a chain with one unit per segment the 5 mm is not reached
+    in general (docs/calibration.md, "Without gyroscopes")."""
     res = _fit(seed)
     assert res.report["path"] == PATH_ACCEL
     assert res.report["refinement"]["converged"]
@@ -109,7 +111,7 @@ def test_without_gyroscopes_lever_arms_and_joint_centre_within_5_mm_and_the_stan
         assert np.all(np.abs(err[ok]) < 3.5 * se[ok]), (what, err, se)
 
 
-def test_the_file_records_the_path(tmp_path):
+def test_the_file_records_the_path(tmp_path, compiled):
     res = _fit(2)
     write_calibration(tmp_path / "g.json", res, model="arm_wrong")
     data = json.loads((tmp_path / "g.json").read_text())

@@ -86,13 +86,15 @@ def test_openaxes_slow_circle_is_refused_with_one_line(shared_data):
         calibrate_geometry(load_model(str(sp.model_path())), rec)
 
 
-def test_repoimu_without_its_gyroscopes_is_refused_not_guessed(shared_data):
+def test_repoimu_without_its_gyroscopes_is_refused_not_guessed(shared_data, compiled):
     """The accelerometer-only path on a real chain with a fixed base (the RepoIMU triple pendulum; the
     other two chains have free roots, which that path refuses): its gyroscope columns dropped.  Measured:
-    the first fit's standard errors are below 0.2 m, but the iteration does not settle (its changes grow
-    from ~6 mm to ~80 mm after 30 iterations): the accelerometer is sample-and-hold at ~25 Hz and the
-    geometry is not published, so there is nothing to hold a result against.  What is asserted is only
-    the contract: a CalibrationError naming the fix, not an estimate."""
+    the fixed-point stage does not settle (changes of 125, 38, 36, 38 mm; run on, ~6 mm to ~80 mm after 30
+    iterations), and the refinement finds no step that lowers the residuals after two of 0.6 mm, where its
+    standard errors would be about 0.02 mm against the gyroscope path's 6-53 mm: the accelerometer is
+    sample-and-hold at ~25 Hz, a mismatch the fit's covariance does not contain, and the geometry is not
+    published, so there is nothing to hold a result against.  What is asserted is only the contract: a
+    CalibrationError naming the fix, not an estimate (90-150 s with numba)."""
     import dataclasses
 
     from accmocap.calibrate.geometry import calibrate_geometry
@@ -101,4 +103,4 @@ def test_repoimu_without_its_gyroscopes_is_refused_not_guessed(shared_data):
     rec = import_recording(sp, [shared_data / "repoimu_pendulum"]).recording
     rec = dataclasses.replace(rec, omega_radps=None, has_gyro=None)
     with pytest.raises(CalibrationError, match="accelerometers alone.*or add gyroscopes"):
-        calibrate_geometry(load_model(str(sp.model_path())), rec, accel_options={"max_iter": 5})
+        calibrate_geometry(load_model(str(sp.model_path())), rec)

@@ -640,17 +640,23 @@ def _profile_parameters(model: BodyModel):
 REFINE_EDGE_S = 1.0
 """Seconds left out at each end of the recording by the accelerometer-only refinement: the estimator's
 start-up frames keep their filtered values (not smoothed) and its first second is still settling; on
-the simulated arm they biased a unit position by 3.5 mm (60 s, seed 2), left out, 0.5 mm."""
+the simulated arm they biased a unit position by 3.5 mm (60 s, seed 2), left out, 0.5 mm.  On a recording
+shorter than 4 s, a quarter of it at each end."""
 
 REFINE_HANDOVER_M = 1e-3
 """With the refinement on, the fixed-point iteration hands over once no coordinate changes by more than
 this (metres), or after ``REFINE_MAX_FIXED_POINT`` iterations: it only supplies the starting point."""
 
 REFINE_MAX_FIXED_POINT = 4
+"""Iterations of the fixed-point stage at most, with the refinement on.  Its iterates do not converge to
+the truth (they settle 4-15 mm off on the simulated arm), so more of them only cost time: from 3-4 cm off
+the refinement reaches the same point after 4 as after 12 (within 0.6 mm, under half a standard
+error; seeds 1-5, 20 and 60 s)."""
 
 REFINE_STOP_CHI2 = 0.1
 """The refinement stops when its next step would lower the residuals' sum of squares by less than this
-many residual variances (the step then lies within ``sqrt(0.1)``, a third, of a standard error)."""
+many residual variances, each inflated by the residuals' integrated autocorrelation time as in the
+covariance (the step then lies within ``sqrt(0.1)``, a third, of a standard error)."""
 
 PROFILE_STEP_M = 1e-3
 """Finite-difference step (metres) of the accelerometer-only refinement's Jacobian."""
@@ -662,7 +668,8 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
     every ``x``), over the directions that move the readings (:func:`_profile_parameters`).  The Jacobian
     is taken by forward differences (``PROFILE_STEP_M``) at every step (a step is halved while the sum of
     squares grows; at most ``max_steps``), until no coordinate moves more than ``tol_m`` or the next step
-    would lower the sum of squares by less than ``REFINE_STOP_CHI2`` residual variances.  Returns ``(x, cov (n, n) over the whole geometry vector, info)``; ``cov`` is
+    would lower the sum of squares by less than ``REFINE_STOP_CHI2`` (effective) residual variances.
+    Returns ``(x, cov (n, n) over the whole geometry vector, info)``; ``cov`` is
     ``s^2 Q (J^T J)^-1 Q^T`` with ``s^2`` the residual variance times the integrated autocorrelation time of
     the residuals (:func:`_eff_factor_iat`), zero off the parameters and along the hinges' axes."""
     idx, Q = _profile_parameters(model)
@@ -682,10 +689,10 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
     evals += Q.shape[1]
     for _ in range(max_steps):
         d = -np.linalg.lstsq(J, r, rcond=None)[0]
-        s2_now = cost / max(len(r) - Q.shape[1], 1)
+        s2_now = cost / max(len(r) - Q.shape[1], 1) * _eff_factor_iat(r, blocks)
         if float(np.sum((J @ d) ** 2)) <= REFINE_STOP_CHI2 * s2_now:
-            converged = True                 # the step would lower the sum of squares by less than a tenth
-            break                            # of a residual variance: within a third of a standard error
+            converged = True                 # |J d|^2 / s2 is the step's squared length in standard errors
+            break                            # (the covariance below): within a third of a standard error
         lam = 1.0
         while True:
             xn = x.copy()
@@ -714,7 +721,8 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
         cov[np.ix_(idx, idx)] = Q @ ((Vt.T / sv ** 2) @ Vt) @ Q.T * s2
     else:                                    # a direction the readings do not see: no standard error
         cov[np.ix_(idx, idx)] = np.inf
-    return x, cov, {"steps_m": steps, "evaluations": evals, "converged": converged, "rms_residual_g": float(np.sqrt(cost / m))}
+    return x, cov, {"steps_m": steps, "evaluations": evals, "converged": converged,
+                    "rms_residual_g": float(np.sqrt(cost / m))}
 
 
 def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter: int = 40, tol_m: float = 2e-4,
@@ -729,7 +737,7 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
        acceleration in its own frame; the norm-equality fit of the gyroscope path gives the new geometry.
        Anderson mixing (depth ``anderson``; 0: plain iteration) from the model's nominal geometry.  With
        ``refine`` it hands over once no unit position or joint origin changes by more than
-       ``REFINE_HANDOVER_M`` (1 mm) or after ``REFINE_MAX_FIXED_POINT`` (12) iterations; without, it runs
+       ``REFINE_HANDOVER_M`` (1 mm) or after ``REFINE_MAX_FIXED_POINT`` (4) iterations; without, it runs
        until ``tol_m`` (metres) or ``max_iter`` iterations (then :class:`CalibrationError`).
     2. ``refine`` (default): :func:`_profile_refine`, Gauss-Newton (at most ``refine_steps`` steps) on the
        readings (g) minus the readings the model predicts from the smoother's trajectory for the same
@@ -852,7 +860,7 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
     method = "Seel 2012 norm equality, rates from the model-based estimator (accelerometers only)"
     if refine:
         rows = valid.all(axis=1)
-        edge = int(round(REFINE_EDGE_S * recording.rate_hz))
+        edge = min(int(round(REFINE_EDGE_S * recording.rate_hz)), len(rows) // 4)   # a quarter at most each end
         rows[:edge] = False
         rows[len(rows) - edge:] = False
 

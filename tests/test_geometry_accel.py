@@ -186,3 +186,22 @@ def test_refinement_parameters_leave_out_exactly_the_hinge_axis():
         xc = x.copy()
         xc[idx] += 0.01 * Q[:, c]
         assert np.max(np.abs(sensor_model(_with_geometry(TRUE, xc), q, qd, qdd).f_unit_g - f0)) > 1e-4
+
+
+def test_cli_shows_the_progress_of_each_iteration_and_step(tmp_path, capsys, compiled):
+    """``calibrate --geometry`` on a recording without gyroscope columns prints one line per fixed-point
+    iteration and per refinement step to stderr (the fit takes seconds to minutes), numbered on, and the
+    numbers of iterations in the file's report agree with them."""
+    from accmocap.cli import main
+    from accmocap.io.tables import write_recording_csv
+    (tmp_path / "arm_wrong.toml").write_text(_wrong().to_toml())
+    write_recording_csv(tmp_path / "rec.csv", _sim("swing", 3, duration_s=20.0).recording)
+    rc = main(["calibrate", str(tmp_path / "arm_wrong.toml"), str(tmp_path / "rec.csv"), "--geometry",
+               "--out", str(tmp_path / "g.json")])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("geometry from accelerometers alone: iteration")]
+    rep = json.loads((tmp_path / "g.json").read_text())["report"]
+    assert [int(ln.split()[5].rstrip(",")) for ln in lines] == list(
+        range(1, rep["iterations"] + len(rep["refinement"]["steps_m"]) + 1))
+    assert float(lines[-1].split()[-2]) == pytest.approx(1e3 * rep["refinement"]["steps_m"][-1], abs=0.006)

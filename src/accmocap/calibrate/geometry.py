@@ -662,7 +662,8 @@ PROFILE_STEP_M = 1e-3
 """Finite-difference step (metres) of the accelerometer-only refinement's Jacobian."""
 
 
-def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: int = 4, tol_m: float = 5e-5):
+def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: int = 4, tol_m: float = 5e-5,
+                    progress=None):
     """Gauss-Newton on the profile residuals ``r(x)``: the readings (g) minus the readings the model with
     geometry ``x`` predicts from the smoother's own trajectory for that geometry (the smoother re-run at
     every ``x``), over the directions that move the readings (:func:`_profile_parameters`).  The Jacobian
@@ -708,6 +709,8 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
         step = float(np.max(np.abs(lam * (Q @ d))))
         x, r, cost = xn, rn, cn
         steps.append(step)
+        if progress is not None:
+            progress(len(steps), step)
         if step <= tol_m:
             converged = True
             break                            # the Jacobian of a point within tol_m serves the covariance
@@ -755,7 +758,7 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
     the end, :class:`CalibrationError` says the motion does not excite the lever arms and names the fix;
     so does a refinement that does not converge.  ``estimator_options``: options of the model-based
     estimator (e.g. ``noise_cov_g2``).  ``progress``: called as ``progress(iteration, largest_change_m)``
-    after each iteration of stage 1.
+    after each iteration of stage 1 and each step of the refinement (numbered on from stage 1's).
     """
     from ..estimate.model_method import ModelBasedMethod       # same layer (calibrate, estimate)
     if any(j.free for j in model.joints):
@@ -875,7 +878,8 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         x_fp = to_vector(m, pos, rep)
         fp_units = {name: {"position_m": t[0].tolist(), "sd_m": np.sqrt(np.maximum(np.diag(t[1]), 0)).tolist()}
                     for name, t in pos.items()}
-        xr, cov, info = _profile_refine(model, x_fp, residuals, max_steps=refine_steps)
+        xr, cov, info = _profile_refine(model, x_fp, residuals, max_steps=refine_steps,
+                                        progress=None if progress is None else (lambda k, s: progress(it + k, s)))
         if not info["converged"]:
             last = f"{1e3 * info['steps_m'][-1]:.3g} mm" if info["steps_m"] else "no step lowered the residuals"
             raise CalibrationError(

@@ -84,7 +84,10 @@ def calibrate(args, out_path, reference, multi_position, mounting, geometry, par
         if calibrations:
             rec = load_calibrations(calibrations, model).apply(rec)
         priors = IntrinsicPriors(prior_acc_bias_mg, prior_acc_scale_pct, prior_gyro_bias_dps, prior_gyro_scale_pct)
-        result = calibrate_geometry(model, rec, priors=priors)
+        def progress(i, change_m):
+            click.echo(f"geometry from accelerometers alone: iteration {i}, largest change {1e3 * change_m:.2f} mm",
+                       err=True)
+        result = calibrate_geometry(model, rec, priors=priors, accel_options={"progress": progress})
         write_calibration(out_path, result, model=model.name,
                           source={"recording": args[1], "intrinsics": list(calibrations)})
         rp = result.report

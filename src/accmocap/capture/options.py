@@ -128,7 +128,7 @@ class MethodSettings:
         if self.dtype is not None and self.dtype != "float64":
             if method_name != "gravity":
                 raise MethodOptionError(f"dtype {self.dtype} is an option of the gravity method only, but the method "
-                                        f"is '{method_name}'; use --method gravity (or leave it out)", option="dtype")
+                                        f"is '{method_name}'; use the method 'gravity' (or leave it out)", option="dtype")
             opts["dtype"] = self.dtype
         if self.noise_mg is not None:
             opts["noise_cov_g2"] = {u: np.eye(3) * (self.noise_mg / 1000.0) ** 2 for u in model.unit_names}

@@ -71,7 +71,7 @@ def main():
         ref = res.report.get("refinement")
         print(f"seed {seed}, {a.duration:g} s: {res.report['iterations']} fixed-point iterations"
               + (f", refinement steps {np.round(np.array(ref['steps_m']) * 1e3, 2)} mm, {ref['evaluations']} "
-                 "smoother runs" if ref else "") + f" ({time.time() - t0:.0f} s)", flush=True)
+                 f"filter runs, innovation variance {ref['innovation_variance']:.3f}" if ref else "") + f" ({time.time() - t0:.0f} s)", flush=True)
         for u in model.units:
             err = observable(res.units[u.name].position_m - u.position_m, model.joint_of_segment(u.segment))
             se = np.asarray(res.units[u.name].std_errors["position_m"])

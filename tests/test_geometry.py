@@ -101,10 +101,13 @@ def test_cli_writes_the_calibration_file_and_capture_applies_it(tmp_path, capsys
 
 def test_without_gyroscope_the_accelerometer_only_path_is_taken():
     """Without gyroscope columns the accelerometer-only path runs (its accuracy and refusals:
-    tests/test_geometry_accel.py)."""
+    tests/test_geometry_accel.py): on 2 s of motion it says that it ran and that 2 s do not pin the
+    elbow down (standard error 50 mm measured)."""
+    from accmocap.errors import CalibrationError
     m = load_model("arm")
     sim = simulate(m, make_motion("swing", m), duration_s=2.0, rate_hz=50.0, seed=0)
-    assert calibrate_geometry(m, sim.recording).report["path"] == "accelerometer-only"
+    with pytest.raises(CalibrationError, match=r"geometry from accelerometers alone: the motion does not excite"):
+        calibrate_geometry(m, sim.recording)
 
 
 def test_with_gyroscopes_the_report_names_the_path():

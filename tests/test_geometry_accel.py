@@ -68,7 +68,8 @@ def report(seeds=(1, 2, 3), duration_s=60.0, refine=True):
             continue
         ref = res.report.get("refinement")
         print(f"seed {seed}, {duration_s:g} s: {res.report['iterations']} iterations, "
-              + (f"refinement {len(ref['steps_m'])} steps, {ref['evaluations']} smoother runs" if ref else
+              + (f"refinement {len(ref['steps_m'])} steps, {ref['evaluations']} filter runs, innovation variance "
+                 f"{ref['innovation_variance']:.3f}" if ref else
                  f"sd inflation up to {res.report['sd_inflation_max']:.1f}"))
         for what, err, se in _errors(res):
             print(f"  {what:8s} error {np.round(err * 1e3, 2)} mm, sd {np.round(se * 1e3, 2)} mm, "
@@ -95,10 +96,10 @@ def _errors(res):
 # one seed in the suite (each fit takes about 30 s with numba); the others pass the same checks (report())
 @pytest.mark.parametrize("seed", [2])
 def test_without_gyroscopes_lever_arms_and_joint_centre_within_5_mm_and_the_standard_errors_cover_them(seed, compiled):
-    """Measured (mm), 60 s, seeds 1-5: unit positions within 0.4-0.9 mm and the elbow centre within
-    0.3-1.8 mm (the issue's 5 mm, asserted on every observable component); seed 2's elbow centre was
+    """Measured (mm), 60 s, seeds 1-5: unit positions within 0.4-1.0 mm and the elbow centre within
+    0.5-1.6 mm (the issue's 5 mm, asserted on every observable component); seed 2's elbow centre was
     8.9 mm off before the refinement (the fixed point alone).  Every observable component within 3.5
-    standard errors (measured at most 2.8; 3.5 leaves room for 12 components drawn from a normal with
+    standard errors (measured at most 2.5; 3.5 leaves room for 12 components drawn from a normal with
     honest errors).  Only the arm preset: on a chain with one unit per segment the 5 mm is not reached
     in general (docs/calibration.md, "Without gyroscopes")."""
     res = _fit(seed)
@@ -205,3 +206,35 @@ def test_cli_shows_the_progress_of_each_iteration_and_step(tmp_path, capsys, com
     assert [int(ln.split()[5].rstrip(",")) for ln in lines] == list(
         range(1, rep["iterations"] + len(rep["refinement"]["steps_m"]) + 1))
     assert float(lines[-1].split()[-2]) == pytest.approx(1e3 * rep["refinement"]["steps_m"][-1], abs=0.006)
+
+
+def test_predictions_are_the_filters_one_step_predictions_and_cover_the_true_angles():
+    """ModelBasedMethod.predictions (the refinement's innovations come from it): none during the start-up
+    bank, one for every later frame of a clean recording; the predicted angles against the simulator's
+    (independent) truth have normalised squared errors of mean 0.2-3 (the predicted covariance is
+    neither blind nor wildly wide; measured 0.70-0.90 per DOF), and the whitened innovations at the true
+    geometry have a variance of about 1 (measured 0.72: the white-jerk prior is a little wide)."""
+    from accmocap.calibrate.geometry import ESTIMATOR_DEFAULTS
+    from accmocap.estimate.model_method import ModelBasedMethod
+    from accmocap.kinematics.forward import sensor_model
+    sim = _sim("swing", 4, duration_s=8.0)
+    rec = sim.recording
+    meth = ModelBasedMethod(TRUE, **ESTIMATOR_DEFAULTS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        xp, Pp, has = meth.predictions(rec.time_s, rec.f_g)
+    d = TRUE.ndof
+    assert not has[:5].any() and has[100:].all()
+    q_t, _, _ = make_motion("swing", TRUE).evaluate(rec.time_s)
+    z2 = (xp[100:, :d] - q_t[100:]) ** 2 / np.diagonal(Pp[100:], axis1=1, axis2=2)[:, :d]
+    assert np.all((0.2 < z2.mean(axis=0)) & (z2.mean(axis=0) < 3.0)), z2.mean(axis=0)
+    h = sensor_model(TRUE, xp[100:, :d], xp[100:, d:2 * d], xp[100:, 2 * d:]).f_unit_g.reshape(len(xp) - 100, -1)
+    e = rec.f_g[100:].reshape(len(h), -1) - h
+    H = np.empty(h.shape + (3 * d,))
+    for c in range(3 * d):
+        x2 = xp[100:].copy()
+        x2[:, c] += 1e-6
+        H[:, :, c] = (sensor_model(TRUE, x2[:, :d], x2[:, d:2 * d], x2[:, 2 * d:]).f_unit_g.reshape(len(h), -1) - h) / 1e-6
+    S = np.einsum("nij,njk,nlk->nil", H, Pp[100:, :3 * d, :3 * d], H) + np.eye(h.shape[1]) * 0.005 ** 2
+    nis = np.einsum("ni,ni->n", e, np.linalg.solve(S, e[..., None])[..., 0]) / h.shape[1]
+    assert 0.5 < nis.mean() < 1.5, nis.mean()

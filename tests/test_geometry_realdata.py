@@ -90,11 +90,10 @@ def test_repoimu_without_its_gyroscopes_is_refused_not_guessed(shared_data, comp
     """The accelerometer-only path on a real chain with a fixed base (the RepoIMU triple pendulum; the
     other two chains have free roots, which that path refuses): its gyroscope columns dropped.  Measured:
     the fixed-point stage does not settle (changes of 125, 38, 36, 38 mm; run on, ~6 mm to ~80 mm after 30
-    iterations), and the refinement finds no step that lowers the residuals after two of 0.6 mm, where its
-    standard errors would be about 0.02 mm against the gyroscope path's 6-13 mm across the axes: the accelerometer is
-    sample-and-hold at ~25 Hz, a mismatch the fit's covariance does not contain, and the geometry is not
-    published, so there is nothing to hold a result against.  What is asserted is only the contract: a
-    CalibrationError naming the fix, not an estimate (90-150 s with numba)."""
+    iterations), and the refinement ends at a whitened-innovation variance of 56 (1 where the filter's
+    model fits): the accelerometer is sample-and-hold at ~25 Hz, a mismatch the filter does not describe,
+    and the geometry is not published, so there is nothing to hold a result against.  What is asserted is
+    only the contract: a CalibrationError naming the fix, not an estimate (60-100 s with numba)."""
     import dataclasses
 
     from accmocap.calibrate.geometry import calibrate_geometry

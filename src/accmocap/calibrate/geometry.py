@@ -30,8 +30,9 @@ reported for the observable directions only (``axial: null`` in the report).
 ``w'`` is a Savitzky-Golay derivative (quadratic, ~0.1 s window) of the gyroscope.  Without gyroscope
 columns, :func:`calibrate_geometry_accel` takes ``w`` and ``w'`` from the model-based estimator's smoothed
 angles, rates and accelerations (through the Newton-Euler recursion) and iterates estimator and fit
-towards their fixed point, then refines the geometry by Gauss-Newton on the readings' residuals with the
-smoother re-run for every geometry (a profile least squares); it refuses a recording whose motion does
+towards their fixed point, then refines the geometry by Gauss-Newton on the forward filter's whitened
+innovations with the filter re-run for every geometry (the prediction-error method: the readings'
+likelihood under the filter's model); it refuses a recording whose motion does
 not excite the lever arms (``docs/calibration.md``, "Without gyroscopes").  The report's ``path`` names
 the path taken.
 
@@ -638,10 +639,9 @@ def _profile_parameters(model: BodyModel):
 
 
 REFINE_EDGE_S = 1.0
-"""Seconds left out at each end of the recording by the accelerometer-only refinement: the estimator's
-start-up frames keep their filtered values (not smoothed) and its first second is still settling; on
-the simulated arm they biased a unit position by 3.5 mm (60 s, seed 2), left out, 0.5 mm.  On a recording
-shorter than 4 s, a quarter of it at each end."""
+"""Seconds left out at the start of the recording by the accelerometer-only refinement: the filter's
+start-up bank has no one-step predictions, and its first second is still settling from the start-up
+prior.  On a recording shorter than 4 s, a quarter of it."""
 
 REFINE_HANDOVER_M = 1e-3
 """With the refinement on, the fixed-point iteration hands over once no coordinate changes by more than
@@ -651,12 +651,20 @@ REFINE_MAX_FIXED_POINT = 4
 """Iterations of the fixed-point stage at most, with the refinement on.  Its iterates do not converge to
 the truth (they settle 4-15 mm off on the simulated arm), so more of them only cost time: from 3-4 cm off
 the refinement reaches the same point after 4 as after 12 (within 0.6 mm, under half a standard
-error; seeds 1-5, 20 and 60 s)."""
+error; seeds 1-5, 20 and 60 s; measured with the earlier smoothed-residual refinement)."""
 
 REFINE_STOP_CHI2 = 0.1
 """The refinement stops when its next step would lower the residuals' sum of squares by less than this
 many residual variances, each inflated by the residuals' integrated autocorrelation time as in the
 covariance (the step then lies within ``sqrt(0.1)``, a third, of a standard error)."""
+
+REFINE_MAX_INNOVATION_VARIANCE = 4.0
+"""The refinement's answer is refused when the filter's whitened innovations have a variance above this
+at the end (1 where the filter's model describes the readings; 0.7-0.8 on the simulated arm): beyond it
+the filter does not track the chain with that geometry (a lost lock, a start too far off, a model or
+units that do not match), and the covariance of the fit, whose variance it scales, describes a misfit,
+not the geometry's uncertainty (simulated chain3, seed 3: 0.2-0.4 m off with standard errors of 0.03 mm
+at a variance of several hundred)."""
 
 PROFILE_STEP_M = 1e-3
 """Finite-difference step (metres) of the accelerometer-only refinement's Jacobian."""
@@ -664,29 +672,35 @@ PROFILE_STEP_M = 1e-3
 
 def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: int = 4, tol_m: float = 5e-5,
                     progress=None):
-    """Gauss-Newton on the profile residuals ``r(x)``: the readings (g) minus the readings the model with
-    geometry ``x`` predicts from the smoother's own trajectory for that geometry (the smoother re-run at
-    every ``x``), over the directions that move the readings (:func:`_profile_parameters`).  The Jacobian
-    is taken by forward differences (``PROFILE_STEP_M``) at every step (a step is halved while the sum of
-    squares grows; at most ``max_steps``), until no coordinate moves more than ``tol_m`` or the next step
-    would lower the sum of squares by less than ``REFINE_STOP_CHI2`` (effective) residual variances.
+    """Gauss-Newton on the whitened innovations ``r(x)`` of the model-based filter run with geometry ``x``
+    (``residuals(x, weights)`` returns ``(r, blocks, weights)``; the whitening ``weights``, the inverse
+    Cholesky factors of the innovations' covariances, are computed at the current point and held fixed
+    for its Jacobian and line search, then recomputed at the next point), over the directions that move the
+    readings (:func:`_profile_parameters`).  Holding them fixed is consistent: the terms of the exact
+    likelihood's gradient that come from the covariances' own dependence on ``x`` cancel in expectation.
+    The Jacobian is taken by forward differences (``PROFILE_STEP_M``) at every step (a step is halved
+    while the sum of squares grows, down to a sixteenth; at most ``max_steps``), until no coordinate moves
+    more than ``tol_m`` or the next step would lower the sum of squares by less than ``REFINE_STOP_CHI2``
+    (effective) residual variances.
     Returns ``(x, cov (n, n) over the whole geometry vector, info)``; ``cov`` is
-    ``s^2 Q (J^T J)^-1 Q^T`` with ``s^2`` the residual variance times the integrated autocorrelation time of
-    the residuals (:func:`_eff_factor_iat`), zero off the parameters and along the hinges' axes."""
+    ``s^2 Q (J^T J)^-1 Q^T`` with ``s^2`` the whitened residuals' variance (at least 1, the filter's own
+    noise model) times their integrated autocorrelation time (:func:`_eff_factor_iat`; about 1 for
+    innovations), zero off the parameters and along the hinges' axes.  ``info["innovation_variance"]``: ``s^2`` without the autocorrelation factor
+    (1 where the filter's model describes the readings)."""
     idx, Q = _profile_parameters(model)
-    r, blocks = residuals(x)
+    r, blocks, W = residuals(x)
     cost = float(r @ r)
     steps, evals, converged = [], 1, False
 
-    def jacobian(x, r):
+    def jacobian(x, r, W):
         J = np.empty((len(r), Q.shape[1]))
         for c in range(Q.shape[1]):
             xp = x.copy()
             xp[idx] += PROFILE_STEP_M * Q[:, c]
-            J[:, c] = (residuals(xp)[0] - r) / PROFILE_STEP_M
+            J[:, c] = (residuals(xp, W)[0] - r) / PROFILE_STEP_M
         return J
 
-    J = jacobian(x, r)
+    J = jacobian(x, r, W)
     evals += Q.shape[1]
     for _ in range(max_steps):
         d = -np.linalg.lstsq(J, r, rcond=None)[0]
@@ -698,7 +712,7 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
         while True:
             xn = x.copy()
             xn[idx] += lam * (Q @ d)
-            rn, _ = residuals(xn)
+            rn = residuals(xn, W)[0]
             evals += 1
             cn = float(rn @ rn)
             if cn <= cost or lam < 0.1:
@@ -707,17 +721,25 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
         if cn > cost:
             break
         step = float(np.max(np.abs(lam * (Q @ d))))
-        x, r, cost = xn, rn, cn
+        x = xn
+        r, blocks, W = residuals(x)          # the whitening at the new point
+        cost = float(r @ r)
+        evals += 1
         steps.append(step)
         if progress is not None:
             progress(len(steps), step)
         if step <= tol_m:
             converged = True
-            break                            # the Jacobian of a point within tol_m serves the covariance
-        J = jacobian(x, r)
+        J = jacobian(x, r, W)                # for the next step, or the covariance at this point
         evals += Q.shape[1]
+        if converged:
+            break
     m, p = len(r), Q.shape[1]
-    s2 = cost / max(m - p, 1) * _eff_factor_iat(r, blocks)
+    s2_white = cost / max(m - p, 1)
+    # never below the filter's own noise model: a variance under 1 says its prior (the white-jerk part of
+    # S) is wide, not that the readings are less noisy, and scaling by it shrank the standard errors
+    # below the errors (simulated chain3: variance 0.44, |err|/sd up to 3.1; with the floor 2.1)
+    s2 = max(s2_white, 1.0) * _eff_factor_iat(r, blocks)
     sv, Vt = np.linalg.svd(J, full_matrices=False)[1:]
     cov = np.zeros((len(x), len(x)))
     if len(sv) and sv[-1] > sv[0] * 1e-8:
@@ -725,7 +747,7 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
     else:                                    # a direction the readings do not see: no standard error
         cov[np.ix_(idx, idx)] = np.inf
     return x, cov, {"steps_m": steps, "evaluations": evals, "converged": converged,
-                    "rms_residual_g": float(np.sqrt(cost / m))}
+                    "innovation_variance": float(s2_white)}
 
 
 def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter: int = 40, tol_m: float = 2e-4,
@@ -743,13 +765,15 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
        ``REFINE_HANDOVER_M`` (1 mm) or after ``REFINE_MAX_FIXED_POINT`` (4) iterations; without, it runs
        until ``tol_m`` (metres) or ``max_iter`` iterations (then :class:`CalibrationError`).
     2. ``refine`` (default): :func:`_profile_refine`, Gauss-Newton (at most ``refine_steps`` steps) on the
-       readings (g) minus the readings the model predicts from the smoother's trajectory for the same
-       geometry (the smoother re-run at every geometry), the first and last ``REFINE_EDGE_S`` seconds left
-       out.  The fixed point of stage 1 is not the minimum of these residuals and lies up to 15 mm from
-       the truth on the simulated arm, where the refinement's minimum is within about 2 mm
-       (``docs/calibration.md``).  Its standard errors are the profile fit's Gauss-Newton covariance
-       (residual variance times the residuals' integrated autocorrelation time); the fixed point's are
-       kept in the report (``origin_sd_fixed_point_m``, ``refinement.fixed_point_units``).
+       forward filter's innovations (the readings, g, minus the readings predicted from each frame's
+       one-step state prediction, :meth:`ModelBasedMethod.predictions`), whitened by their covariance
+       ``H P_pred H^T + R``, the filter re-run at every geometry; the first ``REFINE_EDGE_S`` seconds left
+       out.  The fixed point of stage 1 is not the minimum of anything the readings say and lies up to
+       15 mm from the truth on the simulated arm, where the refinement is within about 3 mm
+       (``docs/calibration.md``).  Its standard errors are the Gauss-Newton covariance of the whitened
+       innovations (their variance, about 1 where the filter's model fits, times their integrated
+       autocorrelation time, about 1 for innovations); the fixed point's are kept in the report
+       (``origin_sd_fixed_point_m``, ``refinement.fixed_point_units``).
 
     Without ``refine``, the standard errors are the norm-equality fit's, with the residual variance
     inflated by the integrated autocorrelation time of the residuals (:func:`_eff_factor_iat`) and carried
@@ -863,23 +887,56 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
     method = "Seel 2012 norm equality, rates from the model-based estimator (accelerometers only)"
     if refine:
         rows = valid.all(axis=1)
-        edge = min(int(round(REFINE_EDGE_S * recording.rate_hz)), len(rows) // 4)   # a quarter at most each end
+        edge = min(int(round(REFINE_EDGE_S * recording.rate_hz)), len(rows) // 4)   # a quarter at most
         rows[:edge] = False
-        rows[len(rows) - edge:] = False
 
-        def residuals(xg):
+        def residuals(xg, weights=None):
+            """The filter's innovations with geometry ``xg``, whitened by ``weights``: the inverse Cholesky
+            factors (N, 3K, 3K) of their covariances ``S = H P_pred H^T + R`` and the frames used (N,) (both
+            computed here at ``xg`` when None, and held fixed for the Jacobian; a frame used there without a
+            prediction here, at a restart, counts zero)."""
             mg = _with_geometry(model, xg)
+            meth = ModelBasedMethod(mg, **opts)
+            if meth.n != 3 * mg.ndof:
+                raise CalibrationError("the accelerometer-only geometry takes the estimator's angle states only; "
+                                       "leave out estimator options that add states (moving_root, estimate_bias)")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                (q, qd, qdd), _ = ModelBasedMethod(mg, **opts).smooth_states(recording.time_s, f_in, valid)
-            r = (recording.f_g - sensor_model(mg, q, qd, qdd).f_unit_g)[rows]      # g, (n, K, 3)
-            return r.transpose(1, 2, 0).reshape(-1), r.shape[1] * 3
+                xp, Pp, has = meth.predictions(recording.time_s, f_in, valid)
+            d, N = mg.ndof, len(xp)
+            h0 = sensor_model(mg, xp[:, :d], xp[:, d:2 * d], xp[:, 2 * d:]).f_unit_g.reshape(N, -1)
+            e = recording.f_g.reshape(N, -1) - h0                                   # g, (N, 3K)
+            e[~has] = 0.0
+            if weights is None:
+                use = rows & has
+                H = np.empty((N, h0.shape[1], 3 * d))
+                for c in range(3 * d):                     # d h / d state, forward differences per frame
+                    xq = xp.copy()
+                    xq[:, c] += 1e-6
+                    H[:, :, c] = (sensor_model(mg, xq[:, :d], xq[:, d:2 * d], xq[:, 2 * d:]).f_unit_g.reshape(N, -1)
+                                  - h0) / 1e-6
+                R = np.zeros((h0.shape[1], h0.shape[1]))
+                for kk in range(len(mg.units)):
+                    R[3 * kk:3 * kk + 3, 3 * kk:3 * kk + 3] = meth.R_unit[kk]
+                S = np.einsum("nij,njk,nlk->nil", H, Pp, H) + R
+                S[~use] = np.eye(h0.shape[1])
+                weights = (np.linalg.inv(np.linalg.cholesky(S)), use)
+            L_inv, use = weights
+            w = np.einsum("nij,nj->ni", L_inv[use], e[use])                          # whitened, (n, 3K)
+            return w.T.reshape(-1), w.shape[1], weights
 
         x_fp = to_vector(m, pos, rep)
         fp_units = {name: {"position_m": t[0].tolist(), "sd_m": np.sqrt(np.maximum(np.diag(t[1]), 0)).tolist()}
                     for name, t in pos.items()}
         xr, cov, info = _profile_refine(model, x_fp, residuals, max_steps=refine_steps,
                                         progress=None if progress is None else (lambda k, s: progress(it + k, s)))
+        if info["innovation_variance"] > REFINE_MAX_INNOVATION_VARIANCE:
+            raise CalibrationError(
+                f"geometry from accelerometers alone: the model-based filter does not track the chain with the "
+                f"estimated geometry (its whitened innovations have variance {info['innovation_variance']:.3g}, 1 "
+                f"expected, above {REFINE_MAX_INNOVATION_VARIANCE:g}; after {it} fixed-point iterations and "
+                f"{len(info['steps_m'])} refinement steps): start from a model nearer the body, calibrate the units "
+                "first, record faster motion (every joint turning), or add gyroscopes")
         if not info["converged"]:
             last = f"{1e3 * info['steps_m'][-1]:.3g} mm" if info["steps_m"] else "no step lowered the residuals"
             raise CalibrationError(
@@ -900,7 +957,7 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
                 r_j["origin_m"] = xr[sl].tolist()
                 r_j["origin_sd_m"] = np.sqrt(np.maximum(np.diag(cov[sl, sl]), 0)).tolist()
         extra["refinement"] = dict(info, fixed_point_m=x_fp.tolist(), fixed_point_units=fp_units)
-        method += ", refined on the smoother's readings residuals"
+        method += ", refined on the filter's whitened innovations (prediction error)"
     refuse_if_weak(pos, rep, "at convergence")
     return _result(pos, rep, recording.rate_hz, method, PATH_ACCEL, extra=extra)
 

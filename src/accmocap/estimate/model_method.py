@@ -1413,6 +1413,24 @@ class ModelBasedMethod:
         sd = np.sqrt(np.maximum(np.diagonal(Ps, axis1=1, axis2=2)[:, :3 * d], 0.0))
         return (xs[:, :d], xs[:, d:2 * d], xs[:, 2 * d:3 * d]), (sd[:, :d], sd[:, d:2 * d], sd[:, 2 * d:])
 
+    def predictions(self, time_s: np.ndarray, f_g: np.ndarray, valid: np.ndarray | None = None):
+        """The forward pass's one-step predictions: ``(x_pred (N, n), P_pred (N, n, n), has (N,) bool)``,
+        the state and covariance of each frame predicted from the frame before (the state's first ``3 D``
+        entries: angles rad, rates rad/s, accelerations rad/s^2), ``has`` False where there is none (the
+        start-up bank's frames and restarts; zeros there).  With the readings, they give the filter's
+        innovations, whose sum of squares weighted by their covariance is the readings' likelihood under
+        the filter's model (the prediction-error criterion of :func:`accmocap.calibrate.geometry.calibrate_geometry_accel`)."""
+        f_g = np.asarray(f_g, float)
+        valid = np.ones(f_g.shape[:2], bool) if valid is None else np.asarray(valid, bool)
+        rec: list = []
+        self._step(self.init_state(), time_s, f_g, valid, rec, [], None)
+        N = len(rec)
+        xp, Pp, has = np.zeros((N, self.n)), np.zeros((N, self.n, self.n)), np.zeros(N, bool)
+        for i, r in enumerate(rec):
+            if r[0] is not None:                 # (F, x_pred, P_pred) into frame i
+                xp[i], Pp[i], has[i] = r[0][1], r[0][2], True
+        return xp, Pp, has
+
     def _smoothed(self, time_s, f_g, valid, omega=None):
         """The forward pass's output, and the smoothed states (N, n) and covariances (N, n, n)
         (``omega``: the gyroscope readings, for a method built for them; see :meth:`smooth`)."""

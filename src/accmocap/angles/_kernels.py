@@ -105,3 +105,64 @@ def wrap_lim1(q, lo, hi):
         if s == 0 or sc < bs:
             best, bs = s, sc
     return q + _TWO_PI * (best - 1.0)
+
+
+@njit(error_model="numpy")
+def wrap_lim1_fast(q, lo, hi):
+    """:func:`wrap_lim1`, whose result inside the limits is ``q + 0.0`` (the unshifted angle scores 0,
+    every shift more): that case without the scoring (the same bits)."""
+    if lo <= q <= hi:
+        return q + 0.0
+    return wrap_lim1(q, lo, hi)
+
+
+@njit(error_model="numpy", inline="always")    # inlined into both callers' loops, as it was written there
+def pick_branch(cand, d, fp, prev_q, has_prev, zero_first):
+    """The pick between a 2-3 DOF joint's two solutions, shared by the gravity chain
+    (:func:`accmocap.fuse._kernels.chain_rows`) and the dual/rigid joints
+    (:func:`accmocap.separate._kernels.joint_rows`); the numpy reference is
+    :func:`accmocap.angles.solve.solve_joint`.  ``cand`` (2, 3): the '+' and '-' branch's angles (rad),
+    each wrapped into the limits ``fp[FP_LO + r]``, ``fp[FP_HI + r]`` in place.  The one inside the limits
+    (within ``IN_LIMITS_TOL_RAD``), else the one less outside; where both are inside and differ by 1e-9 rad
+    or more, the one nearer ``prev_q`` (``has_prev``) or zero (``zero_first``), else the '+' branch.
+    Returns ``(pick, out_of_limits, ambiguous)``."""
+    d0 = 0.0
+    d1 = 0.0
+    for b in range(2):
+        dl = 0.0
+        for r in range(d):
+            lo, hi = fp[FP_LO + r], fp[FP_HI + r]
+            xq = wrap_lim1_fast(cand[b, r], lo, hi)
+            cand[b, r] = xq
+            dl += maxz(lo - xq) + maxz(xq - hi)
+        if b == 0:
+            d0 = dl
+        else:
+            d1 = dl
+    in0 = d0 <= IN_LIMITS_TOL_RAD
+    in1 = d1 <= IN_LIMITS_TOL_RAD
+    if in0:
+        pick = 0
+    elif in1:
+        pick = 1
+    else:
+        pick = 1 if ((d1 < d0) or (d1 != d1 and d0 == d0)) else 0
+    same = True
+    for r in range(d):
+        if not abs(cand[0, r] - cand[1, r]) < 1e-9:
+            same = False
+    ambiguous = in0 and in1 and not same
+    if ambiguous and (has_prev or zero_first):
+        dd0 = 0.0
+        dd1 = 0.0
+        for r in range(d):
+            pr = prev_q[r] if has_prev else 0.0
+            dd0 += abs(wrap_pi1(cand[0, r] - pr))
+            dd1 += abs(wrap_pi1(cand[1, r] - pr))
+        if dd0 != dd0:
+            pick = 0
+        elif dd1 != dd1 or dd1 < dd0:
+            pick = 1
+        else:
+            pick = 0
+    return pick, not (in0 or in1), ambiguous

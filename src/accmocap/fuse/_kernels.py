@@ -25,9 +25,9 @@ import math
 import numpy as np
 
 from .._jit import njit
-from ..angles._kernels import (FP_C, FP_FTC, FP_HI, FP_LO, FP_PS, IP_AX, IP_D, IP_FIX, IP_FRAMED, IP_H, IP_I1,
-                               IP_I2, IP_I3, IP_IDX0, IP_IDX1, IP_NSUB, IP_ZERO_FIRST, NI, maxz, wrap_lim1,
-                               wrap_pi1)
+from ..angles._kernels import (FP_C, FP_FTC, FP_HI, FP_LO, FP_PS, IP_AX, IP_D, IP_FIX, IP_FRAMED, IP_I1,
+                               IP_I2, IP_I3, IP_IDX0, IP_IDX1, IP_NSUB, IP_ZERO_FIRST, NI, maxz, pick_branch,
+                               wrap_lim1)
 from ..flags import FLAG_AMBIGUOUS, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED
 
 _NO_DATA = int(FLAG_NO_DATA)
@@ -305,48 +305,11 @@ def chain_rows(ipc, fpc, sing_sin, f, R_su, square, valid, unit_idx, up, Wt, Qft
                 sin2 = math.sqrt(maxz(s2sq))
                 if sin1 < sing_sin or sin2 < sing_sin or c3 < sing_sin:
                     flags |= _SINGULAR
-                d0 = 0.0
-                d1 = 0.0
-                for b in range(2):
-                    dl = 0.0
-                    for r in range(d):
-                        lo, hi = fpc[j, FP_LO + r], fpc[j, FP_HI + r]
-                        xq = wrap_lim1(cand[b, r], lo, hi)
-                        cand[b, r] = xq
-                        dl += maxz(lo - xq) + maxz(xq - hi)
-                    if b == 0:
-                        d0 = dl
-                    else:
-                        d1 = dl
-                in0 = d0 <= IN_LIMITS_TOL_RAD
-                in1 = d1 <= IN_LIMITS_TOL_RAD
-                if not (in0 or in1):
+                pick, oob, amb = pick_branch(cand, d, fpc[j], PQ[j], HP[j], ipc[j, IP_ZERO_FIRST])
+                if oob:
                     flags |= _OUT_OF_LIMITS
-                if in0:
-                    pick = 0
-                elif in1:
-                    pick = 1
-                else:
-                    pick = 1 if ((d1 < d0) or (d1 != d1 and d0 == d0)) else 0
-                same = True
-                for r in range(d):
-                    if not abs(cand[0, r] - cand[1, r]) < 1e-9:
-                        same = False
-                if in0 and in1 and not same:
+                if amb:
                     flags |= _AMBIGUOUS
-                    if HP[j] or ipc[j, IP_ZERO_FIRST]:
-                        dd0 = 0.0
-                        dd1 = 0.0
-                        for r in range(d):
-                            pr = PQ[j, r] if HP[j] else 0.0
-                            dd0 += abs(wrap_pi1(cand[0, r] - pr))
-                            dd1 += abs(wrap_pi1(cand[1, r] - pr))
-                        if dd0 != dd0:
-                            pick = 0
-                        elif dd1 != dd1 or dd1 < dd0:
-                            pick = 1
-                        else:
-                            pick = 0
                 for r in range(d):
                     q[r] = cand[pick, r]
                 c3_solve = c3

@@ -30,8 +30,8 @@ import math
 import numpy as np
 
 from .._jit import njit
-from ..angles._kernels import (FP_C, FP_FTC, FP_HI, FP_LO, FP_PS, IP_D, IP_FRAMED, IP_H, IP_I1, IP_I2, IP_I3,
-                               IP_IDX0, IP_IDX1, IP_NSUB, IP_ZERO_FIRST, maxz, wrap_lim1, wrap_pi1)
+from ..angles._kernels import (FP_C, FP_FTC, FP_HI, FP_LO, FP_PS, IP_D, IP_FRAMED, IP_I1, IP_I2, IP_I3,
+                               IP_IDX0, IP_IDX1, IP_NSUB, IP_ZERO_FIRST, maxz, pick_branch, wrap_lim1_fast)
 from ..flags import FLAG_AMBIGUOUS, FLAG_MOTION, FLAG_NO_DATA, FLAG_OUT_OF_LIMITS, FLAG_SINGULAR, FLAG_UNIT_EXCLUDED
 from ..fuse._kernels import _about, _cross, _rotT
 
@@ -59,15 +59,6 @@ def _nan_to_num(x):
     if x == -np.inf:
         return -_DBL_MAX
     return x
-
-
-@njit(error_model="numpy")
-def _wrap(q, lo, hi):
-    """:func:`accmocap.angles._kernels.wrap_lim1`, whose result inside the limits is ``q + 0.0`` (the
-    unshifted angle scores 0, every shift more): that case without the scoring."""
-    if lo <= q <= hi:
-        return q + 0.0
-    return wrap_lim1(q, lo, hi)
 
 
 @njit(error_model="numpy")
@@ -138,7 +129,7 @@ def joint_rows(ip, fp, sing_sin, root, up, uP, uS, CS, sS, eS, CP, sP, eP, exclu
             if mag < sing_sin ** 2:
                 flags |= _SINGULAR
             lo, hi = fp[FP_LO], fp[FP_HI]
-            xq = _wrap(q1, lo, hi)
+            xq = wrap_lim1_fast(q1, lo, hi)
             if not maxz(lo - xq) + maxz(xq - hi) <= IN_LIMITS_TOL_RAD:
                 flags |= _OUT_OF_LIMITS
             q[0] = xq
@@ -158,48 +149,11 @@ def joint_rows(ip, fp, sing_sin, root, up, uP, uS, CS, sS, eS, CP, sP, eP, exclu
                 cand[b, idx1] = _about(i2, s0, s1, s2, ww[0], ww[1], ww[2])[0]
             if math.sqrt(maxz(s1sq)) < sing_sin or math.sqrt(maxz(s2sq)) < sing_sin or c3 < sing_sin:
                 flags |= _SINGULAR
-            d0 = 0.0
-            d1 = 0.0
-            for b in range(2):
-                dl = 0.0
-                for r in range(d):
-                    lo, hi = fp[FP_LO + r], fp[FP_HI + r]
-                    xq = _wrap(cand[b, r], lo, hi)
-                    cand[b, r] = xq
-                    dl += maxz(lo - xq) + maxz(xq - hi)
-                if b == 0:
-                    d0 = dl
-                else:
-                    d1 = dl
-            in0 = d0 <= IN_LIMITS_TOL_RAD
-            in1 = d1 <= IN_LIMITS_TOL_RAD
-            if not (in0 or in1):
+            pick, oob, amb = pick_branch(cand, d, fp, PQ, hp, ip[IP_ZERO_FIRST])
+            if oob:
                 flags |= _OUT_OF_LIMITS
-            if in0:
-                pick = 0
-            elif in1:
-                pick = 1
-            else:
-                pick = 1 if ((d1 < d0) or (d1 != d1 and d0 == d0)) else 0
-            same = True
-            for r in range(d):
-                if not abs(cand[0, r] - cand[1, r]) < 1e-9:
-                    same = False
-            if in0 and in1 and not same:
+            if amb:
                 flags |= _AMBIGUOUS
-                if hp or ip[IP_ZERO_FIRST]:     # else the very first frame keeps the '+' branch
-                    dd0 = 0.0
-                    dd1 = 0.0
-                    for r in range(d):
-                        pr = PQ[r] if hp else 0.0
-                        dd0 += abs(wrap_pi1(cand[0, r] - pr))
-                        dd1 += abs(wrap_pi1(cand[1, r] - pr))
-                    if dd0 != dd0:
-                        pick = 0
-                    elif dd1 != dd1 or dd1 < dd0:
-                        pick = 1
-                    else:
-                        pick = 0
             for r in range(d):
                 q[r] = cand[pick, r]
             c3_solve = c3

@@ -163,12 +163,12 @@ def test_smooth_states_are_the_smoothers_and_track_the_true_rates():
 
 
 def test_refinement_parameters_leave_out_exactly_the_hinge_axis():
-    """The refinement's directions (_profile_parameters): moving the geometry along the elbow's axis (its
+    """The refinement's directions (_refine_parameters): moving the geometry along the elbow's axis (its
     centre and the forearm's units together) leaves every reading the same (Newton-Euler, independent of
     the basis), and each kept direction moves the readings; the basis is orthonormal."""
-    from accmocap.calibrate.geometry import _geometry_vector, _profile_parameters, _with_geometry
+    from accmocap.calibrate.geometry import _geometry_vector, _refine_parameters, _with_geometry
     from accmocap.kinematics.forward import sensor_model
-    idx, Q = _profile_parameters(TRUE)
+    idx, Q = _refine_parameters(TRUE)
     k = len(TRUE.units)
     assert len(idx) == 3 * k + 3 and Q.shape == (len(idx), len(idx) - 1)      # the elbow's origin, one hinge
     np.testing.assert_allclose(Q.T @ Q, np.eye(Q.shape[1]), atol=1e-12)

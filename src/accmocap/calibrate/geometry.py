@@ -603,7 +603,7 @@ def _fixed_point_inflation(m: BodyModel, pos: dict, rep: dict, hx: np.ndarray, h
     return amp
 
 
-def _profile_parameters(model: BodyModel):
+def _refine_parameters(model: BodyModel):
     """The accelerometer-only refinement's parameters: indices into :func:`_geometry_vector` (every unit
     position, every non-root joint origin; a fixed root's origin moves no reading) and an orthonormal basis
     ``Q`` (P, P - H) of the directions that move the readings: each hinge's axis is taken out (its centre
@@ -666,19 +666,19 @@ units that do not match), and the covariance of the fit, whose variance it scale
 not the geometry's uncertainty (simulated chain3, seed 3: 0.2-0.4 m off with standard errors of 0.03 mm
 at a variance of several hundred)."""
 
-PROFILE_STEP_M = 1e-3
+REFINE_STEP_M = 1e-3
 """Finite-difference step (metres) of the accelerometer-only refinement's Jacobian."""
 
 
-def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: int = 4, tol_m: float = 5e-5,
+def _refine_on_innovations(model: BodyModel, x: np.ndarray, residuals, *, max_steps: int = 4, tol_m: float = 5e-5,
                     progress=None):
     """Gauss-Newton on the whitened innovations ``r(x)`` of the model-based filter run with geometry ``x``
     (``residuals(x, weights)`` returns ``(r, blocks, weights)``; the whitening ``weights``, the inverse
     Cholesky factors of the innovations' covariances, are computed at the current point and held fixed
     for its Jacobian and line search, then recomputed at the next point), over the directions that move the
-    readings (:func:`_profile_parameters`).  Holding them fixed is consistent: the terms of the exact
+    readings (:func:`_refine_parameters`).  Holding them fixed is consistent: the terms of the exact
     likelihood's gradient that come from the covariances' own dependence on ``x`` cancel in expectation.
-    The Jacobian is taken by forward differences (``PROFILE_STEP_M``) at every step (a step is halved
+    The Jacobian is taken by forward differences (``REFINE_STEP_M``) at every step (a step is halved
     while the sum of squares grows, down to a sixteenth; at most ``max_steps``), until no coordinate moves
     more than ``tol_m`` or the next step would lower the sum of squares by less than ``REFINE_STOP_CHI2``
     (effective) residual variances.
@@ -687,7 +687,7 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
     noise model) times their integrated autocorrelation time (:func:`_eff_factor_iat`; about 1 for
     innovations), zero off the parameters and along the hinges' axes.  ``info["innovation_variance"]``: ``s^2`` without the autocorrelation factor
     (1 where the filter's model describes the readings)."""
-    idx, Q = _profile_parameters(model)
+    idx, Q = _refine_parameters(model)
     r, blocks, W = residuals(x)
     cost = float(r @ r)
     steps, evals, converged = [], 1, False
@@ -696,8 +696,8 @@ def _profile_refine(model: BodyModel, x: np.ndarray, residuals, *, max_steps: in
         J = np.empty((len(r), Q.shape[1]))
         for c in range(Q.shape[1]):
             xp = x.copy()
-            xp[idx] += PROFILE_STEP_M * Q[:, c]
-            J[:, c] = (residuals(xp, W)[0] - r) / PROFILE_STEP_M
+            xp[idx] += REFINE_STEP_M * Q[:, c]
+            J[:, c] = (residuals(xp, W)[0] - r) / REFINE_STEP_M
         return J
 
     J = jacobian(x, r, W)
@@ -764,7 +764,7 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
        ``refine`` it hands over once no unit position or joint origin changes by more than
        ``REFINE_HANDOVER_M`` (1 mm) or after ``REFINE_MAX_FIXED_POINT`` (4) iterations; without, it runs
        until ``tol_m`` (metres) or ``max_iter`` iterations (then :class:`CalibrationError`).
-    2. ``refine`` (default): :func:`_profile_refine`, Gauss-Newton (at most ``refine_steps`` steps) on the
+    2. ``refine`` (default): :func:`_refine_on_innovations`, Gauss-Newton (at most ``refine_steps`` steps) on the
        forward filter's innovations (the readings, g, minus the readings predicted from each frame's
        one-step state prediction, :meth:`ModelBasedMethod.predictions`), whitened by their covariance
        ``H P_pred H^T + R``, the filter re-run at every geometry; the first ``REFINE_EDGE_S`` seconds left
@@ -928,7 +928,7 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         x_fp = to_vector(m, pos, rep)
         fp_units = {name: {"position_m": t[0].tolist(), "sd_m": np.sqrt(np.maximum(np.diag(t[1]), 0)).tolist()}
                     for name, t in pos.items()}
-        xr, cov, info = _profile_refine(model, x_fp, residuals, max_steps=refine_steps,
+        xr, cov, info = _refine_on_innovations(model, x_fp, residuals, max_steps=refine_steps,
                                         progress=None if progress is None else (lambda k, s: progress(it + k, s)))
         if info["innovation_variance"] > REFINE_MAX_INNOVATION_VARIANCE:
             raise CalibrationError(

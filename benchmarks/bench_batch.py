@@ -7,7 +7,8 @@ against calling capture in a loop in one process.
 Prints recordings per second for each engine, the speed-up of 2 workers over 1, and the per-recording
 overhead of the engine (Dask tasks, each a group of recordings, + completion marker) over the plain loop,
 in wall time and in CPU time.  Cluster start-up
-(processes, imports) is timed apart from the run.  Every figure is a ratio against a baseline
+(processes, and each worker's warm-up: imports and compiled kernels, ``accmocap.batch._warmup``) is timed
+apart from the run, as the loops' warm-up recording is.  Every figure is a ratio against a baseline
 measured in the same run; the machine's load average (``os.getloadavg``) is printed beside them.
 """
 
@@ -34,6 +35,12 @@ def _process_cpu_s() -> float:
     import psutil   # a dependency of dask.distributed
     t = psutil.Process().cpu_times()
     return t.user + t.system
+
+
+def _warmed() -> dict:
+    """What the worker's preload warm-up did (``accmocap.batch._warmup.WARMED``; run on each worker)."""
+    from accmocap.batch import _warmup
+    return dict(_warmup.WARMED) or {"seconds": float("nan"), "methods": [], "error": "no warm-up ran"}
 
 
 def main():
@@ -79,18 +86,37 @@ def main():
             for j in jobs:
                 fn(j, tmp / f"{tag}{r}")
             best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
+            shutil.rmtree(tmp / f"{tag}{r}")   # not timed: outputs piling up in the page cache slow later runs
         return best
 
-    (t_loop, cpu_loop) = loop(
-        lambda j, d: capture_files(j.model, j.recording, d / j.name, method=j.method, truth=j.truth), "loop")
-    (t_inproc, cpu_inproc) = loop(lambda j, d: process_job(j, str(d)), "inproc")
+    def capture_loop(j, d):
+        capture_files(j.model, j.recording, d / j.name, method=j.method, truth=j.truth)
+
+    def job_loop(j, d):
+        process_job(j, str(d))
+
+    # the loops run before and after the Dask runs (the fastest counts), so that a drift of the machine
+    # during the benchmark does not favour either side
+    (t_loop, cpu_loop) = loop(capture_loop, "loop")
+    (t_inproc, cpu_inproc) = loop(job_loop, "inproc")
+
+    # the completion marker's own cost, timed alone (the two loops' difference above moves by a few ms
+    # between runs): the inputs' fingerprint, the check for earlier outputs, and writing the marker
+    import timeit
+    from accmocap.batch.worker import _write_marker, is_complete, job_fingerprint
+    done_dir = tmp / "warm2" / j.name
+    marker_ms = min(timeit.repeat(lambda: (is_complete(done_dir / "none", "x"), _write_marker(
+        done_dir, job_fingerprint(j), {"name": j.name})), number=20, repeat=5)) / 20 * 1000
 
     results = {}
     for w in [int(x) for x in args.workers.split(",")]:
         t0 = time.perf_counter()
         with dask_client(workers=w, echo=lambda s: None) as client:
-            client.run(lambda: __import__("accmocap.capture.files") and None)   # imports on every worker
-            t_start = time.perf_counter() - t0
+            t_start = time.perf_counter() - t0   # each worker's preload warm-up (imports, kernels) included
+            warm = client.run(_warmed)
+            print(f"dask, {w} worker(s): cluster started in {t_start:.2f} s, the workers' warm-up "
+                  + ", ".join(f"{v['seconds']:.2f} s ({'+'.join(v['methods'])}{'; ' + v['error'] if v['error'] else ''})"
+                              for v in warm.values()))
             best = (float("inf"), None, 0.0)
             for r in range(args.repeat):
                 w0, c0 = sum(client.run(_process_cpu_s).values()), time.process_time()
@@ -100,6 +126,7 @@ def main():
                 parent_cpu = time.process_time() - c0
                 engine_cpu = (sum(client.run(_process_cpu_s).values()) - w0, parent_cpu)
                 best = min(best, (dt, res, engine_cpu), key=lambda x: x[0])
+                shutil.rmtree(tmp / f"dask{w}_{r}")   # not timed (as for the loops)
         t_run, res, engine_cpu = best
         assert res.ok, [r["error"] for r in res.rows if r["status"] != "ok"]
         assert not any(r["reused"] for r in res.rows)
@@ -107,6 +134,8 @@ def main():
         cpu = sum(r["cpu_s"] for r in res.rows) / n
         results[w] = (t_start, t_run, wall, cpu, engine_cpu)
 
+    (t_loop, cpu_loop) = min((t_loop, cpu_loop), loop(capture_loop, "loop_again"))
+    (t_inproc, cpu_inproc) = min((t_inproc, cpu_inproc), loop(job_loop, "inproc_again"))
     print(f"after:  {_load()}")
     print()
     print(f"{'engine':34s} {'time s':>8s} {'rec/s':>8s} {'frames/s':>10s}")
@@ -121,8 +150,9 @@ def main():
         ov = (results[1][1] - t_loop) / n * 1000
         ov_marker = (t_inproc - t_loop) / n * 1000
         print(f"engine overhead per recording (dask 1 worker vs loop): {ov:+.1f} ms "
-              f"(of which completion marker/fingerprint: {ov_marker:+.1f} ms); "
-              f"capture itself {t_loop / n * 1000:.1f} ms per recording")
+              f"(of which completion marker/fingerprint, loop against loop: {ov_marker:+.1f} ms; "
+              f"timed alone: {marker_ms:.2f} ms); capture itself {t_loop / n * 1000:.1f} ms per recording")
+        print(f"  the Dask part alone (dask 1 worker vs the process_job loop): {(results[1][1] - t_inproc) / n * 1000:+.1f} ms")
     print(f"CPU per recording: loop {cpu_loop / n * 1000:.1f} ms, loop with markers {cpu_inproc / n * 1000:.1f} ms"
           + "".join(f", dask {w} worker(s) {sum(r[4]) / n * 1000:.1f} ms (workers {r[4][0] / n * 1000:.1f} + "
                     f"scheduler/client process {r[4][1] / n * 1000:.1f})" for w, r in results.items())

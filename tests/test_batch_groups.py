@@ -48,3 +48,35 @@ def test_process_jobs_gives_one_row_per_job_in_order(tmp_path):
     missing = [Job(f"m{i}", str(tmp_path / f"none{i}.csv"), "arm") for i in range(3)]
     rows = process_jobs(missing, str(tmp_path / "out"))
     assert [r["name"] for r in rows] == ["m0", "m1", "m2"] and all(r["status"] == "failed" for r in rows)
+
+
+def test_the_local_cluster_names_the_warm_up_preload_once():
+    pytest.importorskip("distributed")
+    import dask
+    from accmocap.batch.engine import WARMUP_PRELOAD, _local_worker_config
+    assert _local_worker_config()["distributed.worker.preload"].count(WARMUP_PRELOAD) == 1
+    with dask.config.set({"distributed.worker.preload": ["mine", WARMUP_PRELOAD]}):   # a user's own preload is kept
+        assert _local_worker_config()["distributed.worker.preload"] == ["mine", WARMUP_PRELOAD]
+
+
+def test_local_cluster_workers_are_warm_before_the_first_recording():
+    pytest.importorskip("distributed")
+    from accmocap.batch import dask_client
+    from accmocap.batch._warmup import WARM_METHODS
+    with dask_client(workers=1, echo=lambda s: None) as client:
+        warmed = list(client.run(lambda: __import__("accmocap.batch._warmup", fromlist=["WARMED"]).WARMED).values())
+    assert len(warmed) == 1
+    assert warmed[0]["methods"] == list(WARM_METHODS) and warmed[0]["error"] == "" and warmed[0]["seconds"] > 0
+
+
+def test_a_failed_warm_up_is_recorded_not_raised(monkeypatch):
+    import importlib
+    from accmocap.batch import _warmup
+    pipeline = importlib.import_module("accmocap.capture.pipeline")   # (accmocap.capture is also a function)
+
+    def broken(*a, **k):
+        raise RuntimeError("no kernels today")
+    monkeypatch.setattr(pipeline, "capture", broken)
+    monkeypatch.setattr(_warmup, "WARMED", {})
+    got = _warmup.warm_up()
+    assert got["methods"] == [] and got["error"] == "RuntimeError: no kernels today"

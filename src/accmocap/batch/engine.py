@@ -4,9 +4,11 @@ One Dask task per group of recordings (:func:`accmocap.batch.worker.process_jobs
 towards the end of the run, down to one recording, so that no worker waits long on another; see
 :func:`task_groups`), each recording as :func:`accmocap.batch.worker.process_job`.  A local cluster has one
 worker process per core, one thread each (Dask's nanny also pins OpenMP/BLAS to one thread per
-worker; see :func:`_local_worker_config` for the two settings changed from Dask's defaults).
+worker; see :func:`_local_worker_config` for the settings changed from Dask's defaults, and the
+warm-up each worker runs as it starts).
 ``scheduler="tcp://HOST:PORT"`` sends the same tasks to an existing cluster instead; its workers need
-accmocap installed and the input and output paths visible under the same names.
+accmocap installed and the input and output paths visible under the same names (start them with
+``--preload accmocap.batch._warmup`` to warm them as the local cluster's are).
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ from .summary import write_summary
 from .worker import failed_row, process_job, process_jobs  # noqa: F401 (process_job: one recording)
 
 __all__ = ["BatchResult", "BatchError", "SchedulerError", "run_batch", "dask_client", "default_workers", "task_groups"]
+
+WARMUP_PRELOAD = "accmocap.batch._warmup"
+"""The worker preload of the local cluster (imports and compiled kernels loaded before the first task)."""
 
 TASKS_PER_WORKER_LEFT = 4
 """Guided grouping: each task takes this fraction (1 / (this x workers)) of the recordings not yet
@@ -87,13 +92,18 @@ def _local_worker_config() -> dict:
       burns 0.32 s (the event-loop check only warns later of a blocked loop; the dashboard's
       resource plots are coarser).  The nannies' memory monitor (which restarts a worker over its
       memory limit) keeps its 100 ms.
+    * Each worker runs :mod:`accmocap.batch._warmup` as a preload while the cluster starts (the
+      imports and the compiled kernels' load, about 1.9 s): without it the first recordings of each
+      worker paid for it, 20 ms per recording over a batch of 100 (``bench_batch.py``).
     The OpenMP/BLAS one-thread settings of the nanny are kept.
     """
     import dask
     import distributed  # noqa: F401 - registers the distributed.* defaults
     env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
            if k != "MALLOC_TRIM_THRESHOLD_"}
+    preload = [p for p in dask.config.get("distributed.worker.preload", []) or [] if p != WARMUP_PRELOAD]
     return {"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False,
+            "distributed.worker.preload": [*preload, WARMUP_PRELOAD],
             "distributed.admin.tick.interval": "200ms", "distributed.admin.system-monitor.interval": "2s"}
 
 

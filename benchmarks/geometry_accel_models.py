@@ -71,7 +71,11 @@ def main():
         ref = res.report.get("refinement")
         print(f"seed {seed}, {a.duration:g} s: {res.report['iterations']} fixed-point iterations"
               + (f", refinement steps {np.round(np.array(ref['steps_m']) * 1e3, 2)} mm, {ref['evaluations']} "
-                 f"filter runs, innovation variance {ref['innovation_variance']:.3f}" if ref else "") + f" ({time.time() - t0:.0f} s)", flush=True)
+                 f"filter runs, innovation variance {ref['innovation_variance']:.3f}, started from {ref.get('start', 'fixed point')} "
+                 f"(-2 log L: model {ref['start_neg2_loglik']['model']:.7g}, fixed point "
+                 f"{ref['start_neg2_loglik']['fixed point']:.7g}), tempering "
+                 + (", ".join(f"x{st['noise_scale']:.3g} -> {st['variance_after']:.3g}" for st in ref["tempering"])
+                    or "none") if ref else "") + f" ({time.time() - t0:.0f} s)", flush=True)
         for u in model.units:
             err = observable(res.units[u.name].position_m - u.position_m, model.joint_of_segment(u.segment))
             se = np.asarray(res.units[u.name].std_errors["position_m"])

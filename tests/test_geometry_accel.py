@@ -238,3 +238,41 @@ def test_predictions_are_the_filters_one_step_predictions_and_cover_the_true_ang
     S = np.einsum("nij,njk,nlk->nil", H, Pp[100:, :3 * d, :3 * d], H) + np.eye(h.shape[1]) * 0.005 ** 2
     nis = np.einsum("ni,ni->n", e, np.linalg.solve(S, e[..., None])[..., 0]) / h.shape[1]
     assert 0.5 < nis.mean() < 1.5, nis.mean()
+
+
+def test_tempering_widens_the_noise_to_the_misfit_then_hands_back_the_filters_own():
+    """_tempered_start on a stand-in for the filter's innovations whose answer is known: residuals linear
+    in the geometry plus unit white noise, whitened by the square root of the noise scale the filter runs
+    with, so that at the filter's own noise a geometry 3 cm off has a whitened variance in the thousands.  The
+    tempered stages must reach the true geometry (to the noise's precision), widen the noise above 1
+    while doing so, and leave the filter's options as they were."""
+    from accmocap.calibrate.geometry import (REFINE_MAX_INNOVATION_VARIANCE, _geometry_vector, _refine_parameters,
+                                             _tempered_start)
+    model = TRUE
+    rng = np.random.default_rng(3)
+    idx, Q = _refine_parameters(model)
+    x_true = _geometry_vector(model)
+    A = rng.normal(size=(4000, len(idx))) * 2e3 / np.sqrt(len(idx))   # whitened innovations per metre
+    e = rng.normal(size=4000)
+    from accmocap.calibrate.geometry import ESTIMATOR_DEFAULTS
+    opts = dict(ESTIMATOR_DEFAULTS)
+    tempered = {"opts": opts}
+    seen = []
+
+    def residuals(xg, weights=None):
+        noise = tempered["opts"].get("noise_cov_g2")
+        c = 1.0 if noise is None else float(noise[model.unit_names[0]][0, 0]) / 25e-6
+        seen.append(c)
+        d = (xg - x_true)[idx]
+        return (A @ (Q @ (Q.T @ d)) + e) / np.sqrt(c), 1, weights if weights is not None else (None, None)
+
+    x0 = x_true.copy()
+    x0[idx] += Q @ (Q.T @ rng.uniform(-0.03, 0.03, len(idx)))
+    r0 = residuals(x0)[0]
+    assert float(r0 @ r0) / len(r0) > 100 * REFINE_MAX_INNOVATION_VARIANCE
+    x, stages = _tempered_start(model, x0, residuals, tempered, opts)
+    assert tempered["opts"] is opts
+    assert stages and stages[0]["noise_scale"] > 10 and max(seen) > 10
+    r = residuals(x)[0]
+    assert float(r @ r) / len(r) <= REFINE_MAX_INNOVATION_VARIANCE            # at the filter's own noise
+    assert np.max(np.abs((x - x_true)[idx])) < 1e-3                 # from 30 mm off to within 1 mm

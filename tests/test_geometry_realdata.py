@@ -92,8 +92,11 @@ def test_repoimu_without_its_gyroscopes_is_refused_not_guessed(shared_data, comp
     the fixed-point stage does not settle (changes of 125, 38, 36, 38 mm; run on, ~6 mm to ~80 mm after 30
     iterations), and the refinement ends at a whitened-innovation variance of 56 (1 where the filter's
     model fits): the accelerometer is sample-and-hold at ~25 Hz, a mismatch the filter does not describe,
-    and the geometry is not published, so there is nothing to hold a result against.  What is asserted is
-    only the contract: a CalibrationError naming the fix, not an estimate (60-100 s with numba)."""
+    and the geometry is not published, so there is nothing to hold a result against.  Since the tempered
+    start (session 14) the whole recording takes 240 s and ends at a variance of 34.8 (one tempering stage
+    at 64 times the noise: the misfit stays, so tempering stops); its first 60 s, used here, at 45.4 in
+    about 100 s.  What is asserted is only the contract: a CalibrationError naming the fix, not an
+    estimate."""
     import dataclasses
 
     from accmocap.calibrate.geometry import calibrate_geometry
@@ -101,5 +104,7 @@ def test_repoimu_without_its_gyroscopes_is_refused_not_guessed(shared_data, comp
     sp = load_import_spec("repoimu")
     rec = import_recording(sp, [shared_data / "repoimu_pendulum"]).recording
     rec = dataclasses.replace(rec, omega_radps=None, has_gyro=None)
+    first = rec.time_s <= rec.time_s[0] + 60.0                   # the first minute (time; see the docstring)
+    rec = dataclasses.replace(rec, time_s=rec.time_s[first], f_g=rec.f_g[first])
     with pytest.raises(CalibrationError, match="accelerometers alone.*or add gyroscopes"):
         calibrate_geometry(load_model(str(sp.model_path())), rec)

@@ -658,6 +658,11 @@ REFINE_STOP_CHI2 = 0.1
 many residual variances, each inflated by the residuals' integrated autocorrelation time as in the
 covariance (the step then lies within ``sqrt(0.1)``, a third, of a standard error)."""
 
+REFINE_STALL_CHI2 = 1.0
+"""Where no step along the Gauss-Newton direction lowers the sum of squares (the line search down to a
+sixteenth), the refinement counts as converged if that direction's predicted step is within this many
+squared standard errors (one standard error), else it stops unconverged."""
+
 REFINE_MAX_INNOVATION_VARIANCE = 4.0
 """The refinement's answer is refused when the filter's whitened innovations have a variance above this
 at the end (1 where the filter's model describes the readings; 0.7-0.8 on the simulated arm): beyond it
@@ -668,6 +673,94 @@ at a variance of several hundred)."""
 
 REFINE_STEP_M = 1e-3
 """Finite-difference step (metres) of the accelerometer-only refinement's Jacobian."""
+
+
+def _innovation_neg2_loglik(r: np.ndarray, weights) -> float:
+    """-2 log-likelihood (less a constant) of the filter's readings: the whitened innovations' sum of
+    squares plus ``sum log det S_t`` over the frames used (``weights``: the inverse Cholesky factors of
+    ``S_t`` and the frames, as ``residuals`` returns them)."""
+    L_inv, use = weights
+    diag = np.diagonal(L_inv[use], axis1=1, axis2=2)
+    return float(r @ r) - 2.0 * float(np.sum(np.log(diag)))
+
+
+def _refinement_start(x_model: np.ndarray, x_fp: np.ndarray, residuals) -> tuple[np.ndarray, str, dict]:
+    """Where the refinement starts: the fixed point, unless the model's own geometry gives the readings a
+    higher likelihood under the filter (the fixed point can run away from a good start: it is not the
+    minimum of anything the readings say).  Returns ``(x, "fixed point" or "the model's geometry",
+    {"model": -2 log L, "fixed point": -2 log L})``; two filter runs."""
+    nll = {}
+    for name, xv in (("model", x_model), ("fixed point", x_fp)):
+        r, _, w = residuals(xv)
+        nll[name] = _innovation_neg2_loglik(r, w)
+    if np.isfinite(nll["model"]) and not nll["model"] >= nll["fixed point"]:
+        return x_model.copy(), "the model's geometry", nll
+    return x_fp, "fixed point", nll
+
+
+REFINE_TEMPER_STAGES = 6
+"""At most this many tempered refinements before the final one (:func:`_tempered_start`)."""
+
+
+def _tempered_start(model: BodyModel, x: np.ndarray, residuals, tempered: dict, opts: dict):
+    """Where the filter does not track the chain from the refinement's start (whitened-innovation variance
+    above ``REFINE_MAX_INNOVATION_VARIANCE`` with its own noise model), refine first with the filter's
+    measurement noise widened to match the misfit, then narrowed stage by stage (annealing): the first
+    scale ``c`` is where the whitened innovations have variance about 1 (``c <- c v(c)`` from the variance
+    at the filter's own noise, at most 4 filter runs); each stage is 3 Gauss-Newton steps at ``c``, and
+    the next stage's scale is ``c`` times the variance those steps left (what the misfit now needs; at
+    most ten times smaller than ``c``), until it reaches 1; a stage whose next scale would be above half
+    its own ends the tempering (the misfit does not come from the geometry) (at most ``REFINE_TEMPER_STAGES`` stages).  A wider noise lets the filter follow the chain
+    despite the geometry's error, so that its innovations vary smoothly with the geometry (with its own
+    noise it loses the chain on a third of the frames of a simulated chain3 started 3 cm off); each stage
+    starts the next one nearer, and the untempered refinement that follows polishes.  ``tempered["opts"]``
+    (what ``residuals`` runs the filter with) is set back to ``opts`` at the end.  Returns ``(x, stages)``:
+    the last point, and one dict per stage (``noise_scale``, ``variance_after`` at that noise)."""
+    from ..estimate.model_method import ModelBasedMethod
+    base = ModelBasedMethod(model, **opts).R_unit
+    names = model.unit_names
+    stages = []
+
+    def set_scale(scale):
+        tempered["opts"] = opts if scale == 1.0 else dict(
+            opts, noise_cov_g2={u: scale * base[i] for i, u in enumerate(names)})
+
+    def variance(xv, scale):
+        set_scale(scale)
+        try:
+            r, _, _ = residuals(xv)
+        finally:
+            tempered["opts"] = opts
+        return float(r @ r) / max(len(r), 1)
+
+    try:
+        s2 = variance(x, 1.0)
+        if s2 <= REFINE_MAX_INNOVATION_VARIANCE:
+            return x, stages
+        scale = s2
+        for _ in range(4):                         # the noise at which the innovations have variance ~1
+            v = variance(x, scale)
+            if 0.7 < v < 1.4:
+                break
+            scale = max(scale * v, 1.0)
+        while scale > 1.0 and len(stages) < REFINE_TEMPER_STAGES:
+            set_scale(scale)
+            try:
+                x, _, info = _refine_on_innovations(model, x, residuals, max_steps=3)
+            except (np.linalg.LinAlgError, ValueError):
+                break
+            finally:
+                tempered["opts"] = opts
+            stages.append({"noise_scale": scale, "variance_after": info["innovation_variance"]})
+            # the misfit left says how far the noise can come down; at most tenfold per stage (faster,
+            # the filter lost the chain again on simulated chain3 seed 1: 105 -> 3.8 gave a variance of 15)
+            nxt = max(scale * info["innovation_variance"], scale / 10.0, 1.0)
+            if nxt > 0.5 * scale:
+                break                # the misfit stays: it is not the geometry's (RepoIMU: x64, then x46, x46, ...)
+            scale = nxt
+    finally:
+        tempered["opts"] = opts
+    return x, stages
 
 
 def _refine_on_innovations(model: BodyModel, x: np.ndarray, residuals, *, max_steps: int = 4, tol_m: float = 5e-5,
@@ -690,14 +783,21 @@ def _refine_on_innovations(model: BodyModel, x: np.ndarray, residuals, *, max_st
     idx, Q = _refine_parameters(model)
     r, blocks, W = residuals(x)
     cost = float(r @ r)
-    steps, evals, converged = [], 1, False
+    steps, evals, converged, stalled = [], 1, False, False
+
+    central = False
 
     def jacobian(x, r, W):
         J = np.empty((len(r), Q.shape[1]))
         for c in range(Q.shape[1]):
             xp = x.copy()
             xp[idx] += REFINE_STEP_M * Q[:, c]
-            J[:, c] = (residuals(xp, W)[0] - r) / REFINE_STEP_M
+            if central:
+                xm = x.copy()
+                xm[idx] -= REFINE_STEP_M * Q[:, c]
+                J[:, c] = (residuals(xp, W)[0] - residuals(xm, W)[0]) / (2 * REFINE_STEP_M)
+            else:
+                J[:, c] = (residuals(xp, W)[0] - r) / REFINE_STEP_M
         return J
 
     J = jacobian(x, r, W)
@@ -719,6 +819,18 @@ def _refine_on_innovations(model: BodyModel, x: np.ndarray, residuals, *, max_st
                 break
             lam *= 0.5
         if cn > cost:
+            # no step along d lowers the sum.  First time: the forward-difference Jacobian may be what is
+            # off (the filter is re-run at every geometry, and is not linear over 1 mm): take it again by
+            # central differences from here on and try once more.  Then: the objective's own roughness is
+            # reached; where the predicted step lies within REFINE_STALL_CHI2 (one) standard error, that
+            # is as near as the readings say: converged
+            if not central:
+                central = True
+                J = jacobian(x, r, W)
+                evals += 2 * Q.shape[1]
+                continue
+            converged = float(np.sum((J @ d) ** 2)) <= REFINE_STALL_CHI2 * s2_now
+            stalled = True
             break
         step = float(np.max(np.abs(lam * (Q @ d))))
         x = xn
@@ -747,7 +859,8 @@ def _refine_on_innovations(model: BodyModel, x: np.ndarray, residuals, *, max_st
     else:                                    # a direction the readings do not see: no standard error
         cov[np.ix_(idx, idx)] = np.inf
     return x, cov, {"steps_m": steps, "evaluations": evals, "converged": converged,
-                    "innovation_variance": float(s2_white)}
+                    "innovation_variance": float(s2_white), "line_search_stalled": stalled,
+                    "central_differences": central}
 
 
 def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter: int = 40, tol_m: float = 2e-4,
@@ -890,13 +1003,15 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         edge = min(int(round(REFINE_EDGE_S * recording.rate_hz)), len(rows) // 4)   # a quarter at most
         rows[:edge] = False
 
+        tempered = {"opts": opts}      # the filter's options for the refinement (_tempered_start widens its noise)
+
         def residuals(xg, weights=None):
             """The filter's innovations with geometry ``xg``, whitened by ``weights``: the inverse Cholesky
             factors (N, 3K, 3K) of their covariances ``S = H P_pred H^T + R`` and the frames used (N,) (both
             computed here at ``xg`` when None, and held fixed for the Jacobian; a frame used there without a
             prediction here, at a restart, counts zero)."""
             mg = _with_geometry(model, xg)
-            meth = ModelBasedMethod(mg, **opts)
+            meth = ModelBasedMethod(mg, **tempered["opts"])
             if meth.n != 3 * mg.ndof:
                 raise CalibrationError("the accelerometer-only geometry takes the estimator's angle states only; "
                                        "leave out estimator options that add states (moving_root, estimate_bias)")
@@ -928,14 +1043,17 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         x_fp = to_vector(m, pos, rep)
         fp_units = {name: {"position_m": t[0].tolist(), "sd_m": np.sqrt(np.maximum(np.diag(t[1]), 0)).tolist()}
                     for name, t in pos.items()}
-        xr, cov, info = _refine_on_innovations(model, x_fp, residuals, max_steps=refine_steps,
+        x_start, start, nll = _refinement_start(_geometry_vector(model), x_fp, residuals)
+        x_start, temper = _tempered_start(model, x_start, residuals, tempered, opts)
+        xr, cov, info = _refine_on_innovations(model, x_start, residuals, max_steps=refine_steps,
                                         progress=None if progress is None else (lambda k, s: progress(it + k, s)))
+        info["tempering"] = temper
         if info["innovation_variance"] > REFINE_MAX_INNOVATION_VARIANCE:
             raise CalibrationError(
                 f"geometry from accelerometers alone: the model-based filter does not track the chain with the "
                 f"estimated geometry (its whitened innovations have variance {info['innovation_variance']:.3g}, 1 "
                 f"expected, above {REFINE_MAX_INNOVATION_VARIANCE:g}; after {it} fixed-point iterations and "
-                f"{len(info['steps_m'])} refinement steps): start from a model nearer the body, calibrate the units "
+                f"{len(info['steps_m'])} refinement steps from {start}): start from a model nearer the body, calibrate the units "
                 "first, record faster motion (every joint turning), or add gyroscopes")
         if not info["converged"]:
             last = f"{1e3 * info['steps_m'][-1]:.3g} mm" if info["steps_m"] else "no step lowered the residuals"
@@ -956,7 +1074,8 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
                 r_j["origin_sd_fixed_point_m"] = r_j["origin_sd_m"]
                 r_j["origin_m"] = xr[sl].tolist()
                 r_j["origin_sd_m"] = np.sqrt(np.maximum(np.diag(cov[sl, sl]), 0)).tolist()
-        extra["refinement"] = dict(info, fixed_point_m=x_fp.tolist(), fixed_point_units=fp_units)
+        extra["refinement"] = dict(info, fixed_point_m=x_fp.tolist(), fixed_point_units=fp_units, start=start,
+                                   start_neg2_loglik=nll)
         method += ", refined on the filter's whitened innovations (prediction error)"
     refuse_if_weak(pos, rep, "at convergence")
     return _result(pos, rep, recording.rate_hz, method, PATH_ACCEL, extra=extra)

@@ -276,3 +276,34 @@ def test_tempering_widens_the_noise_to_the_misfit_then_hands_back_the_filters_ow
     r = residuals(x)[0]
     assert float(r @ r) / len(r) <= REFINE_MAX_INNOVATION_VARIANCE            # at the filter's own noise
     assert np.max(np.abs((x - x_true)[idx])) < 1e-3                 # from 30 mm off to within 1 mm
+
+
+def test_one_unit_per_segment_from_3_cm_off_is_tempered_and_recovered_within_5_mm(compiled):
+    """The chain3 model (2-DOF hip, 2-DOF knee, hinge ankle, ONE unit per segment), 60 s of 'swing',
+    every unit and joint started up to 3 cm off (seed 3 of benchmarks/geometry_accel_models.py): from
+    there the filter with its own noise loses the chain on about a quarter of the frames (whitened
+    variance 233; 0.44 at the true geometry), the fixed point runs further away, and before the tempered
+    start this recording was refused.  Now: started from the model's geometry (the higher likelihood),
+    tempered, then refined, every observable component within 5 mm of the simulator's geometry and
+    within 3 standard errors (measured: 1.5 mm, 1.2 sd; about 50 s with numba)."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from geometry_accel_models import ACC as ACC3, observable, wrong
+    from test_geometry import CHAIN
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = simulate(CHAIN, make_motion("swing", CHAIN), duration_s=60.0, rate_hz=100.0, seed=3, errors=ACC3)
+    res = calibrate_geometry(wrong(CHAIN, np.random.default_rng(3)), sim.recording)
+    ref = res.report["refinement"]
+    assert ref["start"] == "the model's geometry" and ref["tempering"] and ref["converged"]
+    assert ref["innovation_variance"] < 1.0
+    for u in CHAIN.units:
+        err = observable(res.units[u.name].position_m - u.position_m, CHAIN.joint_of_segment(u.segment))
+        sd = np.asarray(res.units[u.name].std_errors["position_m"])
+        assert np.all(np.abs(err) < 5e-3) and np.all(np.abs(err) <= 3 * sd), (u.name, err, sd)
+    for j in CHAIN.joints[1:]:
+        r = res.report["joints"][j.name]
+        err = observable(np.asarray(r["origin_m"]) - j.origin_m, j)
+        sd = np.asarray(r["origin_sd_m"])
+        assert np.all(np.abs(err) < 5e-3) and np.all(np.abs(err) <= 3 * sd + 1e-12), (j.name, err, sd)

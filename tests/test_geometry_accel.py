@@ -270,8 +270,10 @@ def test_tempering_widens_the_noise_to_the_misfit_then_hands_back_the_filters_ow
     x0[idx] += Q @ (Q.T @ rng.uniform(-0.03, 0.03, len(idx)))
     r0 = residuals(x0)[0]
     assert float(r0 @ r0) / len(r0) > 100 * REFINE_MAX_INNOVATION_VARIANCE
-    x, stages = _tempered_start(model, x0, residuals, tempered, opts)
+    steps = []
+    x, stages = _tempered_start(model, x0, residuals, tempered, opts, progress=lambda k, change: steps.append(change))
     assert tempered["opts"] is opts
+    assert steps and all(c > 0 for c in steps)                      # each Gauss-Newton step is reported
     assert stages and stages[0]["noise_scale"] > 10 and max(seen) > 10
     r = residuals(x)[0]
     assert float(r @ r) / len(r) <= REFINE_MAX_INNOVATION_VARIANCE            # at the filter's own noise

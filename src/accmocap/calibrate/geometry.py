@@ -702,20 +702,22 @@ REFINE_TEMPER_STAGES = 6
 """At most this many tempered refinements before the final one (:func:`_tempered_start`)."""
 
 
-def _tempered_start(model: BodyModel, x: np.ndarray, residuals, tempered: dict, opts: dict):
+def _tempered_start(model: BodyModel, x: np.ndarray, residuals, tempered: dict, opts: dict, progress=None):
     """Where the filter does not track the chain from the refinement's start (whitened-innovation variance
     above ``REFINE_MAX_INNOVATION_VARIANCE`` with its own noise model), refine first with the filter's
     measurement noise widened to match the misfit, then narrowed stage by stage (annealing): the first
     scale ``c`` is where the whitened innovations have variance about 1 (``c <- c v(c)`` from the variance
     at the filter's own noise, at most 4 filter runs); each stage is 3 Gauss-Newton steps at ``c``, and
     the next stage's scale is ``c`` times the variance those steps left (what the misfit now needs; at
-    most ten times smaller than ``c``), until it reaches 1; a stage whose next scale would be above half
-    its own ends the tempering (the misfit does not come from the geometry) (at most ``REFINE_TEMPER_STAGES`` stages).  A wider noise lets the filter follow the chain
-    despite the geometry's error, so that its innovations vary smoothly with the geometry (with its own
-    noise it loses the chain on a third of the frames of a simulated chain3 started 3 cm off); each stage
-    starts the next one nearer, and the untempered refinement that follows polishes.  ``tempered["opts"]``
-    (what ``residuals`` runs the filter with) is set back to ``opts`` at the end.  Returns ``(x, stages)``:
-    the last point, and one dict per stage (``noise_scale``, ``variance_after`` at that noise)."""
+    most ten times smaller than ``c``), until it reaches 1 (at most ``REFINE_TEMPER_STAGES`` stages); a
+    stage whose next scale would be above half its own ends the tempering (the misfit does not come from
+    the geometry).  A wider noise lets the filter follow the chain despite the geometry's error, so that
+    its innovations vary smoothly with the geometry (with its own noise it loses the chain on a third of
+    the frames of a simulated chain3 started 3 cm off); each stage starts the next one nearer, and the
+    untempered refinement that follows polishes.  ``tempered["opts"]`` (what ``residuals`` runs the
+    filter with) is set back to ``opts`` at the end; ``progress(k, change_m)`` is called after each of
+    its Gauss-Newton steps.  Returns ``(x, stages)``: the last point, and one dict per stage
+    (``noise_scale``, ``variance_after`` at that noise)."""
     from ..estimate.model_method import ModelBasedMethod
     base = ModelBasedMethod(model, **opts).R_unit
     names = model.unit_names
@@ -746,7 +748,7 @@ def _tempered_start(model: BodyModel, x: np.ndarray, residuals, tempered: dict, 
         while scale > 1.0 and len(stages) < REFINE_TEMPER_STAGES:
             set_scale(scale)
             try:
-                x, _, info = _refine_on_innovations(model, x, residuals, max_steps=3)
+                x, _, info = _refine_on_innovations(model, x, residuals, max_steps=3, progress=progress)
             except (np.linalg.LinAlgError, ValueError):
                 break
             finally:
@@ -895,7 +897,8 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
     the end, :class:`CalibrationError` says the motion does not excite the lever arms and names the fix;
     so does a refinement that does not converge.  ``estimator_options``: options of the model-based
     estimator (e.g. ``noise_cov_g2``).  ``progress``: called as ``progress(iteration, largest_change_m)``
-    after each iteration of stage 1 and each step of the refinement (numbered on from stage 1's).
+    after each iteration of stage 1 and each Gauss-Newton step of the tempering and of the refinement
+    (numbered on from stage 1's).
     """
     from ..estimate.model_method import ModelBasedMethod       # same layer (calibrate, estimate)
     if any(j.free for j in model.joints):
@@ -1044,17 +1047,23 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         fp_units = {name: {"position_m": t[0].tolist(), "sd_m": np.sqrt(np.maximum(np.diag(t[1]), 0)).tolist()}
                     for name, t in pos.items()}
         x_start, start, nll = _refinement_start(_geometry_vector(model), x_fp, residuals)
-        x_start, temper = _tempered_start(model, x_start, residuals, tempered, opts)
+        count = [it]                 # progress: every tempering and refinement step, numbered on from stage 1's
+
+        def step_progress(_k, change_m):
+            count[0] += 1
+            if progress is not None:
+                progress(count[0], change_m)
+        x_start, temper = _tempered_start(model, x_start, residuals, tempered, opts, progress=step_progress)
         xr, cov, info = _refine_on_innovations(model, x_start, residuals, max_steps=refine_steps,
-                                        progress=None if progress is None else (lambda k, s: progress(it + k, s)))
+                                               progress=step_progress)
         info["tempering"] = temper
         if info["innovation_variance"] > REFINE_MAX_INNOVATION_VARIANCE:
             raise CalibrationError(
                 f"geometry from accelerometers alone: the model-based filter does not track the chain with the "
                 f"estimated geometry (its whitened innovations have variance {info['innovation_variance']:.3g}, 1 "
                 f"expected, above {REFINE_MAX_INNOVATION_VARIANCE:g}; after {it} fixed-point iterations and "
-                f"{len(info['steps_m'])} refinement steps from {start}): start from a model nearer the body, calibrate the units "
-                "first, record faster motion (every joint turning), or add gyroscopes")
+                f"{len(info['steps_m'])} refinement steps from {start}): start from a model nearer the body, "
+                "calibrate the units first, record faster motion (every joint turning), or add gyroscopes")
         if not info["converged"]:
             last = f"{1e3 * info['steps_m'][-1]:.3g} mm" if info["steps_m"] else "no step lowered the residuals"
             raise CalibrationError(

@@ -240,12 +240,12 @@ def test_predictions_are_the_filters_one_step_predictions_and_cover_the_true_ang
     assert 0.5 < nis.mean() < 1.5, nis.mean()
 
 
-def test_tempering_widens_the_noise_to_the_misfit_then_hands_back_the_filters_own():
+def test_tempering_widens_the_noise_to_the_misfit_then_returns_to_the_filters_own():
     """_tempered_start on a stand-in for the filter's innovations whose answer is known: residuals linear
     in the geometry plus unit white noise, whitened by the square root of the noise scale the filter runs
     with, so that at the filter's own noise a geometry 3 cm off has a whitened variance in the thousands.  The
     tempered stages must reach the true geometry (to the noise's precision), widen the noise above 1
-    while doing so, and leave the filter's options as they were."""
+    while doing so, and end where the filter's own noise fits."""
     from accmocap.calibrate.geometry import (REFINE_MAX_INNOVATION_VARIANCE, _geometry_vector, _refine_parameters,
                                              _tempered_start)
     model = TRUE
@@ -254,25 +254,20 @@ def test_tempering_widens_the_noise_to_the_misfit_then_hands_back_the_filters_ow
     x_true = _geometry_vector(model)
     A = rng.normal(size=(4000, len(idx))) * 2e3 / np.sqrt(len(idx))   # whitened innovations per metre
     e = rng.normal(size=4000)
-    from accmocap.calibrate.geometry import ESTIMATOR_DEFAULTS
-    opts = dict(ESTIMATOR_DEFAULTS)
-    tempered = {"opts": opts}
     seen = []
 
-    def residuals(xg, weights=None):
-        noise = tempered["opts"].get("noise_cov_g2")
-        c = 1.0 if noise is None else float(noise[model.unit_names[0]][0, 0]) / 25e-6
-        seen.append(c)
+    def residuals(xg, weights=None, noise_scale=1.0):
+        seen.append(noise_scale)
         d = (xg - x_true)[idx]
-        return (A @ (Q @ (Q.T @ d)) + e) / np.sqrt(c), 1, weights if weights is not None else (None, None)
+        return (A @ (Q @ (Q.T @ d)) + e) / np.sqrt(noise_scale), 1, weights if weights is not None else (None, None)
 
     x0 = x_true.copy()
     x0[idx] += Q @ (Q.T @ rng.uniform(-0.03, 0.03, len(idx)))
     r0 = residuals(x0)[0]
-    assert float(r0 @ r0) / len(r0) > 100 * REFINE_MAX_INNOVATION_VARIANCE
+    s2 = float(r0 @ r0) / len(r0)
+    assert s2 > 100 * REFINE_MAX_INNOVATION_VARIANCE
     steps = []
-    x, stages = _tempered_start(model, x0, residuals, tempered, opts, progress=lambda k, change: steps.append(change))
-    assert tempered["opts"] is opts
+    x, stages = _tempered_start(model, x0, residuals, s2, progress=lambda k, change: steps.append(change))
     assert steps and all(c > 0 for c in steps)                      # each Gauss-Newton step is reported
     assert stages and stages[0]["noise_scale"] > 10 and max(seen) > 10
     r = residuals(x)[0]

@@ -43,6 +43,8 @@ written in the one calibration file format; ``capture --calibration`` applies th
 
 from __future__ import annotations
 
+import functools
+import itertools
 import warnings
 from dataclasses import dataclass
 
@@ -684,84 +686,68 @@ def _innovation_neg2_loglik(r: np.ndarray, weights) -> float:
     return float(r @ r) - 2.0 * float(np.sum(np.log(diag)))
 
 
-def _refinement_start(x_model: np.ndarray, x_fp: np.ndarray, residuals) -> tuple[np.ndarray, str, dict]:
+def _refinement_start(x_model: np.ndarray, x_fp: np.ndarray, residuals) -> tuple[np.ndarray, str, dict, float]:
     """Where the refinement starts: the fixed point, unless the model's own geometry gives the readings a
     higher likelihood under the filter (the fixed point can run away from a good start: it is not the
     minimum of anything the readings say).  Returns ``(x, "fixed point" or "the model's geometry",
-    {"model": -2 log L, "fixed point": -2 log L})``; two filter runs."""
-    nll = {}
+    {"model": -2 log L, "fixed point": -2 log L}, the whitened innovations' variance at x)``; two filter
+    runs."""
+    nll, var = {}, {}
     for name, xv in (("model", x_model), ("fixed point", x_fp)):
         r, _, w = residuals(xv)
         nll[name] = _innovation_neg2_loglik(r, w)
+        var[name] = float(r @ r) / max(len(r), 1)
     if np.isfinite(nll["model"]) and not nll["model"] >= nll["fixed point"]:
-        return x_model.copy(), "the model's geometry", nll
-    return x_fp, "fixed point", nll
+        return x_model.copy(), "the model's geometry", nll, var["model"]
+    return x_fp, "fixed point", nll, var["fixed point"]
 
 
 REFINE_TEMPER_STAGES = 6
 """At most this many tempered refinements before the final one (:func:`_tempered_start`)."""
 
 
-def _tempered_start(model: BodyModel, x: np.ndarray, residuals, tempered: dict, opts: dict, progress=None):
+def _tempered_start(model: BodyModel, x: np.ndarray, residuals, s2: float, progress=None):
     """Where the filter does not track the chain from the refinement's start (whitened-innovation variance
-    above ``REFINE_MAX_INNOVATION_VARIANCE`` with its own noise model), refine first with the filter's
+    ``s2`` above ``REFINE_MAX_INNOVATION_VARIANCE`` with its own noise model), refine first with the filter's
     measurement noise widened to match the misfit, then narrowed stage by stage (annealing): the first
-    scale ``c`` is where the whitened innovations have variance about 1 (``c <- c v(c)`` from the variance
-    at the filter's own noise, at most 4 filter runs); each stage is 3 Gauss-Newton steps at ``c``, and
-    the next stage's scale is ``c`` times the variance those steps left (what the misfit now needs; at
-    most ten times smaller than ``c``), until it reaches 1 (at most ``REFINE_TEMPER_STAGES`` stages); a
-    stage whose next scale would be above half its own ends the tempering (the misfit does not come from
-    the geometry).  A wider noise lets the filter follow the chain despite the geometry's error, so that
-    its innovations vary smoothly with the geometry (with its own noise it loses the chain on a third of
-    the frames of a simulated chain3 started 3 cm off); each stage starts the next one nearer, and the
-    untempered refinement that follows polishes.  ``tempered["opts"]`` (what ``residuals`` runs the
-    filter with) is set back to ``opts`` at the end; ``progress(k, change_m)`` is called after each of
-    its Gauss-Newton steps.  Returns ``(x, stages)``: the last point, and one dict per stage
-    (``noise_scale``, ``variance_after`` at that noise)."""
-    from ..estimate.model_method import ModelBasedMethod
-    base = ModelBasedMethod(model, **opts).R_unit
-    names = model.unit_names
+    scale ``c`` is where the whitened innovations have variance about 1 (``c <- c v(c)`` from ``s2``, at
+    most 4 filter runs); each stage is 3 Gauss-Newton steps at ``c``, and the next stage's scale is ``c``
+    times the variance those steps left (what the misfit now needs; at most ten times smaller than
+    ``c``), until it reaches 1 (at most ``REFINE_TEMPER_STAGES`` stages); a stage whose next scale would
+    be above half its own ends the tempering (the misfit does not come from the geometry).  A wider noise
+    lets the filter follow the chain despite the geometry's error, so that its innovations vary smoothly
+    with the geometry (with its own noise it loses the chain on a third of the frames of a simulated
+    chain3 started 3 cm off); each stage starts the next one nearer, and the untempered refinement that
+    follows polishes.  ``residuals(x, weights, noise_scale=c)`` runs the filter with its measurement noise
+    times ``c``; ``progress(k, change_m)`` is called after each Gauss-Newton step.  Returns ``(x,
+    stages)``: the last point, and one dict per stage (``noise_scale``, ``variance_after`` at that noise)."""
     stages = []
+    if s2 <= REFINE_MAX_INNOVATION_VARIANCE:
+        return x, stages
 
-    def set_scale(scale):
-        tempered["opts"] = opts if scale == 1.0 else dict(
-            opts, noise_cov_g2={u: scale * base[i] for i, u in enumerate(names)})
-
-    def variance(xv, scale):
-        set_scale(scale)
-        try:
-            r, _, _ = residuals(xv)
-        finally:
-            tempered["opts"] = opts
+    def variance(scale):
+        r = residuals(x, noise_scale=scale)[0]
         return float(r @ r) / max(len(r), 1)
 
-    try:
-        s2 = variance(x, 1.0)
-        if s2 <= REFINE_MAX_INNOVATION_VARIANCE:
-            return x, stages
-        scale = s2
-        for _ in range(4):                         # the noise at which the innovations have variance ~1
-            v = variance(x, scale)
-            if 0.7 < v < 1.4:
-                break
-            scale = max(scale * v, 1.0)
-        while scale > 1.0 and len(stages) < REFINE_TEMPER_STAGES:
-            set_scale(scale)
-            try:
-                x, _, info = _refine_on_innovations(model, x, residuals, max_steps=3, progress=progress)
-            except (np.linalg.LinAlgError, ValueError):
-                break
-            finally:
-                tempered["opts"] = opts
-            stages.append({"noise_scale": scale, "variance_after": info["innovation_variance"]})
-            # the misfit left says how far the noise can come down; at most tenfold per stage (faster,
-            # the filter lost the chain again on simulated chain3 seed 1: 105 -> 3.8 gave a variance of 15)
-            nxt = max(scale * info["innovation_variance"], scale / 10.0, 1.0)
-            if nxt > 0.5 * scale:
-                break                # the misfit stays: it is not the geometry's (RepoIMU: x64, then x46, x46, ...)
-            scale = nxt
-    finally:
-        tempered["opts"] = opts
+    scale = s2
+    for _ in range(4):                             # the noise at which the innovations have variance ~1
+        v = variance(scale)
+        if 0.7 < v < 1.4:
+            break
+        scale = max(scale * v, 1.0)
+    while scale > 1.0 and len(stages) < REFINE_TEMPER_STAGES:
+        try:
+            x, _, info = _refine_on_innovations(
+                model, x, functools.partial(residuals, noise_scale=scale), max_steps=3, progress=progress)
+        except (np.linalg.LinAlgError, ValueError):
+            break
+        stages.append({"noise_scale": scale, "variance_after": info["innovation_variance"]})
+        # the misfit left says how far the noise can come down; at most tenfold per stage (faster, the
+        # filter lost the chain again on simulated chain3 seed 1: 105 -> 3.8 gave a variance of 15)
+        nxt = max(scale * info["innovation_variance"], scale / 10.0, 1.0)
+        if nxt > 0.5 * scale:
+            break                    # the misfit stays: it is not the geometry's (RepoIMU: x64, then x46, x46, ...)
+        scale = nxt
     return x, stages
 
 
@@ -1006,15 +992,18 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         edge = min(int(round(REFINE_EDGE_S * recording.rate_hz)), len(rows) // 4)   # a quarter at most
         rows[:edge] = False
 
-        tempered = {"opts": opts}      # the filter's options for the refinement (_tempered_start widens its noise)
+        R_own = ModelBasedMethod(model, **opts).R_unit            # the filter's own noise, (K, 3, 3) g^2
 
-        def residuals(xg, weights=None):
+        def residuals(xg, weights=None, noise_scale=1.0):
             """The filter's innovations with geometry ``xg``, whitened by ``weights``: the inverse Cholesky
             factors (N, 3K, 3K) of their covariances ``S = H P_pred H^T + R`` and the frames used (N,) (both
             computed here at ``xg`` when None, and held fixed for the Jacobian; a frame used there without a
-            prediction here, at a restart, counts zero)."""
+            prediction here, at a restart, counts zero).  ``noise_scale``: the filter run with its
+            measurement noise times this (the tempering, :func:`_tempered_start`)."""
             mg = _with_geometry(model, xg)
-            meth = ModelBasedMethod(mg, **tempered["opts"])
+            run_opts = opts if noise_scale == 1.0 else dict(
+                opts, noise_cov_g2={u: noise_scale * R_own[i] for i, u in enumerate(model.unit_names)})
+            meth = ModelBasedMethod(mg, **run_opts)
             if meth.n != 3 * mg.ndof:
                 raise CalibrationError("the accelerometer-only geometry takes the estimator's angle states only; "
                                        "leave out estimator options that add states (moving_root, estimate_bias)")
@@ -1046,14 +1035,14 @@ def calibrate_geometry_accel(model: BodyModel, recording: Recording, *, max_iter
         x_fp = to_vector(m, pos, rep)
         fp_units = {name: {"position_m": t[0].tolist(), "sd_m": np.sqrt(np.maximum(np.diag(t[1]), 0)).tolist()}
                     for name, t in pos.items()}
-        x_start, start, nll = _refinement_start(_geometry_vector(model), x_fp, residuals)
-        count = [it]                 # progress: every tempering and refinement step, numbered on from stage 1's
+        x_start, start, nll, s2_start = _refinement_start(_geometry_vector(model), x_fp, residuals)
+        numbers = itertools.count(it + 1)   # every tempering and refinement step, numbered on from stage 1's
 
         def step_progress(_k, change_m):
-            count[0] += 1
+            n = next(numbers)
             if progress is not None:
-                progress(count[0], change_m)
-        x_start, temper = _tempered_start(model, x_start, residuals, tempered, opts, progress=step_progress)
+                progress(n, change_m)
+        x_start, temper = _tempered_start(model, x_start, residuals, s2_start, progress=step_progress)
         xr, cov, info = _refine_on_innovations(model, x_start, residuals, max_steps=refine_steps,
                                                progress=step_progress)
         info["tempering"] = temper
